@@ -1,0 +1,1 @@
+"""pneumarm: pneumatic robot arms in MuJoCo."""
