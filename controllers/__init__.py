@@ -1,0 +1,31 @@
+"""Shipped controllers. Each implements :class:`pneumarm.control.Controller`.
+
+Add your own by writing a class with ``name``, ``reset`` and ``compute`` and registering it in
+:data:`CONTROLLERS` (or passing an instance to :class:`pneumarm.Simulator` directly).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from controllers.on_off import OnOffController
+from controllers.pwm_cascade import PwmCascadeController
+from pneumarm.errors import ParameterError
+
+__all__ = ["CONTROLLERS", "OnOffController", "PwmCascadeController", "make_controller"]
+
+CONTROLLERS: dict[str, Any] = {
+    PwmCascadeController.name: PwmCascadeController,
+    OnOffController.name: OnOffController,
+}
+
+
+def make_controller(name: str, **options: Any) -> Any:
+    """Instantiate a registered controller by name.
+
+    Raises:
+        ParameterError: for an unknown name (the message lists the registered ones).
+    """
+    if name not in CONTROLLERS:
+        raise ParameterError(f"controller = {name!r}: must be one of {sorted(CONTROLLERS)}")
+    return CONTROLLERS[name](**options)

@@ -1,0 +1,57 @@
+"""The conventional on-off controller the paper compares against (Fig 6).
+
+The 3-way valve connects chamber 1 to supply when the switching function
+s = e - t_v v (e = x_d - x, t_v the velocity lead) exceeds +band, and to exhaust when it falls
+below -band; inside the dead band it keeps its last state (a 3-way valve has no closed centre).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from pneumarm import _validate as v
+from pneumarm.control import MODE_FORCE, MODE_VENT, Measurement, Plant, Reference
+
+__all__ = ["OnOffController"]
+
+
+@njit(cache=True)
+def _relay(x_d: np.ndarray, mode: np.ndarray, x: np.ndarray, vel: np.ndarray, gear: np.ndarray,
+           lead: float, band: float, state: np.ndarray, duty: np.ndarray) -> None:
+    for j in range(x.shape[0]):
+        if mode[j] == MODE_VENT:
+            state[j] = 0.0
+        elif mode[j] == MODE_FORCE:
+            state[j] = 1.0
+        else:
+            s = gear[j] * (x_d[j] - x[j] - lead * vel[j])
+            if s > band:
+                state[j] = 1.0
+            elif s < -band:
+                state[j] = 0.0
+        duty[j] = state[j]
+
+
+class OnOffController:
+    """Bang-bang valve switching on sign(e - t_v v) with a dead band."""
+
+    name = "on_off"
+
+    def __init__(self, *, velocity_lead: float = 0.0, dead_band: float = 0.5e-3) -> None:
+        """Create the controller.
+
+        Args:
+            velocity_lead: t_v in [s] (0: no velocity lead, the paper's conventional scheme).
+            dead_band: Half-width of the switching dead band in [m] or [rad].
+        """
+        self.velocity_lead = v.non_negative("OnOffController", "velocity_lead", velocity_lead)
+        self.dead_band = v.non_negative("OnOffController", "dead_band", dead_band)
+
+    def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
+        self.gear = np.asarray(plant.gears, dtype=float)
+        self.state = np.zeros(len(plant.joints))
+
+    def compute(self, time: float, reference: Reference, measurement: Measurement, duty: np.ndarray) -> None:
+        _relay(reference.position, reference.mode, measurement.position, measurement.velocity,
+               self.gear, self.velocity_lead, self.dead_band, self.state, duty)

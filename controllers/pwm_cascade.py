@@ -1,0 +1,129 @@
+"""The paper's PWM cascade controller (section 4, Figs 2-3), one instance per joint.
+
+Outer loop (displacement + velocity feedback with inertia feedforward, eq 17)::
+
+    e = x_d - x
+    F_ff = alpha Fc sgn(e) if |e| > delta else 0                          (eq 18)
+    F = m_a' (a_d + k_v (v_d - v_f) + k_x e) + F_ff + F_bias               (joint force)
+    p_c = (gear F + F0) / D1,   F0 = D1 p4 + D2 (ps2 - p4)
+
+Inner loop (PI on the filtered pressure, Fig 2b)::
+
+    e_p = p_c - p_f,  u = e_p + k_i integral(e_p),  duty = clip(1/2 + u / (2 h), 0, 1)
+
+with conditional integration (anti-windup) while the duty is saturated. ``F_bias`` is MuJoCo's
+bias force (gravity, Coriolis) and ``m_a'`` the diagonal of MuJoCo's joint-space mass matrix
+at the current configuration (``model_feedforward=True``); with ``model_feedforward=False``
+both are frozen at their values at reset, as in the paper's decentralised design where a
+constant load is part of F0. A joint in force mode holds p_c = (gear F_cmd + F0)/D1 with the
+inner loop alone (a gripper closing by pressure); in vent mode its valve exhausts.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from pneumarm.control import MODE_FORCE, MODE_VENT, Measurement, Plant, Reference
+from pneumarm.errors import ParameterError
+from pneumarm.gains import hold_duty, outer_loop_gains
+from pneumarm.parameters import CascadeSettings
+
+__all__ = ["PwmCascadeController"]
+
+
+@njit(cache=True)
+def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray, force: np.ndarray,
+             x: np.ndarray, v: np.ndarray, p: np.ndarray, inertia: np.ndarray, bias: np.ndarray,
+             k_x: np.ndarray, k_v: np.ndarray, k_i: np.ndarray, band: np.ndarray, alpha_fc: np.ndarray,
+             delta: np.ndarray, gear: np.ndarray, f0: np.ndarray, d1: np.ndarray, period: float,
+             integral: np.ndarray, duty: np.ndarray) -> None:
+    for j in range(x.shape[0]):
+        if mode[j] == MODE_VENT:
+            integral[j] = 0.0
+            duty[j] = 0.0
+            continue
+        if mode[j] == MODE_FORCE:
+            joint_force = force[j]
+        else:
+            e = x_d[j] - x[j]
+            friction = 0.0
+            if abs(e) > delta[j]:
+                friction = alpha_fc[j] * (1.0 if e > 0.0 else -1.0)
+            joint_force = inertia[j] * (a_d[j] + k_v[j] * (v_d[j] - v[j]) + k_x[j] * e) + friction + bias[j]
+        p_c = (gear[j] * joint_force + f0[j]) / d1[j]
+        e_p = p_c - p[j]
+        u = e_p + k_i[j] * integral[j]
+        d = 0.5 + u / (2.0 * band[j])
+        # Conditional integration: freeze the integrator while it would push further into saturation.
+        if not ((d >= 1.0 and e_p > 0.0) or (d <= 0.0 and e_p < 0.0)):
+            integral[j] += e_p * period
+        duty[j] = min(max(d, 0.0), 1.0)
+
+
+class PwmCascadeController:
+    """The paper's cascade: outer position/velocity loop, inner PI pressure loop, PWM duty."""
+
+    name = "pwm_cascade"
+
+    def __init__(self, settings: dict[str, CascadeSettings] | None = None, *,
+                 friction_feedforward: bool = True, model_feedforward: bool = True,
+                 inertia: dict[str, float] | None = None) -> None:
+        """Create the controller.
+
+        Args:
+            settings: Per-joint settings (default: the model's shipped ``[controllers.*]``).
+            friction_feedforward: Use eq 18 (False: alpha = 0).
+            model_feedforward: Inertia and bias forces from MuJoCo at each sample (False:
+                frozen at their values at reset).
+            inertia: Fixed inertia estimates m_a' by joint in [kg] or [kg m^2], overriding
+                MuJoCo's mass matrix.
+        """
+        self.settings = settings
+        self.friction_feedforward = friction_feedforward
+        self.model_feedforward = model_feedforward
+        self.inertia_override = dict(inertia or {})
+
+    def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
+        settings = self.settings if self.settings is not None else plant.cascades
+        missing = [j for j in plant.joints if j not in settings]
+        if missing:
+            raise ParameterError(f"PwmCascadeController.settings: no settings for joints {missing}")
+        unknown = sorted(set(self.inertia_override) - set(plant.joints))
+        if unknown:
+            raise ParameterError(f"PwmCascadeController.inertia: unknown joints {unknown}; "
+                                 f"allowed: {list(plant.joints)}")
+        s = [settings[j] for j in plant.joints]
+        prm = [plant.parameters[j] for j in plant.joints]
+        gains = [outer_loop_gains(c.natural_frequency, c.damping_ratio) for c in s]
+        self.k_x = np.array([g[0] for g in gains])
+        self.k_v = np.array([g[1] for g in gains])
+        self.k_i = np.array([c.integral_gain for c in s])
+        self.band = np.array([c.pwm_band for c in s])
+        scale = [c.friction_feedforward_scale if self.friction_feedforward else 0.0 for c in s]
+        self.alpha_fc = np.array([a * q.coulomb_friction for a, q in zip(scale, prm)])
+        self.delta = np.array([c.friction_feedforward_threshold for c in s])
+        self.gear = np.asarray(plant.gears, dtype=float)
+        self.f0 = np.array([q.holding_force_offset() for q in prm])
+        self.d1 = np.array([q.controlled_displacement for q in prm])
+        self.period = plant.control_period
+        self.integral = np.zeros(len(plant.joints))
+        self._override = np.array([self.inertia_override.get(j, math.nan) for j in plant.joints])
+        self._inertia = np.where(np.isnan(self._override), measurement.inertia, self._override)
+        self._bias = measurement.bias_force.copy()
+        if hold_preset:
+            for j, q in enumerate(prm):
+                p_c = (self.gear[j] * self._bias[j] + self.f0[j]) / self.d1[j]
+                u_hold = (hold_duty(q, p_c) - 0.5) * 2.0 * self.band[j]
+                self.integral[j] = u_hold / self.k_i[j] if self.k_i[j] > 0 else 0.0
+
+    def compute(self, time: float, reference: Reference, measurement: Measurement, duty: np.ndarray) -> None:
+        if self.model_feedforward:
+            self._inertia[:] = np.where(np.isnan(self._override), measurement.inertia, self._override)
+            self._bias[:] = measurement.bias_force
+        _cascade(reference.position, reference.velocity, reference.acceleration, reference.mode,
+                 reference.force, measurement.position, measurement.velocity, measurement.pressure,
+                 self._inertia, self._bias, self.k_x, self.k_v, self.k_i, self.band, self.alpha_fc,
+                 self.delta, self.gear, self.f0, self.d1, self.period, self.integral, duty)

@@ -1,0 +1,160 @@
+"""Gain design from the paper's simplified model (eqs 10-17) and holding duties.
+
+The simplified model linearises the valve flow around the operating pressure p1_bar (eq 14) and
+the motion around the command position (eqs 10-12):
+
+    tau dp1/dt + p1 = k_a A_v - k_b dx/dt,  tau = k3/k1, k_a = k2/k1, k_b = k4/k1
+
+with distinct values for filling (valve open, A_v = Av1) and exhausting (A_v = -Av2). The
+outer loop places the error poles at omega_n, zeta: k_x = omega_n^2, k_v = 2 zeta omega_n
+(eq 17 as corrected).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pneumarm import _validate as v
+from pneumarm import pneumatics as phys
+from pneumarm.errors import ParameterError
+from pneumarm.parameters import ActuatorParameters, Iso6358Valve
+
+__all__ = ["SimplifiedModel", "hold_duty", "operating_pressure", "outer_loop_gains",
+           "simplified_model", "valve_flows"]
+
+
+def outer_loop_gains(natural_frequency: float, damping_ratio: float) -> tuple[float, float]:
+    """(k_x [1/s^2], k_v [1/s]) giving e'' + k_v e' + k_x e = 0 the poles (omega_n, zeta)."""
+    v.positive("outer_loop_gains", "natural_frequency", natural_frequency)
+    v.positive("outer_loop_gains", "damping_ratio", damping_ratio)
+    return natural_frequency ** 2, 2.0 * damping_ratio * natural_frequency
+
+
+def operating_pressure(params: ActuatorParameters, mean_friction: float = 0.0,
+                       external_force: float = 0.0) -> float:
+    """Chamber-1 pressure that balances chamber 2 at rest (eq 14) [Pa].
+
+    p1_bar = [D2 p2 + (D1 - D2) p4 + F_d + F_ext] / D1 with ``mean_friction`` F_d [N] and an
+    ``external_force`` [N] (e.g. gravity) that chamber 1 must also carry.
+    """
+    d1, d2 = params.controlled_displacement, params.regulated_displacement
+    return (d2 * params.regulated_pressure + (d1 - d2) * params.atmospheric_pressure
+            + mean_friction + external_force) / d1
+
+
+def valve_flows(params: ActuatorParameters, pressure: float, temperature: float | None = None
+                ) -> tuple[float, float]:
+    """Mass flow into chamber 1 at ``pressure`` [Pa] with the valve open and closed, in [kg/s].
+
+    The second value is negative (exhausting) for pressures above atmosphere.
+    """
+    t1 = params.supply_temperature if temperature is None else temperature
+    ts, gamma, r = params.supply_temperature, params.heat_capacity_ratio, params.gas_constant
+    valve = params.valve
+    if isinstance(valve, Iso6358Valve):
+        fill = phys.iso6358_mass_flow(params.supply_pressure, ts, pressure, t1,
+                                      valve.fill_conductance, valve.fill_critical_ratio)
+        out = -phys.iso6358_mass_flow(pressure, t1, params.atmospheric_pressure, ts,
+                                      valve.exhaust_conductance, valve.exhaust_critical_ratio)
+    else:
+        fill = phys.orifice_mass_flow(params.supply_pressure, ts, pressure, t1, valve.fill_area,
+                                      *valve.fill_discharge, gamma, r)
+        out = -phys.orifice_mass_flow(pressure, t1, params.atmospheric_pressure, ts,
+                                      valve.exhaust_area, *valve.exhaust_discharge, gamma, r)
+    return float(fill), float(out)
+
+
+def hold_duty(params: ActuatorParameters, pressure: float) -> float:
+    """PWM duty whose mean mass flow is zero at ``pressure`` [Pa] with the piston at rest [-].
+
+    duty * mdot_fill + (1 - duty) * mdot_exhaust = 0.
+
+    Raises:
+        ParameterError: if ``pressure`` is not strictly between atmosphere and supply.
+    """
+    p4, ps1 = params.atmospheric_pressure, params.supply_pressure
+    if not p4 < pressure < ps1:
+        raise ParameterError(f"hold_duty.pressure = {pressure!r} Pa: must be in ({p4:g}, {ps1:g})")
+    fill, out = valve_flows(params, pressure)
+    return -out / (fill - out)
+
+
+@dataclass(frozen=True)
+class SimplifiedModel:
+    """Eq 10-12 at one operating point; ``*_fill`` for A_v = Av1, ``*_exhaust`` for A_v = -Av2.
+
+    Attributes:
+        pressure: Operating pressure p1_bar in [Pa].
+        volume: Chamber-1 volume V1_bar in [m^3].
+        k1_fill, k1_exhaust: -d(mdot)/d(p1) in [kg/(s Pa)].
+        k2_fill, k2_exhaust: d(mdot)/d(A_v) in [kg/(s m^2)].
+        k3: V1_bar/(n R T) in [kg/Pa].
+        k4: p1_bar D1/(R T) in [kg/m].
+        tau_fill, tau_exhaust: Pressure time constants k3/k1 in [s].
+        ka_fill, ka_exhaust: k2/k1 in [Pa/m^2].
+        kb_fill, kb_exhaust: k4/k1 in [Pa s/m].
+    """
+
+    pressure: float
+    volume: float
+    k1_fill: float
+    k1_exhaust: float
+    k2_fill: float
+    k2_exhaust: float
+    k3: float
+    k4: float
+
+    @property
+    def tau_fill(self) -> float:
+        return self.k3 / self.k1_fill
+
+    @property
+    def tau_exhaust(self) -> float:
+        return self.k3 / self.k1_exhaust
+
+    @property
+    def ka_fill(self) -> float:
+        return self.k2_fill / self.k1_fill
+
+    @property
+    def ka_exhaust(self) -> float:
+        return self.k2_exhaust / self.k1_exhaust
+
+    @property
+    def kb_fill(self) -> float:
+        return self.k4 / self.k1_fill
+
+    @property
+    def kb_exhaust(self) -> float:
+        return self.k4 / self.k1_exhaust
+
+
+def simplified_model(params: ActuatorParameters, position: float, pressure: float | None = None
+                     ) -> SimplifiedModel:
+    """Linearise eqs 3-4 at ``position`` [m or rad] and ``pressure`` [Pa] (default: eq 14).
+
+    k1 comes from a central difference of the valve flow (relative step 1e-6), k2 from the flow
+    being proportional to the valve size (orifice area, or sonic conductance for ISO 6358 valves).
+    """
+    p = operating_pressure(params) if pressure is None else float(pressure)
+    volume = phys.chamber_volume(position, params.reference_position, params.controlled_displacement,
+                                 params.dead_volume)
+    if volume <= 0.0:
+        raise ParameterError(f"simplified_model.position = {position!r}: chamber-1 volume must be > 0")
+    step = 1e-6 * p
+    fill_hi, exhaust_hi = valve_flows(params, p + step)
+    fill_lo, exhaust_lo = valve_flows(params, p - step)
+    fill, exhaust = valve_flows(params, p)
+    k1_fill = -(fill_hi - fill_lo) / (2.0 * step)
+    k1_exhaust = -(exhaust_hi - exhaust_lo) / (2.0 * step)
+    valve = params.valve
+    size_fill, size_exhaust = ((valve.fill_conductance, valve.exhaust_conductance)
+                               if isinstance(valve, Iso6358Valve) else (valve.fill_area, valve.exhaust_area))
+    # mdot = -k1 p1 + k2 A_v at the operating point, with A_v = +size_fill or -size_exhaust.
+    k2_fill = (fill + k1_fill * p) / size_fill
+    k2_exhaust = (exhaust + k1_exhaust * p) / (-size_exhaust)
+    rt = params.gas_constant * params.supply_temperature
+    return SimplifiedModel(pressure=p, volume=volume, k1_fill=k1_fill, k1_exhaust=k1_exhaust,
+                           k2_fill=k2_fill, k2_exhaust=k2_exhaust,
+                           k3=volume / (params.polytropic_exponent * rt),
+                           k4=p * params.controlled_displacement / rt)

@@ -1,0 +1,176 @@
+"""Finding and loading the models shipped in ``models/``: MJCF plus ``pneumatics.toml``.
+
+A model is a folder ``models/<name>/`` with the MJCF (``scene.xml`` if present, else
+``<name>.xml``), a ``pneumatics.toml`` with one actuator table per pneumatic joint, and
+optionally ``motions/``. :func:`load_model` compiles the MJCF, checks that every pneumatic
+actuator is declared as a user actuator with the right activation size, and writes the
+parameters into the compiled model.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from pneumarm.bridge import DYN_P_REF, DYN_T_REF, pack_parameters
+from pneumarm.errors import ParameterError
+from pneumarm.parameters import ActuatorParameters, CascadeSettings, ParameterFile, load_parameter_file
+
+__all__ = ["PneumaticModel", "available_models", "load_model", "model_folder", "models_root"]
+
+
+def models_root() -> Path:
+    """The folder holding the shipped models (inside the wheel, or the source checkout)."""
+    package = Path(__file__).resolve().parent
+    for candidate in (package / "models", package.parent / "models"):
+        if candidate.is_dir():
+            return candidate
+    raise FileNotFoundError("no models folder found next to the pneumarm package")
+
+
+def available_models() -> list[str]:
+    """Names of the shipped models (folders of ``models/`` with a ``pneumatics.toml``)."""
+    return sorted(p.parent.name for p in models_root().glob("*/pneumatics.toml"))
+
+
+def model_folder(name: str | Path) -> Path:
+    """The folder of a model given by name (``"mm2_arm"``) or path.
+
+    Raises:
+        ParameterError: if there is no such model; the message lists the available ones.
+    """
+    path = Path(name)
+    if path.is_dir() and (path / "pneumatics.toml").is_file():
+        return path
+    folder = models_root() / str(name)
+    if not (folder / "pneumatics.toml").is_file():
+        raise ParameterError(f"model = {str(name)!r}: must be one of {available_models()} or a model folder")
+    return folder
+
+
+def _mjcf_path(folder: Path) -> Path:
+    scene = folder / "scene.xml"
+    return scene if scene.is_file() else folder / f"{folder.name}.xml"
+
+
+@dataclass(frozen=True)
+class PneumaticModel:
+    """A compiled MuJoCo model with its pneumatic actuators configured.
+
+    Attributes:
+        name: Model name (its folder name).
+        folder: The model folder.
+        model: The compiled ``mujoco.MjModel`` (owned: each load compiles a fresh copy).
+        joints: Pneumatic joint names, in actuator order.
+        parameters: Actuator parameters by joint name.
+        cascades: Shipped controller settings by joint name.
+        actuator_ids, joint_ids, qpos_addresses, dof_addresses: Indices by joint order.
+        pressure_addresses: Index of p1 in ``data.act`` by joint order.
+        mass_addresses: Index of the supply-mass integral in ``data.act``.
+        gears: Actuator gear (+1 or -1) by joint order.
+    """
+
+    name: str
+    folder: Path
+    model: mujoco.MjModel
+    joints: tuple[str, ...]
+    parameters: dict[str, ActuatorParameters]
+    cascades: dict[str, CascadeSettings]
+    actuator_ids: np.ndarray
+    joint_ids: np.ndarray
+    qpos_addresses: np.ndarray
+    dof_addresses: np.ndarray
+    pressure_addresses: np.ndarray
+    mass_addresses: np.ndarray
+    gears: np.ndarray
+    joint_kinds: tuple[str, ...]
+
+    def joint_limits(self, joint: str) -> tuple[float, float]:
+        """Range of ``joint`` in [m] or [rad]."""
+        jid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, joint)
+        low, high = self.model.jnt_range[jid]
+        return float(low), float(high)
+
+    def set_reference_state(self, joint: str, pressure: float, temperature: float) -> None:
+        """Set (p10, T10) of the polytropic law of ``joint``'s chamber 1 ([Pa], [K])."""
+        i = self.actuator_ids[self.joints.index(joint)]
+        self.model.actuator_dynprm[i, DYN_P_REF] = pressure
+        self.model.actuator_dynprm[i, DYN_T_REF] = temperature
+
+    def with_parameters(self, **changes: ActuatorParameters) -> PneumaticModel:
+        """A freshly compiled copy with some joints' parameters replaced."""
+        parameters = {**self.parameters, **changes}
+        return _configure(self.name, self.folder, parameters, self.cascades)
+
+
+def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters],
+               cascades: dict[str, CascadeSettings]) -> PneumaticModel:
+    mjcf = _mjcf_path(folder)
+    model = mujoco.MjModel.from_xml_path(str(mjcf))
+    user = mujoco.mjtDyn.mjDYN_USER
+    rows = []
+    for joint, params in parameters.items():
+        aid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, joint)
+        where = f"{mjcf.name}: actuator {joint!r}"
+        if aid < 0:
+            raise ParameterError(f"{where}: missing; pneumatics.toml names it")
+        if (model.actuator_dyntype[aid] != user or model.actuator_gaintype[aid] != mujoco.mjtGain.mjGAIN_USER
+                or model.actuator_biastype[aid] != mujoco.mjtBias.mjBIAS_USER):
+            raise ParameterError(f"{where}: dyntype, gaintype and biastype must all be 'user'")
+        if model.actuator_actnum[aid] != params.activation_size:
+            raise ParameterError(f"{where}: actdim = {model.actuator_actnum[aid]}: must be "
+                                 f"{params.activation_size} for thermal_model {params.thermal_model!r}")
+        jid = int(model.actuator_trnid[aid, 0])
+        if (model.actuator_trntype[aid] != mujoco.mjtTrn.mjTRN_JOINT
+                or mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, jid) != joint):
+            raise ParameterError(f"{where}: must drive joint {joint!r} directly")
+        gear = float(model.actuator_gear[aid, 0])
+        if gear not in (1.0, -1.0):
+            raise ParameterError(f"{where}: gear = {gear!r}: must be 1 or -1")
+        dyn, gain, bias = pack_parameters(params, gear, params.atmospheric_pressure, params.supply_temperature)
+        model.actuator_dynprm[aid], model.actuator_gainprm[aid], model.actuator_biasprm[aid] = dyn, gain, bias
+        model.dof_frictionloss[model.jnt_dofadr[jid]] = params.stiction_friction
+        rows.append((aid, jid, joint))
+    rows.sort()
+    joints = tuple(r[2] for r in rows)
+    aids = np.array([r[0] for r in rows], dtype=np.int64)
+    jids = np.array([r[1] for r in rows], dtype=np.int64)
+    act_start = model.actuator_actadr[aids].astype(np.int64)
+    act_end = act_start + model.actuator_actnum[aids] - 1
+    kinds = tuple("slide" if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE else "hinge" for j in jids)
+    return PneumaticModel(
+        name=name, folder=folder, model=model, joints=joints,
+        parameters={j: parameters[j] for j in joints}, cascades=cascades,
+        actuator_ids=aids, joint_ids=jids,
+        qpos_addresses=model.jnt_qposadr[jids].astype(np.int64),
+        dof_addresses=model.jnt_dofadr[jids].astype(np.int64),
+        pressure_addresses=act_end, mass_addresses=act_start + 1,
+        gears=model.actuator_gear[aids, 0].copy(), joint_kinds=kinds)
+
+
+def load_model(name: str | Path, **overrides: ActuatorParameters) -> PneumaticModel:
+    """Compile model ``name`` (a shipped model's name or a model folder) with its parameters.
+
+    Args:
+        name: Model name as listed by :func:`available_models`, or a model folder.
+        **overrides: Replacement :class:`ActuatorParameters` by joint name.
+    """
+    folder = model_folder(name)
+    file: ParameterFile = load_parameter_file(folder / "pneumatics.toml")
+    parameters = dict(file.actuators)
+    for joint, params in overrides.items():
+        if joint not in parameters:
+            raise ParameterError(f"overrides: joint {joint!r} has no actuator; allowed: {sorted(parameters)}")
+        parameters[joint] = params
+    return _configure(folder.name, folder, parameters, dict(file.cascades))
+
+
+def replace_parameter(model: PneumaticModel, joint: str, **changes: object) -> PneumaticModel:
+    """Recompile ``model`` with ``dataclasses.replace`` applied to one joint's parameters."""
+    if joint not in model.parameters:
+        raise ParameterError(f"joint = {joint!r}: must be one of {list(model.joints)}")
+    return model.with_parameters(**{joint: dataclasses.replace(model.parameters[joint], **changes)})

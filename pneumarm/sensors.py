@@ -1,0 +1,118 @@
+"""Sampled sensors: A/D quantisation, seeded noise and first-order digital filters.
+
+The paper's controller sees position, velocity and chamber pressure through an A/D converter
+(2.44 mV resolution) and filters velocity and pressure with first-order digital filters of
+cut-off f_s (section 4d) to remove the PWM ripple.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from pneumarm import _validate as v
+from pneumarm.control import Measurement
+
+__all__ = ["SensorFrontEnd", "SensorSettings", "low_pass_coefficient"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class SensorSettings:
+    """A/D and noise of the sensors (zero means ideal).
+
+    Attributes:
+        position_resolution: Quantisation step of position in [m] or [rad].
+        velocity_resolution: Quantisation step of velocity in [m/s] or [rad/s].
+        pressure_resolution: Quantisation step of pressure in [Pa].
+        position_noise: Standard deviation of white noise on position in [m] or [rad].
+        velocity_noise: Standard deviation on velocity in [m/s] or [rad/s].
+        pressure_noise: Standard deviation on pressure in [Pa].
+        seed: Seed of the noise generator.
+    """
+
+    position_resolution: float = 0.0
+    velocity_resolution: float = 0.0
+    pressure_resolution: float = 0.0
+    position_noise: float = 0.0
+    velocity_noise: float = 0.0
+    pressure_noise: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("position_resolution", "velocity_resolution", "pressure_resolution",
+                     "position_noise", "velocity_noise", "pressure_noise"):
+            v.non_negative("SensorSettings", name, getattr(self, name))
+
+    @property
+    def noisy(self) -> bool:
+        return max(self.position_noise, self.velocity_noise, self.pressure_noise) > 0.0
+
+
+def low_pass_coefficient(cutoff: float, sample_period: float) -> float:
+    """Smoothing factor a of y += a (u - y) for a first-order filter of ``cutoff`` [Hz].
+
+    Exact discretisation of 1/(tau s + 1) with tau = 1/(2 pi f_s) for a piecewise-constant input.
+    """
+    return 1.0 - math.exp(-2.0 * math.pi * cutoff * sample_period)
+
+
+@njit(cache=True)
+def _quantise(values: np.ndarray, step: float) -> None:
+    if step > 0.0:
+        for i in range(values.shape[0]):
+            values[i] = step * math.floor(values[i] / step + 0.5)
+
+
+@njit(cache=True)
+def _filter(state: np.ndarray, sample: np.ndarray, coefficient: np.ndarray) -> None:
+    for i in range(state.shape[0]):
+        state[i] += coefficient[i] * (sample[i] - state[i])
+
+
+class SensorFrontEnd:
+    """Turns true joint states into what the controller sees, one control period at a time."""
+
+    def __init__(self, settings: SensorSettings, cutoffs: np.ndarray, sample_period: float) -> None:
+        """Create the front end.
+
+        Args:
+            settings: A/D and noise.
+            cutoffs: Filter cut-off f_s per joint in [Hz].
+            sample_period: Control period in [s].
+        """
+        self.settings = settings
+        self.coefficient = np.array([low_pass_coefficient(float(f), sample_period) for f in cutoffs])
+        self._rng = np.random.default_rng(settings.seed)
+
+    def reset(self, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray,
+              out: Measurement) -> None:
+        """Start the filters at the given state and fill ``out``."""
+        self._rng = np.random.default_rng(self.settings.seed)
+        self._sample(position, velocity, pressure, out)
+        out.velocity[:] = out.velocity_raw
+        out.pressure[:] = out.pressure_raw
+
+    def update(self, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray,
+               out: Measurement) -> None:
+        """Sample, quantise, add noise and filter into ``out``."""
+        self._sample(position, velocity, pressure, out)
+        _filter(out.velocity, out.velocity_raw, self.coefficient)
+        _filter(out.pressure, out.pressure_raw, self.coefficient)
+
+    def _sample(self, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray,
+                out: Measurement) -> None:
+        s = self.settings
+        out.position[:] = position
+        out.velocity_raw[:] = velocity
+        out.pressure_raw[:] = pressure
+        if s.noisy:
+            n = len(position)
+            out.position += s.position_noise * self._rng.standard_normal(n)
+            out.velocity_raw += s.velocity_noise * self._rng.standard_normal(n)
+            out.pressure_raw += s.pressure_noise * self._rng.standard_normal(n)
+        _quantise(out.position, s.position_resolution)
+        _quantise(out.velocity_raw, s.velocity_resolution)
+        _quantise(out.pressure_raw, s.pressure_resolution)
