@@ -21,7 +21,7 @@ import types
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar, Union
+from typing import Any, ClassVar
 
 from pneumarm import _validate as v
 from pneumarm.errors import ParameterError
@@ -202,7 +202,7 @@ class ReleaseStep:
         _check_label("ReleaseStep", self.label)
 
 
-Step = Union[MoveStep, HoldStep, GripStep, ReleaseStep]
+Step = MoveStep | HoldStep | GripStep | ReleaseStep
 _STEP_TYPES = (MoveStep, HoldStep, GripStep, ReleaseStep)
 
 
