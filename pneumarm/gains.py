@@ -151,6 +151,8 @@ def simplified_model(params: ActuatorParameters, position: float, pressure: floa
     size_fill, size_exhaust = ((valve.fill_conductance, valve.exhaust_conductance)
                                if isinstance(valve, Iso6358Valve) else (valve.fill_area, valve.exhaust_area))
     # mdot = -k1 p1 + k2 A_v at the operating point, with A_v = +size_fill or -size_exhaust.
+    if size_fill <= 0.0 or size_exhaust <= 0.0:
+        raise ParameterError("simplified_model: the valve has a plugged port; k2 is undefined")
     k2_fill = (fill + k1_fill * p) / size_fill
     k2_exhaust = (exhaust + k1_exhaust * p) / (-size_exhaust)
     rt = params.gas_constant * params.supply_temperature

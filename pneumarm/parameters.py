@@ -31,9 +31,9 @@ class OrificeValve:
     """3-way on-off valve as two orifices (eq 4) with Cd = Ca - Cb (p_down/p_up).
 
     Attributes:
-        fill_area: Supply-to-chamber orifice area Av1 in [m^2].
+        fill_area: Supply-to-chamber orifice area Av1 in [m^2] (0: plugged).
         fill_discharge: (Ca1, Cb1) of the fill port [-].
-        exhaust_area: Chamber-to-exhaust orifice area Av2 in [m^2].
+        exhaust_area: Chamber-to-exhaust orifice area Av2 in [m^2] (0: plugged).
         exhaust_discharge: (Ca2, Cb2) of the exhaust port [-].
     """
 
@@ -44,8 +44,9 @@ class OrificeValve:
 
     def __post_init__(self) -> None:
         owner = "OrificeValve"
-        v.positive(owner, "fill_area", self.fill_area)
-        v.positive(owner, "exhaust_area", self.exhaust_area)
+        # A zero area is a plugged port (e.g. a blocked valve in a test rig).
+        v.non_negative(owner, "fill_area", self.fill_area)
+        v.non_negative(owner, "exhaust_area", self.exhaust_area)
         for name in ("fill_discharge", "exhaust_discharge"):
             pair = tuple(getattr(self, name))
             if len(pair) != 2:
@@ -73,8 +74,8 @@ class Iso6358Valve:
 
     def __post_init__(self) -> None:
         owner = "Iso6358Valve"
-        v.positive(owner, "fill_conductance", self.fill_conductance)
-        v.positive(owner, "exhaust_conductance", self.exhaust_conductance)
+        v.non_negative(owner, "fill_conductance", self.fill_conductance)
+        v.non_negative(owner, "exhaust_conductance", self.exhaust_conductance)
         v.in_range(owner, "fill_critical_ratio", self.fill_critical_ratio, 0.0, 1.0, high_open=True)
         v.in_range(owner, "exhaust_critical_ratio", self.exhaust_critical_ratio, 0.0, 1.0,
                    high_open=True)

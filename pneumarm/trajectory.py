@@ -4,7 +4,7 @@
 of each joint into the desired position, velocity and acceleration of every joint at any time.
 Each move is a minimum-jerk transition (:func:`minimum_jerk`) in which all the joints it names
 start and arrive together; a joint a move does not name holds its last target. The gripper is
-not a trajectory joint: :meth:`Trajectory.gripper_command` gives its mode and force.
+never a move target: :meth:`Trajectory.gripper_command` gives its mode and force.
 
 Sampling is cheap: segment boundaries, start positions and displacements are precomputed;
 :meth:`Trajectory.sample_into` locates the segment by bisection and writes into arrays the
@@ -128,7 +128,9 @@ class Trajectory:
         start_positions: Position of each trajectory joint at time 0 in [m] or [rad], keyed
             by joint name. Its keys, in order, are :attr:`joints` and the order of the sampled
             arrays; it must contain every joint the motion moves and may hold more (they stay
-            at their start). Leave the gripper out: it is not a position-controlled joint here.
+            at their start). The gripper is never a move target; include it (it is then held
+            at its start position) when the arrays must line up with a joint order that has
+            it, e.g. so :meth:`sample_into` can write straight into the simulator's reference.
 
     Raises:
         ParameterError: if a start position is not finite or a joint the motion moves has no

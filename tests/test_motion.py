@@ -450,7 +450,7 @@ def test_all_joints_of_a_move_arrive_together(coordinated_trajectory):
 
 def test_joints_not_named_hold_their_last_target():
     motion = load_motion(ARM_MOTIONS / "step_lift.toml", ARM_JOINTS, ARM_GRIPPER, "mm2_arm")
-    trajectory = Trajectory(motion, {**ARM_START, "extra": 0.3})
+    trajectory = Trajectory(motion, {**ARM_START, "gripper": 0.02, "extra": 0.3})
     lift = trajectory.joints.index("lift")
     others = [i for i, name in enumerate(trajectory.joints) if name != "lift"]
     held = np.array([trajectory.start_positions[trajectory.joints[i]] for i in others])

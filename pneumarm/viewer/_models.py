@@ -1,0 +1,79 @@
+"""Where a model's files are: the URDF (geometry), the MJCF scene and the pneumatic parameters."""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import pneumarm
+from pneumarm.errors import ParameterError
+
+__all__ = ["ModelFiles", "model_files", "models_dir", "pressure_ranges"]
+
+
+def models_dir() -> Path:
+    """The ``models/`` folder: next to the package in a source checkout, inside it in a wheel."""
+    package = Path(pneumarm.__file__).resolve().parent
+    checkout = package.parent / "models"
+    return checkout if checkout.is_dir() else package / "models"
+
+
+@dataclass(frozen=True, kw_only=True)
+class ModelFiles:
+    """The files of one model.
+
+    Attributes:
+        name: Model name (its folder name).
+        urdf: The URDF: link geometry and kinematics.
+        mjcf: The MJCF scene (``scene.xml``, else ``<name>.xml``), None if there is none.
+        pneumatics: The ``pneumatics.toml`` with the actuator parameters, None if there is none.
+    """
+
+    name: str
+    urdf: Path
+    mjcf: Path | None
+    pneumatics: Path | None
+
+
+def _available() -> list[str]:
+    root = models_dir()
+    return sorted(p.parent.name for p in root.glob("*/*.urdf")) if root.is_dir() else []
+
+
+def model_files(model: str | Path) -> ModelFiles:
+    """The files of ``model``: a model name (``"mm2_arm"``), a model folder, or a URDF path.
+
+    Raises:
+        ParameterError: if no URDF is found; the message lists the models that have one.
+    """
+    path = Path(model)
+    if path.suffix == ".urdf":
+        if not path.is_file():
+            raise ParameterError(f"model = {str(model)!r}: no such URDF file")
+        folder, urdf = path.parent, path
+    else:
+        folder = path if path.is_dir() else models_dir() / str(model)
+        urdf = folder / f"{folder.name}.urdf"
+        if not urdf.is_file():
+            found = sorted(folder.glob("*.urdf")) if folder.is_dir() else []
+            if len(found) != 1:
+                raise ParameterError(f"model = {str(model)!r}: must be one of {_available()}, a model "
+                                     "folder holding one URDF, or a URDF path")
+            urdf = found[0]
+    mjcf = None
+    for candidate in (folder / "scene.xml", folder / f"{folder.name}.xml", urdf.with_suffix(".xml")):
+        if candidate.is_file():
+            mjcf = candidate
+            break
+    pneumatics = folder / "pneumatics.toml"
+    return ModelFiles(name=folder.name, urdf=urdf, mjcf=mjcf,
+                      pneumatics=pneumatics if pneumatics.is_file() else None)
+
+
+def pressure_ranges(pneumatics_toml: Path) -> dict[str, tuple[float, float]]:
+    """(atmospheric, supply) pressure in [Pa] per pneumatic joint, from a ``pneumatics.toml``."""
+    with open(pneumatics_toml, "rb") as f:
+        actuators = tomllib.load(f).get("actuators", {})
+    return {joint: (float(table.get("atmospheric_pressure", 101.3e3)), float(table["supply_pressure"]))
+            for joint, table in actuators.items()}

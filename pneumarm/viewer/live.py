@@ -1,0 +1,169 @@
+"""A live meshcat view of a running simulation, paced by the wall clock.
+
+The simulator calls :meth:`LiveViewer.update` every frame of simulated time (about 1/30 s). The
+viewer holds each frame until its wall-clock time (simulated time divided by ``speed``) has come,
+and drops frames that come too late, so the view never lags behind the simulation.
+"""
+
+from __future__ import annotations
+
+import math
+import time as wallclock
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pneumarm.errors import ParameterError
+from pneumarm.viewer._models import model_files
+from pneumarm.viewer._models import pressure_ranges as read_pressure_ranges
+from pneumarm.viewer.scene import ArmScene, JointValues
+from pneumarm.viewer.server import MeshcatSession
+
+__all__ = ["DEFAULT_CAMERA_POSITION", "FramePacer", "LiveViewer", "open_live_viewer"]
+
+DEFAULT_CAMERA_POSITION = (1.0, -0.9, 0.8)
+"""Camera position of a new view in [m] (world), looking at the arm from the front right."""
+
+
+@dataclass
+class FramePacer:
+    """Decides when a frame of simulated time is shown: on time, late, or dropped.
+
+    Args:
+        speed: Simulated seconds per wall-clock second (``math.inf``: no pacing).
+        max_lag_s: A frame later than this in [s] of wall time is dropped.
+        max_gap_s: If no frame was shown for this long in [s], the next one is shown anyway and
+            the clock re-anchored (the simulation runs slower than ``speed``).
+        clock: Wall clock in [s].
+        sleep: Waits the given [s].
+    """
+
+    speed: float = 1.0
+    max_lag_s: float = 0.05
+    max_gap_s: float = 0.25
+    clock: Callable[[], float] = wallclock.monotonic
+    sleep: Callable[[float], None] = wallclock.sleep
+
+    def __post_init__(self) -> None:
+        if not self.speed > 0.0:
+            raise ParameterError(f"FramePacer.speed = {self.speed!r}: must be > 0 (math.inf: no pacing)")
+        if not self.max_lag_s > 0.0:
+            raise ParameterError(f"FramePacer.max_lag_s = {self.max_lag_s!r} s: must be > 0")
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the clock anchor: the next frame is shown at once."""
+        self._anchor: tuple[float, float] | None = None
+        self._last_sim: float = -math.inf
+        self._last_shown: float = -math.inf
+        self.shown = 0
+        self.dropped = 0
+
+    def wait(self, sim_time: float) -> bool:
+        """Wait until ``sim_time`` [s] is due; False if the frame is too late and should be dropped."""
+        now = self.clock()
+        if self._anchor is None or sim_time < self._last_sim or math.isinf(self.speed):
+            self._anchor = (sim_time, now)
+        self._last_sim = sim_time
+        anchor_sim, anchor_wall = self._anchor
+        due = anchor_wall + (sim_time - anchor_sim) / self.speed
+        if now < due:
+            self.sleep(due - now)
+        elif now - due > self.max_lag_s:
+            if now - self._last_shown < self.max_gap_s:
+                self.dropped += 1
+                return False
+            self._anchor = (sim_time, now)
+        self._last_shown = self.clock()
+        self.shown += 1
+        return True
+
+
+class LiveViewer:
+    """A meshcat server and the arm's scene, updated from a running simulation.
+
+    Args:
+        model: A model name under ``models/`` (e.g. ``"mm2_arm"``), a model folder, or a URDF path.
+            The model's MJCF scene and ``pneumatics.toml`` are used when present.
+        speed: Simulated seconds shown per wall-clock second (``math.inf``: as fast as it comes).
+        session: An open :class:`MeshcatSession` to draw into (not closed by :meth:`close`);
+            default: start one.
+        pressure_ranges: (atmospheric, supply) pressure in [Pa] per pneumatic joint; default:
+            from the model's ``pneumatics.toml``.
+        pacer: Frame timing (default ``FramePacer(speed)``).
+        scene_options: Passed on to :class:`ArmScene` (``actuator_links``, ``tool_links``).
+    """
+
+    def __init__(self, model: str | Path, speed: float = 1.0, *, session: MeshcatSession | None = None,
+                 pressure_ranges: Mapping[str, tuple[float, float]] | None = None,
+                 pacer: FramePacer | None = None, **scene_options: Any) -> None:
+        files = model_files(model)
+        if pressure_ranges is None:
+            pressure_ranges = {} if files.pneumatics is None else read_pressure_ranges(files.pneumatics)
+        self.pacer = pacer if pacer is not None else FramePacer(speed=speed)
+        self._owns_session = session is None
+        self.session = MeshcatSession() if session is None else session
+        try:
+            self.scene = ArmScene(self.session.visualizer, files.urdf, mjcf=files.mjcf,
+                                  pressure_ranges=pressure_ranges, **scene_options)
+            self.scene.set_camera(DEFAULT_CAMERA_POSITION)
+        except BaseException:
+            self.close()
+            raise
+
+    @property
+    def web_url(self) -> str:
+        """Address of the viewer page (loopback)."""
+        return self.session.web_url
+
+    def update(self, time: float, qpos_by_joint: JointValues, pressures: Mapping[str, float] | None = None,
+               valve_open: Mapping[str, bool] | None = None,
+               targets: Mapping[str, float] | None = None) -> bool:
+        """Show one frame when it is due (blocks until then); returns False if it was dropped.
+
+        Args:
+            time: Simulated time in [s].
+            qpos_by_joint: Joint positions by name in [m] or [rad] (a free joint: its 7-vector),
+                or the full MuJoCo ``qpos`` of the model's MJCF scene (also poses the object).
+            pressures: Chamber-1 pressure in [Pa] per pneumatic joint.
+            valve_open: Per pneumatic joint, True while the valve connects chamber 1 to the supply.
+            targets: Commanded target position x_d per joint in [m] or [rad].
+        """
+        if not self.pacer.wait(time):
+            return False
+        self.scene.show(qpos_by_joint, pressures, valve_open, targets)
+        return True
+
+    def open_browser(self) -> None:
+        """Open the viewer page in the user's web browser."""
+        self.session.open_browser()
+
+    def close(self) -> None:
+        """Stop the server if this viewer started it."""
+        if self._owns_session:
+            self.session.close()
+
+    def __enter__(self) -> LiveViewer:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+
+def open_live_viewer(model_name: str | Path, speed: float = 1.0, open_browser: bool = False) -> LiveViewer:
+    """Start a meshcat server with the model drawn, ready for :meth:`LiveViewer.update` calls.
+
+    Args:
+        model_name: Model name under ``models/`` (e.g. ``"mm2_arm"``), model folder, or URDF path.
+        speed: Simulated seconds per wall-clock second (1: real time).
+        open_browser: Also open the page in the user's web browser.
+
+    Returns:
+        The viewer; its ``web_url`` is the page to open. Close it (or use it as a context
+        manager) to stop the server.
+    """
+    viewer = LiveViewer(model_name, speed=speed)
+    if open_browser:
+        viewer.open_browser()
+    return viewer

@@ -1,0 +1,239 @@
+"""Replays of recorded runs as meshcat animations (play, pause, scrub), live or as one HTML file.
+
+A recorded run is a folder with ``summary.json`` (its ``"model"`` names the model folder under
+``models/``) and ``timeseries.npz`` holding ``time`` (N,) [s], ``qpos`` (N, nq) (the full qpos of
+the model's MJCF scene) and, per pneumatic joint ``j``, ``j.command`` [m|rad], ``j.pressure`` [Pa]
+and ``j.valve`` (1 supply, 0 exhaust).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pneumarm.errors import ParameterError
+from pneumarm.viewer._models import model_files, pressure_ranges
+from pneumarm.viewer.live import DEFAULT_CAMERA_POSITION
+from pneumarm.viewer.scene import ArmScene
+from pneumarm.viewer.server import MeshcatSession, meshcat_animation
+
+__all__ = ["RecordedRun", "Replay", "animation_frame_indices", "export_html", "load_run", "replay"]
+
+DEFAULT_FPS = 30
+
+
+@dataclass(frozen=True, kw_only=True)
+class RecordedRun:
+    """The parts of a recorded run that a replay shows.
+
+    Attributes:
+        folder: The run folder.
+        model: Model name (from ``summary.json``).
+        time: Sample times in [s], shape (N,).
+        qpos: Full MuJoCo qpos per sample, shape (N, nq).
+        joints: Pneumatic joints (those with a ``<joint>.pressure`` column).
+        pressure, command, valve: Per joint, shape (N,): [Pa], [m|rad], 1 supply / 0 exhaust.
+    """
+
+    folder: Path
+    model: str
+    time: np.ndarray
+    qpos: np.ndarray
+    joints: tuple[str, ...]
+    pressure: dict[str, np.ndarray]
+    command: dict[str, np.ndarray]
+    valve: dict[str, np.ndarray]
+
+
+def load_run(run_dir: str | Path) -> RecordedRun:
+    """Read ``summary.json`` and ``timeseries.npz`` of a run folder.
+
+    Raises:
+        ParameterError: if a file or a column is missing, or the columns disagree in length.
+    """
+    folder = Path(run_dir)
+    summary_path, series_path = folder / "summary.json", folder / "timeseries.npz"
+    for path in (summary_path, series_path):
+        if not path.is_file():
+            raise ParameterError(f"run_dir = {str(run_dir)!r}: no {path.name} (not a recorded run)")
+    summary = json.loads(summary_path.read_text(encoding="utf-8"))
+    if "model" not in summary:
+        raise ParameterError(f"{summary_path}: no 'model' entry")
+    with np.load(series_path) as series:
+        columns = {name: np.asarray(series[name], dtype=np.float64) for name in series.files}
+    for name in ("time", "qpos"):
+        if name not in columns:
+            raise ParameterError(f"{series_path}: no '{name}' array")
+    time, qpos = columns["time"], columns["qpos"]
+    if time.ndim != 1 or len(time) == 0 or qpos.ndim != 2 or len(qpos) != len(time):
+        raise ParameterError(f"{series_path}: time {time.shape} and qpos {qpos.shape} must be (N,) and (N, nq)")
+    joints = tuple(name.removesuffix(".pressure") for name in columns if name.endswith(".pressure"))
+
+    def column(joint: str, signal: str) -> np.ndarray:
+        name = f"{joint}.{signal}"
+        if name not in columns or columns[name].shape != time.shape:
+            raise ParameterError(f"{series_path}: '{name}' must be an array of shape {time.shape}")
+        return columns[name]
+
+    return RecordedRun(folder=folder, model=str(summary["model"]), time=time, qpos=qpos, joints=joints,
+                       pressure={j: column(j, "pressure") for j in joints},
+                       command={j: column(j, "command") for j in joints},
+                       valve={j: column(j, "valve") for j in joints})
+
+
+def animation_frame_indices(time: np.ndarray, fps: float = DEFAULT_FPS) -> np.ndarray:
+    """Sample shown in each animation frame: the last sample at or before ``time[0] + k / fps``.
+
+    There are ``floor(duration * fps) + 1`` frames, the first at the first sample.
+    """
+    if not fps > 0.0:
+        raise ParameterError(f"fps = {fps!r}: must be > 0")
+    time = np.asarray(time, dtype=np.float64)
+    duration = float(time[-1] - time[0])
+    # A duration a rounding error short of a whole frame still gets that frame.
+    count = math.floor(duration * fps + 1e-9) + 1
+    frame_times = time[0] + np.arange(count) / fps
+    indices = np.searchsorted(time, frame_times + 1e-9, side="right") - 1
+    return np.clip(indices, 0, len(time) - 1)
+
+
+@dataclass
+class Replay:
+    """A replay loaded into a meshcat server: open ``web_url``, then play, pause and scrub.
+
+    Attributes:
+        session: The server holding the animation (closed by :meth:`close` if the replay started it).
+        scene: The arm's scene.
+        run: The recorded run.
+        frames: Number of animation frames.
+        fps: Animation frame rate in [1/s].
+    """
+
+    session: MeshcatSession
+    scene: ArmScene
+    run: RecordedRun
+    frames: int
+    fps: float
+    owns_session: bool = True
+
+    @property
+    def web_url(self) -> str:
+        return self.session.web_url
+
+    @property
+    def duration(self) -> float:
+        """Length of the animation in [s]."""
+        return (self.frames - 1) / self.fps
+
+    def close(self) -> None:
+        if self.owns_session:
+            self.session.close()
+
+    def __enter__(self) -> Replay:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+
+def _frame_state(run: RecordedRun, i: int) -> tuple[dict[str, float], dict[str, bool], dict[str, float]]:
+    pressures = {j: float(run.pressure[j][i]) for j in run.joints}
+    valves = {j: bool(run.valve[j][i] > 0.5) for j in run.joints}
+    targets = {j: float(run.command[j][i]) for j in run.joints}
+    return pressures, valves, targets
+
+
+def _build_animation(scene: ArmScene, run: RecordedRun, indices: np.ndarray, fps: float) -> Any:
+    animation = meshcat_animation.Animation(default_framerate=fps)
+    prefix = scene.prefix
+    for frame, i in enumerate(indices):
+        pressures, valves, targets = _frame_state(run, int(i))
+        with animation.at_frame(scene.visualizer, frame) as keyframe:
+            for link, pose in scene.link_poses(run.qpos[i]).items():
+                keyframe[f"{prefix}/{link}"].set_transform(pose)
+            if scene.world_bodies:
+                scene.data.qpos[:] = run.qpos[i]
+                scene_model = scene.model
+                import mujoco  # noqa: PLC0415 - mujoco is loaded with the scene already
+
+                mujoco.mj_kinematics(scene_model, scene.data)
+                for body, pose in scene.world_body_poses().items():
+                    keyframe[f"{prefix}_world/{body}"].set_transform(pose)
+            for link, pose in scene.target_poses(targets).items():
+                keyframe[f"{prefix}_target/{link}"].set_transform(pose)
+            for path, rgb in scene.pneumatic_colors(pressures, valves).items():
+                # Colour tracks animate the mesh itself, the '<object>' child of a visual's node.
+                keyframe[f"{path}/<object>"].set_property("material.color", "color", [float(c) for c in rgb])
+    return animation
+
+
+def _load_replay(session: MeshcatSession, run: RecordedRun, model: str | Path | None, fps: float,
+                 play: bool) -> tuple[ArmScene, int]:
+    files = model_files(run.model if model is None else model)
+    if files.mjcf is None:
+        raise ParameterError(f"model {files.name!r}: a replay needs the MJCF scene the run's qpos belongs to")
+    ranges = pressure_ranges(files.pneumatics) if files.pneumatics is not None else {}
+    missing = [j for j in run.joints if j not in ranges]
+    if missing:
+        raise ParameterError(f"run joints {missing}: not in {files.name}'s pneumatics.toml (has {list(ranges)})")
+    scene = ArmScene(session.visualizer, files.urdf, mjcf=files.mjcf,
+                     pressure_ranges={j: ranges[j] for j in run.joints})
+    if scene.model is not None and run.qpos.shape[1] != scene.model.nq:
+        raise ParameterError(f"run qpos has {run.qpos.shape[1]} columns, {files.mjcf.name} has nq = {scene.model.nq}")
+    scene.set_camera(DEFAULT_CAMERA_POSITION)
+    indices = animation_frame_indices(run.time, fps)
+    scene.show(run.qpos[indices[0]], *_frame_state(run, int(indices[0])))
+    animation = _build_animation(scene, run, indices, fps)
+    session.visualizer.set_animation(animation, play=play, repetitions=1)
+    return scene, len(indices)
+
+
+def replay(run_dir: str | Path, *, session: MeshcatSession | None = None, model: str | Path | None = None,
+           fps: float = DEFAULT_FPS, play: bool = True, open_browser: bool = False) -> Replay:
+    """Load a recorded run into a meshcat server as an animation.
+
+    Args:
+        run_dir: The run folder (``summary.json``, ``timeseries.npz``).
+        session: Server to use (default: start one; the returned replay then owns it).
+        model: Model name or folder (default: the run's ``summary.json`` entry).
+        fps: Animation frame rate in [1/s]; the time series is subsampled to it.
+        play: Start playing as soon as a browser shows the page.
+        open_browser: Also open the page in the user's web browser.
+
+    Returns:
+        The loaded replay; keep it (and the process) alive while the page is in use, then close it.
+    """
+    run = load_run(run_dir)
+    owns = session is None
+    session = MeshcatSession() if session is None else session
+    try:
+        scene, frames = _load_replay(session, run, model, fps, play)
+    except BaseException:
+        if owns:
+            session.close()
+        raise
+    result = Replay(session=session, scene=scene, run=run, frames=frames, fps=fps, owns_session=owns)
+    if open_browser:
+        session.open_browser()
+    return result
+
+
+def export_html(run_dir: str | Path, html_path: str | Path, *, model: str | Path | None = None,
+                fps: float = DEFAULT_FPS) -> Replay:
+    """Write a recorded run as one self-contained HTML file: opens from disk, no server, no network.
+
+    Returns:
+        The replay that was exported (its session is already closed); ``frames`` is the number
+        of animation frames in the file.
+    """
+    with replay(run_dir, model=model, fps=fps, play=True) as loaded:
+        html = loaded.session.static_html()
+    path = Path(html_path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(html, encoding="utf-8")
+    return loaded

@@ -1,0 +1,512 @@
+"""The arm in a meshcat scene: URDF links posed by yourdfpy, the MJCF's table and object, pneumatic state.
+
+Scene tree (under the visualizer's root, ``/meshcat``; ``prefix`` defaults to ``pneumarm``):
+
+* ``/<prefix>/<link>``: one node per URDF link, its transform the link's pose in the MuJoCo
+  world; the link's visuals are its children (``/<prefix>/<link>/<visual>``).
+* ``/<prefix>/<link>/valve_<joint>``: a small lamp on the link driven by a pneumatic joint, lit
+  while that joint's valve connects chamber 1 to the supply.
+* ``/<prefix>_target/<link>``: a translucent copy of the tool links at the commanded target.
+* ``/<prefix>_world/<body>``: the MJCF's bodies that are not links of the arm (table, object).
+
+The visuals of the link driven by each pneumatic joint are tinted by that joint's chamber-1
+pressure, blue at atmosphere to red at supply pressure.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import trimesh
+import yourdfpy
+from trimesh import transformations
+
+from pneumarm.errors import ParameterError
+from pneumarm.viewer.server import meshcat_geometry as g
+
+__all__ = ["ATMOSPHERE_COLOR", "GHOST_COLOR", "SUPPLY_COLOR", "VALVE_CLOSED_COLOR", "VALVE_OPEN_COLOR",
+           "ArmScene", "JointValues", "pressure_color"]
+
+ATMOSPHERE_COLOR = (0.15, 0.35, 1.0)
+"""Tint of an actuator link whose chamber is at atmospheric pressure (RGB, 0..1)."""
+SUPPLY_COLOR = (1.0, 0.12, 0.08)
+"""Tint of an actuator link whose chamber is at supply pressure."""
+VALVE_OPEN_COLOR = (0.1, 1.0, 0.2)
+"""Valve lamp while chamber 1 is connected to the supply."""
+VALVE_CLOSED_COLOR = (0.12, 0.12, 0.12)
+"""Valve lamp while chamber 1 is connected to the exhaust."""
+GHOST_COLOR = (0.2, 0.85, 0.35)
+GHOST_OPACITY = 0.35
+VALVE_LAMP_RADIUS = 0.012  # [m]
+
+JointValues = Mapping[str, float | Sequence[float] | np.ndarray] | np.ndarray
+"""Joint positions by joint name (a free joint's value is its 7-vector: position, quaternion wxyz),
+or a full MuJoCo ``qpos`` vector of the scene's MJCF."""
+
+# Cylinders of meshcat (three.js) lie along their Y axis, URDF and MuJoCo cylinders along Z.
+_Y_TO_Z = transformations.rotation_matrix(np.pi / 2.0, [1.0, 0.0, 0.0])
+
+
+def pressure_color(pressure: float, atmospheric_pressure: float, supply_pressure: float) -> tuple[float, ...]:
+    """RGB tint for a chamber pressure in [Pa]: linear from atmosphere (blue) to supply (red).
+
+    Pressures outside [atmospheric, supply] take the end colours (a display saturates, the value
+    itself is not changed).
+    """
+    fraction = (float(pressure) - atmospheric_pressure) / (supply_pressure - atmospheric_pressure)
+    fraction = min(1.0, max(0.0, fraction))
+    return tuple(a + fraction * (b - a) for a, b in zip(ATMOSPHERE_COLOR, SUPPLY_COLOR, strict=True))
+
+
+def _color_int(rgb: Sequence[float]) -> int:
+    r, gr, b = (min(255, max(0, round(255.0 * float(c)))) for c in rgb[:3])
+    return (r << 16) + (gr << 8) + b
+
+
+def _material(rgba: Sequence[float]) -> g.MeshPhongMaterial:
+    return g.MeshPhongMaterial(color=_color_int(rgba), opacity=float(rgba[3]) if len(rgba) > 3 else 1.0)
+
+
+@dataclass(frozen=True)
+class _Visual:
+    """One drawable: meshcat geometry, its pose in its parent node, colour, local bounds [m]."""
+
+    name: str
+    geometry: Any
+    transform: np.ndarray
+    rgba: tuple[float, float, float, float]
+    bounds: np.ndarray  # (2, 3) corners of the axis-aligned box in the parent frame
+
+
+def _box_corners(half: np.ndarray, transform: np.ndarray) -> np.ndarray:
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
+    points = signs * half @ transform[:3, :3].T + transform[:3, 3]
+    return np.stack([points.min(axis=0), points.max(axis=0)])
+
+
+def _urdf_visuals(urdf: yourdfpy.URDF, link: yourdfpy.Link, urdf_dir: Path) -> list[_Visual]:
+    materials = {m.name: m for m in urdf.robot.materials}
+    visuals = []
+    for index, visual in enumerate(link.visuals):
+        name = visual.name or f"visual_{index}"
+        origin = np.eye(4) if visual.origin is None else np.asarray(visual.origin, dtype=np.float64)
+        rgba = (0.6, 0.6, 0.65, 1.0)
+        if visual.material is not None:
+            material = visual.material
+            if material.color is None and material.name in materials:
+                material = materials[material.name]
+            if material.color is not None:
+                rgba = tuple(float(c) for c in material.color.rgba)
+        shape = visual.geometry
+        transform = origin
+        if shape.box is not None:
+            size = np.asarray(shape.box.size, dtype=np.float64)
+            geometry, half = g.Box(size.tolist()), size / 2.0
+        elif shape.cylinder is not None:
+            radius, length = float(shape.cylinder.radius), float(shape.cylinder.length)
+            geometry = g.Cylinder(length, radius)
+            transform = origin @ _Y_TO_Z
+            half = np.array([radius, length / 2.0, radius])  # in the rotated (meshcat) frame
+        elif shape.sphere is not None:
+            radius = float(shape.sphere.radius)
+            geometry, half = g.Sphere(radius), np.full(3, radius)
+        elif shape.mesh is not None:
+            path = Path(yourdfpy.filename_handler_magic(shape.mesh.filename, dir=str(urdf_dir)))
+            mesh = trimesh.load(str(path), force="mesh")
+            if shape.mesh.scale is not None:
+                mesh.apply_scale(np.broadcast_to(np.asarray(shape.mesh.scale, dtype=np.float64), (3,)))
+            geometry = g.TriangularMeshGeometry(np.asarray(mesh.vertices, dtype=np.float64),
+                                                np.asarray(mesh.faces, dtype=np.int64))
+            lo, hi = mesh.bounds
+            centre = np.eye(4)
+            centre[:3, 3] = (lo + hi) / 2.0
+            visuals.append(_Visual(name, geometry, transform, rgba,
+                                   _box_corners((hi - lo) / 2.0, transform @ centre)))
+            continue
+        else:
+            raise ParameterError(f"link {link.name!r} visual {name!r}: no supported geometry "
+                                 "(box, cylinder, sphere, mesh)")
+        visuals.append(_Visual(name, geometry, transform, rgba, _box_corners(half, transform)))
+    return visuals
+
+
+def _mjcf_geom_visual(model: mujoco.MjModel, geom_id: int) -> _Visual | None:
+    kind = int(model.geom_type[geom_id])
+    size = np.asarray(model.geom_size[geom_id], dtype=np.float64)
+    transform = np.eye(4)
+    transform[:3, 3] = model.geom_pos[geom_id]
+    transform[:3, :3] = transformations.quaternion_matrix(model.geom_quat[geom_id])[:3, :3]
+    if kind == mujoco.mjtGeom.mjGEOM_BOX:
+        geometry, half = g.Box((2.0 * size).tolist()), size.copy()
+    elif kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+        geometry, half = g.Sphere(float(size[0])), np.full(3, size[0])
+    elif kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
+        geometry, half = g.Ellipsoid(size.tolist()), size.copy()
+    elif kind in (mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_CAPSULE):
+        # A capsule is drawn as the cylinder that holds it.
+        length = 2.0 * size[1] + (2.0 * size[0] if kind == mujoco.mjtGeom.mjGEOM_CAPSULE else 0.0)
+        geometry = g.Cylinder(float(length), float(size[0]))
+        transform = transform @ _Y_TO_Z
+        half = np.array([size[0], length / 2.0, size[0]])
+    elif kind == mujoco.mjtGeom.mjGEOM_MESH:
+        mesh_id = int(model.geom_dataid[geom_id])
+        first, count = model.mesh_vertadr[mesh_id], model.mesh_vertnum[mesh_id]
+        vertices = np.asarray(model.mesh_vert[first:first + count], dtype=np.float64)
+        first_face, face_count = model.mesh_faceadr[mesh_id], model.mesh_facenum[mesh_id]
+        faces = np.asarray(model.mesh_face[first_face:first_face + face_count], dtype=np.int64)
+        geometry = g.TriangularMeshGeometry(vertices, faces)
+        lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+        centre = np.eye(4)
+        centre[:3, 3] = (lo + hi) / 2.0
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, geom_id) or f"geom_{geom_id}"
+        return _Visual(name, geometry, transform, _geom_rgba(model, geom_id),
+                       _box_corners((hi - lo) / 2.0, transform @ centre))
+    else:  # planes and height fields: the viewer's grid stands in for the floor
+        return None
+    name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, geom_id) or f"geom_{geom_id}"
+    return _Visual(name, geometry, transform, _geom_rgba(model, geom_id), _box_corners(half, transform))
+
+
+def _geom_rgba(model: mujoco.MjModel, geom_id: int) -> tuple[float, float, float, float]:
+    material = int(model.geom_matid[geom_id])
+    rgba = model.geom_rgba[geom_id]
+    if material >= 0 and np.allclose(rgba, [0.5, 0.5, 0.5, 1.0]):
+        rgba = model.mat_rgba[material]
+    return tuple(float(c) for c in rgba)
+
+
+def _pose(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    transform = np.eye(4)
+    transform[:3, :3] = np.asarray(rotation, dtype=np.float64).reshape(3, 3)
+    transform[:3, 3] = position
+    return transform
+
+
+def _joint_motion(joint: yourdfpy.Joint, q: float) -> np.ndarray:
+    """Transform of a URDF joint at position ``q``: origin times the joint's motion."""
+    origin = np.eye(4) if joint.origin is None else joint.origin
+    if joint.type == "prismatic":
+        return origin @ transformations.translation_matrix(q * np.asarray(joint.axis))
+    if joint.type in ("revolute", "continuous"):
+        return origin @ transformations.rotation_matrix(q, joint.axis)
+    return origin
+
+
+class ArmScene:
+    """Draws an arm from its URDF (and its MJCF scene) in a meshcat visualizer and poses it.
+
+    Args:
+        visualizer: A ``meshcat.Visualizer`` (e.g. ``MeshcatSession.visualizer``).
+        urdf: The arm's URDF.
+        mjcf: The MuJoCo scene that holds the arm (e.g. ``scene.xml``): places the arm in the
+            world, adds the bodies that are not links (table, object), and gives the meaning of a
+            full ``qpos`` vector. None: the arm's base link stands at the world origin.
+        pressure_ranges: (atmospheric, supply) pressure in [Pa] of each pneumatic joint.
+        actuator_links: The link tinted by each pneumatic joint's pressure (and carrying its valve
+            lamp); default: the joint's child link.
+        tool_links: Links drawn as the translucent target copy; default: the link where the
+            arm's serial chain ends (the first link with several or no children) and its
+            descendants.
+        prefix: Name of the scene subtree.
+    """
+
+    def __init__(self, visualizer: Any, urdf: str | Path, *, mjcf: str | Path | None = None,
+                 pressure_ranges: Mapping[str, tuple[float, float]] | None = None,
+                 actuator_links: Mapping[str, str] | None = None,
+                 tool_links: Sequence[str] | None = None, prefix: str = "pneumarm") -> None:
+        self.visualizer = visualizer
+        self.prefix = prefix
+        self.urdf_path = Path(urdf)
+        self.urdf = yourdfpy.URDF.load(str(self.urdf_path), build_scene_graph=True, load_meshes=False)
+        self.base_link = self.urdf.base_link
+        self.link_names: tuple[str, ...] = tuple(self.urdf.link_map)
+        joints = self.urdf.robot.joints
+        self.actuated_joints: tuple[str, ...] = tuple(self.urdf.actuated_joint_names)
+        self.mimic_joints: tuple[str, ...] = tuple(j.name for j in joints if j.mimic is not None)
+        self._joint_by_name = {j.name: j for j in joints}
+
+        self.pressure_ranges = dict(pressure_ranges or {})
+        for joint, (atmospheric, supply) in self.pressure_ranges.items():
+            self._require_joint(joint, "pressure_ranges")
+            if not supply > atmospheric > 0.0:
+                raise ParameterError(f"pressure_ranges[{joint!r}] = ({atmospheric!r}, {supply!r}) Pa: "
+                                     "must satisfy supply > atmospheric > 0")
+        self.pneumatic_joints: tuple[str, ...] = tuple(self.pressure_ranges)
+        links = dict(actuator_links or {})
+        for joint in self.pneumatic_joints:
+            links.setdefault(joint, self._joint_by_name[joint].child)
+        for joint, link in links.items():
+            if link not in self.urdf.link_map:
+                raise ParameterError(f"actuator_links[{joint!r}] = {link!r}: must be one of {list(self.link_names)}")
+        self.actuator_links: dict[str, str] = links
+        self.tool_links: tuple[str, ...] = tuple(tool_links) if tool_links is not None else self._default_tool_links()
+        for link in self.tool_links:
+            if link not in self.urdf.link_map:
+                raise ParameterError(f"tool_links: {link!r} must be one of {list(self.link_names)}")
+
+        self.visuals: dict[str, list[_Visual]] = {
+            name: _urdf_visuals(self.urdf, link, self.urdf_path.parent) for name, link in self.urdf.link_map.items()}
+
+        self.mjcf_path = None if mjcf is None else Path(mjcf)
+        self.model: mujoco.MjModel | None = None
+        self.data: mujoco.MjData | None = None
+        self.world_from_base = np.eye(4)
+        self.world_bodies: dict[str, list[_Visual]] = {}
+        if self.mjcf_path is not None:
+            self._load_mjcf(self.mjcf_path)
+
+        self._last_colors: dict[str, tuple[float, ...]] = {}
+        self.configuration: dict[str, float] = {name: 0.0 for name in self.actuated_joints}
+        self.draw()
+
+    # --- set-up ------------------------------------------------------------------------------
+    def _require_joint(self, joint: str, what: str) -> None:
+        if joint not in self._joint_by_name:
+            raise ParameterError(f"{what}: joint {joint!r} must be one of {list(self._joint_by_name)}")
+
+    def _default_tool_links(self) -> tuple[str, ...]:
+        children: dict[str, list[str]] = {name: [] for name in self.link_names}
+        for joint in self.urdf.robot.joints:
+            children[joint.parent].append(joint.child)
+        link = self.base_link
+        while len(children[link]) == 1:
+            link = children[link][0]
+
+        def subtree(name: str) -> list[str]:
+            return [name] + [d for child in children[name] for d in subtree(child)]
+
+        parents = {j.child: j.parent for j in self.urdf.robot.joints}
+        # A chain that ends in frames without geometry (e.g. a tool flange): step back to geometry.
+        while not any(self.urdf.link_map[n].visuals for n in subtree(link)) and link in parents:
+            link = parents[link]
+        return tuple(subtree(link))
+
+    def _load_mjcf(self, path: Path) -> None:
+        self.model = mujoco.MjModel.from_xml_path(str(path))
+        self.data = mujoco.MjData(self.model)
+        mujoco.mj_kinematics(self.model, self.data)
+        model, data = self.model, self.data
+        base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, self.base_link)
+        if base >= 0:
+            self.world_from_base = _pose(data.xpos[base], data.xmat[base])
+        robot_bodies = {b for b in range(model.nbody)
+                        if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) in self.urdf.link_map}
+        # Bodies below an arm link belong to the arm even if the URDF does not name them.
+        for body in range(1, model.nbody):
+            if int(model.body_parentid[body]) in robot_bodies:
+                robot_bodies.add(body)
+        for geom in range(model.ngeom):
+            body = int(model.geom_bodyid[geom])
+            visible = model.geom_rgba[geom][3] > 0.0 and 0 <= model.geom_group[geom] <= 2
+            if body in robot_bodies or not visible:
+                continue
+            visual = _mjcf_geom_visual(model, geom)
+            if visual is not None:
+                name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body) or f"body_{body}"
+                self.world_bodies.setdefault(name, []).append(visual)
+
+    def _node(self, *parts: str) -> Any:
+        return self.visualizer["/".join(parts)]
+
+    @property
+    def link_path_prefix(self) -> str:
+        return f"/meshcat/{self.prefix}"
+
+    def link_path(self, link: str) -> str:
+        """The meshcat path of a link's node (as it appears in the server's scene tree)."""
+        return f"/meshcat/{self.prefix}/{link}"
+
+    def draw(self) -> None:
+        """Send every object of the scene (links, lamps, target copy, table, object) and pose it."""
+        for link, visuals in self.visuals.items():
+            for visual in visuals:
+                node = self._node(self.prefix, link, visual.name)
+                node.set_object(visual.geometry, _material(visual.rgba))
+                node.set_transform(visual.transform)
+        for joint in self.pneumatic_joints:
+            link = self.actuator_links[joint]
+            node = self._node(self.prefix, link, f"valve_{joint}")
+            node.set_object(g.Sphere(VALVE_LAMP_RADIUS), _material((*VALVE_CLOSED_COLOR, 1.0)))
+            node.set_transform(self._lamp_transform(link))
+        for link in self.tool_links:
+            for visual in self.visuals[link]:
+                node = self._node(f"{self.prefix}_target", link, visual.name)
+                node.set_object(visual.geometry, _material((*GHOST_COLOR, GHOST_OPACITY)))
+                node.set_transform(visual.transform)
+        for body, visuals in self.world_bodies.items():
+            for visual in visuals:
+                node = self._node(f"{self.prefix}_world", body, visual.name)
+                node.set_object(visual.geometry, _material(visual.rgba))
+                node.set_transform(visual.transform)
+        self._last_colors.clear()
+        self.set_configuration(self.configuration)
+        self.set_targets({})
+        self.set_pneumatic_state({j: self.pressure_ranges[j][0] for j in self.pneumatic_joints},
+                                 dict.fromkeys(self.pneumatic_joints, False))
+        if self.data is not None:
+            self._send_world_bodies(self.data)
+
+    def _lamp_transform(self, link: str) -> np.ndarray:
+        """The valve lamp sits on top of the link's geometry (link frame), centred over it."""
+        transform = np.eye(4)
+        visuals = self.visuals[link]
+        if visuals:
+            lo = np.min([v.bounds[0] for v in visuals], axis=0)
+            hi = np.max([v.bounds[1] for v in visuals], axis=0)
+            transform[:3, 3] = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, hi[2] + VALVE_LAMP_RADIUS]
+        return transform
+
+    def set_camera(self, position: Sequence[float], target: Sequence[float] = (0.0, 0.0, 0.3)) -> None:
+        """Place the viewer's camera at ``position`` looking at ``target`` (world, [m])."""
+        # meshcat's camera orbits its rig's origin; the rig's child 'rotated' is Y-up.
+        rig = np.eye(4)
+        rig[:3, 3] = np.asarray(target, dtype=np.float64)
+        self.visualizer["/Cameras/default"].set_transform(rig)
+        x, y, z = (np.asarray(position, dtype=np.float64) - rig[:3, 3]).tolist()
+        self.visualizer["/Cameras/default/rotated/<object>"].set_property("position", [x, z, -y])
+
+    # --- kinematics ------------------------------------------------------------------------------
+    def joint_values(self, qpos: JointValues) -> dict[str, Any]:
+        """Joint values by name from a mapping or from a full ``qpos`` vector of the MJCF scene."""
+        if isinstance(qpos, Mapping):
+            return dict(qpos)
+        if self.model is None:
+            raise ParameterError("qpos: a full qpos vector needs the scene's MJCF (mjcf=...); "
+                                 "pass joint positions by name instead")
+        vector = np.asarray(qpos, dtype=np.float64)
+        if vector.shape != (self.model.nq,):
+            raise ParameterError(f"qpos: shape {vector.shape} must be ({self.model.nq},), the MJCF's nq")
+        values: dict[str, Any] = {}
+        for joint in range(self.model.njnt):
+            name = mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_JOINT, joint)
+            if not name:
+                continue
+            address = int(self.model.jnt_qposadr[joint])
+            kind = int(self.model.jnt_type[joint])
+            width = {mujoco.mjtJoint.mjJNT_FREE: 7, mujoco.mjtJoint.mjJNT_BALL: 4}.get(kind, 1)
+            values[name] = float(vector[address]) if width == 1 else vector[address:address + width].copy()
+        return values
+
+    def link_poses(self, qpos: JointValues) -> dict[str, np.ndarray]:
+        """World pose (4x4) of every URDF link: yourdfpy forward kinematics, placed by the MJCF.
+
+        Joints missing from ``qpos`` keep their last value. A mimic joint follows its leader
+        unless ``qpos`` gives its value (as a MuJoCo qpos does).
+        """
+        values = self.joint_values(qpos)
+        for name, value in values.items():
+            if name in self.configuration:
+                self.configuration[name] = float(np.asarray(value, dtype=np.float64))
+        # yourdfpy's update_cfg crashes on a Python int for a revolute joint: floats only.
+        self.urdf.update_cfg({name: float(q) for name, q in self.configuration.items()})
+        graph = self.urdf.scene.graph
+        for name in self.mimic_joints:
+            if name in values:
+                joint = self._joint_by_name[name]
+                graph.update(frame_from=joint.parent, frame_to=joint.child,
+                             matrix=_joint_motion(joint, float(np.asarray(values[name], dtype=np.float64))))
+        return {link: self.world_from_base @ self.urdf.get_transform(link, self.base_link)
+                for link in self.link_names}
+
+    # --- drawing ---------------------------------------------------------------------------------
+    def set_configuration(self, qpos: JointValues) -> dict[str, np.ndarray]:
+        """Pose the arm (and, given a full qpos or free-joint values, the object); returns the link poses."""
+        values = self.joint_values(qpos)
+        poses = self.link_poses(values)
+        for link, pose in poses.items():
+            self._node(self.prefix, link).set_transform(pose)
+        if self.data is not None and self.world_bodies and not isinstance(qpos, Mapping):
+            self.data.qpos[:] = qpos
+            mujoco.mj_kinematics(self.model, self.data)
+            self._send_world_bodies(self.data)
+        elif self.data is not None and self.world_bodies:
+            self._update_free_joints(values)
+        return poses
+
+    def _update_free_joints(self, values: Mapping[str, Any]) -> None:
+        assert self.model is not None and self.data is not None
+        changed = False
+        for name, value in values.items():
+            joint = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, name)
+            if joint >= 0 and self.model.jnt_type[joint] == mujoco.mjtJoint.mjJNT_FREE:
+                address = int(self.model.jnt_qposadr[joint])
+                self.data.qpos[address:address + 7] = np.asarray(value, dtype=np.float64)
+                changed = True
+        if changed:
+            mujoco.mj_kinematics(self.model, self.data)
+            self._send_world_bodies(self.data)
+
+    def world_body_poses(self, data: mujoco.MjData | None = None) -> dict[str, np.ndarray]:
+        """World pose of each non-arm body of the MJCF scene (after ``mj_kinematics``)."""
+        data = self.data if data is None else data
+        if self.model is None or data is None:
+            return {}
+        poses = {}
+        for body in self.world_bodies:
+            index = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, body)
+            poses[body] = np.eye(4) if index < 0 else _pose(data.xpos[index], data.xmat[index])
+        return poses
+
+    def _send_world_bodies(self, data: mujoco.MjData) -> None:
+        for body, pose in self.world_body_poses(data).items():
+            self._node(f"{self.prefix}_world", body).set_transform(pose)
+
+    def target_poses(self, targets: Mapping[str, float]) -> dict[str, np.ndarray]:
+        """World poses of the tool links with each joint in ``targets`` at its target position."""
+        current = dict(self.configuration)
+        for joint in targets:
+            if joint not in self.configuration:
+                raise ParameterError(f"targets: joint {joint!r} must be one of {list(self.configuration)}")
+        try:
+            poses = self.link_poses({**current, **{j: float(x) for j, x in targets.items()}})
+        finally:
+            self.configuration.update(current)
+        return {link: poses[link] for link in self.tool_links}
+
+    def set_targets(self, targets: Mapping[str, float]) -> None:
+        """Show the tool links, translucent, where the commanded joint targets would put them."""
+        for link, pose in self.target_poses(targets).items():
+            self._node(f"{self.prefix}_target", link).set_transform(pose)
+
+    def pneumatic_colors(self, pressures: Mapping[str, float],
+                         valve_open: Mapping[str, bool]) -> dict[str, tuple[float, ...]]:
+        """Colour by meshcat path (relative to the root) of each tinted visual and valve lamp."""
+        colors: dict[str, tuple[float, ...]] = {}
+        for joint, pressure in pressures.items():
+            if joint not in self.pressure_ranges:
+                raise ParameterError(f"pressures: joint {joint!r} must be one of {list(self.pneumatic_joints)}")
+            rgb = pressure_color(pressure, *self.pressure_ranges[joint])
+            link = self.actuator_links[joint]
+            for visual in self.visuals[link]:
+                colors[f"{self.prefix}/{link}/{visual.name}"] = rgb
+        for joint, is_open in valve_open.items():
+            if joint not in self.pressure_ranges:
+                raise ParameterError(f"valve_open: joint {joint!r} must be one of {list(self.pneumatic_joints)}")
+            link = self.actuator_links[joint]
+            colors[f"{self.prefix}/{link}/valve_{joint}"] = VALVE_OPEN_COLOR if is_open else VALVE_CLOSED_COLOR
+        return colors
+
+    def set_pneumatic_state(self, pressures: Mapping[str, float], valve_open: Mapping[str, bool]) -> None:
+        """Tint the actuator links by chamber pressure [Pa] and light the lamps of open valves."""
+        for path, rgb in self.pneumatic_colors(pressures, valve_open).items():
+            # 1/256 steps are all a screen shows: skip messages that change nothing visible.
+            key = tuple(round(255.0 * c) for c in rgb)
+            if self._last_colors.get(path) == key:
+                continue
+            self._last_colors[path] = key
+            self.visualizer[path].set_property("color", [*map(float, rgb), 1.0])
+
+    def show(self, qpos: JointValues, pressures: Mapping[str, float] | None = None,
+             valve_open: Mapping[str, bool] | None = None,
+             targets: Mapping[str, float] | None = None) -> dict[str, np.ndarray]:
+        """One frame: pose, pneumatic state and targets; returns the link poses sent."""
+        poses = self.set_configuration(qpos)
+        self.set_pneumatic_state(pressures or {}, valve_open or {})
+        if targets is not None:
+            self.set_targets(targets)
+        return poses

@@ -1,0 +1,33 @@
+"""Shared fixtures: models are compiled fresh per test that changes them; every draw is seeded."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from pneumarm.models import PneumaticModel, load_model
+from pneumarm.parameters import ActuatorParameters, OrificeValve
+
+
+@pytest.fixture
+def single_axis() -> PneumaticModel:
+    return load_model("single_axis")
+
+
+@pytest.fixture(scope="session")
+def extend_parameters() -> ActuatorParameters:
+    return load_model("single_axis").parameters["extend"]
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(20261213)
+
+
+def blocked(params: ActuatorParameters) -> ActuatorParameters:
+    """The same actuator with both valve ports plugged."""
+    valve = dataclasses.replace(params.valve, fill_area=0.0, exhaust_area=0.0)
+    assert isinstance(valve, OrificeValve)
+    return dataclasses.replace(params, valve=valve)

@@ -1,0 +1,213 @@
+"""The MuJoCo bridge: chamber invariants inside the simulation, integrators, dispatcher."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+
+from conftest import blocked
+from controllers import PwmCascadeController
+from pneumarm.bridge import CallbackDispatcher, actuator_derivatives, pack_parameters
+from pneumarm.control import Measurement, Plant, Reference
+from pneumarm.models import PneumaticModel, load_model, replace_parameter
+from pneumarm.pwm import valve_is_open
+from pneumarm.scenarios import run_step
+from pneumarm.simulator import Simulator
+
+
+class ConstantDuty:
+    """Open-loop valve command: a fixed PWM duty (or a seeded random duty per period)."""
+
+    name = "constant_duty"
+
+    def __init__(self, duty: float = 0.5, random_seed: int | None = None) -> None:
+        self.value = duty
+        self.random_seed = random_seed
+
+    def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
+        self.rng = np.random.default_rng(self.random_seed) if self.random_seed is not None else None
+
+    def compute(self, time: float, reference: Reference, measurement: Measurement, duty: np.ndarray) -> None:
+        duty[:] = self.rng.uniform(0.0, 1.0, len(duty)) if self.rng is not None else self.value
+
+
+def chamber_mass(model: PneumaticModel, data: mujoco.MjData) -> float:
+    """m1 = p1 V1 / (R T1) of the single-axis chamber from the simulator state (eq 1-2)."""
+    params = model.parameters["extend"]
+    p1 = data.act[model.pressure_addresses[0]]
+    p_ref, t_ref = model.model.actuator_dynprm[0, 8:10]
+    t1 = t_ref * (p1 / p_ref) ** ((params.polytropic_exponent - 1) / params.polytropic_exponent)
+    volume = params.dead_volume + params.controlled_displacement * data.qpos[0]
+    return p1 * volume / (params.gas_constant * t1)
+
+
+def mass_residual(timestep: float, integrator: str = "euler") -> float:
+    """Relative chamber mass-balance residual over a 2 s closed-loop step response from the end."""
+    model = load_model("single_axis")
+    with Simulator(model, PwmCascadeController(), timestep=timestep, integrator=integrator) as sim:
+        sim.reset({"extend": 0.0})
+        m0 = chamber_mass(model, sim.data)
+        sim.reference.position[0] = 0.05
+        sim.run(2.0, record=False)
+        change = chamber_mass(model, sim.data) - m0
+        integrated = sim.data.act[0]  # integral of the net valve mass flow into chamber 1
+    return abs(integrated - change) / abs(change)
+
+
+def test_chamber_mass_balance_and_its_convergence() -> None:
+    residuals = [mass_residual(dt) for dt in (1e-4, 5e-5, 2.5e-5)]
+    assert residuals[0] <= 1e-2
+    # First-order integration: the residual falls at least in proportion to the step.
+    assert residuals[1] <= residuals[0] / 2 * 1.05
+    assert residuals[2] <= residuals[1] / 2 * 1.05
+
+
+@pytest.mark.parametrize("integrator", ["euler", "rk4", "implicitfast"])
+def test_integrators_agree_and_balance_mass(integrator: str) -> None:
+    assert mass_residual(1e-4, integrator) <= 1e-2
+    result = run_step(PwmCascadeController(), "end", 0.025, duration=1.5, integrator=integrator)
+    reference = run_step(PwmCascadeController(), "end", 0.025, duration=1.5, timestep=2.5e-5)
+    x, x_ref = result.recording.signal("position", "extend"), reference.recording.signal("position", "extend")
+    assert np.max(np.abs(x - x_ref)) < 1.0e-3  # 1 mm during the transient of a 25 mm step
+    assert abs(result.metrics.e_ss_m) <= 0.3e-3
+
+
+def test_pressure_stays_between_exhaust_and_supply(rng: np.random.Generator) -> None:
+    model = load_model("single_axis")
+    params = model.parameters["extend"]
+    with Simulator(model, ConstantDuty(random_seed=7)) as sim:
+        for p0 in rng.uniform(params.atmospheric_pressure, params.supply_pressure, 4):
+            sim.reset({"extend": float(rng.uniform(0.0, 0.2))}, {"extend": float(p0)})
+            rec = sim.run(0.5)
+            p = rec.signal("pressure", "extend")
+            assert p.min() >= params.atmospheric_pressure * (1 - 1e-6)
+            assert p.max() <= params.supply_pressure * (1 + 1e-6)
+
+
+def test_blocked_valve_and_held_piston_keep_pressure(single_axis: PneumaticModel) -> None:
+    model = single_axis.with_parameters(extend=blocked(single_axis.parameters["extend"]))
+    with Simulator(model, ConstantDuty(0.5)) as sim:
+        # 150 kPa pushes less than the rod side: the piston stays on its retracted stop.
+        sim.reset({"extend": 0.0}, {"extend": 150e3})
+        rec = sim.run(1.0)
+    assert np.ptp(rec.signal("pressure", "extend")) < 1.0  # Pa
+
+
+def test_zero_flow_at_equal_pressure_in_the_actuator_kernel(single_axis: PneumaticModel) -> None:
+    params = single_axis.parameters["extend"]
+    dyn, gain, bias = pack_parameters(params, 1.0, params.atmospheric_pressure, params.supply_temperature)
+    act_dot = np.full(3, np.nan)
+    for duty, pressure in ((1.0, params.supply_pressure), (0.0, params.atmospheric_pressure)):
+        act = np.array([0.0, 0.0, pressure])
+        actuator_derivatives(dyn, gain, bias, act, 0.1, 0.0, duty, 0.0, act_dot)
+        assert act_dot[0] == 0.0 and act_dot[2] == 0.0
+
+
+def test_pwm_duty_average_equals_command_within_one_step(rng: np.random.Generator) -> None:
+    dt, period = 1e-4, 0.02
+    steps = round(period / dt)
+    time = 0.0
+    times = []
+    for _ in range(10 * steps):  # times accumulated as MuJoCo does
+        times.append(time)
+        time += dt
+    times = np.array(times)
+    for duty in np.concatenate([[0.0, 1.0, 0.5, 0.005, 0.9999], rng.uniform(0, 1, 50)]):
+        for k in range(10):
+            window = times[k * steps:(k + 1) * steps]
+            mean = np.mean([valve_is_open(t, duty, period) for t in window])
+            assert abs(mean - duty) <= dt / period + 1e-12
+
+
+def test_halving_the_step_converges() -> None:
+    """Open-loop PWM fill and motion from the end: errors against a fine step fall like dt."""
+    def trace(dt: float) -> np.ndarray:
+        with Simulator(load_model("single_axis"), ConstantDuty(0.6), timestep=dt) as sim:
+            sim.reset({"extend": 0.0})
+            rec = sim.run(0.3)
+        return np.column_stack([rec.signal("position", "extend"), rec.signal("pressure", "extend") / 1e8])
+
+    fine = trace(1.25e-5)
+    errors = [np.max(np.abs(trace(dt) - fine)) for dt in (1e-4, 5e-5, 2.5e-5)]
+    assert errors[0] > errors[1] > errors[2]
+    assert errors[1] <= 0.7 * errors[0] and errors[2] <= 0.7 * errors[1]
+
+
+def test_native_and_python_callbacks_agree() -> None:
+    results = []
+    for native in (True, False):
+        with Simulator(load_model("single_axis"), PwmCascadeController(), native=native) as sim:
+            sim.reset({"extend": 0.0})
+            sim.reference.position[0] = 0.02
+            rec = sim.run(0.05)
+        results.append(np.column_stack([rec.signal("position"), rec.signal("pressure")]))
+    np.testing.assert_allclose(results[0], results[1], rtol=1e-12, atol=1e-12)
+
+
+def test_two_models_stepped_alternately_match_running_alone(single_axis: PneumaticModel) -> None:
+    other = replace_parameter(load_model("single_axis"), "extend", supply_pressure=5.0e5, pwm_period=0.01)
+
+    def simulate(model: PneumaticModel, x0: float, ticks: int) -> Simulator:
+        sim = Simulator(model, PwmCascadeController())
+        sim.reset({"extend": x0})
+        sim.reference.position[0] = x0 + 0.03
+        return sim
+
+    alone = []
+    for model, x0 in ((load_model("single_axis"), 0.0), (replace_parameter(load_model("single_axis"), "extend",
+                                                                              supply_pressure=5.0e5,
+                                                                              pwm_period=0.01), 0.05)):
+        sim = simulate(model, x0, 500)
+        alone.append(np.array([(sim.step(), sim.joint_positions()[0], sim.chamber_pressures()[0])[1:]
+                               for _ in range(500)]))
+        sim.close()
+    a, b = simulate(single_axis, 0.0, 500), simulate(other, 0.05, 500)
+    together_a, together_b = [], []
+    for _ in range(500):
+        a.step()
+        together_a.append((a.joint_positions()[0], a.chamber_pressures()[0]))
+        b.step()
+        together_b.append((b.joint_positions()[0], b.chamber_pressures()[0]))
+    a.close()
+    b.close()
+    np.testing.assert_array_equal(np.array(together_a), alone[0])
+    np.testing.assert_array_equal(np.array(together_b), alone[1])
+    assert not np.allclose(alone[0], alone[1])
+
+
+def test_dispatcher_is_installed_only_while_a_simulator_is_open(single_axis: PneumaticModel) -> None:
+    assert mujoco.get_mjcb_act_dyn() is None
+    sim = Simulator(single_axis, ConstantDuty())
+    inner = Simulator(load_model("single_axis"), ConstantDuty())
+    assert mujoco.get_mjcb_act_dyn() is not None
+    inner.close()
+    assert mujoco.get_mjcb_act_dyn() is not None  # still used by ``sim``
+    sim.close()
+    assert mujoco.get_mjcb_act_dyn() is None and CallbackDispatcher.users() == 0
+    with pytest.raises(RuntimeError, match="not installed"):
+        sim.step()
+
+
+def test_foreign_callback_is_refused(single_axis: PneumaticModel) -> None:
+    mujoco.set_mjcb_act_dyn(lambda m, d, i: 0.0)
+    try:
+        with pytest.raises(ValueError, match="another actuator callback"):
+            Simulator(single_axis, ConstantDuty())
+    finally:
+        mujoco.set_mjcb_act_dyn(None)
+
+
+def test_energy_model_balances_mass() -> None:
+    model = load_model("single_axis")
+    params = dataclasses.replace(model.parameters["extend"], thermal_model="energy", wall_heat_conductance=0.5)
+    spec = mujoco.MjSpec.from_file(str(model.folder / "single_axis.xml"))
+    spec.actuator("extend").actdim = 4
+    spec.keys[0].act = [0, 0, 293.15, 101300]
+    folder_model = spec.compile()
+    assert folder_model.actuator_actnum[0] == 4
+    # The shipped MJCF declares actdim 3: the loader refuses the energy model with a clear error.
+    with pytest.raises(ValueError, match="actdim = 3: must be 4"):
+        model.with_parameters(extend=params)

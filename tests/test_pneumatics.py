@@ -1,0 +1,122 @@
+"""Invariants of the pure pneumatic functions (eqs 1-5 as corrected in PHYSICS.md)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pneumarm import pneumatics as phys
+
+GAMMA, R, TS = 1.4, 287.05, 293.15
+PS, P4 = 372e3, 101.3e3
+
+
+def test_constants_of_air() -> None:
+    assert phys.critical_pressure_ratio(GAMMA) == pytest.approx(0.528, abs=5e-4)
+    assert phys.flow_constant(GAMMA, R) == pytest.approx(0.0404, abs=1e-4)
+    rc = phys.critical_pressure_ratio(GAMMA)
+    kn = math.sqrt(rc ** (2 / GAMMA) - rc ** ((GAMMA + 1) / GAMMA))
+    assert kn == pytest.approx(0.2588, abs=1e-4)
+
+
+def test_flow_function_is_continuous_with_zero_slope_at_critical_ratio() -> None:
+    rc = phys.critical_pressure_ratio(GAMMA)
+    h = 1e-6
+    below, at, above = (phys.flow_function(r, GAMMA) for r in (rc - h, rc, rc + h))
+    assert below == at == 1.0
+    assert above == pytest.approx(1.0, abs=1e-9)  # slope ~0: change far below h
+    slope_above = (phys.flow_function(rc + 2 * h, GAMMA) - above) / h
+    assert abs(slope_above) < 1e-3
+
+
+def test_flow_function_ends_and_monotonic() -> None:
+    r = np.linspace(0.0, 1.0, 2001)
+    n = np.array([phys.flow_function(x, GAMMA) for x in r])
+    assert n[-1] == 0.0 and n[0] == 1.0
+    assert np.all(np.diff(n) <= 1e-15)
+
+
+@pytest.mark.parametrize("flow", ["orifice", "iso"])
+def test_zero_flow_at_equal_pressures(flow: str) -> None:
+    for p in (P4, 2e5, PS):
+        if flow == "orifice":
+            mdot = phys.orifice_mass_flow(p, TS, p, TS, 2e-6, 0.5, 0.1, GAMMA, R)
+        else:
+            mdot = phys.iso6358_mass_flow(p, TS, p, TS, 1e-8, 0.3)
+        assert mdot == 0.0
+
+
+def test_choked_flow_is_independent_of_downstream_pressure() -> None:
+    # Cd = Ca - Cb r depends on r by the paper's model, so check with Cb = 0 and with the ISO form.
+    rc = phys.critical_pressure_ratio(GAMMA)
+    downs = np.linspace(0.05, rc - 1e-6, 30) * PS
+    orifice = [phys.orifice_mass_flow(PS, TS, pd, TS, 2e-6, 0.5, 0.0, GAMMA, R) for pd in downs]
+    iso = [phys.iso6358_mass_flow(PS, TS, pd, TS, 1e-8, 0.3) for pd in np.linspace(0.0, 0.3, 30) * PS]
+    assert np.ptp(orifice) == 0.0
+    assert np.ptp(iso) == 0.0
+
+
+def test_reverse_flow_is_antisymmetric() -> None:
+    for pa, pb in ((3e5, 1.5e5), (1.2e5, 3.5e5), (2e5, 1.9e5)):
+        forward = phys.orifice_mass_flow(pa, TS, pb, TS, 2e-6, 0.5, 0.1, GAMMA, R)
+        backward = phys.orifice_mass_flow(pb, TS, pa, TS, 2e-6, 0.5, 0.1, GAMMA, R)
+        assert forward == pytest.approx(-backward, rel=1e-14)
+        assert np.sign(forward) == np.sign(pa - pb)
+
+
+def test_iso6358_is_continuous_at_its_critical_ratio() -> None:
+    b = 0.3
+    at = phys.iso6358_mass_flow(PS, TS, b * PS, TS, 1e-8, b)
+    above = phys.iso6358_mass_flow(PS, TS, (b + 1e-9) * PS, TS, 1e-8, b)
+    assert above == pytest.approx(at, rel=1e-9)
+
+
+def test_choked_orifice_flow_matches_closed_form() -> None:
+    # mdot* = Cd A p sqrt(gamma/(R T)) (2/(gamma+1))^((gamma+1)/(2(gamma-1))): textbook choked flow.
+    cd, area = 0.5, 2e-6
+    expected = cd * area * PS * math.sqrt(GAMMA / (R * TS)) * (2 / (GAMMA + 1)) ** ((GAMMA + 1) / (2 * (GAMMA - 1)))
+    assert phys.orifice_mass_flow(PS, TS, P4, TS, area, cd, 0.0, GAMMA, R) == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize("n", [1.0, 1.2, 1.4])
+def test_polytropic_rate_conserves_mass(n: float) -> None:
+    # d/dt (p V / (R T(p))) must equal mdot for the polytropic pressure rate of eq 3.
+    p0, t0, v0 = 1.5e5, TS, 8e-5
+    mdot, vdot = 3e-4, -2e-4
+    p = 2.1e5
+    t = phys.polytropic_temperature(p, p0, t0, n)
+    pdot = phys.chamber_pressure_rate_polytropic(p, t, v0, vdot, mdot, n, R)
+    h = 1e-7
+    p_h = p + pdot * h
+    m_h = phys.chamber_mass(p_h, v0 + vdot * h, phys.polytropic_temperature(p_h, p0, t0, n), R)
+    m = phys.chamber_mass(p, v0, t, R)
+    assert (m_h - m) / h == pytest.approx(mdot, rel=1e-5)
+
+
+def test_energy_balance_rates_conserve_mass_and_energy() -> None:
+    p, t, vol, vdot, mdot, heat = 2.0e5, 310.0, 9e-5, 1.5e-4, 4e-4, 2.0
+    t_flow = TS
+    pdot = phys.chamber_pressure_rate_energy(p, vol, vdot, t_flow, mdot, heat, GAMMA, R)
+    tdot = phys.chamber_temperature_rate_energy(p, t, vol, vdot, pdot, mdot, R)
+    h = 1e-7
+    m = phys.chamber_mass(p, vol, t, R)
+    m_h = phys.chamber_mass(p + pdot * h, vol + vdot * h, t + tdot * h, R)
+    assert (m_h - m) / h == pytest.approx(mdot, rel=1e-5)
+    # First law: dU/dt = cp T_f mdot - p dV/dt + Q with U = p V/(gamma - 1).
+    cp = GAMMA * R / (GAMMA - 1)
+    dudt = ((p + pdot * h) * (vol + vdot * h) - p * vol) / (GAMMA - 1) / h
+    assert dudt == pytest.approx(cp * t_flow * mdot - p * vdot + heat, rel=1e-5)
+
+
+def test_blocked_still_chamber_keeps_its_pressure() -> None:
+    assert phys.chamber_pressure_rate_polytropic(2e5, TS, 1e-4, 0.0, 0.0, 1.4, R) == 0.0
+    assert phys.chamber_pressure_rate_energy(2e5, 1e-4, 0.0, TS, 0.0, 0.0, GAMMA, R) == 0.0
+
+
+def test_piston_force_balance_at_holding_pressure() -> None:
+    d1, d2, ps2 = 7.92e-4, 5.96e-4, 209e3
+    hold = (d2 * ps2 + (d1 - d2) * P4) / d1  # eq 14 with no friction
+    assert phys.piston_force(hold, ps2, P4, d1, d2) == pytest.approx(0.0, abs=1e-9)
+    assert hold == pytest.approx(182.3e3, rel=1e-3)  # PHYSICS.md "Derived"
