@@ -18,6 +18,7 @@ import numpy as np
 
 from pneumarm.bridge import DYN_P_REF, DYN_T_REF, pack_parameters
 from pneumarm.errors import ParameterError
+from pneumarm.motion import JointSpec
 from pneumarm.parameters import ActuatorParameters, CascadeSettings, ParameterFile, load_parameter_file
 
 __all__ = ["PneumaticModel", "available_models", "load_model", "model_folder", "models_root"]
@@ -72,6 +73,8 @@ class PneumaticModel:
         pressure_addresses: Index of p1 in ``data.act`` by joint order.
         mass_addresses: Index of the supply-mass integral in ``data.act``.
         gears: Actuator gear (+1 or -1) by joint order.
+        joint_kinds: "slide" or "hinge" by joint order.
+        extra: Other top-level entries of pneumatics.toml (e.g. ``gripper``).
     """
 
     name: str
@@ -88,12 +91,32 @@ class PneumaticModel:
     mass_addresses: np.ndarray
     gears: np.ndarray
     joint_kinds: tuple[str, ...]
+    extra: dict[str, object]
 
     def joint_limits(self, joint: str) -> tuple[float, float]:
         """Range of ``joint`` in [m] or [rad]."""
         jid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, joint)
         low, high = self.model.jnt_range[jid]
         return float(low), float(high)
+
+    @property
+    def gripper(self) -> str | None:
+        """The joint commanded by grip/release steps (``gripper = "..."`` in pneumatics.toml)."""
+        return self.extra.get("gripper")
+
+    def joint_specs(self) -> list[JointSpec]:
+        """Name, kind and limits of every slide and hinge joint, for validating motions."""
+        m = self.model
+        specs = []
+        for jid in range(m.njnt):
+            jtype = int(m.jnt_type[jid])
+            if jtype not in (int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE)):
+                continue
+            kind = "slide" if jtype == int(mujoco.mjtJoint.mjJNT_SLIDE) else "hinge"
+            low, high = (m.jnt_range[jid] if m.jnt_limited[jid] else (-np.inf, np.inf))
+            specs.append(JointSpec(name=mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, jid), kind=kind,
+                                   lower=float(low), upper=float(high)))
+        return specs
 
     def set_reference_state(self, joint: str, pressure: float, temperature: float) -> None:
         """Set (p10, T10) of the polytropic law of ``joint``'s chamber 1 ([Pa], [K])."""
@@ -104,11 +127,11 @@ class PneumaticModel:
     def with_parameters(self, **changes: ActuatorParameters) -> PneumaticModel:
         """A freshly compiled copy with some joints' parameters replaced."""
         parameters = {**self.parameters, **changes}
-        return _configure(self.name, self.folder, parameters, self.cascades)
+        return _configure(self.name, self.folder, parameters, self.cascades, self.extra)
 
 
 def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters],
-               cascades: dict[str, CascadeSettings]) -> PneumaticModel:
+               cascades: dict[str, CascadeSettings], extra: dict[str, object]) -> PneumaticModel:
     mjcf = _mjcf_path(folder)
     model = mujoco.MjModel.from_xml_path(str(mjcf))
     user = mujoco.mjtDyn.mjDYN_USER
@@ -149,7 +172,7 @@ def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters
         qpos_addresses=model.jnt_qposadr[jids].astype(np.int64),
         dof_addresses=model.jnt_dofadr[jids].astype(np.int64),
         pressure_addresses=act_end, mass_addresses=act_start + 1,
-        gears=model.actuator_gear[aids, 0].copy(), joint_kinds=kinds)
+        gears=model.actuator_gear[aids, 0].copy(), joint_kinds=kinds, extra=extra)
 
 
 def load_model(name: str | Path, **overrides: ActuatorParameters) -> PneumaticModel:
@@ -166,7 +189,11 @@ def load_model(name: str | Path, **overrides: ActuatorParameters) -> PneumaticMo
         if joint not in parameters:
             raise ParameterError(f"overrides: joint {joint!r} has no actuator; allowed: {sorted(parameters)}")
         parameters[joint] = params
-    return _configure(folder.name, folder, parameters, dict(file.cascades))
+    gripper = file.extra.get("gripper")
+    if gripper is not None and gripper not in parameters:
+        raise ParameterError(f"{folder / 'pneumatics.toml'}: gripper = {gripper!r}: must be one of "
+                             f"{sorted(parameters)}")
+    return _configure(folder.name, folder, parameters, dict(file.cascades), dict(file.extra))
 
 
 def replace_parameter(model: PneumaticModel, joint: str, **changes: object) -> PneumaticModel:

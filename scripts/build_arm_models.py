@@ -81,8 +81,12 @@ class Link:
         """Principal moments about the centre of mass of the envelope box [kg m^2]."""
         a, b, c = self.envelope
         k = self.mass / 12.0
-        moments = (k * (b * b + c * c), k * (a * a + c * c), k * (a * a + b * b))
-        return tuple(float(f"{moment:.6g}") for moment in moments)  # type: ignore[return-value]
+        return (_round6(k * (b * b + c * c)), _round6(k * (a * a + c * c)), _round6(k * (a * a + b * b)))
+
+
+def _round6(value: float) -> float:
+    """Six significant digits, so both files carry short, identical numbers."""
+    return float(f"{value:.6g}")
 
 
 @dataclass(frozen=True)
@@ -382,7 +386,7 @@ def mjcf_text(pneumatics: dict[str, ActuatorParameters]) -> str:
         "      <!-- Finger pads: the only robot geoms that collide. Stiff, well damped contact so a",
         "           10-30 N grip holds a few hundred grams without slip at dt = 1e-4 s. -->",
         '      <geom type="box" group="3" condim="4" friction="1 0.005 0.0001" solref="0.002 1"',
-        '            solimp="0.95 0.99 0.001 0.5 2" rgba="0.2 0.35 0.7 0.5"/>',
+        '            solimp="0.999 0.9999 0.001 0.5 2" rgba="0.2 0.35 0.7 0.5"/>',
         "    </default>",
         "  </default>",
         "",

@@ -30,7 +30,7 @@
       <!-- Finger pads: the only robot geoms that collide. Stiff, well damped contact so a
            10-30 N grip holds a few hundred grams without slip at dt = 1e-4 s. -->
       <geom type="box" group="3" condim="4" friction="1 0.005 0.0001" solref="0.002 1"
-            solimp="0.95 0.99 0.001 0.5 2" rgba="0.2 0.35 0.7 0.5"/>
+            solimp="0.999 0.9999 0.001 0.5 2" rgba="0.2 0.35 0.7 0.5"/>
     </default>
   </default>
 

@@ -29,7 +29,7 @@
       <!-- The box: same contact as the finger pads (class "pad" in mm2_arm.xml), so the mixed
            contact keeps friction 1, condim 4 and the stiff, well damped solref/solimp. -->
       <geom type="box" condim="4" friction="1 0.005 0.0001" solref="0.002 1"
-            solimp="0.95 0.99 0.001 0.5 2"/>
+            solimp="0.999 0.9999 0.001 0.5 2"/>
     </default>
     <default class="furniture">
       <geom type="box" friction="1 0.005 0.0001" solref="0.004 1" rgba="0.55 0.42 0.3 1"/>

@@ -92,7 +92,7 @@ class LiveViewer:
         pressure_ranges: (atmospheric, supply) pressure in [Pa] per pneumatic joint; default:
             from the model's ``pneumatics.toml``.
         pacer: Frame timing (default ``FramePacer(speed)``).
-        scene_options: Passed on to :class:`ArmScene` (``actuator_links``, ``tool_links``).
+        scene_options: Passed on to :class:`ArmScene` (``actuator_visuals``, ``tool_links``).
     """
 
     def __init__(self, model: str | Path, speed: float = 1.0, *, session: MeshcatSession | None = None,

@@ -71,7 +71,8 @@ def load_run(run_dir: str | Path) -> RecordedRun:
             raise ParameterError(f"{series_path}: no '{name}' array")
     time, qpos = columns["time"], columns["qpos"]
     if time.ndim != 1 or len(time) == 0 or qpos.ndim != 2 or len(qpos) != len(time):
-        raise ParameterError(f"{series_path}: time {time.shape} and qpos {qpos.shape} must be (N,) and (N, nq)")
+        raise ParameterError(f"{series_path}: time {time.shape} and qpos {qpos.shape} "
+                             "must be (N,) and (N, nq)")
     joints = tuple(name.removesuffix(".pressure") for name in columns if name.endswith(".pressure"))
 
     def column(joint: str, signal: str) -> np.ndarray:
@@ -156,14 +157,8 @@ def _build_animation(scene: ArmScene, run: RecordedRun, indices: np.ndarray, fps
         with animation.at_frame(scene.visualizer, frame) as keyframe:
             for link, pose in scene.link_poses(run.qpos[i]).items():
                 keyframe[f"{prefix}/{link}"].set_transform(pose)
-            if scene.world_bodies:
-                scene.data.qpos[:] = run.qpos[i]
-                scene_model = scene.model
-                import mujoco  # noqa: PLC0415 - mujoco is loaded with the scene already
-
-                mujoco.mj_kinematics(scene_model, scene.data)
-                for body, pose in scene.world_body_poses().items():
-                    keyframe[f"{prefix}_world/{body}"].set_transform(pose)
+            for body, pose in scene.world_body_poses(run.qpos[i]).items():
+                keyframe[f"{prefix}_world/{body}"].set_transform(pose)
             for link, pose in scene.target_poses(targets).items():
                 keyframe[f"{prefix}_target/{link}"].set_transform(pose)
             for path, rgb in scene.pneumatic_colors(pressures, valves).items():
@@ -180,11 +175,13 @@ def _load_replay(session: MeshcatSession, run: RecordedRun, model: str | Path | 
     ranges = pressure_ranges(files.pneumatics) if files.pneumatics is not None else {}
     missing = [j for j in run.joints if j not in ranges]
     if missing:
-        raise ParameterError(f"run joints {missing}: not in {files.name}'s pneumatics.toml (has {list(ranges)})")
+        raise ParameterError(f"run joints {missing}: not in {files.name}'s pneumatics.toml "
+                             f"(has {list(ranges)})")
     scene = ArmScene(session.visualizer, files.urdf, mjcf=files.mjcf,
                      pressure_ranges={j: ranges[j] for j in run.joints})
     if scene.model is not None and run.qpos.shape[1] != scene.model.nq:
-        raise ParameterError(f"run qpos has {run.qpos.shape[1]} columns, {files.mjcf.name} has nq = {scene.model.nq}")
+        raise ParameterError(f"run qpos has {run.qpos.shape[1]} columns, "
+                             f"{files.mjcf.name} has nq = {scene.model.nq}")
     scene.set_camera(DEFAULT_CAMERA_POSITION)
     indices = animation_frame_indices(run.time, fps)
     scene.show(run.qpos[indices[0]], *_frame_state(run, int(indices[0])))

@@ -43,6 +43,7 @@ VALVE_CLOSED_COLOR = (0.12, 0.12, 0.12)
 GHOST_COLOR = (0.2, 0.85, 0.35)
 GHOST_OPACITY = 0.35
 VALVE_LAMP_RADIUS = 0.012  # [m]
+_ACTUATOR_WORDS = {"cylinder", "barrel", "vane", "housing", "actuator"}
 
 JointValues = Mapping[str, float | Sequence[float] | np.ndarray] | np.ndarray
 """Joint positions by joint name (a free joint's value is its 7-vector: position, quaternion wxyz),
@@ -207,8 +208,10 @@ class ArmScene:
             world, adds the bodies that are not links (table, object), and gives the meaning of a
             full ``qpos`` vector. None: the arm's base link stands at the world origin.
         pressure_ranges: (atmospheric, supply) pressure in [Pa] of each pneumatic joint.
-        actuator_links: The link tinted by each pneumatic joint's pressure (and carrying its valve
-            lamp); default: the joint's child link.
+        actuator_visuals: The visuals (``"<link>/<visual>"``) tinted by each pneumatic joint's
+            pressure; its valve lamp sits beside the first. Default: the visuals of the joint's
+            parent link named like the joint (a word in common) and like an actuator (cylinder,
+            barrel, vane, housing); if there are none, every visual of the joint's child link.
         tool_links: Links drawn as the translucent target copy; default: the link where the
             arm's serial chain ends (the first link with several or no children) and its
             descendants.
@@ -217,7 +220,7 @@ class ArmScene:
 
     def __init__(self, visualizer: Any, urdf: str | Path, *, mjcf: str | Path | None = None,
                  pressure_ranges: Mapping[str, tuple[float, float]] | None = None,
-                 actuator_links: Mapping[str, str] | None = None,
+                 actuator_visuals: Mapping[str, Sequence[str]] | None = None,
                  tool_links: Sequence[str] | None = None, prefix: str = "pneumarm") -> None:
         self.visualizer = visualizer
         self.prefix = prefix
@@ -237,20 +240,20 @@ class ArmScene:
                 raise ParameterError(f"pressure_ranges[{joint!r}] = ({atmospheric!r}, {supply!r}) Pa: "
                                      "must satisfy supply > atmospheric > 0")
         self.pneumatic_joints: tuple[str, ...] = tuple(self.pressure_ranges)
-        links = dict(actuator_links or {})
-        for joint in self.pneumatic_joints:
-            links.setdefault(joint, self._joint_by_name[joint].child)
-        for joint, link in links.items():
-            if link not in self.urdf.link_map:
-                raise ParameterError(f"actuator_links[{joint!r}] = {link!r}: must be one of {list(self.link_names)}")
-        self.actuator_links: dict[str, str] = links
-        self.tool_links: tuple[str, ...] = tuple(tool_links) if tool_links is not None else self._default_tool_links()
+        self.tool_links: tuple[str, ...] = (
+            tuple(tool_links) if tool_links is not None else self._default_tool_links())
         for link in self.tool_links:
             if link not in self.urdf.link_map:
                 raise ParameterError(f"tool_links: {link!r} must be one of {list(self.link_names)}")
 
         self.visuals: dict[str, list[_Visual]] = {
-            name: _urdf_visuals(self.urdf, link, self.urdf_path.parent) for name, link in self.urdf.link_map.items()}
+            name: _urdf_visuals(self.urdf, link, self.urdf_path.parent)
+            for name, link in self.urdf.link_map.items()}
+        self.actuator_visuals: dict[str, tuple[tuple[str, str], ...]] = {}
+        for joint in self.pneumatic_joints:
+            chosen = (actuator_visuals or {}).get(joint)
+            self.actuator_visuals[joint] = (self._default_actuator_visuals(joint) if chosen is None
+                                            else self._parse_visuals(joint, chosen))
 
         self.mjcf_path = None if mjcf is None else Path(mjcf)
         self.model: mujoco.MjModel | None = None
@@ -268,6 +271,28 @@ class ArmScene:
     def _require_joint(self, joint: str, what: str) -> None:
         if joint not in self._joint_by_name:
             raise ParameterError(f"{what}: joint {joint!r} must be one of {list(self._joint_by_name)}")
+
+    def _parse_visuals(self, joint: str, names: Sequence[str]) -> tuple[tuple[str, str], ...]:
+        known = [f"{link}/{v.name}" for link, visuals in self.visuals.items() for v in visuals]
+        parsed = []
+        for name in names:
+            if name not in known:
+                raise ParameterError(f"actuator_visuals[{joint!r}]: {name!r} must be one of {known}")
+            link, visual = name.split("/", 1)
+            parsed.append((link, visual))
+        if not parsed:
+            raise ParameterError(f"actuator_visuals[{joint!r}]: must name at least one visual")
+        return tuple(parsed)
+
+    def _default_actuator_visuals(self, joint: str) -> tuple[tuple[str, str], ...]:
+        words = set(joint.split("_"))
+        parent = self._joint_by_name[joint].parent
+        chosen = tuple((parent, v.name) for v in self.visuals[parent]
+                       if words & set(v.name.split("_")) and _ACTUATOR_WORDS & set(v.name.split("_")))
+        if chosen:
+            return chosen
+        child = self._joint_by_name[joint].child
+        return tuple((child, v.name) for v in self.visuals[child])
 
     def _default_tool_links(self) -> tuple[str, ...]:
         children: dict[str, list[str]] = {name: [] for name in self.link_names}
@@ -294,7 +319,8 @@ class ArmScene:
         base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, self.base_link)
         if base >= 0:
             self.world_from_base = _pose(data.xpos[base], data.xmat[base])
-        robot_bodies = {b for b in range(model.nbody)
+        # The world body holds the arm, but its own geoms (floor, fixed furniture) are not the arm's.
+        robot_bodies = {b for b in range(1, model.nbody)
                         if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) in self.urdf.link_map}
         # Bodies below an arm link belong to the arm even if the URDF does not name them.
         for body in range(1, model.nbody):
@@ -329,10 +355,10 @@ class ArmScene:
                 node.set_object(visual.geometry, _material(visual.rgba))
                 node.set_transform(visual.transform)
         for joint in self.pneumatic_joints:
-            link = self.actuator_links[joint]
+            link, transform = self._lamp_placement(joint)
             node = self._node(self.prefix, link, f"valve_{joint}")
             node.set_object(g.Sphere(VALVE_LAMP_RADIUS), _material((*VALVE_CLOSED_COLOR, 1.0)))
-            node.set_transform(self._lamp_transform(link))
+            node.set_transform(transform)
         for link in self.tool_links:
             for visual in self.visuals[link]:
                 node = self._node(f"{self.prefix}_target", link, visual.name)
@@ -349,17 +375,19 @@ class ArmScene:
         self.set_pneumatic_state({j: self.pressure_ranges[j][0] for j in self.pneumatic_joints},
                                  dict.fromkeys(self.pneumatic_joints, False))
         if self.data is not None:
-            self._send_world_bodies(self.data)
+            self._send_world_bodies()
 
-    def _lamp_transform(self, link: str) -> np.ndarray:
-        """The valve lamp sits on top of the link's geometry (link frame), centred over it."""
+    def _lamp_placement(self, joint: str) -> tuple[str, np.ndarray]:
+        """Link and pose of a valve lamp: against the -y face of the joint's actuator visuals."""
+        link = self.actuator_visuals[joint][0][0]
+        names = {visual for owner, visual in self.actuator_visuals[joint] if owner == link}
+        bounds = [v.bounds for v in self.visuals[link] if v.name in names]
         transform = np.eye(4)
-        visuals = self.visuals[link]
-        if visuals:
-            lo = np.min([v.bounds[0] for v in visuals], axis=0)
-            hi = np.max([v.bounds[1] for v in visuals], axis=0)
-            transform[:3, 3] = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, hi[2] + VALVE_LAMP_RADIUS]
-        return transform
+        if bounds:
+            lo = np.min([b[0] for b in bounds], axis=0)
+            hi = np.max([b[1] for b in bounds], axis=0)
+            transform[:3, 3] = [(lo[0] + hi[0]) / 2.0, lo[1] - VALVE_LAMP_RADIUS, (lo[2] + hi[2]) / 2.0]
+        return link, transform
 
     def set_camera(self, position: Sequence[float], target: Sequence[float] = (0.0, 0.0, 0.3)) -> None:
         """Place the viewer's camera at ``position`` looking at ``target`` (world, [m])."""
@@ -421,9 +449,8 @@ class ArmScene:
         for link, pose in poses.items():
             self._node(self.prefix, link).set_transform(pose)
         if self.data is not None and self.world_bodies and not isinstance(qpos, Mapping):
-            self.data.qpos[:] = qpos
-            mujoco.mj_kinematics(self.model, self.data)
-            self._send_world_bodies(self.data)
+            self.world_body_poses(np.asarray(qpos, dtype=np.float64))
+            self._send_world_bodies()
         elif self.data is not None and self.world_bodies:
             self._update_free_joints(values)
         return poses
@@ -439,21 +466,23 @@ class ArmScene:
                 changed = True
         if changed:
             mujoco.mj_kinematics(self.model, self.data)
-            self._send_world_bodies(self.data)
+            self._send_world_bodies()
 
-    def world_body_poses(self, data: mujoco.MjData | None = None) -> dict[str, np.ndarray]:
-        """World pose of each non-arm body of the MJCF scene (after ``mj_kinematics``)."""
-        data = self.data if data is None else data
-        if self.model is None or data is None:
+    def world_body_poses(self, qpos: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """World pose of each non-arm body of the MJCF scene, at ``qpos`` (default: the last shown)."""
+        if self.model is None or self.data is None:
             return {}
+        if qpos is not None:
+            self.data.qpos[:] = qpos
+            mujoco.mj_kinematics(self.model, self.data)
         poses = {}
         for body in self.world_bodies:
             index = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, body)
-            poses[body] = np.eye(4) if index < 0 else _pose(data.xpos[index], data.xmat[index])
+            poses[body] = np.eye(4) if index < 0 else _pose(self.data.xpos[index], self.data.xmat[index])
         return poses
 
-    def _send_world_bodies(self, data: mujoco.MjData) -> None:
-        for body, pose in self.world_body_poses(data).items():
+    def _send_world_bodies(self) -> None:
+        for body, pose in self.world_body_poses().items():
             self._node(f"{self.prefix}_world", body).set_transform(pose)
 
     def target_poses(self, targets: Mapping[str, float]) -> dict[str, np.ndarray]:
@@ -479,16 +508,18 @@ class ArmScene:
         colors: dict[str, tuple[float, ...]] = {}
         for joint, pressure in pressures.items():
             if joint not in self.pressure_ranges:
-                raise ParameterError(f"pressures: joint {joint!r} must be one of {list(self.pneumatic_joints)}")
+                raise ParameterError(f"pressures: joint {joint!r} "
+                                     f"must be one of {list(self.pneumatic_joints)}")
             rgb = pressure_color(pressure, *self.pressure_ranges[joint])
-            link = self.actuator_links[joint]
-            for visual in self.visuals[link]:
-                colors[f"{self.prefix}/{link}/{visual.name}"] = rgb
+            for link, visual in self.actuator_visuals[joint]:
+                colors[f"{self.prefix}/{link}/{visual}"] = rgb
         for joint, is_open in valve_open.items():
             if joint not in self.pressure_ranges:
-                raise ParameterError(f"valve_open: joint {joint!r} must be one of {list(self.pneumatic_joints)}")
-            link = self.actuator_links[joint]
-            colors[f"{self.prefix}/{link}/valve_{joint}"] = VALVE_OPEN_COLOR if is_open else VALVE_CLOSED_COLOR
+                raise ParameterError(f"valve_open: joint {joint!r} "
+                                     f"must be one of {list(self.pneumatic_joints)}")
+            link = self.actuator_visuals[joint][0][0]
+            lamp = VALVE_OPEN_COLOR if is_open else VALVE_CLOSED_COLOR
+            colors[f"{self.prefix}/{link}/valve_{joint}"] = lamp
         return colors
 
     def set_pneumatic_state(self, pressures: Mapping[str, float], valve_open: Mapping[str, bool]) -> None:

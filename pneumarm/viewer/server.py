@@ -32,11 +32,12 @@ with warnings.catch_warnings():
     # meshcat imports zmq.eventloop.ioloop, deprecated since pyzmq 17.
     warnings.simplefilter("ignore", DeprecationWarning)
     import meshcat
+    import meshcat.animation as meshcat_animation
     import meshcat.geometry as meshcat_geometry
     import umsgpack
     import zmq
 
-__all__ = ["MeshcatSession", "ViewerError", "decode_static_html", "meshcat_geometry"]
+__all__ = ["MeshcatSession", "ViewerError", "decode_static_html", "meshcat_animation", "meshcat_geometry"]
 
 _BRIDGE_SCRIPT = Path(__file__).with_name("_bridge.py")
 _STOP_WAIT_S = 3.0

@@ -1,0 +1,228 @@
+"""Command line: ``pneumarm {demo,run,list,reproduce,view,replay}``."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from pneumarm.errors import ParameterError
+
+__all__ = ["main", "parse_assignments"]
+
+
+def _number_or_text(text: str) -> Any:
+    try:
+        return float(text)
+    except ValueError:
+        return {"true": True, "false": False}.get(text.lower(), text)
+
+
+def parse_assignments(assignments: list[str], model: Any) -> tuple[Any, dict[str, Any], dict[str, Any]]:
+    """Apply ``--set`` assignments; return (model, run-settings changes, controller settings).
+
+    Accepted forms (SI values):
+        ``<joint>.<actuator parameter>=VALUE``      e.g. ``extend.supply_pressure=4e5``
+        ``controller.<joint>.<setting>=VALUE``      e.g. ``controller.extend.natural_frequency=10``
+        ``sensors.<setting>=VALUE``                 e.g. ``sensors.position_noise=1e-5``
+        ``control_period|timestep|integrator|settle_time=VALUE``
+    """
+    from pneumarm.parameters import ActuatorParameters, CascadeSettings
+    from pneumarm.run import RunSettings
+    from pneumarm.sensors import SensorSettings
+
+    actuator_fields = {f.name for f in dataclasses.fields(ActuatorParameters)} - {"joint", "valve"}
+    cascade_fields = {f.name for f in dataclasses.fields(CascadeSettings)}
+    run_fields = {f.name for f in dataclasses.fields(RunSettings)} - {"sensors", "native"}
+    sensor_fields = {f.name for f in dataclasses.fields(SensorSettings)}
+    run: dict[str, Any] = {}
+    sensors: dict[str, Any] = {}
+    cascades = dict(model.cascades)
+    changes: dict[str, dict[str, Any]] = {}
+    for item in assignments:
+        key, sep, text = item.partition("=")
+        if not sep:
+            raise ParameterError(f"--set {item!r}: must be PARAM=VALUE")
+        value = _number_or_text(text)
+        parts = key.split(".")
+        if len(parts) == 1 and key in run_fields:
+            run[key] = value
+        elif len(parts) == 2 and parts[0] == "sensors" and parts[1] in sensor_fields:
+            sensors[parts[1]] = int(value) if parts[1] == "seed" else value
+        elif len(parts) == 3 and parts[0] == "controller" and parts[1] in cascades and parts[2] in cascade_fields:
+            cascades[parts[1]] = dataclasses.replace(cascades[parts[1]], **{parts[2]: value})
+        elif len(parts) == 2 and parts[0] in model.parameters and parts[1] in actuator_fields:
+            changes.setdefault(parts[0], {})[parts[1]] = value
+        else:
+            raise ParameterError(
+                f"--set {key!r}: must be one of {sorted(run_fields)}, sensors.<{'|'.join(sorted(sensor_fields))}>, "
+                f"controller.<joint>.<{'|'.join(sorted(cascade_fields))}>, or <joint>.<actuator parameter> "
+                f"with joint in {list(model.joints)}")
+    if changes:
+        model = model.with_parameters(**{j: dataclasses.replace(model.parameters[j], **c)
+                                         for j, c in changes.items()})
+    if sensors:
+        run["sensors"] = SensorSettings(**sensors)
+    return model, run, cascades
+
+
+def _accuracy_table(summary: dict[str, Any]) -> str:
+    rows = [f"{'step':>4} {'joint':<11} {'target':>10} {'reached':>10} {'error':>9} {'unit':<4} "
+            f"{'settle':>8} {'overshoot':>9}"]
+    for move in summary["moves"]:
+        for joint, r in move["joints"].items():
+            scale, unit = (1e3, "mm") if r["unit"] == "m" else (180 / math.pi, "deg")
+            settle = r["settle_after_move_s"]
+            rows.append(f"{move['step']:>4} {joint:<11} {r['target'] * scale:10.3f} {r['reached'] * scale:10.3f} "
+                        f"{r['error'] * scale:9.3f} {unit:<4} "
+                        f"{'-' if settle is None else f'{max(settle, 0.0):.2f} s':>8} "
+                        f"{r['overshoot_pct'] or 0.0:8.2f}%")
+    return "\n".join(rows)
+
+
+def _worst_errors(summary: dict[str, Any]) -> str:
+    worst: dict[str, float] = {}
+    units: dict[str, str] = {}
+    for move in summary["moves"]:
+        for joint, r in move["joints"].items():
+            worst[joint] = max(worst.get(joint, 0.0), abs(r["error"]))
+            units[joint] = r["unit"]
+    parts = [f"{j} {e * 1e3:.3f} mm" if units[j] == "m" else f"{j} {math.degrees(e):.3f} deg"
+             for j, e in worst.items()]
+    return "worst |error| per joint: " + ", ".join(parts)
+
+
+def _run(args: argparse.Namespace, motion: str) -> int:
+    from controllers import make_controller
+    from pneumarm.models import load_model
+    from pneumarm.run import RunSettings, find_motion, read_motion_model, run_motion
+
+    path = find_motion(motion)
+    model = load_model(read_motion_model(path))
+    model, run_changes, cascades = parse_assignments(args.set or [], model)
+    options: dict[str, Any] = {"settings": cascades} if args.controller == "pwm_cascade" else {}
+    controller = make_controller(args.controller, **options)
+    settings = RunSettings(**run_changes)
+    out = Path(args.out)
+    observer = None
+    viewer = None
+    if getattr(args, "view", False):
+        from pneumarm.viewer import open_live_viewer
+
+        viewer = open_live_viewer(model.name, speed=args.speed, open_browser=args.open_browser)
+        print(f"meshcat viewer: {viewer.url}")
+        observer = viewer.observe
+    print(f"running {path.stem} on {model.name} with {controller.name} -> {out}")
+    try:
+        result = run_motion(path, out, controller=controller, model=model, settings=settings, observer=observer)
+    finally:
+        if viewer is not None:
+            viewer.close()
+    s = result.summary
+    if getattr(args, "still", None) or getattr(args, "video", None):
+        from pneumarm.render import render_still, render_video
+
+        rec = result.recording
+        if args.still:
+            render_still(model.model, rec.qpos[rec.size - 1], out / args.still)
+        if args.video:
+            render_video(model.model, rec.times, rec.qpos[: rec.size], out / args.video)
+    print(_accuracy_table(s))
+    print(_worst_errors(s))
+    print(f"air consumed {s['air_consumed_total_kg'] * 1e3:.2f} g, valve switches "
+          f"{sum(s['valve_switches'].values())}, simulated {s['simulated_time_s']:.2f} s in "
+          f"{s['wall_time_s']:.2f} s ({s['real_time_factor']:.1f}x real time)"
+          + ("  [INTERRUPTED: partial results]" if s["interrupted"] else ""))
+    print(f"results in {out}/")
+    return 130 if s["interrupted"] else 0
+
+
+def _list(_: argparse.Namespace) -> int:
+    from controllers import CONTROLLERS
+    from pneumarm.models import available_models
+    from pneumarm.run import available_motions
+
+    print("models:      " + ", ".join(available_models()))
+    print("motions:")
+    for name, path in available_motions().items():
+        print(f"  {name:<20} ({path.parent.parent.name})")
+    print("controllers: " + ", ".join(sorted(CONTROLLERS)))
+    return 0
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from pneumarm.reproduce import reproduce
+
+    reproduce(args.out)
+    return 0
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from pneumarm.viewer import export_html, replay
+
+    if args.html:
+        export_html(args.run_dir, args.html)
+        print(f"wrote {args.html}")
+        return 0
+    replay(args.run_dir, open_browser=args.open_browser, wait=True)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="pneumarm", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def run_options(p: argparse.ArgumentParser, out: str) -> None:
+        p.add_argument("--out", default=out, help="output folder (default: %(default)s)")
+        p.add_argument("--controller", default="pwm_cascade", help="controller name (pneumarm list)")
+        p.add_argument("--set", action="append", metavar="PARAM=VALUE",
+                       help="override a parameter (SI units), e.g. extend.supply_pressure=4e5")
+        p.add_argument("--video", metavar="FILE.mp4", help="also render an MP4 into the output folder")
+        p.add_argument("--still", metavar="FILE.png", help="also render a still of the final pose")
+
+    demo = sub.add_parser("demo", help="run the default pick-and-place headless and print its accuracy")
+    run_options(demo, "runs/demo")
+    demo.set_defaults(func=lambda a: _run(a, "pick_and_place"))
+    run = sub.add_parser("run", help="run a scripted motion headless")
+    run.add_argument("motion", help="motion file or shipped motion name (pneumarm list)")
+    run_options(run, "runs/latest")
+    run.add_argument("--view", action="store_true", help="also show it live in meshcat")
+    run.add_argument("--speed", type=float, default=1.0, help="live view speed factor")
+    run.add_argument("--open-browser", action="store_true")
+    run.set_defaults(func=lambda a: _run(a, a.motion))
+    view = sub.add_parser("view", help="simulate a motion and watch it live in meshcat")
+    view.add_argument("motion")
+    run_options(view, "runs/view")
+    view.add_argument("--speed", type=float, default=1.0, help="speed factor against the wall clock")
+    view.add_argument("--open-browser", action="store_true")
+    view.set_defaults(func=lambda a: _run(argparse.Namespace(**{**vars(a), "view": True}), a.motion))
+    sub.add_parser("list", help="list models, motions and controllers").set_defaults(func=_list)
+    rep = sub.add_parser("reproduce", help="reproduce the paper's Figs 4, 6, 7, 8 (single axis)")
+    rep.add_argument("--out", default="runs/reproduce")
+    rep.set_defaults(func=_reproduce)
+    replay_p = sub.add_parser("replay", help="replay a recorded run in meshcat")
+    replay_p.add_argument("run_dir")
+    replay_p.add_argument("--html", help="write a self-contained HTML animation instead")
+    replay_p.add_argument("--open-browser", action="store_true")
+    replay_p.set_defaults(func=_replay)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``pneumarm`` command."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ParameterError as error:
+        print(f"pneumarm: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("pneumarm: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

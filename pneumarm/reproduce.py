@@ -1,0 +1,150 @@
+"""Reproduce the paper's Figs 4, 6, 7 and 8 on the single-axis model.
+
+``pneumarm reproduce --out DIR`` writes ``fig4.png``, ``fig6.png``, ``fig7.png``, ``fig8.png``,
+and ``metrics.csv`` / ``metrics.md`` with one row per case (metrics by
+:func:`pneumarm.metrics.step_metrics`, SI units).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from controllers import OnOffController, PwmCascadeController
+from pneumarm.models import load_model, replace_parameter
+from pneumarm.scenarios import StepResult, run_step
+
+__all__ = ["CASES", "Case", "reproduce"]
+
+METRIC_COLUMNS = ("delay_s", "rise_s", "overshoot_pct", "settle_s", "e_ss_m", "ripple_x_m", "ripple_p_Pa")
+COLUMNS = ("figure", "case", "start", "step_m", "parameter", "value", *METRIC_COLUMNS)
+STEP = 0.025  # m: the 25 mm step used throughout
+
+
+@dataclass(frozen=True)
+class Case:
+    """One simulated step of a figure study."""
+
+    figure: int
+    case: str
+    start: str
+    step: float
+    parameter: str
+    value: float | str
+    make: Callable[[], dict[str, Any]]  # returns run_step keyword arguments
+
+
+def _cases() -> Iterator[Case]:
+    for start in ("end", "mid"):
+        for alpha in (0.0, 0.5, 1.0, 1.5):
+            def make(alpha: float = alpha) -> dict[str, Any]:
+                base = load_model("single_axis")
+                settings = {"extend": dataclasses.replace(base.cascades["extend"],
+                                                          friction_feedforward_scale=alpha)}
+                return {"controller": PwmCascadeController(settings), "model": base}
+            yield Case(4, f"alpha={alpha:g}", start, STEP, "alpha", alpha, make)
+    for start in ("end", "mid"):
+        yield Case(6, "on-off", start, STEP, "controller", "on_off",
+                   lambda: {"controller": OnOffController()})
+        yield Case(6, "PWM", start, STEP, "controller", "pwm_cascade",
+                   lambda: {"controller": PwmCascadeController()})
+    for start in ("end", "mid"):
+        for period in (0.010, 0.020, 0.050, 0.100):
+            def make(period: float = period) -> dict[str, Any]:
+                model = replace_parameter(load_model("single_axis"), "extend", pwm_period=period)
+                return {"controller": PwmCascadeController(), "model": model}
+            yield Case(7, f"T_c={period * 1e3:g} ms", start, STEP, "pwm_period_s", period, make)
+    for omega in (5.0, 10.0, 15.0, 30.0):
+        def make(omega: float = omega) -> dict[str, Any]:
+            base = load_model("single_axis")
+            settings = {"extend": dataclasses.replace(base.cascades["extend"], natural_frequency=omega)}
+            return {"controller": PwmCascadeController(settings), "model": base}
+        yield Case(8, f"omega_n={omega:g} rad/s", "mid", STEP, "natural_frequency_rad_s", omega, make)
+
+
+CASES: tuple[Case, ...] = tuple(_cases())
+
+TITLES = {4: "Fig 4: friction feedforward (F_c = 17.78 N)", 6: "Fig 6: on-off vs PWM control",
+          7: "Fig 7: PWM carrier period T_c", 8: "Fig 8: outer-loop natural frequency (k_x = omega_n^2)"}
+
+
+def _plot(figure: int, results: list[tuple[Case, StepResult]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    starts = sorted({c.start for c, _ in results}, key=["end", "mid"].index)
+    fig, axes = plt.subplots(2, len(starts), figsize=(6.5 * len(starts), 7), sharex=True, squeeze=False)
+    for column, start in enumerate(starts):
+        ax_x, ax_p = axes[0, column], axes[1, column]
+        for case, result in results:
+            if case.start != start:
+                continue
+            rec = result.recording
+            t = rec.times - result.step_time
+            ax_x.plot(t, rec.signal("position", "extend") * 1e3, label=case.case, lw=1.2)
+            ax_p.plot(t, rec.signal("pressure", "extend") / 1e3, lw=0.8)
+        x0 = 0.0 if start == "end" else 100.0
+        ax_x.axhline(x0 + STEP * 1e3, color="k", ls="--", lw=0.8, label="x_d")
+        ax_x.set_title(f"{start} of stroke, {STEP * 1e3:g} mm step")
+        ax_x.set_ylabel("x [mm]")
+        ax_p.set_ylabel("p1 [kPa abs]")
+        ax_p.set_xlabel("time after step [s]")
+        ax_x.legend(fontsize=8)
+        for ax in (ax_x, ax_p):
+            ax.grid(alpha=0.3)
+    fig.suptitle(TITLES[figure])
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _format(value: Any) -> str:
+    if isinstance(value, float):
+        return "nan" if math.isnan(value) else f"{value:.6g}"
+    return str(value)
+
+
+def reproduce(out: str | Path, progress: Callable[[str], None] = print,
+              figures: tuple[int, ...] = (4, 6, 7, 8)) -> list[dict[str, Any]]:
+    """Run the figure studies and write the plots and metrics tables into ``out``.
+
+    Returns:
+        The metrics rows (also written to ``metrics.csv`` and ``metrics.md``).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cases = [c for c in CASES if c.figure in figures]
+    rows: list[dict[str, Any]] = []
+    by_figure: dict[int, list[tuple[Case, StepResult]]] = {}
+    started = time.monotonic()
+    for number, case in enumerate(cases, start=1):
+        progress(f"[{number:2d}/{len(cases)}] fig{case.figure} {case.case:22s} {case.start} "
+                 f"{case.step * 1e3:+.0f} mm  ({time.monotonic() - started:5.1f} s)")
+        result = run_step(start=case.start, step=case.step, **case.make())
+        by_figure.setdefault(case.figure, []).append((case, result))
+        metrics = result.metrics.as_dict()
+        rows.append({"figure": case.figure, "case": case.case, "start": case.start, "step_m": case.step,
+                     "parameter": case.parameter, "value": case.value,
+                     **{k: metrics[k] for k in METRIC_COLUMNS}})
+    for figure, results in by_figure.items():
+        _plot(figure, results, out / f"fig{figure}.png")
+    with (out / "metrics.csv").open("w", newline="") as stream:
+        writer = csv.DictWriter(stream, fieldnames=COLUMNS)
+        writer.writeheader()
+        writer.writerows({k: _format(r[k]) for k in COLUMNS} for r in rows)
+    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    lines += ["| " + " | ".join(_format(r[k]) for k in COLUMNS) + " |" for r in rows]
+    (out / "metrics.md").write_text("# Reproduction of the paper's step-response figures\n\n"
+                                    "SI units; NaN: the event never happened (e.g. no 90 % rise).\n\n"
+                                    + "\n".join(lines) + "\n")
+    progress(f"wrote {len(rows)} cases and {len(by_figure)} figures to {out} "
+             f"in {time.monotonic() - started:.1f} s")
+    return rows
