@@ -111,6 +111,7 @@ class PwmCascadeController:
         self.period = plant.control_period
         self.integral = np.zeros(len(plant.joints))
         self._override = np.array([self.inertia_override.get(j, math.nan) for j in plant.joints])
+        self._any_override = bool(np.any(~np.isnan(self._override)))
         self._inertia = np.where(np.isnan(self._override), measurement.inertia, self._override)
         self._bias = measurement.bias_force.copy()
         if hold_preset:
@@ -120,10 +121,14 @@ class PwmCascadeController:
                 self.integral[j] = u_hold / self.k_i[j] if self.k_i[j] > 0 else 0.0
 
     def compute(self, time: float, reference: Reference, measurement: Measurement, duty: np.ndarray) -> None:
+        inertia, bias = self._inertia, self._bias
         if self.model_feedforward:
-            self._inertia[:] = np.where(np.isnan(self._override), measurement.inertia, self._override)
-            self._bias[:] = measurement.bias_force
+            bias = measurement.bias_force
+            if self._any_override:
+                np.copyto(inertia, measurement.inertia, where=np.isnan(self._override))
+            else:
+                inertia = measurement.inertia
         _cascade(reference.position, reference.velocity, reference.acceleration, reference.mode,
                  reference.force, measurement.position, measurement.velocity, measurement.pressure,
-                 self._inertia, self._bias, self.k_x, self.k_v, self.k_i, self.band, self.alpha_fc,
+                 inertia, bias, self.k_x, self.k_v, self.k_i, self.band, self.alpha_fc,
                  self.delta, self.gear, self.f0, self.d1, self.period, self.integral, duty)

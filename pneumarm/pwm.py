@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["count_valve_switches", "valve_is_open"]
+__all__ = ["count_valve_switches", "mean_duty", "valve_is_open", "valve_states"]
 
 _PHASE_GUARD = 1e-9
 """Fraction of a period added to the phase so that times accumulated as k*dt that land a few ulp
@@ -32,21 +32,32 @@ def valve_is_open(time: float, duty: float, period: float) -> bool:
 
 
 @njit(cache=True)
-def count_valve_switches(start_time: float, timestep: float, steps: int, duty: float,
-                         period: float, previous_open: bool) -> tuple[int, bool]:
-    """Valve switchings during ``steps`` physics steps of ``timestep`` [s] from ``start_time`` [s].
+def count_valve_switches(start_time: float, timestep: float, steps: int, duty: np.ndarray,
+                         period: np.ndarray, state: np.ndarray, switches: np.ndarray) -> None:
+    """Count the valve switchings of each valve during ``steps`` physics steps.
 
-    Returns the number of open/close transitions (counting one against ``previous_open``, the
-    state in the step before ``start_time``) and the state in the last step.
+    Args:
+        start_time: Time of the first step in [s].
+        timestep: Physics step in [s].
+        steps: Number of steps.
+        duty: PWM duty of each valve [-].
+        period: Carrier period of each valve in [s].
+        state: Each valve's state in the step before ``start_time``; updated to the last step.
+        switches: Running switch counts; incremented.
     """
-    switches = 0
-    state = previous_open
-    for k in range(steps):
-        now = valve_is_open(start_time + k * timestep, duty, period)
-        if now != state:
-            switches += 1
-            state = now
-    return switches, state
+    for j in range(duty.shape[0]):
+        for k in range(steps):
+            now = valve_is_open(start_time + k * timestep, duty[j], period[j])
+            if now != state[j]:
+                switches[j] += 1
+                state[j] = now
+
+
+@njit(cache=True)
+def valve_states(time: float, duty: np.ndarray, period: np.ndarray, out: np.ndarray) -> None:
+    """Write each valve's state (1 open, 0 exhausting) at ``time`` [s] into ``out``."""
+    for j in range(duty.shape[0]):
+        out[j] = 1.0 if valve_is_open(time, duty[j], period[j]) else 0.0
 
 
 def mean_duty(times: np.ndarray, duty: float, period: float) -> float:

@@ -27,11 +27,16 @@ import numpy as np  # noqa: E402
 
 from pneumarm.errors import ParameterError  # noqa: E402
 
-__all__ = ["DEFAULT_CAMERA_DISTANCE", "OffscreenRenderer", "RenderError", "default_camera", "render_still",
-           "render_video", "video_frame_indices"]
+__all__ = ["DEFAULT_CAMERA_AZIMUTH", "DEFAULT_CAMERA_DISTANCE", "DEFAULT_CAMERA_ELEVATION",
+           "OffscreenRenderer", "RenderError", "default_camera", "render_still", "render_video",
+           "video_frame_indices"]
 
 DEFAULT_CAMERA_DISTANCE = 1.2
 """Distance of the default free camera from the arm's centre in [m]."""
+DEFAULT_CAMERA_AZIMUTH = 60.0
+"""Azimuth of the default free camera in [deg] (MuJoCo's convention: 0 looks along +x)."""
+DEFAULT_CAMERA_ELEVATION = -20.0
+"""Elevation of the default free camera in [deg] (negative: looking down)."""
 
 _BACKENDS = ("egl", "osmesa", "glfw")
 
@@ -142,28 +147,33 @@ class OffscreenRenderer:
             pass
 
 
-def _arm_bodies(model: mujoco.MjModel) -> list[int]:
-    """Bodies of the kinematic trees that hold a hinge or slide joint (the arm, not the furniture)."""
+def _arm_geoms(model: mujoco.MjModel) -> list[int]:
+    """Visible geoms of the kinematic trees that hold a hinge or slide joint (the arm, not the furniture)."""
     roots = {int(model.body_rootid[model.jnt_bodyid[j]]) for j in range(model.njnt)
              if model.jnt_type[j] in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)}
-    return [b for b in range(1, model.nbody) if int(model.body_rootid[b]) in roots]
+    return [g for g in range(model.ngeom)
+            if int(model.body_rootid[model.geom_bodyid[g]]) in roots and model.geom_group[g] <= 2
+            and model.geom_rgba[g][3] > 0.0]
 
 
 def default_camera(model: mujoco.MjModel, data: mujoco.MjData) -> mujoco.MjvCamera:
-    """A free camera ``DEFAULT_CAMERA_DISTANCE`` from the centre of the arm's bodies.
+    """A free camera ``DEFAULT_CAMERA_DISTANCE`` from the centre of the arm, from behind its left side.
 
-    Azimuth and elevation are the model's ``<visual><global>`` ones. Used when the model has no
-    camera of its own.
+    The camera looks at the centre of the bounding box of the arm's geoms (all geoms if no body
+    has a hinge or slide joint), from azimuth ``DEFAULT_CAMERA_AZIMUTH`` and elevation
+    ``DEFAULT_CAMERA_ELEVATION``. Used when the model has no camera of its own.
     """
     camera = mujoco.MjvCamera()
     mujoco.mjv_defaultFreeCamera(model, camera)
-    bodies = _arm_bodies(model) or list(range(1, model.nbody))
-    if bodies:
-        points = data.xpos[bodies]
-        camera.lookat[:] = (points.min(axis=0) + points.max(axis=0)) / 2.0
+    geoms = _arm_geoms(model) or [g for g in range(model.ngeom)
+                                  if model.geom_type[g] != mujoco.mjtGeom.mjGEOM_PLANE]
+    if geoms:
+        radius = model.geom_rbound[geoms][:, None]
+        centres = data.geom_xpos[geoms]
+        camera.lookat[:] = ((centres - radius).min(axis=0) + (centres + radius).max(axis=0)) / 2.0
     camera.distance = DEFAULT_CAMERA_DISTANCE
-    camera.azimuth = float(model.vis.global_.azimuth)
-    camera.elevation = float(model.vis.global_.elevation)
+    camera.azimuth = DEFAULT_CAMERA_AZIMUTH
+    camera.elevation = DEFAULT_CAMERA_ELEVATION
     return camera
 
 

@@ -16,7 +16,7 @@ from numba import njit
 from pneumarm import _validate as v
 from pneumarm.control import Measurement
 
-__all__ = ["SensorFrontEnd", "SensorSettings", "low_pass_coefficient"]
+__all__ = ["SensorFrontEnd", "SensorSettings", "gather", "low_pass_coefficient"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -72,6 +72,12 @@ def _filter(state: np.ndarray, sample: np.ndarray, coefficient: np.ndarray) -> N
         state[i] += coefficient[i] * (sample[i] - state[i])
 
 
+@njit(cache=True)
+def gather(source: np.ndarray, index: np.ndarray, out: np.ndarray) -> None:
+    for i in range(index.shape[0]):
+        out[i] = source[index[i]]
+
+
 class SensorFrontEnd:
     """Turns true joint states into what the controller sees, one control period at a time."""
 
@@ -86,33 +92,38 @@ class SensorFrontEnd:
         self.settings = settings
         self.coefficient = np.array([low_pass_coefficient(float(f), sample_period) for f in cutoffs])
         self._rng = np.random.default_rng(settings.seed)
+        self._quantised = max(settings.position_resolution, settings.velocity_resolution,
+                              settings.pressure_resolution) > 0.0
 
     def reset(self, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray,
               out: Measurement) -> None:
-        """Start the filters at the given state and fill ``out``."""
+        """Start the filters at the given state (arrays by joint) and fill ``out``."""
         self._rng = np.random.default_rng(self.settings.seed)
-        self._sample(position, velocity, pressure, out)
-        out.velocity[:] = out.velocity_raw
-        out.pressure[:] = out.pressure_raw
-
-    def update(self, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray,
-               out: Measurement) -> None:
-        """Sample, quantise, add noise and filter into ``out``."""
-        self._sample(position, velocity, pressure, out)
-        _filter(out.velocity, out.velocity_raw, self.coefficient)
-        _filter(out.pressure, out.pressure_raw, self.coefficient)
-
-    def _sample(self, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray,
-                out: Measurement) -> None:
-        s = self.settings
         out.position[:] = position
         out.velocity_raw[:] = velocity
         out.pressure_raw[:] = pressure
+        self._corrupt(out)
+        out.velocity[:] = out.velocity_raw
+        out.pressure[:] = out.pressure_raw
+
+    def update(self, qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, qpos_index: np.ndarray,
+               dof_index: np.ndarray, pressure_index: np.ndarray, out: Measurement) -> None:
+        """Sample the joints' states from MuJoCo's arrays, quantise, add noise, filter into ``out``."""
+        gather(qpos, qpos_index, out.position)
+        gather(qvel, dof_index, out.velocity_raw)
+        gather(act, pressure_index, out.pressure_raw)
+        self._corrupt(out)
+        _filter(out.velocity, out.velocity_raw, self.coefficient)
+        _filter(out.pressure, out.pressure_raw, self.coefficient)
+
+    def _corrupt(self, out: Measurement) -> None:
+        s = self.settings
         if s.noisy:
-            n = len(position)
+            n = len(out.position)
             out.position += s.position_noise * self._rng.standard_normal(n)
             out.velocity_raw += s.velocity_noise * self._rng.standard_normal(n)
             out.pressure_raw += s.pressure_noise * self._rng.standard_normal(n)
-        _quantise(out.position, s.position_resolution)
-        _quantise(out.velocity_raw, s.velocity_resolution)
-        _quantise(out.pressure_raw, s.pressure_resolution)
+        if self._quantised:
+            _quantise(out.position, s.position_resolution)
+            _quantise(out.velocity_raw, s.velocity_resolution)
+            _quantise(out.pressure_raw, s.pressure_resolution)

@@ -20,9 +20,9 @@ from pneumarm.bridge import CallbackDispatcher
 from pneumarm.control import Controller, Measurement, Plant, Reference
 from pneumarm.errors import ParameterError
 from pneumarm.models import PneumaticModel, load_model
-from pneumarm.pwm import count_valve_switches, valve_is_open
+from pneumarm.pwm import count_valve_switches, valve_states
 from pneumarm.recording import SIGNALS, Recording
-from pneumarm.sensors import SensorFrontEnd, SensorSettings
+from pneumarm.sensors import SensorFrontEnd, SensorSettings, gather
 
 __all__ = ["INTEGRATORS", "Simulator"]
 
@@ -203,19 +203,18 @@ class Simulator:
     # --- stepping ------------------------------------------------------------------------------
     def _sense(self, initial: bool = False) -> None:
         d, p, meas = self.data, self.pneumatic, self.measurement
-        position = d.qpos[p.qpos_addresses]
-        velocity = d.qvel[p.dof_addresses]
-        pressure = d.act[p.pressure_addresses]
         if initial:
-            self.sensors.reset(position, velocity, pressure, meas)
+            self.sensors.reset(d.qpos[p.qpos_addresses], d.qvel[p.dof_addresses],
+                               d.act[p.pressure_addresses], meas)
         else:
-            self.sensors.update(position, velocity, pressure, meas)
-        meas.inertia[:] = d.M[self._madr]
-        meas.bias_force[:] = d.qfrc_bias[p.dof_addresses]
+            self.sensors.update(d.qpos, d.qvel, d.act, p.qpos_addresses, p.dof_addresses,
+                                p.pressure_addresses, meas)
+        gather(d.M, self._madr, meas.inertia)
+        gather(d.qfrc_bias, p.dof_addresses, meas.bias_force)
 
     def step(self, reference: Reference | None = None) -> None:
         """Advance one control period: sense, control, apply the duties, integrate."""
-        if not CallbackDispatcher.is_installed() or self._closed:
+        if self._closed or CallbackDispatcher.users() == 0:
             raise RuntimeError("pneumatic actuator callbacks are not installed: the simulator is closed")
         d = self.data
         if reference is not None:
@@ -227,12 +226,8 @@ class Simulator:
             d.ctrl[: len(self.duty)] = self.duty
         else:
             d.ctrl[self.pneumatic.actuator_ids] = self.duty
-        t0 = d.time
-        for j in range(len(self.duty)):
-            count, state = count_valve_switches(t0, self.timestep, self.substeps, self.duty[j],
-                                                self._periods[j], self._valve_state[j])
-            self._switches[j] += count
-            self._valve_state[j] = state
+        count_valve_switches(d.time, self.timestep, self.substeps, self.duty, self._periods,
+                             self._valve_state, self._switches)
         mujoco.mj_step(self.model, d, nstep=self.substeps)
         self._tick += 1
         if d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:
@@ -257,6 +252,8 @@ class Simulator:
         ticks = int(math.floor(duration / self.control_period + 1e-9))
         rec = Recording(self.joints, ticks if record else 0, self.model.nq)
         rec.start_switches = self._switches.copy()
+        if not CallbackDispatcher.is_installed():
+            raise RuntimeError("pneumatic actuator callbacks are not installed in this process")
         d, p = self.data, self.pneumatic
         next_report = wallclock.monotonic() + 1.0
         observe_every = max(1, round(observer_period / self.control_period))
@@ -278,8 +275,7 @@ class Simulator:
                 self.step(ref)
                 if record:
                     row[_DUTY] = self.duty
-                    for j in range(len(self.duty)):
-                        row[_VALVE, j] = valve_is_open(rec.time[k], self.duty[j], self._periods[j])
+                    valve_states(rec.time[k], self.duty, self._periods, row[_VALVE])
                     rec.size = k + 1
                 if observer is not None and k % observe_every == 0:
                     observer(self)
