@@ -17,13 +17,16 @@ An interrupted run (Ctrl-C) writes the same files for the part simulated, flagge
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
+import signal
 import sys
+import threading
 import time as wallclock
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -242,8 +245,25 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
                        out=Path(out) if out is not None else None)
     result.summary = _summary(result, wall)
     if out is not None:
-        write_results(result, plots=plots)
+        with _deferred_interrupts():  # a second Ctrl-C must not leave half-written files
+            write_results(result, plots=plots)
     return result
+
+
+@contextlib.contextmanager
+def _deferred_interrupts() -> Iterator[None]:
+    """Hold SIGINT until the block is done (main thread only), then re-raise it."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda number, frame: received.append(number))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if received:
+        raise KeyboardInterrupt
 
 
 def write_results(result: RunResult, plots: bool = True) -> None:

@@ -1,0 +1,163 @@
+"""Speed and memory benchmarks, measured side by side in one run.
+
+    python scripts/bench.py [--json FILE] [--quick]
+
+Prints, for each model (single_axis, mm2_arm):
+- physics steps per second with the pneumatic user actuators (native callbacks) against the
+  same model with plain MuJoCo <motor> actuators and no callbacks, same time step, timed in
+  alternating rounds (median of the rounds; the machine is noisy) -> ratio (target >= 0.8);
+- the closed-loop real-time factor with the controllers at 1 kHz: the single-axis 25 mm step
+  response (target >= 20x) and the arm's default motion (target >= 10x);
+- the peak resident memory of a 60 s simulated run in a fresh process (target < 300 MB).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import mujoco
+
+from controllers import PwmCascadeController
+from pneumarm.bridge import CallbackDispatcher
+from pneumarm.models import available_models, load_model
+from pneumarm.run import run_motion
+from pneumarm.scenarios import run_step
+
+
+def motor_twin(model_name: str) -> mujoco.MjModel:
+    """The model with each pneumatic actuator replaced by a plain motor on the same joint."""
+    pneumatic = load_model(model_name)
+    folder = pneumatic.folder
+    path = folder / "scene.xml" if (folder / "scene.xml").is_file() else folder / f"{model_name}.xml"
+    spec = mujoco.MjSpec.from_file(str(path))
+    for actuator in spec.actuators:
+        actuator.dyntype = mujoco.mjtDyn.mjDYN_NONE
+        actuator.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+        actuator.biastype = mujoco.mjtBias.mjBIAS_NONE
+        actuator.gainprm[0] = 1.0
+        actuator.actdim = 0
+    for key in spec.keys:
+        key.act = []
+    model = spec.compile()
+    for j, joint in enumerate(pneumatic.joints):  # same friction so the constraint work is alike
+        model.dof_frictionloss[pneumatic.dof_addresses[j]] = pneumatic.parameters[joint].stiction_friction
+    return model
+
+
+def steps_per_second(model: mujoco.MjModel, keyframe_act: bool, steps: int) -> float:
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    data.ctrl[:] = 0.5 if keyframe_act else 0.0
+    mujoco.mj_step(model, data, nstep=100)
+    start = time.perf_counter()
+    mujoco.mj_step(model, data, nstep=steps)
+    return steps / (time.perf_counter() - start)
+
+
+def physics_ratio(model_name: str, rounds: int, steps: int) -> dict[str, float]:
+    pneumatic = load_model(model_name).model
+    motor = motor_twin(model_name)
+    CallbackDispatcher.acquire()
+    try:
+        pairs = [(steps_per_second(pneumatic, True, steps), steps_per_second(motor, False, steps))
+                 for _ in range(rounds)]
+    finally:
+        CallbackDispatcher.release()
+    ratios = [p / m for p, m in pairs]
+    return {"timestep_s": float(pneumatic.opt.timestep),
+            "pneumatic_steps_per_s": statistics.median(p for p, _ in pairs),
+            "motor_steps_per_s": statistics.median(m for _, m in pairs),
+            "ratio_median": statistics.median(ratios), "ratio_min": min(ratios), "ratio_max": max(ratios),
+            "rounds": rounds}
+
+
+def closed_loop_single_axis(repeats: int) -> dict[str, float]:
+    run_step(PwmCascadeController(), "mid", 0.025, duration=0.2)  # warm up the compiled kernels
+    factors = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = run_step(PwmCascadeController(), "mid", 0.025, duration=2.5)
+        wall = time.perf_counter() - start
+        factors.append((result.recording.times[-1] + 1e-3) / wall)
+    return {"real_time_factor_median": statistics.median(factors), "real_time_factor_min": min(factors),
+            "simulated_s": 3.0, "control_period_s": 1e-3}
+
+
+def closed_loop_motion(motion: str, repeats: int) -> dict[str, float]:
+    run_motion(motion, None, progress=None)  # warm-up
+    factors = [run_motion(motion, None, progress=None).summary["real_time_factor"] for _ in range(repeats)]
+    return {"motion": motion, "real_time_factor_median": statistics.median(factors),
+            "real_time_factor_min": min(factors), "control_period_s": 1e-3}
+
+
+PEAK_MEMORY_CHILD = """
+import resource, sys
+from pneumarm.models import load_model
+from pneumarm.simulator import Simulator
+from controllers import PwmCascadeController
+model = load_model(sys.argv[1])
+with Simulator(model, PwmCascadeController()) as sim:
+    recording = sim.run(60.0)
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, recording.size)
+"""
+
+
+def peak_memory(model_name: str) -> dict[str, float]:
+    baseline = subprocess.run([sys.executable, "-c", "import resource, pneumarm.simulator, controllers;"
+                               "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)"],
+                              capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, "-c", PEAK_MEMORY_CHILD, model_name], capture_output=True,
+                         text=True, check=True)
+    peak, samples = out.stdout.split()
+    return {"peak_rss_MB": float(peak), "import_rss_MB": float(baseline.stdout), "samples": int(samples),
+            "simulated_s": 60.0}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
+    parser.add_argument("--quick", action="store_true", help="fewer rounds (smoke test)")
+    args = parser.parse_args()
+    rounds, steps, repeats = (3, 20000, 2) if args.quick else (9, 100000, 5)
+    report: dict[str, object] = {"mujoco_version": mujoco.__version__}
+    targets = {"physics_ratio_min_target": 0.8, "single_axis_rtf_target": 20.0, "arm_rtf_target": 10.0,
+               "peak_memory_MB_target": 300.0}
+    report["targets"] = targets
+    for name in ("single_axis", "mm2_arm"):
+        if name not in available_models():
+            continue
+        print(f"== {name}")
+        ratio = physics_ratio(name, rounds, steps)
+        print(f"physics: pneumatic {ratio['pneumatic_steps_per_s']:,.0f} steps/s vs motor "
+              f"{ratio['motor_steps_per_s']:,.0f} steps/s at dt = {ratio['timestep_s'] * 1e3:g} ms -> ratio "
+              f"{ratio['ratio_median']:.2f} (min {ratio['ratio_min']:.2f}, max {ratio['ratio_max']:.2f}; "
+              f"target >= 0.8)")
+        entry: dict[str, object] = {"physics": ratio}
+        if name == "single_axis":
+            loop = closed_loop_single_axis(repeats)
+            print(f"closed loop, 25 mm step, controller at 1 kHz: {loop['real_time_factor_median']:.1f}x real "
+                  f"time (min {loop['real_time_factor_min']:.1f}x; target >= 20x)")
+        else:
+            loop = closed_loop_motion("pick_and_place", repeats)
+            print(f"closed loop, pick_and_place, 5 controllers at 1 kHz: {loop['real_time_factor_median']:.1f}x "
+                  f"real time (min {loop['real_time_factor_min']:.1f}x; target >= 10x)")
+        entry["closed_loop"] = loop
+        memory = peak_memory(name)
+        print(f"memory: 60 s simulated ({memory['samples']} samples recorded): peak RSS "
+              f"{memory['peak_rss_MB']:.0f} MB (after imports {memory['import_rss_MB']:.0f} MB; target < 300 MB)")
+        entry["memory"] = memory
+        report[name] = entry
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,116 @@
+"""The command line and the files a run writes."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pneumarm.cli import main
+from pneumarm.recording import SIGNALS
+from pneumarm.run import run_motion
+
+SUMMARY_KEYS = {"format", "version", "model", "motion", "joints", "units", "interrupted", "simulated_time_s",
+                "wall_time_s", "real_time_factor", "air_consumed_kg", "air_consumed_total_kg",
+                "valve_switches", "moves"}
+MOVE_KEYS = {"target", "reached", "error", "unit", "settle_after_move_s", "rest_after_move_s",
+             "overshoot_pct", "judged_at_s"}
+FILES = ("timeseries.npz", "timeseries.csv", "summary.json", "positions.png", "pressures.png", "duties.png")
+
+
+def check_run_folder(out: Path, joints: tuple[str, ...]) -> dict:
+    for name in FILES:
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    summary = json.loads((out / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(summary)
+    assert tuple(summary["joints"]) == joints
+    for move in summary["moves"]:
+        for result in move["joints"].values():
+            assert MOVE_KEYS <= set(result)
+    columns = ["time"] + [f"{j}.{s}" for s in SIGNALS for j in joints]
+    with (out / "timeseries.csv").open() as stream:
+        header = next(csv.reader(stream))
+    assert header == columns
+    npz = np.load(out / "timeseries.npz")
+    assert set(columns) | {"qpos", "model", "joints"} <= set(npz.files)
+    assert npz["qpos"].shape[0] == npz["time"].shape[0] > 0
+    return summary
+
+
+def test_run_writes_every_promised_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run", "step_25mm", "--out", str(tmp_path)]) == 0
+    summary = check_run_folder(tmp_path, ("extend",))
+    assert not summary["interrupted"]
+    assert summary["simulated_time_s"] == pytest.approx(10.5, abs=2e-3)
+    assert "worst |error|" in capsys.readouterr().out
+
+
+def test_list_names_models_motions_controllers(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in ("single_axis", "mm2_arm", "pick_and_place", "step_25mm", "pwm_cascade", "on_off"):
+        assert name in out
+
+
+def test_set_applies_and_bad_set_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run", "step_25mm", "--out", str(tmp_path), "--set", "extend.supply_pressure=4.5e5",
+                 "--set", "controller.extend.natural_frequency=10"]) == 0
+    assert main(["run", "step_25mm", "--out", str(tmp_path), "--set", "extend.supply_pressure=9e4"]) == 2
+    assert "supply_pressure = 90000.0" in capsys.readouterr().err
+    assert main(["run", "step_25mm", "--out", str(tmp_path), "--set", "nonsense=1"]) == 2
+    assert "--set 'nonsense'" in capsys.readouterr().err
+
+
+def test_interrupted_run_leaves_a_valid_partial_result(tmp_path: Path) -> None:
+    calls = 0
+
+    def interrupt_soon(sim: object) -> None:
+        nonlocal calls
+        calls += 1
+        if calls == 40:  # ~1.3 s simulated
+            raise KeyboardInterrupt
+
+    result = run_motion("step_25mm", tmp_path, observer=interrupt_soon, progress=None)
+    summary = check_run_folder(tmp_path, ("extend",))
+    assert summary["interrupted"] and result.recording.interrupted
+    assert 1.0 < summary["simulated_time_s"] < 2.0
+
+
+def test_sigint_to_the_cli_leaves_a_valid_partial_result(tmp_path: Path) -> None:
+    process = subprocess.Popen([sys.executable, "-m", "pneumarm.cli", "run", "step_25mm", "--out", str(tmp_path),
+                                "--set", "settle_time=120"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 60
+    output = b""
+    while b"running" not in output and time.monotonic() < deadline:
+        output += process.stdout.readline()
+    time.sleep(2.0)
+    process.send_signal(signal.SIGINT)
+    process.communicate(timeout=60)
+    assert process.returncode == 130
+    summary = check_run_folder(tmp_path, ("extend",))
+    assert summary["interrupted"] and summary["simulated_time_s"] < 130.5
+
+
+def test_installed_package_runs_from_another_directory(tmp_path: Path) -> None:
+    """The wheel ships models/ and controllers/: the main job runs outside the source tree."""
+    probe = subprocess.run([sys.executable, "-c", "import pneumarm, controllers; print(pneumarm.__file__)"],
+                           cwd=tmp_path, capture_output=True, text=True)
+    repo = Path(__file__).resolve().parents[1]
+    installed = probe.returncode == 0 and repo not in Path(probe.stdout.strip()).resolve().parents
+    if not installed:
+        if os.environ.get("PNEUMARM_REQUIRE_WHEEL"):
+            pytest.fail(f"pneumarm is not installed as a wheel outside {repo}: {probe.stdout}{probe.stderr}")
+        pytest.skip("pneumarm is not installed non-editable (CI checks this with PNEUMARM_REQUIRE_WHEEL=1)")
+    command = Path(sys.executable).with_name("pneumarm")
+    run = subprocess.run([str(command), "run", "step_25mm", "--out", "result"], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stdout + run.stderr
+    check_run_folder(tmp_path / "result", ("extend",))
