@@ -1,0 +1,63 @@
+"""The gain-design helper (eqs 10-17) and the holding duty."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pneumarm.gains import hold_duty, operating_pressure, outer_loop_gains, simplified_model, valve_flows
+from pneumarm.models import PneumaticModel
+from pneumarm.parameters import ActuatorParameters
+from pneumarm.simulator import Simulator
+from test_bridge import ConstantDuty
+
+
+def test_outer_loop_gains_of_the_paper() -> None:
+    assert outer_loop_gains(15.0, 1.0) == (225.0, 30.0)  # PHYSICS.md: k_x = 225 1/s^2, k_v = 30 1/s
+
+
+def test_operating_pressure_matches_physics_notes(extend_parameters: ActuatorParameters) -> None:
+    assert operating_pressure(extend_parameters) == pytest.approx(182.3e3, rel=1e-3)
+    breakaway = operating_pressure(extend_parameters, mean_friction=extend_parameters.stiction_friction)
+    assert breakaway == pytest.approx(204.8e3, rel=1e-3)
+
+
+def test_hold_duty_balances_the_mean_flow(extend_parameters: ActuatorParameters) -> None:
+    p = operating_pressure(extend_parameters)
+    duty = hold_duty(extend_parameters, p)
+    fill, exhaust = valve_flows(extend_parameters, p)
+    assert 0 < duty < 1
+    assert duty * fill + (1 - duty) * exhaust == pytest.approx(0.0, abs=1e-15)
+
+
+def period_means(model: PneumaticModel, duty: float, pressure: float) -> np.ndarray:
+    with Simulator(model, ConstantDuty(duty)) as sim:
+        sim.reset({"extend": 0.1}, {"extend": pressure})
+        rec = sim.run(1.0)
+    return rec.signal("pressure", "extend").reshape(50, 20).mean(axis=1)  # per 20 ms carrier period
+
+
+def test_hold_duty_holds_the_pressure_open_loop(single_axis: PneumaticModel) -> None:
+    params = single_axis.parameters["extend"]
+    p = operating_pressure(params)
+    duty = hold_duty(params, p)
+    # Each period's mean stays within 2 % (half the PWM ripple lifts the mean by ~1.5 %) ...
+    assert np.all(np.abs(period_means(single_axis, duty, p) - p) < 0.02 * p)
+    # ... while a duty off by 0.05 walks out of that band within the second.
+    assert np.abs(period_means(single_axis, duty + 0.05, p)[-1] - p) > 0.02 * p
+
+
+def test_simplified_model_linearises_the_valve_flow(extend_parameters: ActuatorParameters) -> None:
+    model = simplified_model(extend_parameters, 0.1)
+    p = model.pressure
+    fill, exhaust = valve_flows(extend_parameters, p)
+    area_fill, area_exhaust = extend_parameters.valve.fill_area, extend_parameters.valve.exhaust_area
+    assert -model.k1_fill * p + model.k2_fill * area_fill == pytest.approx(fill, rel=1e-9)
+    assert -model.k1_exhaust * p - model.k2_exhaust * area_exhaust == pytest.approx(exhaust, rel=1e-9)
+    dp = 1e3
+    fill_up, exhaust_up = valve_flows(extend_parameters, p + dp)
+    assert exhaust_up - exhaust == pytest.approx(-model.k1_exhaust * dp, rel=2e-2)
+    assert model.volume == pytest.approx(2.0e-5 + 7.92e-4 * 0.1)
+    # At the operating pressure the fill port is choked (p1/ps1 < 0.528): k1_fill is ~0.
+    assert model.k1_fill < 1e-2 * model.k1_exhaust
+    assert model.tau_exhaust == pytest.approx(model.k3 / model.k1_exhaust)
