@@ -146,17 +146,17 @@ def _move_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel) 
     for number, seg in enumerate(segments):
         if seg.kind != "move":
             continue
-        # The move is judged at the end of the holds that follow it (until the next move).
-        until = next((s.t_start for s in segments[number + 1:] if s.kind == "move"), trajectory.duration)
-        window = (t >= seg.t_start - 1e-12) & (t <= until + 1e-12)
-        if window.sum() < 2:
-            continue
         joints = {}
         for joint in seg.moved:
-            j = model.joints.index(joint) if joint in model.joints else -1
-            if j < 0:
+            if joint not in model.joints:
                 continue
-            kind = model.joint_kinds[j]
+            # A joint's move is judged when its next move starts (or the motion ends): it holds
+            # the target meanwhile, whatever the other joints do.
+            until = next((s.t_start for s in segments[number + 1:] if joint in s.moved), trajectory.duration)
+            window = (t >= seg.t_start - 1e-12) & (t <= until + 1e-12)
+            if window.sum() < 2:
+                continue
+            kind = model.joint_kinds[model.joints.index(joint)]
             x = rec.signal("position", joint)[window]
             tail = min(0.3, 0.5 * (until - seg.t_end)) if until > seg.t_end else 0.05
             m = step_metrics(t[window], x, seg.t_start, seg.start[joint], seg.targets[joint],
@@ -186,7 +186,7 @@ def _summary(result: RunResult, wall: float) -> dict[str, Any]:
         "model": model.name, "motion": Path(result.motion.source).stem, "description": result.motion.description,
         "joints": list(model.joints), "units": UNITS,
         "interrupted": rec.interrupted,
-        "simulated_time_s": simulated, "wall_time_s": wall,
+        "simulated_time_s": simulated, "wall_time_s": wall,  # the simulation loop, not start-up
         "real_time_factor": simulated / wall if wall > 0 else None,
         "air_consumed_kg": air, "air_consumed_total_kg": sum(air.values()),
         "valve_switches": {j: int(n) for j, n in zip(model.joints, rec.switches)},
@@ -228,7 +228,6 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
     model = model or load_model(read_motion_model(path))
     parsed = load_motion(path, model.joint_specs(), model.gripper, model_name=model.name)
     controller = controller or PwmCascadeController()
-    started = wallclock.monotonic()
     with Simulator(model, controller, control_period=settings.control_period, timestep=settings.timestep,
                    integrator=settings.integrator, sensors=settings.sensors, native=settings.native) as sim:
         start = dict(zip(model.joints, (float(x) for x in sim.joint_positions())))
@@ -237,8 +236,9 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
         source(0.0, sim.reference)
         sim.reset(hold_preset=True, reference=dict(zip(model.joints, sim.reference.position)))
         duration = trajectory.duration + settings.settle_time
+        started = wallclock.perf_counter()
         recording = sim.run(duration, source, progress=progress, observer=observer)
-    wall = wallclock.monotonic() - started
+        wall = wallclock.perf_counter() - started
     if progress is not None:
         sys.stderr.write("\n")
     result = RunResult(motion=parsed, model=model, trajectory=trajectory, recording=recording, summary={},

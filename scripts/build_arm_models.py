@@ -155,22 +155,24 @@ LINKS: tuple[Link, ...] = (
         Shape("wrist_flange", "cylinder", (0.035, 0.01), (0.005, 0.0, 0.0), along="x", rgba=ORANGE),
         Shape("gripper_housing", "box", (0.06, 0.12, 0.05), (0.04, 0.0, 0.0), rgba=STEEL),
     )),
-    Link(name="finger_left", mass=0.06, com=(0.04, 0.05, 0.0), envelope=(0.08, 0.01, 0.04),
-         visuals=(Shape("finger_left_visual", "box", (0.08, 0.01, 0.04), (0.04, 0.05, 0.0),
+    # Finger pads 10 mm thick: inner faces at y = +-(0.015 m + gripper), 30 to 90 mm apart.
+    Link(name="finger_left", mass=0.06, com=(0.04, 0.02, 0.0), envelope=(0.08, 0.01, 0.04),
+         visuals=(Shape("finger_left_visual", "box", (0.08, 0.01, 0.04), (0.04, 0.02, 0.0),
                         rgba=FINGER),),
-         collisions=(Shape("finger_left_pad", "box", (0.08, 0.01, 0.04), (0.04, 0.05, 0.0)),)),
-    Link(name="finger_right", mass=0.06, com=(0.04, -0.05, 0.0), envelope=(0.08, 0.01, 0.04),
-         visuals=(Shape("finger_right_visual", "box", (0.08, 0.01, 0.04), (0.04, -0.05, 0.0),
+         collisions=(Shape("finger_left_pad", "box", (0.08, 0.01, 0.04), (0.04, 0.02, 0.0)),)),
+    Link(name="finger_right", mass=0.06, com=(0.04, -0.02, 0.0), envelope=(0.08, 0.01, 0.04),
+         visuals=(Shape("finger_right_visual", "box", (0.08, 0.01, 0.04), (0.04, -0.02, 0.0),
                         rgba=FINGER),),
-         collisions=(Shape("finger_right_pad", "box", (0.08, 0.01, 0.04), (0.04, -0.05, 0.0)),)),
+         collisions=(Shape("finger_right_pad", "box", (0.08, 0.01, 0.04), (0.04, -0.02, 0.0)),)),
     Link(name="tool"),
 )
 
 YAW_LIMIT = math.radians(150.0)
 WRIST_LIMIT = math.radians(90.0)
 
-# Every actuated joint moves towards +q when chamber 1 fills (actuator gear +1); the lower limit
-# is the chamber-1 end (reference_position in pneumatics.toml).
+# Chamber 1 pushes each actuated joint in the direction of its actuator gear: +q (gear +1) for
+# all but the gripper, whose joint is the finger opening and whose chamber 1 closes it (gear -1).
+# reference_position in pneumatics.toml is the limit where chamber 1 holds only its dead volume.
 JOINTS: tuple[Joint, ...] = (
     Joint("base_mount", "fixed", "world", "base", (0.0, 0.0, 0.0)),
     Joint("base_yaw", "revolute", "base", "turret", (0.0, 0.0, 0.45), (0.0, 0.0, 1.0),
@@ -181,19 +183,23 @@ JOINTS: tuple[Joint, ...] = (
           0.0, 0.20, speed=0.5),
     Joint("wrist_roll", "revolute", "extend_slide", "gripper_body", (0.30, 0.0, 0.0),
           (1.0, 0.0, 0.0), -WRIST_LIMIT, WRIST_LIMIT, speed=6.0),
-    # Closing positive: finger_left sits at +y and closes along -y; finger_right mirrors it.
-    Joint("gripper", "prismatic", "gripper_body", "finger_left", (0.07, 0.0, 0.0), (0.0, -1.0, 0.0),
+    # Opening positive (0 closed, 0.03 m open): finger_left sits at +y and opens along +y;
+    # finger_right mirrors it.
+    Joint("gripper", "prismatic", "gripper_body", "finger_left", (0.07, 0.0, 0.0), (0.0, 1.0, 0.0),
           0.0, 0.03, speed=0.3),
     Joint("gripper_mirror", "prismatic", "gripper_body", "finger_right", (0.07, 0.0, 0.0),
-          (0.0, 1.0, 0.0), 0.0, 0.03, mimic="gripper", speed=0.3),
+          (0.0, -1.0, 0.0), 0.0, 0.03, mimic="gripper", speed=0.3),
     Joint("tool_mount", "fixed", "gripper_body", "tool", (0.11, 0.0, 0.0)),
 )
 
 ACTUATED = ("base_yaw", "lift", "extend", "wrist_roll", "gripper")
 """Pneumatically driven joints, in MJCF actuator order."""
 
+GEARS: dict[str, int] = {"base_yaw": 1, "lift": 1, "extend": 1, "wrist_roll": 1, "gripper": -1}
+"""Actuator gear: +1 where chamber 1 pushes towards +q, -1 where it pushes towards -q."""
+
 HOME: dict[str, float] = {
-    "base_yaw": 0.0, "lift": 0.10, "extend": 0.0, "wrist_roll": 0.0, "gripper": 0.0,
+    "base_yaw": 0.0, "lift": 0.10, "extend": 0.0, "wrist_roll": 0.0, "gripper": 0.03,
 }
 """Home pose: arm raised 0.10 m, retracted, gripper open [m] or [rad]."""
 
@@ -251,6 +257,9 @@ def urdf_text(pneumatics: dict[str, ActuatorParameters]) -> str:
         '<robot name="mm2_arm">',
     ]
     for item in LINKS:
+        if item.mass == 0.0 and not item.visuals and not item.collisions:
+            lines.append(f'  <link name="{item.name}"/>')
+            continue
         lines.append(f'  <link name="{item.name}">')
         if item.mass > 0.0:
             ixx, iyy, izz = item.inertia()
@@ -258,7 +267,8 @@ def urdf_text(pneumatics: dict[str, ActuatorParameters]) -> str:
                 "    <inertial>",
                 f'      <origin xyz="{nums(item.com)}" rpy="0 0 0"/>',
                 f'      <mass value="{num(item.mass)}"/>',
-                f'      <inertia ixx="{num(ixx)}" ixy="0" ixz="0" iyy="{num(iyy)}" iyz="0" izz="{num(izz)}"/>',
+                f'      <inertia ixx="{num(ixx)}" ixy="0" ixz="0" iyy="{num(iyy)}" iyz="0" '
+                f'izz="{num(izz)}"/>',
                 "    </inertial>",
             ]
         for shape in item.visuals:
@@ -330,7 +340,7 @@ def _mjcf_body(name: str, indent: str) -> list[str]:
 
 
 def holding_pressure(params: ActuatorParameters, load: float) -> float:
-    """Chamber-1 pressure that balances chamber 2 and a static load along -q (eq 14) [Pa].
+    """Chamber-1 pressure that balances chamber 2 and a static load against chamber 1 (eq 14) [Pa].
 
     p1 = (F0 + load) / D1 with F0 = D1 p4 + D2 (ps2 - p4).
     """
@@ -338,7 +348,7 @@ def holding_pressure(params: ActuatorParameters, load: float) -> float:
 
 
 def static_load(joint: str) -> float:
-    """Static load along -q at the home pose [N] or [N m]: gravity on the lift only."""
+    """Static load against chamber 1 at the home pose [N] or [N m]: gravity on the lift only."""
     return GRAVITY * subtree_mass("lift_carriage") if joint == "lift" else 0.0
 
 
@@ -358,12 +368,13 @@ def mjcf_text(pneumatics: dict[str, ActuatorParameters]) -> str:
         "  Five-DOF pneumatic pick-and-place arm after the paper's Schrader Bellows MM2 robot. Written",
         "  by scripts/build_arm_models.py from the same table as mm2_arm.urdf; do not edit by hand.",
         "  Pneumatic parameters live in pneumatics.toml; pneumarm writes them into each actuator's",
-        "  dynprm/gainprm/biasprm and each joint's frictionloss when the model is loaded. Every",
-        "  actuator has gear +1: chamber 1 pushes its joint towards +q. Sources: README.md.",
+        "  dynprm/gainprm/biasprm and each joint's frictionloss when the model is loaded. Chamber 1",
+        "  pushes each joint in the direction of its gear: +q (gear 1) for all but the gripper, whose",
+        "  joint is the finger opening and whose chamber 1 closes it (gear -1). Sources: README.md.",
         "-->",
         '<mujoco model="mm2_arm">',
         '  <compiler angle="radian" autolimits="true"/>',
-        '  <option timestep="1e-4" integrator="Euler"/>',
+        '  <option timestep="2e-4" integrator="Euler"/>',
         "",
         "  <default>",
         '    <default class="pneumatic">',
@@ -372,11 +383,11 @@ def mjcf_text(pneumatics: dict[str, ActuatorParameters]) -> str:
         "    </default>",
         '    <default class="piston_slide">',
         "      <!-- Near-rigid friction constraint so a load below stiction creeps < 0.01 mm in 10 s. -->",
-        '      <joint type="slide" solreffriction="0.0002 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"',
+        '      <joint type="slide" solreffriction="0.0004 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"',
         '             solreflimit="0.002 1" solimplimit="0.99 0.999 0.001 0.5 2"/>',
         "    </default>",
         '    <default class="vane_hinge">',
-        '      <joint type="hinge" solreffriction="0.0002 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"',
+        '      <joint type="hinge" solreffriction="0.0004 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"',
         '             solreflimit="0.002 1" solimplimit="0.99 0.999 0.001 0.5 2"/>',
         "    </default>",
         '    <default class="visual">',
@@ -385,7 +396,7 @@ def mjcf_text(pneumatics: dict[str, ActuatorParameters]) -> str:
         '    <default class="pad">',
         "      <!-- Finger pads: the only robot geoms that collide. Stiff, well damped contact so a",
         "           10-30 N grip holds a few hundred grams without slip at dt = 1e-4 s. -->",
-        '      <geom type="box" group="3" condim="4" friction="1 0.005 0.0001" solref="0.002 1"',
+        '      <geom type="box" group="3" condim="3" friction="1 0.005 0.0001" solref="0.002 1"',
         '            solimp="0.999 0.9999 0.001 0.5 2" rgba="0.2 0.35 0.7 0.5"/>',
         "    </default>",
         "  </default>",
@@ -407,7 +418,8 @@ def mjcf_text(pneumatics: dict[str, ActuatorParameters]) -> str:
             lines.append(f'    <joint name="{joint.name}" joint1="{joint.name}" joint2="{joint.mimic}" '
                          'polycoef="0 1 0 0 0" solref="0.001 1" solimp="0.99 0.999 0.0001 0.5 2"/>')
     lines += ["  </equality>", "", "  <actuator>"]
-    lines += [f'    <general name="{name}" class="pneumatic" joint="{name}" gear="1"/>' for name in ACTUATED]
+    lines += [f'    <general name="{name}" class="pneumatic" joint="{name}" gear="{GEARS[name]}"/>'
+              for name in ACTUATED]
     lines += ["  </actuator>", "", "  <sensor>"]
     for joint in JOINTS:
         if joint.kind != "fixed":
@@ -432,11 +444,13 @@ def mjcf_text(pneumatics: dict[str, ActuatorParameters]) -> str:
 
 # ------------------------------------------------------------------------------------- report
 
-def inner_loop_gain(params: ActuatorParameters, position: float, load: float, pwm_band: float) -> float:
-    """Mid-stroke gain of the PWM pressure loop (eq 16 with duty = 1/2 + e_p/(2h)) [1/s].
+def inner_loop_gain(params: ActuatorParameters, position: float, gear: int, load: float,
+                    pwm_band: float) -> float:
+    """Gain of the PWM pressure loop at a joint position (eq 16, duty = 1/2 + e_p/(2h)) [1/s].
 
     g = n R T1 / V1 * (mdot_fill - mdot_exhaust) / (2 h), both flows at the holding pressure,
-    T1 on the polytrope from (p4, Ts); 1/g is the chamber-1 pressure time constant.
+    T1 on the polytrope from (p4, Ts), V1 = V0 + D1 gear (q - q_ref); 1/g is the chamber-1
+    pressure time constant.
     """
     valve = params.valve
     if not isinstance(valve, OrificeValve):
@@ -444,7 +458,7 @@ def inner_loop_gain(params: ActuatorParameters, position: float, load: float, pw
     p1 = holding_pressure(params, load)
     t1 = polytropic_temperature(p1, params.atmospheric_pressure, params.supply_temperature,
                                 params.polytropic_exponent)
-    v1 = params.dead_volume + params.controlled_displacement * (position - params.reference_position)
+    v1 = params.dead_volume + params.controlled_displacement * gear * (position - params.reference_position)
     fill = orifice_mass_flow(params.supply_pressure, params.supply_temperature, p1, t1,
                              valve.fill_area, *valve.fill_discharge, params.heat_capacity_ratio,
                              params.gas_constant)
@@ -458,14 +472,15 @@ def inner_loop_gain(params: ActuatorParameters, position: float, load: float, pw
 def report() -> str:
     parameters = load_parameter_file(PNEUMATICS_PATH)
     joints = {joint.name: joint for joint in JOINTS}
-    rows = ["| joint | p1 hold [kPa] | band [kPa] | capacity +/- | inner-loop gain [1/s] | tau [ms] |",
+    rows = ["| joint | p1 hold [kPa] | band [kPa] | capacity duty 1 / duty 0 | inner-loop gain [1/s] "
+            "| tau [ms] |",
             "|---|---:|---:|---:|---:|---:|"]
     for name in ACTUATED:
         params = parameters.actuators[name]
         joint = joints[name]
         load = static_load(name)
         mid = 0.5 * (joint.lower + joint.upper)
-        gain = inner_loop_gain(params, mid, load, parameters.cascades[name].pwm_band)
+        gain = inner_loop_gain(params, mid, GEARS[name], load, parameters.cascades[name].pwm_band)
         p4, ps1 = params.atmospheric_pressure, params.supply_pressure
         offset = params.regulated_displacement * (params.regulated_pressure - p4)
         push = params.controlled_displacement * (ps1 - p4) - offset - load

@@ -3,8 +3,7 @@
      scripts/build_arm_models.py from its link table; do not edit by hand. Geometry and
      kinematics only: actuators, sensors and contact settings are in mm2_arm.xml. -->
 <robot name="mm2_arm">
-  <link name="world">
-  </link>
+  <link name="world"/>
   <link name="base">
     <inertial>
       <origin xyz="0 0 0.2" rpy="0 0 0"/>
@@ -117,38 +116,37 @@
   </link>
   <link name="finger_left">
     <inertial>
-      <origin xyz="0.04 0.05 0" rpy="0 0 0"/>
+      <origin xyz="0.04 0.02 0" rpy="0 0 0"/>
       <mass value="0.06"/>
       <inertia ixx="8.5e-06" ixy="0" ixz="0" iyy="4e-05" iyz="0" izz="3.25e-05"/>
     </inertial>
     <visual name="finger_left_visual">
-      <origin xyz="0.04 0.05 0" rpy="0 0 0"/>
+      <origin xyz="0.04 0.02 0" rpy="0 0 0"/>
       <geometry><box size="0.08 0.01 0.04"/></geometry>
       <material name="finger_left_visual"><color rgba="0.2 0.35 0.7 1"/></material>
     </visual>
     <collision name="finger_left_pad">
-      <origin xyz="0.04 0.05 0" rpy="0 0 0"/>
+      <origin xyz="0.04 0.02 0" rpy="0 0 0"/>
       <geometry><box size="0.08 0.01 0.04"/></geometry>
     </collision>
   </link>
   <link name="finger_right">
     <inertial>
-      <origin xyz="0.04 -0.05 0" rpy="0 0 0"/>
+      <origin xyz="0.04 -0.02 0" rpy="0 0 0"/>
       <mass value="0.06"/>
       <inertia ixx="8.5e-06" ixy="0" ixz="0" iyy="4e-05" iyz="0" izz="3.25e-05"/>
     </inertial>
     <visual name="finger_right_visual">
-      <origin xyz="0.04 -0.05 0" rpy="0 0 0"/>
+      <origin xyz="0.04 -0.02 0" rpy="0 0 0"/>
       <geometry><box size="0.08 0.01 0.04"/></geometry>
       <material name="finger_right_visual"><color rgba="0.2 0.35 0.7 1"/></material>
     </visual>
     <collision name="finger_right_pad">
-      <origin xyz="0.04 -0.05 0" rpy="0 0 0"/>
+      <origin xyz="0.04 -0.02 0" rpy="0 0 0"/>
       <geometry><box size="0.08 0.01 0.04"/></geometry>
     </collision>
   </link>
-  <link name="tool">
-  </link>
+  <link name="tool"/>
   <joint name="base_mount" type="fixed">
     <parent link="world"/>
     <child link="base"/>
@@ -186,14 +184,14 @@
     <parent link="gripper_body"/>
     <child link="finger_left"/>
     <origin xyz="0.07 0 0" rpy="0 0 0"/>
-    <axis xyz="0 -1 0"/>
+    <axis xyz="0 1 0"/>
     <limit lower="0" upper="0.03" effort="31.3" velocity="0.3"/>
   </joint>
   <joint name="gripper_mirror" type="prismatic">
     <parent link="gripper_body"/>
     <child link="finger_right"/>
     <origin xyz="0.07 0 0" rpy="0 0 0"/>
-    <axis xyz="0 1 0"/>
+    <axis xyz="0 -1 0"/>
     <limit lower="0" upper="0.03" effort="31.3" velocity="0.3"/>
     <mimic joint="gripper" multiplier="1" offset="0"/>
   </joint>

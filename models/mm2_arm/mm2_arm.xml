@@ -2,12 +2,13 @@
   Five-DOF pneumatic pick-and-place arm after the paper's Schrader Bellows MM2 robot. Written
   by scripts/build_arm_models.py from the same table as mm2_arm.urdf; do not edit by hand.
   Pneumatic parameters live in pneumatics.toml; pneumarm writes them into each actuator's
-  dynprm/gainprm/biasprm and each joint's frictionloss when the model is loaded. Every
-  actuator has gear +1: chamber 1 pushes its joint towards +q. Sources: README.md.
+  dynprm/gainprm/biasprm and each joint's frictionloss when the model is loaded. Chamber 1
+  pushes each joint in the direction of its gear: +q (gear 1) for all but the gripper, whose
+  joint is the finger opening and whose chamber 1 closes it (gear -1). Sources: README.md.
 -->
 <mujoco model="mm2_arm">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="1e-4" integrator="Euler"/>
+  <option timestep="2e-4" integrator="Euler"/>
 
   <default>
     <default class="pneumatic">
@@ -16,11 +17,11 @@
     </default>
     <default class="piston_slide">
       <!-- Near-rigid friction constraint so a load below stiction creeps < 0.01 mm in 10 s. -->
-      <joint type="slide" solreffriction="0.0002 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"
+      <joint type="slide" solreffriction="0.0004 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"
              solreflimit="0.002 1" solimplimit="0.99 0.999 0.001 0.5 2"/>
     </default>
     <default class="vane_hinge">
-      <joint type="hinge" solreffriction="0.0002 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"
+      <joint type="hinge" solreffriction="0.0004 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"
              solreflimit="0.002 1" solimplimit="0.99 0.999 0.001 0.5 2"/>
     </default>
     <default class="visual">
@@ -29,7 +30,7 @@
     <default class="pad">
       <!-- Finger pads: the only robot geoms that collide. Stiff, well damped contact so a
            10-30 N grip holds a few hundred grams without slip at dt = 1e-4 s. -->
-      <geom type="box" group="3" condim="4" friction="1 0.005 0.0001" solref="0.002 1"
+      <geom type="box" group="3" condim="3" friction="1 0.005 0.0001" solref="0.002 1"
             solimp="0.999 0.9999 0.001 0.5 2" rgba="0.2 0.35 0.7 0.5"/>
     </default>
   </default>
@@ -65,16 +66,16 @@
               <geom name="wrist_flange" class="visual" type="cylinder" size="0.035 0.005" pos="0.005 0 0" zaxis="1 0 0" rgba="0.9 0.45 0.1 1"/>
               <geom name="gripper_housing" class="visual" type="box" size="0.03 0.06 0.025" pos="0.04 0 0" rgba="0.62 0.63 0.66 1"/>
               <body name="finger_left" pos="0.07 0 0">
-                <joint name="gripper" class="piston_slide" axis="0 -1 0" range="0 0.03"/>
-                <inertial pos="0.04 0.05 0" mass="0.06" diaginertia="8.5e-06 4e-05 3.25e-05"/>
-                <geom name="finger_left_visual" class="visual" type="box" size="0.04 0.005 0.02" pos="0.04 0.05 0" rgba="0.2 0.35 0.7 1"/>
-                <geom name="finger_left_pad" class="pad" type="box" size="0.04 0.005 0.02" pos="0.04 0.05 0"/>
+                <joint name="gripper" class="piston_slide" axis="0 1 0" range="0 0.03"/>
+                <inertial pos="0.04 0.02 0" mass="0.06" diaginertia="8.5e-06 4e-05 3.25e-05"/>
+                <geom name="finger_left_visual" class="visual" type="box" size="0.04 0.005 0.02" pos="0.04 0.02 0" rgba="0.2 0.35 0.7 1"/>
+                <geom name="finger_left_pad" class="pad" type="box" size="0.04 0.005 0.02" pos="0.04 0.02 0"/>
               </body>
               <body name="finger_right" pos="0.07 0 0">
-                <joint name="gripper_mirror" class="piston_slide" axis="0 1 0" range="0 0.03"/>
-                <inertial pos="0.04 -0.05 0" mass="0.06" diaginertia="8.5e-06 4e-05 3.25e-05"/>
-                <geom name="finger_right_visual" class="visual" type="box" size="0.04 0.005 0.02" pos="0.04 -0.05 0" rgba="0.2 0.35 0.7 1"/>
-                <geom name="finger_right_pad" class="pad" type="box" size="0.04 0.005 0.02" pos="0.04 -0.05 0"/>
+                <joint name="gripper_mirror" class="piston_slide" axis="0 -1 0" range="0 0.03"/>
+                <inertial pos="0.04 -0.02 0" mass="0.06" diaginertia="8.5e-06 4e-05 3.25e-05"/>
+                <geom name="finger_right_visual" class="visual" type="box" size="0.04 0.005 0.02" pos="0.04 -0.02 0" rgba="0.2 0.35 0.7 1"/>
+                <geom name="finger_right_pad" class="pad" type="box" size="0.04 0.005 0.02" pos="0.04 -0.02 0"/>
               </body>
               <body name="tool" pos="0.11 0 0">
                 <site name="tool" size="0.006" rgba="1 0.1 0.1 1"/>
@@ -96,7 +97,7 @@
     <general name="lift" class="pneumatic" joint="lift" gear="1"/>
     <general name="extend" class="pneumatic" joint="extend" gear="1"/>
     <general name="wrist_roll" class="pneumatic" joint="wrist_roll" gear="1"/>
-    <general name="gripper" class="pneumatic" joint="gripper" gear="1"/>
+    <general name="gripper" class="pneumatic" joint="gripper" gear="-1"/>
   </actuator>
 
   <sensor>
@@ -124,7 +125,7 @@
   <keyframe>
     <!-- Arm raised and retracted, gripper open; each p1 holds its joint's static load. A
          scene with more joints (scene.xml: the free object) completes qpos from its bodies. -->
-    <key name="home" qpos="0 0.1 0 0 0 0" ctrl="0 0 0 0 0"
+    <key name="home" qpos="0 0.1 0 0 0.03 0.03" ctrl="0 0 0 0 0"
          act="0 0 300000 0 0 295899 0 0 182347 0 0 300000 0 0 184203"/>
   </keyframe>
 </mujoco>

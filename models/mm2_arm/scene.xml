@@ -7,7 +7,7 @@
 <mujoco model="mm2_arm_scene">
   <include file="mm2_arm.xml"/>
 
-  <option timestep="1e-4" integrator="Euler"/>
+  <option timestep="2e-4" integrator="Euler"/>
 
   <statistic center="0.35 0.2 0.55" extent="1.1"/>
 
@@ -27,8 +27,8 @@
   <default>
     <default class="grasped">
       <!-- The box: same contact as the finger pads (class "pad" in mm2_arm.xml), so the mixed
-           contact keeps friction 1, condim 4 and the stiff, well damped solref/solimp. -->
-      <geom type="box" condim="4" friction="1 0.005 0.0001" solref="0.002 1"
+           contact keeps friction 1, condim 3 and the stiff, well damped solref/solimp. -->
+      <geom type="box" condim="3" friction="1 0.005 0.0001" solref="0.002 1"
             solimp="0.999 0.9999 0.001 0.5 2"/>
     </default>
     <default class="furniture">
