@@ -150,9 +150,10 @@ def _move_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel) 
         for joint in seg.moved:
             if joint not in model.joints:
                 continue
-            # A joint's move is judged when its next move starts (or the motion ends): it holds
-            # the target meanwhile, whatever the other joints do.
-            until = next((s.t_start for s in segments[number + 1:] if joint in s.moved), trajectory.duration)
+            # A joint's move is judged when its next move starts, or a grip or release changes its
+            # load (or the motion ends): it holds the target meanwhile, whatever the others do.
+            until = next((s.t_start for s in segments[number + 1:]
+                          if joint in s.moved or s.kind in ("grip", "release")), trajectory.duration)
             window = (t >= seg.t_start - 1e-12) & (t <= until + 1e-12)
             if window.sum() < 2:
                 continue
