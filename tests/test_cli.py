@@ -57,7 +57,7 @@ def test_run_on_the_arm_writes_every_promised_file(tmp_path: Path) -> None:
     assert main(["run", "step_extend", "--out", str(tmp_path)]) == 0
     summary = check_run_folder(tmp_path, ("base_yaw", "lift", "extend", "wrist_roll", "gripper"))
     assert summary["model"] == "mm2_arm" and summary["air_consumed_total_kg"] > 0
-    assert all(n > 0 for n in summary["valve_switches"].values())
+    assert summary["valve_switches"]["extend"] > 0 and summary["valve_switches"]["gripper"] == 0  # vented open
 
 
 def test_list_names_models_motions_controllers(capsys: pytest.CaptureFixture[str]) -> None:
