@@ -22,9 +22,11 @@ import time
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 from controllers import PwmCascadeController
 from pneumarm.bridge import CallbackDispatcher
+from pneumarm.gains import hold_duty
 from pneumarm.models import available_models, load_model
 from pneumarm.run import run_motion
 from pneumarm.scenarios import run_step
@@ -42,6 +44,7 @@ def motor_twin(model_name: str) -> mujoco.MjModel:
         actuator.biastype = mujoco.mjtBias.mjBIAS_NONE
         actuator.gainprm[0] = 1.0
         actuator.actdim = 0
+        actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE  # ctrl is a force now, not a duty
     for key in spec.keys:
         key.act = []
     model = spec.compile()
@@ -50,22 +53,44 @@ def motor_twin(model_name: str) -> mujoco.MjModel:
     return model
 
 
-def steps_per_second(model: mujoco.MjModel, keyframe_act: bool, steps: int) -> float:
+def steps_per_second(model: mujoco.MjModel, ctrl: np.ndarray, steps: int) -> float:
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, 0)
-    data.ctrl[:] = 0.5 if keyframe_act else 0.0
+    data.ctrl[:] = ctrl
     mujoco.mj_step(model, data, nstep=100)
     start = time.perf_counter()
     mujoco.mj_step(model, data, nstep=steps)
     return steps / (time.perf_counter() - start)
 
 
+def holding_controls(model_name: str, motor: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
+    """Open-loop commands that keep both twins near the home pose, so both see the same contacts.
+
+    Pneumatic: each valve at its holding duty for the keyframe pressure (exhausting where the
+    keyframe rests on a stop at atmospheric pressure); motor: the bias forces (gravity) at home.
+    """
+    pneumatic = load_model(model_name)
+    data = mujoco.MjData(pneumatic.model)
+    mujoco.mj_resetDataKeyframe(pneumatic.model, data, 0)
+    duties = []
+    for joint, address in zip(pneumatic.joints, pneumatic.pressure_addresses):
+        params, pressure = pneumatic.parameters[joint], float(data.act[address])
+        at_rest_on_stop = pressure <= params.atmospheric_pressure  # exhausting keeps it there
+        duties.append(0.0 if at_rest_on_stop else hold_duty(params, pressure))
+    motor_data = mujoco.MjData(motor)
+    mujoco.mj_resetDataKeyframe(motor, motor_data, 0)
+    mujoco.mj_forward(motor, motor_data)
+    torques = motor_data.qfrc_bias[pneumatic.dof_addresses] * pneumatic.gears
+    return np.array(duties), torques
+
+
 def physics_ratio(model_name: str, rounds: int, steps: int) -> dict[str, float]:
     pneumatic = load_model(model_name).model
     motor = motor_twin(model_name)
+    duties, torques = holding_controls(model_name, motor)
     CallbackDispatcher.acquire()
     try:
-        pairs = [(steps_per_second(pneumatic, True, steps), steps_per_second(motor, False, steps))
+        pairs = [(steps_per_second(pneumatic, duties, steps), steps_per_second(motor, torques, steps))
                  for _ in range(rounds)]
     finally:
         CallbackDispatcher.release()
