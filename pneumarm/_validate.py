@@ -22,36 +22,36 @@ def finite(owner: str, field: str, value: Any) -> float:
 
 
 def positive(owner: str, field: str, value: Any) -> float:
-    value = finite(owner, field, value)
-    if value <= 0.0:
-        _fail(owner, field, value, "> 0")
-    return value
+    number = finite(owner, field, value)
+    if number <= 0.0:
+        _fail(owner, field, number, "> 0")
+    return number
 
 
 def non_negative(owner: str, field: str, value: Any) -> float:
-    value = finite(owner, field, value)
-    if value < 0.0:
-        _fail(owner, field, value, ">= 0")
-    return value
+    number = finite(owner, field, value)
+    if number < 0.0:
+        _fail(owner, field, number, ">= 0")
+    return number
 
 
 def in_range(owner: str, field: str, value: Any, low: float, high: float,
              low_open: bool = False, high_open: bool = False) -> float:
-    value = finite(owner, field, value)
-    too_low = value <= low if low_open else value < low
-    too_high = value >= high if high_open else value > high
+    number = finite(owner, field, value)
+    too_low = number <= low if low_open else number < low
+    too_high = number >= high if high_open else number > high
     if too_low or too_high:
         left = "(" if low_open else "["
         right = ")" if high_open else "]"
-        _fail(owner, field, value, f"in {left}{low:g}, {high:g}{right}")
-    return value
+        _fail(owner, field, number, f"in {left}{low:g}, {high:g}{right}")
+    return number
 
 
 def greater_than(owner: str, field: str, value: Any, other_field: str, other: float) -> float:
-    value = finite(owner, field, value)
-    if value <= other:
-        _fail(owner, field, value, f"> {other_field} ({other:g})")
-    return value
+    number = finite(owner, field, value)
+    if number <= other:
+        _fail(owner, field, number, f"> {other_field} ({other:g})")
+    return number
 
 
 def one_of(owner: str, field: str, value: Any, allowed: tuple[str, ...]) -> str:

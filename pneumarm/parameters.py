@@ -11,7 +11,7 @@ import dataclasses
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Union
+from typing import Any
 
 from pneumarm import _validate as v
 from pneumarm.errors import ParameterError
@@ -81,7 +81,7 @@ class Iso6358Valve:
                    high_open=True)
 
 
-Valve = Union[OrificeValve, Iso6358Valve]
+Valve = OrificeValve | Iso6358Valve
 THERMAL_MODELS = ("polytropic", "energy")
 
 

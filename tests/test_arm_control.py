@@ -7,13 +7,13 @@ import math
 import mujoco
 import numpy as np
 import pytest
+from test_bridge import ConstantDuty
 
 from controllers import PwmCascadeController
 from pneumarm.models import load_model
 from pneumarm.run import RunResult, RunSettings, run_motion
 from pneumarm.sensors import SensorSettings
 from pneumarm.simulator import Simulator
-from test_bridge import ConstantDuty
 
 # The arm's positioning specification (issue "five-DOF pneumatic arm").
 PRISMATIC_TOLERANCE = 0.5e-3            # m

@@ -7,8 +7,8 @@ import dataclasses
 import mujoco
 import numpy as np
 import pytest
-
 from conftest import blocked
+
 from controllers import PwmCascadeController
 from pneumarm.bridge import CallbackDispatcher, actuator_derivatives, pack_parameters
 from pneumarm.control import Measurement, Plant, Reference

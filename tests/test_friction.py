@@ -5,11 +5,11 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
-
 from conftest import blocked
+from test_bridge import ConstantDuty
+
 from pneumarm.models import PneumaticModel
 from pneumarm.simulator import Simulator
-from test_bridge import ConstantDuty
 
 
 def pressure_for_force(params, force: float) -> float:

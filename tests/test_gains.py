@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_bridge import ConstantDuty
 
 from pneumarm.gains import hold_duty, operating_pressure, outer_loop_gains, simplified_model, valve_flows
 from pneumarm.models import PneumaticModel
 from pneumarm.parameters import ActuatorParameters
 from pneumarm.simulator import Simulator
-from test_bridge import ConstantDuty
 
 
 def test_outer_loop_gains_of_the_paper() -> None:
