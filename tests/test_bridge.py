@@ -200,14 +200,42 @@ def test_foreign_callback_is_refused(single_axis: PneumaticModel) -> None:
         mujoco.set_mjcb_act_dyn(None)
 
 
-def test_energy_model_balances_mass() -> None:
-    model = load_model("single_axis")
-    params = dataclasses.replace(model.parameters["extend"], thermal_model="energy", wall_heat_conductance=0.5)
-    spec = mujoco.MjSpec.from_file(str(model.folder / "single_axis.xml"))
-    spec.actuator("extend").actdim = 4
-    spec.keys[0].act = [0, 0, 293.15, 101300]
-    folder_model = spec.compile()
-    assert folder_model.actuator_actnum[0] == 4
-    # The shipped MJCF declares actdim 3: the loader refuses the energy model with a clear error.
+def energy_model_folder(tmp_path) -> str:
+    """The single-axis model with the first-law energy balance (actdim 4: T1 is a state)."""
+    source = load_model("single_axis").folder
+    folder = tmp_path / "single_axis"
+    folder.mkdir()
+    xml = (source / "single_axis.xml").read_text()
+    xml = xml.replace('actdim="3"', 'actdim="4"').replace('act="0 0 101300"', 'act="0 0 293.15 101300"')
+    (folder / "single_axis.xml").write_text(xml)
+    toml = (source / "pneumatics.toml").read_text()
+    toml = toml.replace('thermal_model = "polytropic"', 'thermal_model = "energy"\nwall_heat_conductance = 0.3')
+    (folder / "pneumatics.toml").write_text(toml)
+    return str(folder)
+
+
+def test_energy_model_balances_mass_and_positions(tmp_path) -> None:
+    model = load_model(energy_model_folder(tmp_path))
+    params = model.parameters["extend"]
+    assert params.thermal_model == "energy" and model.model.actuator_actnum[0] == 4
+    with Simulator(model, PwmCascadeController()) as sim:
+        sim.reset({"extend": 0.0})
+        sim.reference.position[0] = 0.05
+        act0 = sim.data.act.copy()
+
+        def mass(act: np.ndarray, x: float) -> float:
+            volume = params.dead_volume + params.controlled_displacement * x
+            return act[3] * volume / (params.gas_constant * act[2])
+
+        m0 = mass(act0, 0.0)
+        sim.run(2.0, record=False)
+        change = mass(sim.data.act, sim.data.qpos[0]) - m0
+        assert abs(sim.data.act[0] - change) <= 1e-2 * abs(change)
+        assert abs(sim.joint_positions()[0] - 0.05) <= 0.3e-3
+        assert 250.0 < sim.data.act[2] < 450.0  # gas temperature [K] stays physical
+
+
+def test_loader_refuses_an_activation_size_that_does_not_fit(single_axis: PneumaticModel) -> None:
+    params = dataclasses.replace(single_axis.parameters["extend"], thermal_model="energy")
     with pytest.raises(ValueError, match="actdim = 3: must be 4"):
-        model.with_parameters(extend=params)
+        single_axis.with_parameters(extend=params)
