@@ -13,9 +13,9 @@ Inner loop (PI on the filtered pressure, Fig 2b)::
 
 with conditional integration (anti-windup) while the duty is saturated. ``F_bias`` is MuJoCo's
 bias force (gravity, Coriolis) and ``m_a'`` the diagonal of MuJoCo's joint-space mass matrix
-at the current configuration (``model_feedforward=True``); with ``model_feedforward=False``
-both are frozen at their values at reset, as in the paper's decentralised design where a
-constant load is part of F0. A joint in force mode holds p_c = (gear F_cmd + F0)/D1 with the
+at the current configuration (``inertia_feedforward``, ``bias_feedforward``); switched off,
+each is frozen at its value at reset, as in the paper's decentralised design where a constant
+load is part of F0. A joint in force mode holds p_c = (gear F_cmd + F0)/D1 with the
 inner loop alone (a gripper closing by pressure); in vent mode its valve exhausts.
 """
 
@@ -70,20 +70,25 @@ class PwmCascadeController:
 
     def __init__(self, settings: dict[str, CascadeSettings] | None = None, *,
                  friction_feedforward: bool = True, model_feedforward: bool = True,
+                 inertia_feedforward: bool | None = None, bias_feedforward: bool | None = None,
                  inertia: dict[str, float] | None = None) -> None:
         """Create the controller.
 
         Args:
             settings: Per-joint settings (default: the model's shipped ``[controllers.*]``).
             friction_feedforward: Use eq 18 (False: alpha = 0).
-            model_feedforward: Inertia and bias forces from MuJoCo at each sample (False:
-                frozen at their values at reset).
+            model_feedforward: Default of the two switches below.
+            inertia_feedforward: m_a' from MuJoCo's mass matrix at each sample (False: frozen at
+                its value at reset, the paper's decentralised design).
+            bias_feedforward: Gravity and Coriolis from MuJoCo's bias forces at each sample
+                (False: frozen at reset, a constant load offset like F0).
             inertia: Fixed inertia estimates m_a' by joint in [kg] or [kg m^2], overriding
                 MuJoCo's mass matrix.
         """
         self.settings = settings
         self.friction_feedforward = friction_feedforward
-        self.model_feedforward = model_feedforward
+        self.inertia_feedforward = model_feedforward if inertia_feedforward is None else inertia_feedforward
+        self.bias_feedforward = model_feedforward if bias_feedforward is None else bias_feedforward
         self.inertia_override = dict(inertia or {})
 
     def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
@@ -122,8 +127,9 @@ class PwmCascadeController:
 
     def compute(self, time: float, reference: Reference, measurement: Measurement, duty: np.ndarray) -> None:
         inertia, bias = self._inertia, self._bias
-        if self.model_feedforward:
+        if self.bias_feedforward:
             bias = measurement.bias_force
+        if self.inertia_feedforward:
             if self._any_override:
                 np.copyto(inertia, measurement.inertia, where=np.isnan(self._override))
             else:

@@ -13,6 +13,10 @@ from pneumarm.errors import ParameterError
 
 __all__ = ["main", "parse_assignments"]
 
+CONTROLLER_OPTIONS = ("friction_feedforward", "model_feedforward", "inertia_feedforward", "bias_feedforward",
+                      "velocity_lead", "dead_band")
+"""Keyword options of the shipped controllers settable with ``--set controller.<option>=VALUE``."""
+
 
 def _number_or_text(text: str) -> Any:
     try:
@@ -21,12 +25,14 @@ def _number_or_text(text: str) -> Any:
         return {"true": True, "false": False}.get(text.lower(), text)
 
 
-def parse_assignments(assignments: list[str], model: Any) -> tuple[Any, dict[str, Any], dict[str, Any]]:
-    """Apply ``--set`` assignments; return (model, run-settings changes, controller settings).
+def parse_assignments(assignments: list[str], model: Any
+                      ) -> tuple[Any, dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """Apply ``--set`` assignments; return (model, run settings, cascade settings, controller options).
 
     Accepted forms (SI values):
         ``<joint>.<actuator parameter>=VALUE``      e.g. ``extend.supply_pressure=4e5``
         ``controller.<joint>.<setting>=VALUE``      e.g. ``controller.extend.natural_frequency=10``
+        ``controller.<option>=VALUE``               e.g. ``controller.bias_feedforward=false``
         ``sensors.<setting>=VALUE``                 e.g. ``sensors.position_noise=1e-5``
         ``control_period|timestep|integrator|settle_time=VALUE``
     """
@@ -42,6 +48,7 @@ def parse_assignments(assignments: list[str], model: Any) -> tuple[Any, dict[str
     sensors: dict[str, Any] = {}
     cascades = dict(model.cascades)
     changes: dict[str, dict[str, Any]] = {}
+    options: dict[str, Any] = {}
     for item in assignments:
         key, sep, text = item.partition("=")
         if not sep:
@@ -52,6 +59,8 @@ def parse_assignments(assignments: list[str], model: Any) -> tuple[Any, dict[str
             run[key] = value
         elif len(parts) == 2 and parts[0] == "sensors" and parts[1] in sensor_fields:
             sensors[parts[1]] = int(value) if parts[1] == "seed" else value
+        elif len(parts) == 2 and parts[0] == "controller" and parts[1] in CONTROLLER_OPTIONS:
+            options[parts[1]] = value
         elif len(parts) == 3 and parts[0] == "controller" and parts[1] in cascades and parts[2] in cascade_fields:
             cascades[parts[1]] = dataclasses.replace(cascades[parts[1]], **{parts[2]: value})
         elif len(parts) == 2 and parts[0] in model.parameters and parts[1] in actuator_fields:
@@ -59,14 +68,15 @@ def parse_assignments(assignments: list[str], model: Any) -> tuple[Any, dict[str
         else:
             raise ParameterError(
                 f"--set {key!r}: must be one of {sorted(run_fields)}, sensors.<{'|'.join(sorted(sensor_fields))}>, "
-                f"controller.<joint>.<{'|'.join(sorted(cascade_fields))}>, or <joint>.<actuator parameter> "
+                f"controller.<joint>.<{'|'.join(sorted(cascade_fields))}>, "
+                f"controller.<{'|'.join(CONTROLLER_OPTIONS)}>, or <joint>.<actuator parameter> "
                 f"with joint in {list(model.joints)}")
     if changes:
         model = model.with_parameters(**{j: dataclasses.replace(model.parameters[j], **c)
                                          for j, c in changes.items()})
     if sensors:
         run["sensors"] = SensorSettings(**sensors)
-    return model, run, cascades
+    return model, run, cascades, options
 
 
 def _accuracy_table(summary: dict[str, Any]) -> str:
@@ -102,8 +112,9 @@ def _run(args: argparse.Namespace, motion: str) -> int:
 
     path = find_motion(motion)
     model = load_model(read_motion_model(path))
-    model, run_changes, cascades = parse_assignments(args.set or [], model)
-    options: dict[str, Any] = {"settings": cascades} if args.controller == "pwm_cascade" else {}
+    model, run_changes, cascades, options = parse_assignments(args.set or [], model)
+    if args.controller == "pwm_cascade":
+        options["settings"] = cascades
     controller = make_controller(args.controller, **options)
     settings = RunSettings(**run_changes)
     out = Path(args.out)
