@@ -203,6 +203,18 @@ def _load_i32(typingctx: Any, address: Any) -> Any:
     return types.int64(types.intp), codegen
 
 
+@njit(cache=True)
+def _row(base: int, offset: int, index: int, width: int) -> Any:
+    """Row ``index`` of the (n, width) float64 array whose pointer is at ``base + offset``."""
+    return carray(_f64_pointer(_load_i64(base + offset) + 8 * width * index), (width,))
+
+
+@njit(cache=True)
+def _scalar(base: int, offset: int, index: int) -> float:
+    """Element ``index`` of the float64 array whose pointer is at ``base + offset``."""
+    return carray(_f64_pointer(_load_i64(base + offset) + 8 * index), (1,))[0]
+
+
 def _offsets() -> dict[str, int]:
     names = {f"m_{n}": _layout.field_offset("mjModel", n) for n in _MODEL_FIELDS}
     names.update({f"d_{n}": _layout.field_offset("mjData", n) for n in _DATA_FIELDS})
@@ -221,7 +233,11 @@ def _verify_offsets() -> None:
 
 
 def _build_native() -> tuple[Any, Any, Any]:
-    """Compile the three cfunc callbacks with the struct offsets baked in as constants."""
+    """Compile the three cfunc callbacks with the struct offsets baked in as constants.
+
+    The closures capture only integers (the offsets), so numba's cache key is stable across
+    processes and a new MuJoCo layout (different offsets) gets its own cache entry.
+    """
     _verify_offsets()
     off = _offsets()
     m_dyn, m_gain, m_bias = off["m_actuator_dynprm"], off["m_actuator_gainprm"], off["m_actuator_biasprm"]
@@ -229,14 +245,6 @@ def _build_native() -> tuple[Any, Any, Any]:
     d_act, d_act_dot, d_ctrl = off["d_act"], off["d_act_dot"], off["d_ctrl"]
     d_length, d_velocity, d_time = off["d_actuator_length"], off["d_actuator_velocity"], off["d_time"]
     signature = types.float64(types.intp, types.intp, types.intc)
-
-    @njit(cache=True)
-    def _row(base: int, offset: int, index: int, width: int) -> Any:
-        return carray(_f64_pointer(_load_i64(base + offset) + 8 * width * index), (width,))
-
-    @njit(cache=True)
-    def _scalar(base: int, offset: int, index: int) -> float:
-        return carray(_f64_pointer(_load_i64(base + offset) + 8 * index), (1,))[0]
 
     @cfunc(signature, nopython=True, cache=True)
     def act_dyn(m: int, d: int, i: int) -> float:

@@ -111,7 +111,8 @@ def test_installed_package_runs_from_another_directory(tmp_path: Path) -> None:
     probe = subprocess.run([sys.executable, "-c", "import pneumarm, controllers; print(pneumarm.__file__)"],
                            cwd=tmp_path, capture_output=True, text=True)
     repo = Path(__file__).resolve().parents[1]
-    installed = probe.returncode == 0 and repo not in Path(probe.stdout.strip()).resolve().parents
+    location = Path(probe.stdout.strip()).resolve().parent
+    installed = probe.returncode == 0 and location != repo / "pneumarm" and "site-packages" in location.parts
     if not installed:
         if os.environ.get("PNEUMARM_REQUIRE_WHEEL"):
             pytest.fail(f"pneumarm is not installed as a wheel outside {repo}: {probe.stdout}{probe.stderr}")
