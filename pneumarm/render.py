@@ -32,8 +32,8 @@ __all__ = ["DEFAULT_CAMERA_AZIMUTH", "DEFAULT_CAMERA_DISTANCE", "DEFAULT_CAMERA_
            "video_frame_indices"]
 
 DEFAULT_CAMERA_DISTANCE = 1.2
-"""Distance of the default free camera from the arm's centre in [m]."""
-DEFAULT_CAMERA_AZIMUTH = 60.0
+"""Least distance of the default free camera from the arm's centre in [m]."""
+DEFAULT_CAMERA_AZIMUTH = 70.0
 """Azimuth of the default free camera in [deg] (MuJoCo's convention: 0 looks along +x)."""
 DEFAULT_CAMERA_ELEVATION = -20.0
 """Elevation of the default free camera in [deg] (negative: looking down)."""
@@ -111,14 +111,22 @@ class OffscreenRenderer:
         self._rect = mujoco.MjrRect(0, 0, self.width, self.height)
 
     def render(self, data: mujoco.MjData, camera: mujoco.MjvCamera,
-               scene_option: mujoco.MjvOption | None = None) -> np.ndarray:
-        """An RGB image (height, width, 3) of ``data`` (its kinematics already computed), uint8."""
+               scene_option: mujoco.MjvOption | None = None, *, shadows: bool = True) -> np.ndarray:
+        """An RGB image (height, width, 3) of ``data`` (its kinematics already computed), uint8.
+
+        Args:
+            data: The state to draw.
+            camera: The view.
+            scene_option: Visualisation options (visible geom groups, ...); default MuJoCo's.
+            shadows: Draw shadows (about 2/3 of the time of a frame in software OpenGL).
+        """
         if self._context is None:
             raise RenderError("the renderer is closed")
         self._gl.make_current()
         option = mujoco.MjvOption() if scene_option is None else scene_option
         mujoco.mjv_updateScene(self.model, data, option, None, camera, mujoco.mjtCatBit.mjCAT_ALL.value,
                                self._scene)
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(shadows)
         mujoco.mjr_render(self._rect, self._scene, self._context)
         pixels = np.empty((self.height, self.width, 3), dtype=np.uint8)
         mujoco.mjr_readPixels(pixels, None, self._rect, self._context)
@@ -149,29 +157,35 @@ class OffscreenRenderer:
 
 def _arm_geoms(model: mujoco.MjModel) -> list[int]:
     """Visible geoms of the kinematic trees that hold a hinge or slide joint (the arm, not the furniture)."""
+    moving = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
     roots = {int(model.body_rootid[model.jnt_bodyid[j]]) for j in range(model.njnt)
-             if model.jnt_type[j] in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)}
+             if int(model.jnt_type[j]) in moving}
     return [g for g in range(model.ngeom)
             if int(model.body_rootid[model.geom_bodyid[g]]) in roots and model.geom_group[g] <= 2
             and model.geom_rgba[g][3] > 0.0]
 
 
 def default_camera(model: mujoco.MjModel, data: mujoco.MjData) -> mujoco.MjvCamera:
-    """A free camera ``DEFAULT_CAMERA_DISTANCE`` from the centre of the arm, from behind its left side.
+    """A free camera that frames the arm, for models without a camera of their own.
 
-    The camera looks at the centre of the bounding box of the arm's geoms (all geoms if no body
-    has a hinge or slide joint), from azimuth ``DEFAULT_CAMERA_AZIMUTH`` and elevation
-    ``DEFAULT_CAMERA_ELEVATION``. Used when the model has no camera of its own.
+    It looks at the centre of the bounding box of the arm's geoms (all geoms but planes if no
+    body has a hinge or slide joint) from azimuth ``DEFAULT_CAMERA_AZIMUTH`` and elevation
+    ``DEFAULT_CAMERA_ELEVATION``, at ``DEFAULT_CAMERA_DISTANCE`` or, for an arm too large for
+    that, at the distance where the arm's bounding sphere fills the vertical field of view.
     """
     camera = mujoco.MjvCamera()
     mujoco.mjv_defaultFreeCamera(model, camera)
     geoms = _arm_geoms(model) or [g for g in range(model.ngeom)
-                                  if model.geom_type[g] != mujoco.mjtGeom.mjGEOM_PLANE]
+                                  if int(model.geom_type[g]) != int(mujoco.mjtGeom.mjGEOM_PLANE)]
+    camera.distance = DEFAULT_CAMERA_DISTANCE
     if geoms:
         radius = model.geom_rbound[geoms][:, None]
         centres = data.geom_xpos[geoms]
-        camera.lookat[:] = ((centres - radius).min(axis=0) + (centres + radius).max(axis=0)) / 2.0
-    camera.distance = DEFAULT_CAMERA_DISTANCE
+        lookat = ((centres - radius).min(axis=0) + (centres + radius).max(axis=0)) / 2.0
+        camera.lookat[:] = lookat
+        extent = float(np.max(np.linalg.norm(centres - lookat, axis=1) + radius[:, 0]))
+        half_fov = math.radians(float(model.vis.global_.fovy)) / 2.0
+        camera.distance = max(DEFAULT_CAMERA_DISTANCE, extent / math.sin(half_fov))
     camera.azimuth = DEFAULT_CAMERA_AZIMUTH
     camera.elevation = DEFAULT_CAMERA_ELEVATION
     return camera
@@ -218,7 +232,7 @@ def _posed_data(model: mujoco.MjModel, qpos: np.ndarray, data: mujoco.MjData | N
 def render_still(model: mujoco.MjModel, data_or_qpos: mujoco.MjData | np.ndarray | Sequence[float],
                  path: str | Path, width: int = 640, height: int = 480,
                  camera: str | int | mujoco.MjvCamera | None = None, *,
-                 scene_option: mujoco.MjvOption | None = None) -> Path:
+                 scene_option: mujoco.MjvOption | None = None, shadows: bool = True) -> Path:
     """Write a PNG of the model in one configuration.
 
     Args:
@@ -231,6 +245,7 @@ def render_still(model: mujoco.MjModel, data_or_qpos: mujoco.MjData | np.ndarray
         camera: A camera name or id of the model, an ``MjvCamera``, or None: the model's first
             camera, else :func:`default_camera`.
         scene_option: Visualisation options (e.g. visible geom groups).
+        shadows: Draw shadows.
 
     Returns:
         The path written.
@@ -240,7 +255,7 @@ def render_still(model: mujoco.MjModel, data_or_qpos: mujoco.MjData | np.ndarray
     else:
         data = _posed_data(model, np.asarray(data_or_qpos))
     with OffscreenRenderer(model, width, height) as renderer:
-        image = renderer.render(data, _camera(model, data, camera), scene_option)
+        image = renderer.render(data, _camera(model, data, camera), scene_option, shadows=shadows)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     iio.imwrite(path, image, extension=".png")
@@ -268,7 +283,8 @@ def video_frame_indices(times: np.ndarray, fps: float) -> np.ndarray:
 
 def render_video(model: mujoco.MjModel, times: np.ndarray | Sequence[float], qpos_frames: np.ndarray,
                  path: str | Path, fps: float = 30, width: int = 640, height: int = 480,
-                 camera: str | int | mujoco.MjvCamera | None = None) -> Path:
+                 camera: str | int | mujoco.MjvCamera | None = None, *,
+                 scene_option: mujoco.MjvOption | None = None, shadows: bool = False) -> Path:
     """Write an H.264 MP4 of a trajectory, ``round(duration * fps)`` frames long.
 
     Args:
@@ -280,6 +296,9 @@ def render_video(model: mujoco.MjModel, times: np.ndarray | Sequence[float], qpo
         width: Image width in [px] (even: H.264 with 4:2:0 chroma).
         height: Image height in [px] (even).
         camera: As for :func:`render_still`; the default free camera is aimed at the first frame.
+        scene_option: Visualisation options (e.g. visible geom groups).
+        shadows: Draw shadows. Off by default: in software OpenGL (no GPU) a 640x480 frame of
+            the mm2_arm scene takes about 0.2 s with shadows and 0.08 s without.
 
     Returns:
         The path written.
@@ -306,7 +325,7 @@ def render_video(model: mujoco.MjModel, times: np.ndarray | Sequence[float], qpo
         with OffscreenRenderer(model, width, height) as renderer:
             for index in indices:
                 _posed_data(model, qpos_frames[index], data)
-                writer.send(np.ascontiguousarray(renderer.render(data, view)))
+                writer.send(np.ascontiguousarray(renderer.render(data, view, scene_option, shadows=shadows)))
     finally:
         writer.close()
     return path

@@ -18,12 +18,10 @@ from pneumarm.errors import ParameterError
 from pneumarm.viewer._models import model_files
 from pneumarm.viewer._models import pressure_ranges as read_pressure_ranges
 from pneumarm.viewer.scene import ArmScene, JointValues
+from pneumarm.viewer.scene import qpos_by_joint as joint_positions
 from pneumarm.viewer.server import MeshcatSession
 
-__all__ = ["DEFAULT_CAMERA_POSITION", "FramePacer", "LiveViewer", "open_live_viewer"]
-
-DEFAULT_CAMERA_POSITION = (1.0, -0.9, 0.8)
-"""Camera position of a new view in [m] (world), looking at the arm from the front right."""
+__all__ = ["FramePacer", "LiveViewer", "open_live_viewer"]
 
 
 @dataclass
@@ -50,6 +48,9 @@ class FramePacer:
             raise ParameterError(f"FramePacer.speed = {self.speed!r}: must be > 0 (math.inf: no pacing)")
         if not self.max_lag_s > 0.0:
             raise ParameterError(f"FramePacer.max_lag_s = {self.max_lag_s!r} s: must be > 0")
+        if not self.max_gap_s >= self.max_lag_s:
+            raise ParameterError(f"FramePacer.max_gap_s = {self.max_gap_s!r} s: must be >= max_lag_s "
+                                 f"({self.max_lag_s!r} s)")
         self.reset()
 
     def reset(self) -> None:
@@ -107,7 +108,7 @@ class LiveViewer:
         try:
             self.scene = ArmScene(self.session.visualizer, files.urdf, mjcf=files.mjcf,
                                   pressure_ranges=pressure_ranges, **scene_options)
-            self.scene.set_camera(DEFAULT_CAMERA_POSITION)
+            self.scene.frame_camera()
         except BaseException:
             self.close()
             raise
@@ -115,6 +116,11 @@ class LiveViewer:
     @property
     def web_url(self) -> str:
         """Address of the viewer page (loopback)."""
+        return self.session.web_url
+
+    @property
+    def url(self) -> str:
+        """Same as :attr:`web_url`."""
         return self.session.web_url
 
     def update(self, time: float, qpos_by_joint: JointValues, pressures: Mapping[str, float] | None = None,
@@ -134,6 +140,29 @@ class LiveViewer:
             return False
         self.scene.show(qpos_by_joint, pressures, valve_open, targets)
         return True
+
+    def observe(self, simulator: Any) -> bool:
+        """Show the current state of a running ``pneumarm.simulator.Simulator`` (an observer).
+
+        Pass it as ``Simulator.run(..., observer=viewer.observe)``. Reads the simulator's time,
+        ``data.qpos`` (by joint name, through the simulator's own model), chamber pressures, PWM
+        duties (valve state at the current carrier phase) and reference positions.
+
+        Returns:
+            False if the frame was dropped (see :meth:`update`).
+        """
+        from pneumarm.pwm import valve_is_open  # the viewer needs the core only when observing it
+
+        time = float(simulator.time)
+        shown = [j for j in simulator.joints if j in self.scene.pressure_ranges]
+        index = {j: k for k, j in enumerate(simulator.joints)}
+        pressure, duty = simulator.chamber_pressures(), simulator.duty
+        periods = {j: simulator.pneumatic.parameters[j].pwm_period for j in shown}
+        valves = {j: valve_is_open(time, float(duty[index[j]]), periods[j]) for j in shown}
+        targets = {j: float(simulator.reference.position[index[j]]) for j in simulator.joints
+                   if j in self.scene.configuration}
+        return self.update(time, joint_positions(simulator.model, simulator.data.qpos),
+                           {j: float(pressure[index[j]]) for j in shown}, valves, targets)
 
     def open_browser(self) -> None:
         """Open the viewer page in the user's web browser."""

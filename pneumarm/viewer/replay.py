@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,13 +19,13 @@ import numpy as np
 
 from pneumarm.errors import ParameterError
 from pneumarm.viewer._models import model_files, pressure_ranges
-from pneumarm.viewer.live import DEFAULT_CAMERA_POSITION
 from pneumarm.viewer.scene import ArmScene
 from pneumarm.viewer.server import MeshcatSession, meshcat_animation
 
 __all__ = ["RecordedRun", "Replay", "animation_frame_indices", "export_html", "load_run", "replay"]
 
 DEFAULT_FPS = 30
+_WAIT_POLL_S = 0.5
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -65,7 +66,9 @@ def load_run(run_dir: str | Path) -> RecordedRun:
     if "model" not in summary:
         raise ParameterError(f"{summary_path}: no 'model' entry")
     with np.load(series_path) as series:
-        columns = {name: np.asarray(series[name], dtype=np.float64) for name in series.files}
+        # Only numeric arrays are signals (a recording may also carry e.g. the model name).
+        columns = {name: np.asarray(series[name], dtype=np.float64) for name in series.files
+                   if np.issubdtype(series[name].dtype, np.number)}
     for name in ("time", "qpos"):
         if name not in columns:
             raise ParameterError(f"{series_path}: no '{name}' array")
@@ -182,7 +185,7 @@ def _load_replay(session: MeshcatSession, run: RecordedRun, model: str | Path | 
     if scene.model is not None and run.qpos.shape[1] != scene.model.nq:
         raise ParameterError(f"run qpos has {run.qpos.shape[1]} columns, "
                              f"{files.mjcf.name} has nq = {scene.model.nq}")
-    scene.set_camera(DEFAULT_CAMERA_POSITION)
+    scene.frame_camera()
     indices = animation_frame_indices(run.time, fps)
     scene.show(run.qpos[indices[0]], *_frame_state(run, int(indices[0])))
     animation = _build_animation(scene, run, indices, fps)
@@ -191,7 +194,8 @@ def _load_replay(session: MeshcatSession, run: RecordedRun, model: str | Path | 
 
 
 def replay(run_dir: str | Path, *, session: MeshcatSession | None = None, model: str | Path | None = None,
-           fps: float = DEFAULT_FPS, play: bool = True, open_browser: bool = False) -> Replay:
+           fps: float = DEFAULT_FPS, play: bool = True, open_browser: bool = False,
+           wait: bool = False) -> Replay:
     """Load a recorded run into a meshcat server as an animation.
 
     Args:
@@ -199,11 +203,18 @@ def replay(run_dir: str | Path, *, session: MeshcatSession | None = None, model:
         session: Server to use (default: start one; the returned replay then owns it).
         model: Model name or folder (default: the run's ``summary.json`` entry).
         fps: Animation frame rate in [1/s]; the time series is subsampled to it.
-        play: Start playing as soon as a browser shows the page.
+        play: Start playing as soon as a browser shows the page (meshcat scrubs only an
+            animation that was started: with False, press play first).
         open_browser: Also open the page in the user's web browser.
+        wait: Print the page's address and serve it until Ctrl-C (or until the server dies),
+            then close the replay (for command-line use).
 
     Returns:
-        The loaded replay; keep it (and the process) alive while the page is in use, then close it.
+        The loaded replay; keep it (and the process) alive while the page is in use, then close
+        it. With ``wait``, the replay is already closed.
+
+    Raises:
+        ViewerError: with ``wait``, if the server dies while serving.
     """
     run = load_run(run_dir)
     owns = session is None
@@ -217,6 +228,16 @@ def replay(run_dir: str | Path, *, session: MeshcatSession | None = None, model:
     result = Replay(session=session, scene=scene, run=run, frames=frames, fps=fps, owns_session=owns)
     if open_browser:
         session.open_browser()
+    if wait:
+        with result:
+            try:
+                print(f"replay of {run.folder} ({frames} frames at {fps:g} fps): {session.web_url}  "
+                      "(Ctrl-C to stop)", flush=True)
+                while True:
+                    time.sleep(_WAIT_POLL_S)
+                    session.check_server()
+            except KeyboardInterrupt:
+                pass
     return result
 
 

@@ -1,4 +1,7 @@
-"""The arm in a meshcat scene: URDF links posed by yourdfpy, the MJCF's table and object, pneumatic state.
+"""The arm in a meshcat scene: its URDF links, the MJCF scene's table and object, its pneumatic state.
+
+The URDF is read with yourdfpy; link poses are the product of yourdfpy's joint transforms along
+the tree (see :func:`_joint_motion`), placed in the world where the MJCF scene puts the base.
 
 Scene tree (under the visualizer's root, ``/meshcat``; ``prefix`` defaults to ``pneumarm``):
 
@@ -30,7 +33,7 @@ from pneumarm.errors import ParameterError
 from pneumarm.viewer.server import meshcat_geometry as g
 
 __all__ = ["ATMOSPHERE_COLOR", "GHOST_COLOR", "SUPPLY_COLOR", "VALVE_CLOSED_COLOR", "VALVE_OPEN_COLOR",
-           "ArmScene", "JointValues", "pressure_color"]
+           "ArmScene", "JointValues", "pressure_color", "qpos_by_joint"]
 
 ATMOSPHERE_COLOR = (0.15, 0.35, 1.0)
 """Tint of an actuator link whose chamber is at atmospheric pressure (RGB, 0..1)."""
@@ -44,6 +47,7 @@ GHOST_COLOR = (0.2, 0.85, 0.35)
 GHOST_OPACITY = 0.35
 VALVE_LAMP_RADIUS = 0.012  # [m]
 _ACTUATOR_WORDS = {"cylinder", "barrel", "vane", "housing", "actuator"}
+_QPOS_WIDTH = {int(mujoco.mjtJoint.mjJNT_FREE): 7, int(mujoco.mjtJoint.mjJNT_BALL): 4}
 
 JointValues = Mapping[str, float | Sequence[float] | np.ndarray] | np.ndarray
 """Joint positions by joint name (a free joint's value is its 7-vector: position, quaternion wxyz),
@@ -92,9 +96,11 @@ def _box_corners(half: np.ndarray, transform: np.ndarray) -> np.ndarray:
 
 def _urdf_visuals(urdf: yourdfpy.URDF, link: yourdfpy.Link, urdf_dir: Path) -> list[_Visual]:
     materials = {m.name: m for m in urdf.robot.materials}
-    visuals = []
+    visuals: list[_Visual] = []
     for index, visual in enumerate(link.visuals):
         name = visual.name or f"visual_{index}"
+        if any(v.name == name for v in visuals):  # one meshcat path per visual
+            name = f"{name}_{index}"
         origin = np.eye(4) if visual.origin is None else np.asarray(visual.origin, dtype=np.float64)
         rgba = (0.6, 0.6, 0.65, 1.0)
         if visual.material is not None:
@@ -188,14 +194,54 @@ def _pose(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
     return transform
 
 
+def _joints_in_tree_order(joints: Sequence[yourdfpy.Joint], base_link: str) -> list[yourdfpy.Joint]:
+    """The joints ordered so that each one's parent link is posed before it (breadth first)."""
+    by_parent: dict[str, list[yourdfpy.Joint]] = {}
+    for joint in joints:
+        by_parent.setdefault(joint.parent, []).append(joint)
+    ordered, links = [], [base_link]
+    while links:
+        link = links.pop(0)
+        for joint in by_parent.get(link, []):
+            ordered.append(joint)
+            links.append(joint.child)
+    return ordered
+
+
 def _joint_motion(joint: yourdfpy.Joint, q: float) -> np.ndarray:
-    """Transform of a URDF joint at position ``q``: origin times the joint's motion."""
+    """Transform of a URDF joint at position ``q``: origin times the joint's motion.
+
+    The same product as yourdfpy's forward kinematics. Link poses are composed from it here
+    rather than read from yourdfpy's scene graph: that graph (trimesh) ignores an edge update
+    that changes no matrix entry by more than 1e-8, so after a small motion its poses lag by up
+    to about 1e-8 m, and a viewer must match MuJoCo's poses to 1e-9.
+    """
     origin = np.eye(4) if joint.origin is None else joint.origin
     if joint.type == "prismatic":
         return origin @ transformations.translation_matrix(q * np.asarray(joint.axis))
     if joint.type in ("revolute", "continuous"):
         return origin @ transformations.rotation_matrix(q, joint.axis)
     return origin
+
+
+def qpos_by_joint(model: mujoco.MjModel, qpos: np.ndarray) -> dict[str, Any]:
+    """Joint positions by name from a full ``qpos`` of ``model`` (free joints: 7-vector, ball: 4).
+
+    Raises:
+        ParameterError: if ``qpos`` does not have the model's ``nq`` entries.
+    """
+    vector = np.asarray(qpos, dtype=np.float64)
+    if vector.shape != (model.nq,):
+        raise ParameterError(f"qpos: shape {vector.shape} must be ({model.nq},), the model's nq")
+    values: dict[str, Any] = {}
+    for joint in range(model.njnt):
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, joint)
+        if not name:
+            continue
+        address = int(model.jnt_qposadr[joint])
+        width = _QPOS_WIDTH.get(int(model.jnt_type[joint]), 1)
+        values[name] = float(vector[address]) if width == 1 else vector[address:address + width].copy()
+    return values
 
 
 class ArmScene:
@@ -225,13 +271,17 @@ class ArmScene:
         self.visualizer = visualizer
         self.prefix = prefix
         self.urdf_path = Path(urdf)
-        self.urdf = yourdfpy.URDF.load(str(self.urdf_path), build_scene_graph=True, load_meshes=False)
-        self.base_link = self.urdf.base_link
+        self.urdf = yourdfpy.URDF.load(str(self.urdf_path), build_scene_graph=False, load_meshes=False)
         self.link_names: tuple[str, ...] = tuple(self.urdf.link_map)
         joints = self.urdf.robot.joints
+        roots = [link for link in self.link_names if link not in {j.child for j in joints}]
+        if len(roots) != 1:
+            raise ParameterError(f"urdf = {str(urdf)!r}: must have one root link, has {roots}")
+        self.base_link = roots[0]
         self.actuated_joints: tuple[str, ...] = tuple(self.urdf.actuated_joint_names)
         self.mimic_joints: tuple[str, ...] = tuple(j.name for j in joints if j.mimic is not None)
         self._joint_by_name = {j.name: j for j in joints}
+        self._joints_from_base = _joints_in_tree_order(joints, self.base_link)
 
         self.pressure_ranges = dict(pressure_ranges or {})
         for joint, (atmospheric, supply) in self.pressure_ranges.items():
@@ -263,7 +313,7 @@ class ArmScene:
         if self.mjcf_path is not None:
             self._load_mjcf(self.mjcf_path)
 
-        self._last_colors: dict[str, tuple[float, ...]] = {}
+        self._last_colors: dict[str, tuple[int, ...]] = {}
         self.configuration: dict[str, float] = {name: 0.0 for name in self.actuated_joints}
         self.draw()
 
@@ -339,10 +389,6 @@ class ArmScene:
     def _node(self, *parts: str) -> Any:
         return self.visualizer["/".join(parts)]
 
-    @property
-    def link_path_prefix(self) -> str:
-        return f"/meshcat/{self.prefix}"
-
     def link_path(self, link: str) -> str:
         """The meshcat path of a link's node (as it appears in the server's scene tree)."""
         return f"/meshcat/{self.prefix}/{link}"
@@ -389,13 +435,49 @@ class ArmScene:
             transform[:3, 3] = [(lo[0] + hi[0]) / 2.0, lo[1] - VALVE_LAMP_RADIUS, (lo[2] + hi[2]) / 2.0]
         return link, transform
 
+    def frame_camera(self, *, azimuth_deg: float = 70.0, elevation_deg: float = -20.0,
+                     min_distance: float = 1.2, fov_deg: float = 75.0) -> None:
+        """Aim the camera at the centre of the arm's geometry, far enough to see all of it.
+
+        Args:
+            azimuth_deg: Viewing direction about +z in [deg] (0 looks along +x, as in MuJoCo).
+            elevation_deg: Viewing direction above the horizon in [deg] (negative: looking down).
+            min_distance: Least distance from the centre in [m].
+            fov_deg: The viewer's vertical field of view in [deg] (meshcat's default camera: 75).
+        """
+        poses = self.link_poses(self.configuration)
+        corners = []
+        for link, visuals in self.visuals.items():
+            for visual in visuals:
+                lo, hi = visual.bounds
+                box = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                                for z in (lo[2], hi[2])])
+                corners.append(box @ poses[link][:3, :3].T + poses[link][:3, 3])
+        if not corners:
+            return
+        points = np.concatenate(corners)
+        centre = (points.min(axis=0) + points.max(axis=0)) / 2.0
+        radius = float(np.max(np.linalg.norm(points - centre, axis=1)))
+        distance = max(min_distance, radius / np.sin(np.radians(fov_deg) / 2.0))
+        azimuth, elevation = np.radians(azimuth_deg), np.radians(elevation_deg)
+        forward = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
+                            np.sin(elevation)])
+        self.set_camera(centre - distance * forward, centre)
+
     def set_camera(self, position: Sequence[float], target: Sequence[float] = (0.0, 0.0, 0.3)) -> None:
-        """Place the viewer's camera at ``position`` looking at ``target`` (world, [m])."""
-        # meshcat's camera orbits its rig's origin; the rig's child 'rotated' is Y-up.
-        rig = np.eye(4)
-        rig[:3, 3] = np.asarray(target, dtype=np.float64)
-        self.visualizer["/Cameras/default"].set_transform(rig)
-        x, y, z = (np.asarray(position, dtype=np.float64) - rig[:3, 3]).tolist()
+        """Place the viewer's camera at ``position`` looking at ``target`` (world, [m]).
+
+        meshcat's orbit controls always look at the origin of the page's scene, so the scene
+        (with the grid and axes) is shifted by ``-target`` instead; the transforms of the arm's
+        nodes stay world poses relative to ``/meshcat``.
+        """
+        target = np.asarray(target, dtype=np.float64)
+        shift = transformations.translation_matrix(-target)
+        for node in ("/meshcat", "/Grid", "/Axes"):
+            self.visualizer[node].set_transform(shift)
+        self.visualizer["/Cameras/default"].set_transform(np.eye(4))
+        x, y, z = (np.asarray(position, dtype=np.float64) - target).tolist()
+        # The camera's parent node 'rotated' is Y-up: world (x, y, z) is (x, z, -y) there.
         self.visualizer["/Cameras/default/rotated/<object>"].set_property("position", [x, z, -y])
 
     # --- kinematics ------------------------------------------------------------------------------
@@ -406,40 +488,32 @@ class ArmScene:
         if self.model is None:
             raise ParameterError("qpos: a full qpos vector needs the scene's MJCF (mjcf=...); "
                                  "pass joint positions by name instead")
-        vector = np.asarray(qpos, dtype=np.float64)
-        if vector.shape != (self.model.nq,):
-            raise ParameterError(f"qpos: shape {vector.shape} must be ({self.model.nq},), the MJCF's nq")
-        values: dict[str, Any] = {}
-        for joint in range(self.model.njnt):
-            name = mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_JOINT, joint)
-            if not name:
-                continue
-            address = int(self.model.jnt_qposadr[joint])
-            kind = int(self.model.jnt_type[joint])
-            width = {mujoco.mjtJoint.mjJNT_FREE: 7, mujoco.mjtJoint.mjJNT_BALL: 4}.get(kind, 1)
-            values[name] = float(vector[address]) if width == 1 else vector[address:address + width].copy()
-        return values
+        return qpos_by_joint(self.model, qpos)
 
     def link_poses(self, qpos: JointValues) -> dict[str, np.ndarray]:
-        """World pose (4x4) of every URDF link: yourdfpy forward kinematics, placed by the MJCF.
+        """World pose (4x4) of every URDF link at ``qpos``, placed in the world by the MJCF.
 
         Joints missing from ``qpos`` keep their last value. A mimic joint follows its leader
-        unless ``qpos`` gives its value (as a MuJoCo qpos does).
+        (``multiplier * leader + offset``) unless ``qpos`` gives its own value (as a MuJoCo qpos
+        does, where the mimic is a soft equality constraint).
         """
         values = self.joint_values(qpos)
         for name, value in values.items():
             if name in self.configuration:
                 self.configuration[name] = float(np.asarray(value, dtype=np.float64))
-        # yourdfpy's update_cfg crashes on a Python int for a revolute joint: floats only.
-        self.urdf.update_cfg({name: float(q) for name, q in self.configuration.items()})
-        graph = self.urdf.scene.graph
-        for name in self.mimic_joints:
-            if name in values:
-                joint = self._joint_by_name[name]
-                graph.update(frame_from=joint.parent, frame_to=joint.child,
-                             matrix=_joint_motion(joint, float(np.asarray(values[name], dtype=np.float64))))
-        return {link: self.world_from_base @ self.urdf.get_transform(link, self.base_link)
-                for link in self.link_names}
+        poses = {self.base_link: self.world_from_base}
+        for joint in self._joints_from_base:
+            if joint.name in self.configuration:
+                q = self.configuration[joint.name]
+            elif joint.mimic is not None and joint.name in values:
+                q = float(np.asarray(values[joint.name], dtype=np.float64))
+            elif joint.mimic is not None:
+                leader = self.configuration.get(joint.mimic.joint, 0.0)
+                q = joint.mimic.multiplier * leader + joint.mimic.offset
+            else:
+                q = 0.0
+            poses[joint.child] = poses[joint.parent] @ _joint_motion(joint, q)
+        return poses
 
     # --- drawing ---------------------------------------------------------------------------------
     def set_configuration(self, qpos: JointValues) -> dict[str, np.ndarray]:
@@ -460,7 +534,7 @@ class ArmScene:
         changed = False
         for name, value in values.items():
             joint = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, name)
-            if joint >= 0 and self.model.jnt_type[joint] == mujoco.mjtJoint.mjJNT_FREE:
+            if joint >= 0 and int(self.model.jnt_type[joint]) == int(mujoco.mjtJoint.mjJNT_FREE):
                 address = int(self.model.jnt_qposadr[joint])
                 self.data.qpos[address:address + 7] = np.asarray(value, dtype=np.float64)
                 changed = True

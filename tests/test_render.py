@@ -1,0 +1,142 @@
+"""Offscreen pictures: a PNG in which the arm is visible, an MP4 of the promised length."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import imageio.v2 as imageio_v2
+import imageio.v3 as iio
+import mujoco
+import numpy as np
+import pytest
+
+from pneumarm.errors import ParameterError
+from pneumarm.render import (
+    DEFAULT_CAMERA_DISTANCE,
+    OffscreenRenderer,
+    RenderError,
+    default_camera,
+    render_still,
+    render_video,
+    video_frame_indices,
+)
+from pneumarm.viewer._models import model_files
+
+ARM_PIXEL_SHARE = 0.03  # the arm fills about a tenth of the default view; hiding it must change >= 3 %
+ARM_GEOM_GROUP = 1  # mm2_arm.xml draws the arm with class "visual" geoms, group 1
+
+
+@pytest.fixture(scope="module")
+def scene_model() -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_path(str(model_files("mm2_arm").mjcf))
+
+
+@pytest.fixture(scope="module")
+def home(scene_model) -> np.ndarray:
+    data = mujoco.MjData(scene_model)
+    mujoco.mj_resetDataKeyframe(scene_model, data, scene_model.key("home").id)
+    return data.qpos.copy()
+
+
+def test_still_shows_the_arm(tmp_path, scene_model, home):
+    path = render_still(scene_model, home, tmp_path / "still.png")
+    image = iio.imread(path)
+    assert image.shape == (480, 640, 3) and image.dtype == np.uint8
+    without_arm = mujoco.MjvOption()
+    without_arm.geomgroup[ARM_GEOM_GROUP] = 0
+    background = iio.imread(render_still(scene_model, home, tmp_path / "background.png",
+                                         scene_option=without_arm))
+    changed = np.abs(image.astype(np.int32) - background.astype(np.int32)).sum(axis=2) > 60
+    assert changed.mean() > ARM_PIXEL_SHARE
+    # The arm's orange parts (turret flange, carriage, tooling plate: rgba 0.9 0.45 0.1) are in view.
+    red, green, blue = (image[..., k].astype(np.int32) for k in range(3))
+    orange = (red > 150) & (green > 0.35 * red) & (green < 0.7 * red) & (blue < 0.35 * red)
+    assert (orange & changed).sum() > 500
+
+
+def test_still_from_data_and_from_qpos_are_the_same(tmp_path, scene_model, home):
+    data = mujoco.MjData(scene_model)
+    data.qpos[:] = home
+    mujoco.mj_forward(scene_model, data)
+    from_data = iio.imread(render_still(scene_model, data, tmp_path / "a.png", 320, 240))
+    from_qpos = iio.imread(render_still(scene_model, home, tmp_path / "b.png", 320, 240))
+    assert from_data.shape == (240, 320, 3)
+    assert np.abs(from_data.astype(np.int32) - from_qpos.astype(np.int32)).max() <= 2
+
+
+def test_video_has_the_promised_number_of_frames(tmp_path, scene_model, home):
+    times = np.arange(1001) / 1000.0  # 1 s sampled at 1 kHz
+    qpos = np.tile(home, (len(times), 1))
+    qpos[:, scene_model.joint("base_yaw").qposadr[0]] = 0.5 * np.sin(2.0 * np.pi * times)
+    fps = 24
+    path = render_video(scene_model, times, qpos, tmp_path / "run.mp4", fps=fps, width=320, height=240)
+    promised = round((times[-1] - times[0]) * fps)
+    reader = imageio_v2.get_reader(path)
+    try:
+        frames = [frame for frame in reader]
+        assert reader.get_meta_data()["fps"] == pytest.approx(fps)
+    finally:
+        reader.close()
+    assert len(frames) == promised == len(video_frame_indices(times, fps))
+    assert frames[0].shape == (240, 320, 3)
+    moved = np.abs(frames[0].astype(np.int32) - frames[len(frames) // 4].astype(np.int32))
+    assert moved.max() > 50  # the turret turns
+
+
+def test_video_frame_indices_cover_the_run():
+    times = np.linspace(0.0, 2.0, 2001)
+    indices = video_frame_indices(times, 30)
+    assert len(indices) == 60 and indices[0] == 0
+    np.testing.assert_allclose(times[indices], np.arange(60) / 30, atol=1e-3)
+    assert len(video_frame_indices(np.array([0.0]), 30)) == 1
+    with pytest.raises(ParameterError, match="decrease"):
+        video_frame_indices(np.array([0.0, 1.0, 0.5]), 30)
+
+
+def test_default_camera_frames_the_arm(scene_model, home):
+    assert scene_model.ncam == 0
+    data = mujoco.MjData(scene_model)
+    data.qpos[:] = home
+    mujoco.mj_kinematics(scene_model, data)
+    camera = default_camera(scene_model, data)
+    base = data.xpos[scene_model.body("base").id]
+    gripper = data.xpos[scene_model.body("gripper_body").id]
+    low, high = np.minimum(base, gripper) - 0.1, np.maximum(base, gripper) + 0.1
+    assert np.all(camera.lookat >= low) and np.all(camera.lookat <= high)
+    assert DEFAULT_CAMERA_DISTANCE <= camera.distance < 2.5
+
+
+def test_bad_requests_are_reported(tmp_path, scene_model, home):
+    with pytest.raises(ParameterError, match="must be one of"):
+        render_still(scene_model, home, tmp_path / "x.png", camera="overhead")
+    with pytest.raises(ParameterError, match="nq"):
+        render_still(scene_model, home[:3], tmp_path / "x.png")
+    with pytest.raises(ParameterError, match="even"):
+        render_video(scene_model, [0.0, 1.0], np.tile(home, (2, 1)), tmp_path / "x.mp4", width=321)
+    renderer = OffscreenRenderer(scene_model, 64, 48)
+    renderer.close()
+    renderer.close()
+    with pytest.raises(RenderError, match="closed"):
+        renderer.render(mujoco.MjData(scene_model), mujoco.MjvCamera())
+
+
+def test_unusable_gl_backend_gives_a_clear_error():
+    # PyOpenGL told to use OSMesa while MuJoCo is asked for EGL: the EGL context cannot load.
+    program = textwrap.dedent("""
+        import pneumarm.render
+        import mujoco
+        try:
+            pneumarm.render.OffscreenRenderer(mujoco.MjModel.from_xml_string("<mujoco/>"), 32, 32)
+        except pneumarm.render.RenderError as error:
+            print("RenderError:", error)
+    """)
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+    env["PYOPENGL_PLATFORM"] = "osmesa"
+    result = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True, env=env,
+                            timeout=60)
+    assert "RenderError: cannot create an offscreen OpenGL context with MUJOCO_GL='egl'" in result.stdout, (
+        result.stdout + result.stderr)
+    assert "libegl1" in result.stdout
