@@ -2,21 +2,19 @@
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-import pneumarm
 from pneumarm.errors import ParameterError
+from pneumarm.models import models_root
+from pneumarm.parameters import load_parameter_file
 
 __all__ = ["ModelFiles", "model_files", "models_dir", "pressure_ranges"]
 
 
 def models_dir() -> Path:
-    """The ``models/`` folder: next to the package in a source checkout, inside it in a wheel."""
-    package = Path(pneumarm.__file__).resolve().parent
-    checkout = package.parent / "models"
-    return checkout if checkout.is_dir() else package / "models"
+    """The ``models/`` folder (see :func:`pneumarm.models.models_root`)."""
+    return models_root()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -73,7 +71,5 @@ def model_files(model: str | Path) -> ModelFiles:
 
 def pressure_ranges(pneumatics_toml: Path) -> dict[str, tuple[float, float]]:
     """(atmospheric, supply) pressure in [Pa] per pneumatic joint, from a ``pneumatics.toml``."""
-    with open(pneumatics_toml, "rb") as f:
-        actuators = tomllib.load(f).get("actuators", {})
-    return {joint: (float(table.get("atmospheric_pressure", 101.3e3)), float(table["supply_pressure"]))
-            for joint, table in actuators.items()}
+    actuators = load_parameter_file(pneumatics_toml).actuators
+    return {joint: (p.atmospheric_pressure, p.supply_pressure) for joint, p in actuators.items()}
