@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 import math
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -129,6 +130,9 @@ def _run(args: argparse.Namespace, motion: str) -> int:
     print(f"running {path.stem} on {model.name} with {controller.name} -> {out}")
     try:
         result = run_motion(path, out, controller=controller, model=model, settings=settings, observer=observer)
+        if viewer is not None and getattr(args, "keep_open", False) and not result.recording.interrupted:
+            print(f"motion done; the viewer stays at {viewer.url} until Ctrl-C")
+            _wait_for_interrupt()
     finally:
         if viewer is not None:
             viewer.close()
@@ -149,6 +153,14 @@ def _run(args: argparse.Namespace, motion: str) -> int:
           + ("  [INTERRUPTED: partial results]" if s["interrupted"] else ""))
     print(f"results in {out}/")
     return 130 if s["interrupted"] else 0
+
+
+def _wait_for_interrupt() -> None:
+    try:
+        while True:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
 
 
 def _list(_: argparse.Namespace) -> int:
@@ -209,6 +221,8 @@ def build_parser() -> argparse.ArgumentParser:
     run_options(view, "runs/view")
     view.add_argument("--speed", type=float, default=1.0, help="speed factor against the wall clock")
     view.add_argument("--open-browser", action="store_true")
+    view.add_argument("--close", dest="keep_open", action="store_false",
+                      help="close the viewer when the motion ends (default: keep it until Ctrl-C)")
     view.set_defaults(func=lambda a: _run(argparse.Namespace(**{**vars(a), "view": True}), a.motion))
     sub.add_parser("list", help="list models, motions and controllers").set_defaults(func=_list)
     rep = sub.add_parser("reproduce", help="reproduce the paper's Figs 4, 6, 7, 8 (single axis)")
