@@ -20,7 +20,7 @@ from pneumarm.errors import ParameterError
 from pneumarm.parameters import ActuatorParameters, Iso6358Valve
 
 __all__ = ["SimplifiedModel", "hold_duty", "operating_pressure", "outer_loop_gains",
-           "simplified_model", "valve_flows"]
+           "pressure_loop_gain", "simplified_model", "suggested_integral_gain", "valve_flows"]
 
 
 def outer_loop_gains(natural_frequency: float, damping_ratio: float) -> tuple[float, float]:
@@ -40,6 +40,35 @@ def operating_pressure(params: ActuatorParameters, mean_friction: float = 0.0,
     d1, d2 = params.controlled_displacement, params.regulated_displacement
     return (d2 * params.regulated_pressure + (d1 - d2) * params.atmospheric_pressure
             + mean_friction + external_force) / d1
+
+
+def pressure_loop_gain(params: ActuatorParameters, position: float, pwm_band: float,
+                       external_force: float = 0.0, gear: float = 1.0) -> float:
+    """Loop gain of the PWM pressure loop at a joint position (eq 16 with duty = 1/2 + e_p/(2h)) [1/s].
+
+    g = n R T1 / V1 (mdot_fill - mdot_exhaust) / (2 h): the rate at which a pressure error e_p
+    closes through the duty, with both flows at the holding pressure (eq 14, ``external_force``
+    [N] carried by chamber 1), T1 on the polytrope from (p4, Ts) and
+    V1 = V0 + D1 gear (q - q_ref). 1/g is the closed inner loop's time constant.
+
+    Args:
+        params: The actuator.
+        position: Joint position q in [m] or [rad].
+        pwm_band: h in [Pa].
+        external_force: Static load on chamber 1 in [N] or [N m].
+        gear: Actuator gear (+1 or -1).
+    """
+    p1 = operating_pressure(params, external_force=external_force)
+    t1 = phys.polytropic_temperature(p1, params.atmospheric_pressure, params.supply_temperature,
+                                     params.polytropic_exponent)
+    volume = params.dead_volume + params.controlled_displacement * gear * (position - params.reference_position)
+    fill, exhaust = valve_flows(params, p1, t1)
+    return params.polytropic_exponent * params.gas_constant * t1 / volume * (fill - exhaust) / (2.0 * pwm_band)
+
+
+def suggested_integral_gain(loop_gain: float) -> float:
+    """k_i [1/s]: the PI zero at a quarter of the inner-loop gain (the paper's 6 1/s on extend)."""
+    return 0.25 * loop_gain
 
 
 def valve_flows(params: ActuatorParameters, pressure: float, temperature: float | None = None

@@ -22,8 +22,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from pneumarm.parameters import ActuatorParameters, OrificeValve, load_parameter_file
-from pneumarm.pneumatics import orifice_mass_flow, polytropic_temperature
+from pneumarm.gains import operating_pressure, pressure_loop_gain
+from pneumarm.parameters import ActuatorParameters, load_parameter_file
 
 MODEL_DIR = Path(__file__).resolve().parent.parent / "models" / "mm2_arm"
 URDF_PATH = MODEL_DIR / "mm2_arm.urdf"
@@ -340,11 +340,8 @@ def _mjcf_body(name: str, indent: str) -> list[str]:
 
 
 def holding_pressure(params: ActuatorParameters, load: float) -> float:
-    """Chamber-1 pressure that balances chamber 2 and a static load against chamber 1 (eq 14) [Pa].
-
-    p1 = (F0 + load) / D1 with F0 = D1 p4 + D2 (ps2 - p4).
-    """
-    return (params.holding_force_offset() + load) / params.controlled_displacement
+    """Chamber-1 pressure that balances chamber 2 and a static load against chamber 1 (eq 14) [Pa]."""
+    return operating_pressure(params, external_force=load)
 
 
 def static_load(joint: str) -> float:
@@ -444,31 +441,6 @@ def mjcf_text(pneumatics: dict[str, ActuatorParameters]) -> str:
 
 # ------------------------------------------------------------------------------------- report
 
-def inner_loop_gain(params: ActuatorParameters, position: float, gear: int, load: float,
-                    pwm_band: float) -> float:
-    """Gain of the PWM pressure loop at a joint position (eq 16, duty = 1/2 + e_p/(2h)) [1/s].
-
-    g = n R T1 / V1 * (mdot_fill - mdot_exhaust) / (2 h), both flows at the holding pressure,
-    T1 on the polytrope from (p4, Ts), V1 = V0 + D1 gear (q - q_ref); 1/g is the chamber-1
-    pressure time constant.
-    """
-    valve = params.valve
-    if not isinstance(valve, OrificeValve):
-        raise TypeError(f"{params.joint}: the sizing report needs an orifice valve, got {valve!r}")
-    p1 = holding_pressure(params, load)
-    t1 = polytropic_temperature(p1, params.atmospheric_pressure, params.supply_temperature,
-                                params.polytropic_exponent)
-    v1 = params.dead_volume + params.controlled_displacement * gear * (position - params.reference_position)
-    fill = orifice_mass_flow(params.supply_pressure, params.supply_temperature, p1, t1,
-                             valve.fill_area, *valve.fill_discharge, params.heat_capacity_ratio,
-                             params.gas_constant)
-    exhaust = orifice_mass_flow(p1, t1, params.atmospheric_pressure, params.supply_temperature,
-                                valve.exhaust_area, *valve.exhaust_discharge,
-                                params.heat_capacity_ratio, params.gas_constant)
-    return (params.polytropic_exponent * params.gas_constant * t1 / v1
-            * (fill + exhaust) / (2.0 * pwm_band))
-
-
 def report() -> str:
     parameters = load_parameter_file(PNEUMATICS_PATH)
     joints = {joint.name: joint for joint in JOINTS}
@@ -480,7 +452,7 @@ def report() -> str:
         joint = joints[name]
         load = static_load(name)
         mid = 0.5 * (joint.lower + joint.upper)
-        gain = inner_loop_gain(params, mid, GEARS[name], load, parameters.cascades[name].pwm_band)
+        gain = pressure_loop_gain(params, mid, parameters.cascades[name].pwm_band, load, GEARS[name])
         p4, ps1 = params.atmospheric_pressure, params.supply_pressure
         offset = params.regulated_displacement * (params.regulated_pressure - p4)
         push = params.controlled_displacement * (ps1 - p4) - offset - load

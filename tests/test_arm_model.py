@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import yourdfpy
 
+from pneumarm.gains import pressure_loop_gain, suggested_integral_gain
 from pneumarm.models import load_model
 from pneumarm.parameters import load_parameter_file
 
@@ -348,11 +349,14 @@ def test_actuator_sizing(robot, pneumatics, build_script):
         if name == "lift":  # holds the arm against gravity with margin both ways
             assert 0.4 < share < 0.6
         assert params.atmospheric_pressure < params.regulated_pressure < params.supply_pressure
-        gains[name] = build_script.inner_loop_gain(params, float(np.mean(joint.range)), GEARS[name], load,
-                                                   pneumatics.cascades[name].pwm_band)
+        gains[name] = pressure_loop_gain(params, float(np.mean(joint.range)), pneumatics.cascades[name].pwm_band,
+                                         load, GEARS[name])
         capacity = params.controlled_displacement * band
         assert 0.01 * capacity < params.coulomb_friction < 0.15 * capacity, name
         assert pneumatics.cascades[name].natural_frequency < 0.7 * gains[name], name
+        # Designed with the gain helper: the PI zero at a quarter of the loop gain, rounded.
+        assert pneumatics.cascades[name].integral_gain == pytest.approx(suggested_integral_gain(gains[name]),
+                                                                          abs=0.6), name
     for name, gain in gains.items():
         assert 0.5 * gains["extend"] < gain < 2.0 * gains["extend"], (name, gain)
     gripper = pneumatics.actuators["gripper"]

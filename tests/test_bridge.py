@@ -10,9 +10,11 @@ import pytest
 from conftest import blocked
 
 from controllers import PwmCascadeController
+from pneumarm import pneumatics as phys
 from pneumarm.bridge import CallbackDispatcher, actuator_derivatives, pack_parameters
 from pneumarm.control import Measurement, Plant, Reference
 from pneumarm.models import PneumaticModel, load_model, replace_parameter
+from pneumarm.parameters import Iso6358Valve
 from pneumarm.pwm import valve_is_open
 from pneumarm.scenarios import run_step
 from pneumarm.simulator import Simulator
@@ -239,3 +241,26 @@ def test_loader_refuses_an_activation_size_that_does_not_fit(single_axis: Pneuma
     params = dataclasses.replace(single_axis.parameters["extend"], thermal_model="energy")
     with pytest.raises(ValueError, match="actdim = 3: must be 4"):
         single_axis.with_parameters(extend=params)
+
+
+def test_iso6358_valve_model_runs_in_the_loop(single_axis: PneumaticModel) -> None:
+    """A datasheet (C, b) valve equivalent in choked flow to the paper's orifices positions as well."""
+    params = single_axis.parameters["extend"]
+    orifice = params.valve
+    k = phys.flow_constant(params.heat_capacity_ratio, params.gas_constant)
+    rho0, t0 = phys.STANDARD_DENSITY, phys.STANDARD_TEMPERATURE
+
+    def conductance(area: float, discharge: tuple[float, float], ratio: float) -> float:
+        cd = discharge[0] - discharge[1] * ratio
+        return cd * area * k / (rho0 * np.sqrt(t0))  # same choked mass flow as eq 4
+
+    rc = phys.critical_pressure_ratio(params.heat_capacity_ratio)
+    valve = Iso6358Valve(fill_conductance=conductance(orifice.fill_area, orifice.fill_discharge, 0.4),
+                         fill_critical_ratio=rc,
+                         exhaust_conductance=conductance(orifice.exhaust_area, orifice.exhaust_discharge, 0.4),
+                         exhaust_critical_ratio=rc)
+    model = single_axis.with_parameters(extend=dataclasses.replace(params, valve=valve))
+    iso = run_step(PwmCascadeController(), "mid", 0.025, model=model).metrics
+    paper = run_step(PwmCascadeController(), "mid", 0.025).metrics
+    assert abs(iso.e_ss_m) <= 0.3e-3
+    assert iso.rise_s == pytest.approx(paper.rise_s, rel=0.25)

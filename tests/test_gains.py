@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 from test_bridge import ConstantDuty
 
-from pneumarm.gains import hold_duty, operating_pressure, outer_loop_gains, simplified_model, valve_flows
+from pneumarm.gains import (
+    hold_duty,
+    operating_pressure,
+    outer_loop_gains,
+    pressure_loop_gain,
+    simplified_model,
+    suggested_integral_gain,
+    valve_flows,
+)
 from pneumarm.models import PneumaticModel
 from pneumarm.parameters import ActuatorParameters
 from pneumarm.simulator import Simulator
@@ -61,3 +69,12 @@ def test_simplified_model_linearises_the_valve_flow(extend_parameters: ActuatorP
     # At the operating pressure the fill port is choked (p1/ps1 < 0.528): k1_fill is ~0.
     assert model.k1_fill < 1e-2 * model.k1_exhaust
     assert model.tau_exhaust == pytest.approx(model.k3 / model.k1_exhaust)
+
+
+def test_pressure_loop_gain_designs_the_papers_integral_gain(single_axis: PneumaticModel) -> None:
+    params = single_axis.parameters["extend"]
+    settings = single_axis.cascades["extend"]
+    gain = pressure_loop_gain(params, 0.1, settings.pwm_band)
+    assert 1 / gain == pytest.approx(0.042, abs=0.002)  # ~42 ms inner-loop time constant at mid-stroke
+    assert suggested_integral_gain(gain) == pytest.approx(settings.integral_gain, abs=0.1)  # 6 1/s
+    assert settings.natural_frequency < gain  # outer loop slower than the inner loop
