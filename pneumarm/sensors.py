@@ -74,8 +74,20 @@ def _filter(state: np.ndarray, sample: np.ndarray, coefficient: np.ndarray) -> N
 
 @njit(cache=True)
 def gather(source: np.ndarray, index: np.ndarray, out: np.ndarray) -> None:
+    """out[i] = source[index[i]] without allocating."""
     for i in range(index.shape[0]):
         out[i] = source[index[i]]
+
+
+@njit(cache=True)
+def _quantise_and_filter(position: np.ndarray, velocity_raw: np.ndarray, pressure_raw: np.ndarray,
+                         velocity: np.ndarray, pressure: np.ndarray, coefficient: np.ndarray,
+                         position_step: float, velocity_step: float, pressure_step: float) -> None:
+    _quantise(position, position_step)
+    _quantise(velocity_raw, velocity_step)
+    _quantise(pressure_raw, pressure_step)
+    _filter(velocity, velocity_raw, coefficient)
+    _filter(pressure, pressure_raw, coefficient)
 
 
 class SensorFrontEnd:
@@ -92,8 +104,6 @@ class SensorFrontEnd:
         self.settings = settings
         self.coefficient = np.array([low_pass_coefficient(float(f), sample_period) for f in cutoffs])
         self._rng = np.random.default_rng(settings.seed)
-        self._quantised = max(settings.position_resolution, settings.velocity_resolution,
-                              settings.pressure_resolution) > 0.0
 
     def reset(self, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray,
               out: Measurement) -> None:
@@ -112,18 +122,24 @@ class SensorFrontEnd:
         gather(qpos, qpos_index, out.position)
         gather(qvel, dof_index, out.velocity_raw)
         gather(act, pressure_index, out.pressure_raw)
-        self._corrupt(out)
-        _filter(out.velocity, out.velocity_raw, self.coefficient)
-        _filter(out.pressure, out.pressure_raw, self.coefficient)
+        s = self.settings
+        if s.noisy:
+            self._add_noise(out)
+        _quantise_and_filter(out.position, out.velocity_raw, out.pressure_raw, out.velocity, out.pressure,
+                             self.coefficient, s.position_resolution, s.velocity_resolution,
+                             s.pressure_resolution)
 
     def _corrupt(self, out: Measurement) -> None:
         s = self.settings
         if s.noisy:
-            n = len(out.position)
-            out.position += s.position_noise * self._rng.standard_normal(n)
-            out.velocity_raw += s.velocity_noise * self._rng.standard_normal(n)
-            out.pressure_raw += s.pressure_noise * self._rng.standard_normal(n)
-        if self._quantised:
-            _quantise(out.position, s.position_resolution)
-            _quantise(out.velocity_raw, s.velocity_resolution)
-            _quantise(out.pressure_raw, s.pressure_resolution)
+            self._add_noise(out)
+        _quantise(out.position, s.position_resolution)
+        _quantise(out.velocity_raw, s.velocity_resolution)
+        _quantise(out.pressure_raw, s.pressure_resolution)
+
+    def _add_noise(self, out: Measurement) -> None:
+        s = self.settings
+        n = len(out.position)
+        out.position += s.position_noise * self._rng.standard_normal(n)
+        out.velocity_raw += s.velocity_noise * self._rng.standard_normal(n)
+        out.pressure_raw += s.pressure_noise * self._rng.standard_normal(n)

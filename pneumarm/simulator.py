@@ -14,6 +14,7 @@ from collections.abc import Callable
 
 import mujoco
 import numpy as np
+from numba import njit
 
 from pneumarm import _validate as v
 from pneumarm.bridge import CallbackDispatcher
@@ -267,11 +268,8 @@ class Simulator:
                     rec.time[k] = d.time
                     rec.qpos[k] = d.qpos
                     row = rec.data[k]
-                    row[_COMMAND] = ref.position
-                    row[_POSITION] = d.qpos[p.qpos_addresses]
-                    row[_VELOCITY] = d.qvel[p.dof_addresses]
-                    row[_PRESSURE] = d.act[p.pressure_addresses]
-                    row[_AIR] = d.act[p.mass_addresses]
+                    _record_state(row, d.qpos, d.qvel, d.act, ref.position, p.qpos_addresses, p.dof_addresses,
+                                  p.pressure_addresses, p.mass_addresses)
                 self.step(ref)
                 if record:
                     row[_DUTY] = self.duty
@@ -286,6 +284,19 @@ class Simulator:
             rec.interrupted = True
         rec.switches = self._switches - rec.start_switches
         return rec
+
+
+@njit(cache=True)
+def _record_state(row: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, command: np.ndarray,
+                  qpos_index: np.ndarray, dof_index: np.ndarray, pressure_index: np.ndarray,
+                  mass_index: np.ndarray) -> None:
+    """Fill one recording row (signals x joints) with the state at the start of a control period."""
+    for j in range(qpos_index.shape[0]):
+        row[_COMMAND, j] = command[j]
+        row[_POSITION, j] = qpos[qpos_index[j]]
+        row[_VELOCITY, j] = qvel[dof_index[j]]
+        row[_PRESSURE, j] = act[pressure_index[j]]
+        row[_AIR, j] = act[mass_index[j]]
 
 
 def _diagonal_addresses(model: mujoco.MjModel, dofs: np.ndarray) -> np.ndarray:

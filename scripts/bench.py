@@ -4,8 +4,9 @@
 
 Prints, for each model (single_axis, mm2_arm):
 - physics steps per second with the pneumatic user actuators (native callbacks) against the
-  same model with plain MuJoCo <motor> actuators and no callbacks, same time step, timed in
-  alternating rounds (median of the rounds; the machine is noisy) -> ratio (target >= 0.8);
+  same model with plain MuJoCo <motor> actuators and no callbacks, same time step and state,
+  timed in alternating rounds (median of the rounds; the machine is noisy) -> ratio (target
+  >= 0.8);
 - the closed-loop real-time factor with the controllers at 1 kHz: the single-axis 25 mm step
   response (target >= 20x) and the arm's default motion (target >= 10x);
 - the peak resident memory of a 60 s simulated run in a fresh process (target < 300 MB).
@@ -85,6 +86,13 @@ def holding_controls(model_name: str, motor: mujoco.MjModel) -> tuple[np.ndarray
 
 
 def physics_ratio(model_name: str, rounds: int, steps: int) -> dict[str, float]:
+    """Steps per second of the pneumatic model against its motor twin, timed in alternation.
+
+    Both start from the home keyframe: the valves at their holding duties, the motors at the
+    bias forces. The motor twin then rests exactly while the open-loop pneumatic arm drifts
+    slowly (PWM ripple), so the pneumatic side also pays for some extra constraint work: the
+    ratio is conservative.
+    """
     pneumatic = load_model(model_name).model
     motor = motor_twin(model_name)
     duties, torques = holding_controls(model_name, motor)
