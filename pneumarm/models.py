@@ -21,7 +21,7 @@ from pneumarm.errors import ParameterError
 from pneumarm.motion import JointSpec
 from pneumarm.parameters import ActuatorParameters, CascadeSettings, ParameterFile, load_parameter_file
 
-__all__ = ["PneumaticModel", "available_models", "load_model", "model_folder", "models_root"]
+__all__ = ["PneumaticModel", "available_models", "load_model", "model_folder", "models_root", "replace_parameter"]
 
 
 def models_root() -> Path:

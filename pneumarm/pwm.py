@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["count_valve_switches", "mean_duty", "valve_is_open", "valve_states"]
+__all__ = ["count_valve_switches", "valve_is_open", "valve_states"]
 
 _PHASE_GUARD = 1e-9
 """Fraction of a period added to the phase so that times accumulated as k*dt that land a few ulp
@@ -58,8 +58,3 @@ def valve_states(time: float, duty: np.ndarray, period: np.ndarray, out: np.ndar
     """Write each valve's state (1 open, 0 exhausting) at ``time`` [s] into ``out``."""
     for j in range(duty.shape[0]):
         out[j] = 1.0 if valve_is_open(time, duty[j], period[j]) else 0.0
-
-
-def mean_duty(times: np.ndarray, duty: float, period: float) -> float:
-    """Fraction of the sample ``times`` [s] at which the valve is open (for tests and plots)."""
-    return float(np.mean([valve_is_open(float(t), duty, period) for t in times]))

@@ -179,7 +179,7 @@ def _move_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel) 
 
 def _summary(result: RunResult, wall: float) -> dict[str, Any]:
     rec, model = result.recording, result.model
-    simulated = float(rec.times[-1] - rec.times[0] + rec_period(rec)) if rec.size else 0.0
+    simulated = float(rec.times[-1] - rec.times[0] + _sample_period(rec)) if rec.size else 0.0
     air = {j: float(rec.signal("air_mass", j)[-1] - rec.signal("air_mass", j)[0]) if rec.size else 0.0
            for j in model.joints}
     return {
@@ -195,7 +195,7 @@ def _summary(result: RunResult, wall: float) -> dict[str, Any]:
     }
 
 
-def rec_period(rec: Recording) -> float:
+def _sample_period(rec: Recording) -> float:
     return float(rec.times[1] - rec.times[0]) if rec.size > 1 else 0.0
 
 
