@@ -47,11 +47,13 @@ PNEUMATIC_TAG = 7.3716e17
 """Marker in ``actuator_dynprm[:, 0]`` that identifies a pneumarm actuator."""
 
 # Parameter slots. dynprm: chamber 1 and gas; gainprm: valve, supply, PWM; biasprm: chamber 2,
-# heat transfer, friction.
+# heat transfer, friction, flow constants.
 DYN_TAG, DYN_THERMAL, DYN_D1, DYN_V0, DYN_LREF, DYN_N, DYN_GAMMA, DYN_R, DYN_P_REF, DYN_T_REF = range(10)
 GAIN_VALVE, GAIN_FILL_A, GAIN_FILL_B, GAIN_FILL_C, GAIN_EXH_A, GAIN_EXH_B, GAIN_EXH_C, GAIN_PS1, \
     GAIN_TS, GAIN_PERIOD = range(10)
-BIAS_D2, BIAS_PS2, BIAS_P4, BIAS_HA, BIAS_STICTION_EXCESS, BIAS_STICTION_VELOCITY = range(6)
+BIAS_D2, BIAS_PS2, BIAS_P4, BIAS_HA, BIAS_STICTION_EXCESS, BIAS_STICTION_VELOCITY, BIAS_RC, BIAS_KN, \
+    BIAS_K = range(9)
+# BIAS_RC, BIAS_KN, BIAS_K: r_c, k_n and K of eq 4, derived from gamma and R once at packing.
 THERMAL_POLYTROPIC, THERMAL_ENERGY = 0.0, 1.0
 VALVE_ORIFICE, VALVE_ISO6358 = 0.0, 1.0
 
@@ -98,16 +100,20 @@ def pack_parameters(params: ActuatorParameters, gear: float, reference_pressure:
     bias[BIAS_HA] = params.wall_heat_conductance
     bias[BIAS_STICTION_EXCESS] = params.stiction_friction - params.coulomb_friction
     bias[BIAS_STICTION_VELOCITY] = params.stiction_velocity
+    rc = phys.critical_pressure_ratio(params.heat_capacity_ratio)
+    bias[BIAS_RC] = rc
+    bias[BIAS_KN] = phys.flow_normaliser(params.heat_capacity_ratio, rc)
+    bias[BIAS_K] = phys.flow_constant(params.heat_capacity_ratio, params.gas_constant)
     return dyn, gain, bias
 
 
 @njit(cache=True)
-def _port_flow(gain: np.ndarray, first: int, p_a: float, t_a: float, p_b: float, t_b: float,
-               gamma: float, gas_constant: float) -> float:
+def _port_flow(gain: np.ndarray, bias: np.ndarray, first: int, p_a: float, t_a: float, p_b: float,
+               t_b: float, gamma: float) -> float:
     if gain[GAIN_VALVE] == VALVE_ISO6358:
         return phys.iso6358_mass_flow(p_a, t_a, p_b, t_b, gain[first], gain[first + 1])
-    return phys.orifice_mass_flow(p_a, t_a, p_b, t_b, gain[first], gain[first + 1], gain[first + 2],
-                                  gamma, gas_constant)
+    return phys.orifice_mass_flow_of(p_a, t_a, p_b, t_b, gain[first], gain[first + 1], gain[first + 2],
+                                     gamma, bias[BIAS_RC], bias[BIAS_KN], bias[BIAS_K])
 
 
 @njit(cache=True)
@@ -141,10 +147,10 @@ def actuator_derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, ac
     volume = max(phys.chamber_volume(length, dyn[DYN_LREF], d1, v0), 1e-3 * v0)
     volume_rate = d1 * velocity
     if valve_is_open(time, duty, gain[GAIN_PERIOD]):
-        mdot = _port_flow(gain, GAIN_FILL_A, gain[GAIN_PS1], ts, p1, t1, gamma, gas_constant)
+        mdot = _port_flow(gain, bias, GAIN_FILL_A, gain[GAIN_PS1], ts, p1, t1, gamma)
         supply_flow = mdot
     else:
-        mdot = -_port_flow(gain, GAIN_EXH_A, p1, t1, bias[BIAS_P4], ts, gamma, gas_constant)
+        mdot = -_port_flow(gain, bias, GAIN_EXH_A, p1, t1, bias[BIAS_P4], ts, gamma)
         supply_flow = 0.0
     # Chamber 2 is held at ps2 by an accumulator at Ts: it takes ps2 dV2/(R Ts) as it grows.
     regulated_flow = -bias[BIAS_PS2] * bias[BIAS_D2] * velocity / (gas_constant * ts)

@@ -24,10 +24,13 @@ __all__ = [
     "chamber_temperature_rate_energy",
     "chamber_volume",
     "critical_pressure_ratio",
-    "flow_function",
     "flow_constant",
+    "flow_function",
+    "flow_function_of",
+    "flow_normaliser",
     "iso6358_mass_flow",
     "orifice_mass_flow",
+    "orifice_mass_flow_of",
     "piston_force",
     "polytropic_temperature",
 ]
@@ -61,13 +64,24 @@ def flow_function(pressure_ratio: float, gamma: float) -> float:
     k_n = sqrt(r_c^(2/g) - r_c^((g+1)/g)), so N is continuous with zero slope at r_c and N(1) = 0.
     """
     rc = critical_pressure_ratio(gamma)
-    if pressure_ratio <= rc:
+    return flow_function_of(pressure_ratio, gamma, rc, flow_normaliser(gamma, rc))
+
+
+@njit(cache=True)
+def flow_normaliser(gamma: float, critical_ratio: float) -> float:
+    """k_n = sqrt(r_c^(2/g) - r_c^((g+1)/g)) of eq 4 [-] (0.2588 for air)."""
+    return math.sqrt(critical_ratio ** (2.0 / gamma) - critical_ratio ** ((gamma + 1.0) / gamma))
+
+
+@njit(cache=True)
+def flow_function_of(pressure_ratio: float, gamma: float, critical_ratio: float, normaliser: float) -> float:
+    """N(r) as :func:`flow_function`, with r_c and k_n precomputed (for the per-step callbacks)."""
+    if pressure_ratio <= critical_ratio:
         return 1.0
     if pressure_ratio >= 1.0:
         return 0.0
-    kn = math.sqrt(rc ** (2.0 / gamma) - rc ** ((gamma + 1.0) / gamma))
     s = pressure_ratio ** (2.0 / gamma) - pressure_ratio ** ((gamma + 1.0) / gamma)
-    return math.sqrt(max(s, 0.0)) / kn
+    return math.sqrt(max(s, 0.0)) / normaliser
 
 
 @njit(cache=True)
@@ -88,6 +102,16 @@ def orifice_mass_flow(p_a: float, temperature_a: float, p_b: float, temperature_
         gamma: Heat capacity ratio [-].
         gas_constant: Specific gas constant in [J/(kg K)].
     """
+    rc = critical_pressure_ratio(gamma)
+    return orifice_mass_flow_of(p_a, temperature_a, p_b, temperature_b, area, discharge_a, discharge_b, gamma,
+                                rc, flow_normaliser(gamma, rc), flow_constant(gamma, gas_constant))
+
+
+@njit(cache=True)
+def orifice_mass_flow_of(p_a: float, temperature_a: float, p_b: float, temperature_b: float,
+                         area: float, discharge_a: float, discharge_b: float, gamma: float,
+                         critical_ratio: float, normaliser: float, constant: float) -> float:
+    """:func:`orifice_mass_flow` with r_c, k_n and K precomputed (for the per-step callbacks)."""
     if p_a >= p_b:
         p_up, t_up, p_down, sign = p_a, temperature_a, p_b, 1.0
     else:
@@ -96,8 +120,8 @@ def orifice_mass_flow(p_a: float, temperature_a: float, p_b: float, temperature_
         return 0.0
     ratio = p_down / p_up
     cd = discharge_a - discharge_b * ratio
-    return sign * cd * area * p_up * flow_constant(gamma, gas_constant) / math.sqrt(t_up) \
-        * flow_function(ratio, gamma)
+    return sign * cd * area * p_up * constant / math.sqrt(t_up) \
+        * flow_function_of(ratio, gamma, critical_ratio, normaliser)
 
 
 @njit(cache=True)
