@@ -215,8 +215,10 @@ class Simulator:
 
     def step(self, reference: Reference | None = None) -> None:
         """Advance one control period: sense, control, apply the duties, integrate."""
-        if self._closed or CallbackDispatcher.users() == 0:
-            raise RuntimeError("pneumatic actuator callbacks are not installed: the simulator is closed")
+        if self._closed or mujoco.get_mjcb_act_dyn() is None:
+            # Without the callbacks MuJoCo would silently apply force = act (p1 in Pa as newtons).
+            raise RuntimeError("pneumatic actuator callbacks are not installed: the simulator is closed "
+                               "or something removed MuJoCo's actuator callbacks")
         d = self.data
         if reference is not None:
             self.reference = reference

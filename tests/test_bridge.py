@@ -264,3 +264,16 @@ def test_iso6358_valve_model_runs_in_the_loop(single_axis: PneumaticModel) -> No
     paper = run_step(PwmCascadeController(), "mid", 0.025).metrics
     assert abs(iso.e_ss_m) <= 0.3e-3
     assert iso.rise_s == pytest.approx(paper.rise_s, rel=0.25)
+
+
+def test_simulator_refuses_to_step_when_the_callbacks_were_removed(single_axis: PneumaticModel) -> None:
+    with Simulator(single_axis, ConstantDuty()) as sim:
+        mujoco.set_mjcb_act_dyn(None)  # e.g. another library clearing MuJoCo's callbacks
+        try:
+            with pytest.raises(RuntimeError, match="not installed"):
+                sim.step()
+            with pytest.raises(RuntimeError, match="not installed"):
+                sim.run(0.01)
+        finally:
+            CallbackDispatcher.release()
+            CallbackDispatcher.acquire()  # reinstall for the simulator's own close()
