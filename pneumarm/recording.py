@@ -13,7 +13,7 @@ import numpy as np
 __all__ = ["Recording", "SIGNALS"]
 
 SIGNALS = ("command", "position", "velocity", "pressure", "duty", "valve", "air_mass")
-"""Per-joint columns: command x_d [m|rad], position [m|rad], velocity [m/s|rad/s], chamber-1
+"""Per-joint columns: command x_d [m|rad] (NaN while not position-controlled), position [m|rad], velocity [m/s|rad/s], chamber-1
 pressure [Pa], PWM duty [-], valve state at the sample (1 supply, 0 exhaust), cumulative air
 drawn from the supplies [kg]."""
 

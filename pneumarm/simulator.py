@@ -18,7 +18,7 @@ from numba import njit
 
 from pneumarm import _validate as v
 from pneumarm.bridge import CallbackDispatcher
-from pneumarm.control import Controller, Measurement, Plant, Reference
+from pneumarm.control import MODE_POSITION, Controller, Measurement, Plant, Reference
 from pneumarm.errors import ParameterError
 from pneumarm.models import PneumaticModel, load_model
 from pneumarm.pwm import count_valve_switches, valve_states
@@ -270,8 +270,8 @@ class Simulator:
                     rec.time[k] = d.time
                     rec.qpos[k] = d.qpos
                     row = rec.data[k]
-                    _record_state(row, d.qpos, d.qvel, d.act, ref.position, p.qpos_addresses, p.dof_addresses,
-                                  p.pressure_addresses, p.mass_addresses)
+                    _record_state(row, d.qpos, d.qvel, d.act, ref.position, ref.mode, p.qpos_addresses,
+                                  p.dof_addresses, p.pressure_addresses, p.mass_addresses)
                 self.step(ref)
                 if record:
                     row[_DUTY] = self.duty
@@ -290,11 +290,14 @@ class Simulator:
 
 @njit(cache=True)
 def _record_state(row: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, command: np.ndarray,
-                  qpos_index: np.ndarray, dof_index: np.ndarray, pressure_index: np.ndarray,
+                  mode: np.ndarray, qpos_index: np.ndarray, dof_index: np.ndarray, pressure_index: np.ndarray,
                   mass_index: np.ndarray) -> None:
-    """Fill one recording row (signals x joints) with the state at the start of a control period."""
+    """Fill one recording row (signals x joints) with the state at the start of a control period.
+
+    The command is NaN while a joint is not position-controlled (a gripper gripping or venting).
+    """
     for j in range(qpos_index.shape[0]):
-        row[_COMMAND, j] = command[j]
+        row[_COMMAND, j] = command[j] if mode[j] == MODE_POSITION else np.nan
         row[_POSITION, j] = qpos[qpos_index[j]]
         row[_VELOCITY, j] = qvel[dof_index[j]]
         row[_PRESSURE, j] = act[pressure_index[j]]

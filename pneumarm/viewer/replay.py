@@ -148,7 +148,8 @@ class Replay:
 def _frame_state(run: RecordedRun, i: int) -> tuple[dict[str, float], dict[str, bool], dict[str, float]]:
     pressures = {j: float(run.pressure[j][i]) for j in run.joints}
     valves = {j: bool(run.valve[j][i] > 0.5) for j in run.joints}
-    targets = {j: float(run.command[j][i]) for j in run.joints}
+    # NaN: the joint is not position-controlled then (a gripper gripping); its ghost follows it.
+    targets = {j: float(run.command[j][i]) for j in run.joints if np.isfinite(run.command[j][i])}
     return pressures, valves, targets
 
 
