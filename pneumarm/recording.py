@@ -13,9 +13,9 @@ import numpy as np
 __all__ = ["Recording", "SIGNALS"]
 
 SIGNALS = ("command", "position", "velocity", "pressure", "duty", "valve", "air_mass")
-"""Per-joint columns: command x_d [m|rad] (NaN while not position-controlled), position [m|rad], velocity [m/s|rad/s], chamber-1
-pressure [Pa], PWM duty [-], valve state at the sample (1 supply, 0 exhaust), cumulative air
-drawn from the supplies [kg]."""
+"""Per-joint columns: command x_d [m|rad] (NaN while not position-controlled), position [m|rad],
+velocity [m/s|rad/s], chamber-1 pressure [Pa], PWM duty [-], valve state at the sample
+(1 supply, 0 exhaust), cumulative air drawn from the supplies [kg]."""
 
 UNITS = {"command": "m|rad", "position": "m|rad", "velocity": "m/s|rad/s", "pressure": "Pa",
          "duty": "1", "valve": "1", "air_mass": "kg"}

@@ -124,8 +124,7 @@ def read_motion_model(path: Path) -> str:
 class MotionReference:
     """Fills a :class:`Reference` from a trajectory (and the gripper's grip/release commands)."""
 
-    def __init__(self, trajectory: Trajectory, joints: tuple[str, ...], gripper: str | None,
-                 gears: np.ndarray) -> None:
+    def __init__(self, trajectory: Trajectory, joints: tuple[str, ...], gripper: str | None) -> None:
         if trajectory.joints != joints:
             raise ParameterError(f"trajectory joints {trajectory.joints} must equal {joints}")
         self.trajectory = trajectory
@@ -136,7 +135,8 @@ class MotionReference:
         if self.gripper >= 0:
             mode, force = self.trajectory.gripper_command(t)
             ref.mode[self.gripper] = MODE_FORCE if mode == "grip" else MODE_VENT
-            ref.force[self.gripper] = -force  # grip force closes: towards negative finger travel
+            # The gripper joint is the finger opening: a grip force acts towards negative travel.
+            ref.force[self.gripper] = -force
 
 
 def _move_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel) -> list[dict[str, Any]]:
@@ -233,7 +233,7 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
                    integrator=settings.integrator, sensors=settings.sensors, native=settings.native) as sim:
         start = dict(zip(model.joints, (float(x) for x in sim.joint_positions())))
         trajectory = Trajectory(parsed, start)
-        source = MotionReference(trajectory, model.joints, model.gripper, model.gears)
+        source = MotionReference(trajectory, model.joints, model.gripper)
         source(0.0, sim.reference)
         sim.reset(hold_preset=True, reference=dict(zip(model.joints, sim.reference.position)))
         duration = trajectory.duration + settings.settle_time

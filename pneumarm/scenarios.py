@@ -9,9 +9,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from pneumarm import _validate as v
-from pneumarm.control import Controller
+from pneumarm.control import Controller, Reference
 from pneumarm.gains import operating_pressure
 from pneumarm.metrics import StepMetrics, step_metrics
 from pneumarm.models import PneumaticModel, load_model
@@ -38,7 +39,7 @@ class StepResult:
 
 
 def run_step(controller: Controller, start: str, step: float, *, duration: float = 2.5,
-             model: PneumaticModel | None = None, joint: str = "extend", **simulator_options: object
+             model: PneumaticModel | None = None, joint: str = "extend", **simulator_options: Any
              ) -> StepResult:
     """Simulate one step of ``step`` [m] from the ``end`` or ``mid`` protocol.
 
@@ -59,13 +60,13 @@ def run_step(controller: Controller, start: str, step: float, *, duration: float
     else:
         x0, p0, hold, preset = MID_POSITION, operating_pressure(params), MID_HOLD, True
     target = x0 + step
-    with Simulator(model, controller, **simulator_options) as sim:  # type: ignore[arg-type]
+    with Simulator(model, controller, **simulator_options) as sim:
         sim.reset({joint: x0}, {joint: p0}, hold_preset=preset)
         index = sim.joints.index(joint)
         step_time = sim.time + hold
 
-        def reference(t: float, ref: object) -> None:
-            ref.position[index] = target if t >= step_time - 1e-12 else x0  # type: ignore[attr-defined]
+        def reference(t: float, ref: Reference) -> None:
+            ref.position[index] = target if t >= step_time - 1e-12 else x0
 
         recording = sim.run(hold + duration, reference)
     metrics = step_metrics(recording.times, recording.signal("position", joint), step_time, x0, target,

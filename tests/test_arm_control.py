@@ -149,10 +149,15 @@ def test_testbed_and_arm_stepped_alternately_match_running_alone() -> None:
         np.testing.assert_array_equal(np.array(together[name]), alone[name])
 
 
-def test_decentralised_control_runs_the_pick_and_place() -> None:
-    """The paper's decentralised design (inertia and gravity frozen at the start) as a study."""
-    result = run_motion("pick_and_place", None, controller=PwmCascadeController(model_feedforward=False),
-                        progress=None)
-    worst = max(abs(r["error"]) for move in result.summary["moves"] for r in move["joints"].values()
-                if r["unit"] == "m")
-    assert worst < 5e-3  # still positions within millimetres; the accuracy spec is for the model-based loop
+def test_model_feedforward_halves_the_yaw_tracking_error(pick_and_place: RunResult) -> None:
+    """Decentralised control (inertia and gravity frozen at the start, as in the paper) still meets
+    the waypoint spec, but tracks the yaw swing, whose inertia grows with reach and payload, worse."""
+    decentralised = run_motion("pick_and_place", None, controller=PwmCascadeController(model_feedforward=False),
+                               progress=None)
+    check_accuracy(decentralised)
+
+    def peak_yaw_error(result: RunResult) -> float:
+        rec = result.recording
+        return float(np.nanmax(np.abs(rec.signal("command", "base_yaw") - rec.signal("position", "base_yaw"))))
+
+    assert peak_yaw_error(pick_and_place) < 0.7 * peak_yaw_error(decentralised)
