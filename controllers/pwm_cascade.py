@@ -34,12 +34,14 @@ from pneumarm.parameters import CascadeSettings
 __all__ = ["PwmCascadeController"]
 
 
+# Rows of the per-joint constant table handed to the kernel (one array: fewer call arguments).
+K_X, K_V, K_I, BAND, ALPHA_FC, DELTA, GEAR, F0, D1 = range(9)
+
+
 @njit(cache=True)
 def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray, force: np.ndarray,
              x: np.ndarray, v: np.ndarray, p: np.ndarray, inertia: np.ndarray, bias: np.ndarray,
-             k_x: np.ndarray, k_v: np.ndarray, k_i: np.ndarray, band: np.ndarray, alpha_fc: np.ndarray,
-             delta: np.ndarray, gear: np.ndarray, f0: np.ndarray, d1: np.ndarray, period: float,
-             integral: np.ndarray, duty: np.ndarray) -> None:
+             c: np.ndarray, period: float, integral: np.ndarray, duty: np.ndarray) -> None:
     for j in range(x.shape[0]):
         if mode[j] == MODE_VENT:
             integral[j] = 0.0
@@ -50,13 +52,13 @@ def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray
         else:
             e = x_d[j] - x[j]
             friction = 0.0
-            if abs(e) > delta[j]:
-                friction = alpha_fc[j] * (1.0 if e > 0.0 else -1.0)
-            joint_force = inertia[j] * (a_d[j] + k_v[j] * (v_d[j] - v[j]) + k_x[j] * e) + friction + bias[j]
-        p_c = (gear[j] * joint_force + f0[j]) / d1[j]
+            if abs(e) > c[DELTA, j]:
+                friction = c[ALPHA_FC, j] * (1.0 if e > 0.0 else -1.0)
+            joint_force = inertia[j] * (a_d[j] + c[K_V, j] * (v_d[j] - v[j]) + c[K_X, j] * e) + friction + bias[j]
+        p_c = (c[GEAR, j] * joint_force + c[F0, j]) / c[D1, j]
         e_p = p_c - p[j]
-        u = e_p + k_i[j] * integral[j]
-        d = 0.5 + u / (2.0 * band[j])
+        u = e_p + c[K_I, j] * integral[j]
+        d = 0.5 + u / (2.0 * c[BAND, j])
         # Conditional integration: freeze the integrator while it would push further into saturation.
         if not ((d >= 1.0 and e_p > 0.0) or (d <= 0.0 and e_p < 0.0)):
             integral[j] += e_p * period
@@ -114,6 +116,8 @@ class PwmCascadeController:
         self.f0 = np.array([q.holding_force_offset() for q in prm])
         self.d1 = np.array([q.controlled_displacement for q in prm])
         self.period = plant.control_period
+        self.constants = np.array([self.k_x, self.k_v, self.k_i, self.band, self.alpha_fc, self.delta, self.gear,
+                                   self.f0, self.d1])
         self.integral = np.zeros(len(plant.joints))
         self._override = np.array([self.inertia_override.get(j, math.nan) for j in plant.joints])
         self._any_override = bool(np.any(~np.isnan(self._override)))
@@ -136,5 +140,4 @@ class PwmCascadeController:
                 inertia = measurement.inertia
         _cascade(reference.position, reference.velocity, reference.acceleration, reference.mode,
                  reference.force, measurement.position, measurement.velocity, measurement.pressure,
-                 inertia, bias, self.k_x, self.k_v, self.k_i, self.band, self.alpha_fc,
-                 self.delta, self.gear, self.f0, self.d1, self.period, self.integral, duty)
+                 inertia, bias, self.constants, self.period, self.integral, duty)
