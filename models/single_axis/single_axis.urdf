@@ -27,12 +27,12 @@
       <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/>
     </inertial>
     <visual name="piston_rod">
-      <origin xyz="0.1 0 0" rpy="0 1.5707963267948966 0"/>
-      <geometry><cylinder radius="0.008" length="0.2"/></geometry>
+      <origin xyz="-0.085 0 0" rpy="0 1.5707963267948966 0"/>
+      <geometry><cylinder radius="0.008" length="0.23"/></geometry>
       <material name="rod_steel"><color rgba="0.85 0.85 0.9 1"/></material>
     </visual>
     <visual name="load">
-      <origin xyz="0.23 0 0" rpy="0 0 0"/>
+      <origin xyz="0.06 0 0" rpy="0 0 0"/>
       <geometry><box size="0.06 0.08 0.06"/></geometry>
       <material name="load_orange"><color rgba="0.8 0.4 0.1 1"/></material>
     </visual>

@@ -33,11 +33,12 @@
       <body name="carriage">
         <joint name="extend" class="piston_slide" axis="1 0 0" range="0 0.2"/>
         <inertial pos="0 0 0" mass="6.5" diaginertia="0.01 0.01 0.01"/>
-        <geom name="piston_rod" class="visual" type="cylinder" size="0.008 0.1" pos="0.1 0 0"
+        <!-- The carriage frame is the rod end: the rod runs back into the barrel. -->
+        <geom name="piston_rod" class="visual" type="cylinder" size="0.008 0.115" pos="-0.085 0 0"
               zaxis="1 0 0" rgba="0.85 0.85 0.9 1"/>
-        <geom name="load" class="visual" type="box" size="0.03 0.04 0.03" pos="0.23 0 0"
+        <geom name="load" class="visual" type="box" size="0.03 0.04 0.03" pos="0.06 0 0"
               rgba="0.8 0.4 0.1 1"/>
-        <site name="load_site" pos="0.23 0 0"/>
+        <site name="load_site" pos="0.06 0 0"/>
       </body>
     </body>
   </worldbody>
