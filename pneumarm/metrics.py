@@ -1,6 +1,6 @@
 """Step-response metrics, computed by one function for every study, test and summary.
 
-Definitions (PHYSICS.md "Scenario protocols"), all measured from the step time t0 for a step
+Definitions (docs/physics.md "Scenario protocols"), all measured from the step time t0 for a step
 of size s = x_target - x_start:
 
 - delay: first time the response has moved 2 % of |s| towards the target;

@@ -6,7 +6,7 @@ callbacks (they are compiled with numba and called from the ``cfunc`` callbacks 
 :mod:`pneumarm.bridge`; from Python they run as ordinary functions on floats).
 
 Equation numbers refer to Ye, Wang et al., "Accurate position control of a pneumatic actuator",
-ASME JDSMC 1990, as corrected in the project's physics notes (PHYSICS.md).
+ASME JDSMC 1990, as corrected in the project's physics notes (docs/physics.md).
 """
 
 from __future__ import annotations

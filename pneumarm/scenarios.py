@@ -1,4 +1,4 @@
-"""The paper's single-axis step protocols (PHYSICS.md "Scenario protocols").
+"""The paper's single-axis step protocols (docs/physics.md "Scenario protocols").
 
 - ``end``: the load at rest on the retracted stop (x = 0), p1 = p4, p2 = ps2, integrator at
   zero; the step is commanded at t = 0.

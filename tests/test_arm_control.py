@@ -15,7 +15,7 @@ from pneumarm.run import RunResult, RunSettings, run_motion
 from pneumarm.sensors import SensorSettings
 from pneumarm.simulator import Simulator
 
-# The arm's positioning specification (issue "five-DOF pneumatic arm").
+# The arm's positioning specification (the requirements of the five-DOF arm).
 PRISMATIC_TOLERANCE = 0.5e-3            # m
 REVOLUTE_TOLERANCE = math.radians(0.2)  # rad
 REST_AFTER_MOVE = 2.0                   # s

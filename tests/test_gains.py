@@ -21,7 +21,7 @@ from pneumarm.simulator import Simulator
 
 
 def test_outer_loop_gains_of_the_paper() -> None:
-    assert outer_loop_gains(15.0, 1.0) == (225.0, 30.0)  # PHYSICS.md: k_x = 225 1/s^2, k_v = 30 1/s
+    assert outer_loop_gains(15.0, 1.0) == (225.0, 30.0)  # docs/physics.md: k_x = 225 1/s^2, k_v = 30 1/s
 
 
 def test_operating_pressure_matches_physics_notes(extend_parameters: ActuatorParameters) -> None:

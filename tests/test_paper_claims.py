@@ -1,6 +1,6 @@
-"""The paper's claims (Figs 4, 6-8) on the single-axis model with the PHYSICS.md protocols.
+"""The paper's claims (Figs 4, 6-8) on the single-axis model with the docs/physics.md protocols.
 
-Each specification below is quoted from the project's issue that states the claims; metrics
+Each specification below is the project's statement of the paper's claim as a number; metrics
 come from :func:`pneumarm.metrics.step_metrics` through :func:`pneumarm.scenarios.run_step`.
 """
 

@@ -1,4 +1,4 @@
-"""Invariants of the pure pneumatic functions (eqs 1-5 as corrected in PHYSICS.md)."""
+"""Invariants of the pure pneumatic functions (eqs 1-5 as corrected in docs/physics.md)."""
 
 from __future__ import annotations
 
@@ -119,4 +119,4 @@ def test_piston_force_balance_at_holding_pressure() -> None:
     d1, d2, ps2 = 7.92e-4, 5.96e-4, 209e3
     hold = (d2 * ps2 + (d1 - d2) * P4) / d1  # eq 14 with no friction
     assert phys.piston_force(hold, ps2, P4, d1, d2) == pytest.approx(0.0, abs=1e-9)
-    assert hold == pytest.approx(182.3e3, rel=1e-3)  # PHYSICS.md "Derived"
+    assert hold == pytest.approx(182.3e3, rel=1e-3)  # docs/physics.md "Derived"
