@@ -24,3 +24,15 @@ def test_the_readme_test_command_is_the_one_ci_runs() -> None:
     commands = re.findall(r"```bash\n# .*\n(.*)\n```", readme)
     assert len(commands) >= 2 and "pneumarm demo" in commands[0]
     assert commands[1] in ci.splitlines()
+
+
+def test_lint_and_types_are_clean() -> None:
+    """ruff (style, docstrings) on everything and mypy --strict on the typed modules, as configured."""
+    import subprocess
+    import sys
+
+    ruff = subprocess.run([sys.executable, "-m", "ruff", "check", "pneumarm", "controllers", "scripts", "tests"],
+                          cwd=ROOT, capture_output=True, text=True)
+    assert ruff.returncode == 0, ruff.stdout + ruff.stderr
+    mypy = subprocess.run([sys.executable, "-m", "mypy"], cwd=ROOT, capture_output=True, text=True)
+    assert mypy.returncode == 0, mypy.stdout + mypy.stderr
