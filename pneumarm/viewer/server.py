@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import atexit
 import base64
+import contextlib
 import os
 import re
 import select
@@ -23,6 +24,7 @@ import time
 import warnings
 import weakref
 import webbrowser
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -64,6 +66,27 @@ def _plain(value: Any) -> Any:
     return value
 
 
+_PROCESS_SIGNALS = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
+
+
+@contextlib.contextmanager
+def _process_signals_blocked() -> Iterator[None]:
+    """Block SIGINT/SIGTERM/SIGHUP in this thread while native threads are started.
+
+    Threads inherit the signal mask of their creator. libzmq's I/O threads would otherwise be
+    eligible to receive Ctrl-C or SIGTERM; Python then only notes the signal and the main thread
+    runs its handler after its current blocking call (e.g. a long ``time.sleep``) returns.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, _PROCESS_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
 class _Window:
     """What ``meshcat.Visualizer`` talks to: one ZMQ REQ socket with timeouts."""
 
@@ -79,7 +102,8 @@ class _Window:
     def connect_zmq(self) -> None:
         if self.zmq_socket is not None:
             self.zmq_socket.close(linger=0)
-        socket = self.context.socket(zmq.REQ)
+        with _process_signals_blocked():  # libzmq starts its I/O threads with the first socket
+            socket = self.context.socket(zmq.REQ)
         socket.setsockopt(zmq.LINGER, 0)
         socket.setsockopt(zmq.RCVTIMEO, self.timeout_ms)
         socket.setsockopt(zmq.SNDTIMEO, self.timeout_ms)
