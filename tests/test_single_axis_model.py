@@ -5,11 +5,13 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import yourdfpy
+from test_bridge import ConstantDuty
 
 from pneumarm.models import load_model
+from pneumarm.simulator import Simulator
 
 
-def test_mjcf_is_named_has_home_and_steps_cleanly() -> None:
+def test_mjcf_is_named_and_has_home() -> None:
     model = load_model("single_axis").model
     for kind, count in ((mujoco.mjtObj.mjOBJ_BODY, model.nbody), (mujoco.mjtObj.mjOBJ_JOINT, model.njnt),
                         (mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu), (mujoco.mjtObj.mjOBJ_SITE, model.nsite),
@@ -17,6 +19,15 @@ def test_mjcf_is_named_has_home_and_steps_cleanly() -> None:
         for i in range(1 if kind == mujoco.mjtObj.mjOBJ_BODY else 0, count):  # body 0 is the world
             assert mujoco.mj_id2name(model, kind, i), (kind, i)
     assert model.key("home").id == 0
+
+
+def test_one_second_of_random_valve_commands_is_clean() -> None:
+    with Simulator(load_model("single_axis"), ConstantDuty(random_seed=3)) as sim:
+        sim.reset()
+        rec = sim.run(1.0)
+        assert not sim.data.warning.number.any(), sim.data.warning.number
+    assert np.isfinite(rec.data[: rec.size]).all()
+    assert np.ptp(rec.signal("position", "extend")) > 1e-3  # the random valve really moved it
 
 
 def test_urdf_matches_mjcf_kinematics(rng: np.random.Generator) -> None:
