@@ -231,6 +231,10 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
     controller = controller or PwmCascadeController()
     with Simulator(model, controller, control_period=settings.control_period, timestep=settings.timestep,
                    integrator=settings.integrator, sensors=settings.sensors, native=settings.native) as sim:
+        # One control period first, so that compiling (or loading) the loop's kernels is not
+        # counted in the timed run; the reset below starts the real run from the keyframe.
+        sim.run(settings.control_period)
+        sim.reset()
         start = dict(zip(model.joints, (float(x) for x in sim.joint_positions())))
         trajectory = Trajectory(parsed, start)
         source = MotionReference(trajectory, model.joints, model.gripper)
