@@ -370,10 +370,5 @@ class CallbackDispatcher:
                 cls._native = None
 
     @classmethod
-    def is_installed(cls) -> bool:
-        """Whether pneumarm's callbacks are the ones MuJoCo will call."""
-        return cls._users > 0 and mujoco.get_mjcb_act_dyn() is not None
-
-    @classmethod
     def users(cls) -> int:
         return cls._users

@@ -255,8 +255,6 @@ class Simulator:
         ticks = int(math.floor(duration / self.control_period + 1e-9))
         rec = Recording(self.joints, ticks if record else 0, self.model.nq)
         rec.start_switches = self._switches.copy()
-        if not CallbackDispatcher.is_installed():
-            raise RuntimeError("pneumatic actuator callbacks are not installed in this process")
         d, p = self.data, self.pneumatic
         next_report = wallclock.monotonic() + 1.0
         observe_every = max(1, round(observer_period / self.control_period))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import mujoco
@@ -118,7 +119,7 @@ def test_same_seed_same_time_series() -> None:
     np.testing.assert_array_equal(first.data[: first.size], second.data[: second.size])
     np.testing.assert_array_equal(first.qpos[: first.size], second.qpos[: second.size])
     other = run_motion("step_lift", None, progress=None,
-                       settings=RunSettings(sensors=SensorSettings(**{**sensors.__dict__, "seed": 6}))).recording
+                       settings=RunSettings(sensors=dataclasses.replace(sensors, seed=6))).recording
     assert not np.array_equal(first.data[: first.size], other.data[: other.size])
 
 

@@ -149,34 +149,28 @@ def test_native_and_python_callbacks_agree() -> None:
     np.testing.assert_allclose(results[0], results[1], rtol=1e-12, atol=1e-12)
 
 
-def test_two_models_stepped_alternately_match_running_alone(single_axis: PneumaticModel) -> None:
-    other = replace_parameter(load_model("single_axis"), "extend", supply_pressure=5.0e5, pwm_period=0.01)
+def test_two_models_stepped_alternately_match_running_alone() -> None:
+    def variant() -> PneumaticModel:
+        return replace_parameter(load_model("single_axis"), "extend", supply_pressure=5.0e5, pwm_period=0.01)
 
-    def simulate(model: PneumaticModel, x0: float, ticks: int) -> Simulator:
+    def start(model: PneumaticModel, x0: float) -> Simulator:
         sim = Simulator(model, PwmCascadeController())
         sim.reset({"extend": x0})
         sim.reference.position[0] = x0 + 0.03
         return sim
 
+    def tick(sim: Simulator) -> tuple[float, float]:
+        sim.step()
+        return sim.joint_positions()[0], sim.chamber_pressures()[0]
+
     alone = []
-    for model, x0 in ((load_model("single_axis"), 0.0), (replace_parameter(load_model("single_axis"), "extend",
-                                                                              supply_pressure=5.0e5,
-                                                                              pwm_period=0.01), 0.05)):
-        sim = simulate(model, x0, 500)
-        alone.append(np.array([(sim.step(), sim.joint_positions()[0], sim.chamber_pressures()[0])[1:]
-                               for _ in range(500)]))
-        sim.close()
-    a, b = simulate(single_axis, 0.0, 500), simulate(other, 0.05, 500)
-    together_a, together_b = [], []
-    for _ in range(500):
-        a.step()
-        together_a.append((a.joint_positions()[0], a.chamber_pressures()[0]))
-        b.step()
-        together_b.append((b.joint_positions()[0], b.chamber_pressures()[0]))
-    a.close()
-    b.close()
-    np.testing.assert_array_equal(np.array(together_a), alone[0])
-    np.testing.assert_array_equal(np.array(together_b), alone[1])
+    for model, x0 in ((load_model("single_axis"), 0.0), (variant(), 0.05)):
+        with start(model, x0) as sim:
+            alone.append(np.array([tick(sim) for _ in range(500)]))
+    with start(load_model("single_axis"), 0.0) as a, start(variant(), 0.05) as b:
+        together = np.array([(tick(a), tick(b)) for _ in range(500)])
+    np.testing.assert_array_equal(together[:, 0], alone[0])
+    np.testing.assert_array_equal(together[:, 1], alone[1])
     assert not np.allclose(alone[0], alone[1])
 
 

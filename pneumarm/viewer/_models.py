@@ -9,12 +9,7 @@ from pneumarm.errors import ParameterError
 from pneumarm.models import models_root
 from pneumarm.parameters import load_parameter_file
 
-__all__ = ["ModelFiles", "model_files", "models_dir", "pressure_ranges"]
-
-
-def models_dir() -> Path:
-    """The ``models/`` folder (see :func:`pneumarm.models.models_root`)."""
-    return models_root()
+__all__ = ["ModelFiles", "model_files", "pressure_ranges"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -35,7 +30,7 @@ class ModelFiles:
 
 
 def _available() -> list[str]:
-    root = models_dir()
+    root = models_root()
     return sorted(p.parent.name for p in root.glob("*/*.urdf")) if root.is_dir() else []
 
 
@@ -51,7 +46,7 @@ def model_files(model: str | Path) -> ModelFiles:
             raise ParameterError(f"model = {str(model)!r}: no such URDF file")
         folder, urdf = path.parent, path
     else:
-        folder = path if path.is_dir() else models_dir() / str(model)
+        folder = path if path.is_dir() else models_root() / str(model)
         urdf = folder / f"{folder.name}.urdf"
         if not urdf.is_file():
             found = sorted(folder.glob("*.urdf")) if folder.is_dir() else []
