@@ -36,6 +36,7 @@ def parse_assignments(assignments: list[str], model: Any
         ``controller.<option>=VALUE``               e.g. ``controller.bias_feedforward=false``
         ``sensors.<setting>=VALUE``                 e.g. ``sensors.position_noise=1e-5``
         ``control_period|timestep|integrator|settle_time=VALUE``
+        ``pwm_sampling=latched|natural``            on every joint (``<joint>.pwm_sampling`` on one)
     """
     from pneumarm.parameters import ActuatorParameters, CascadeSettings
     from pneumarm.run import RunSettings
@@ -58,6 +59,9 @@ def parse_assignments(assignments: list[str], model: Any
         parts = key.split(".")
         if len(parts) == 1 and key in run_fields:
             run[key] = value
+        elif key == "pwm_sampling":  # a model-wide choice: set it on every joint
+            for joint in model.parameters:
+                changes.setdefault(joint, {})[key] = value
         elif len(parts) == 2 and parts[0] == "sensors" and parts[1] in sensor_fields:
             sensors[parts[1]] = int(value) if parts[1] == "seed" else value
         elif len(parts) == 2 and parts[0] == "controller" and parts[1] in CONTROLLER_OPTIONS:
@@ -68,7 +72,7 @@ def parse_assignments(assignments: list[str], model: Any
             changes.setdefault(parts[0], {})[parts[1]] = value
         else:
             raise ParameterError(
-                f"--set {key!r}: must be one of {sorted(run_fields)}, sensors.<{'|'.join(sorted(sensor_fields))}>, "
+                f"--set {key!r}: must be one of {sorted(run_fields)}, pwm_sampling, sensors.<{'|'.join(sorted(sensor_fields))}>, "
                 f"controller.<joint>.<{'|'.join(sorted(cascade_fields))}>, "
                 f"controller.<{'|'.join(CONTROLLER_OPTIONS)}>, or <joint>.<actuator parameter> "
                 f"with joint in {list(model.joints)}")

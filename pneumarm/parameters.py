@@ -83,6 +83,7 @@ class Iso6358Valve:
 
 Valve = OrificeValve | Iso6358Valve
 THERMAL_MODELS = ("polytropic", "energy")
+PWM_SAMPLINGS = ("latched", "natural")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -112,6 +113,11 @@ class ActuatorParameters:
         thermal_model: "polytropic" (eq 3) or "energy" (first-law balance, temperature state).
         wall_heat_conductance: Wall-to-gas heat conductance h*A in [W/K] ("energy" model only).
         pwm_period: PWM carrier period T_c in [s].
+        pwm_sampling: How the modulator reads the duty: "latched" (the paper, Fig 2: the duty
+            is read once at the start of each carrier period, the valve is open for
+            duty * T_c and then exhausts) or "natural" (the carrier is compared with the
+            controller's running duty at every physics step, so a duty that changes inside
+            a period moves the valve edges within it).
         coulomb_friction: Sliding friction Fc in [N] or [N m].
         stiction_friction: Break-away friction Fs >= Fc in [N] or [N m].
         stiction_velocity: Speed below which the stiction excess Fs - Fc fades in [m/s] or [rad/s].
@@ -133,6 +139,7 @@ class ActuatorParameters:
     thermal_model: str = "polytropic"
     wall_heat_conductance: float = 0.0
     pwm_period: float = 0.020
+    pwm_sampling: str = "latched"
     coulomb_friction: float = 0.0
     stiction_friction: float = 0.0
     stiction_velocity: float = 1e-4
@@ -157,6 +164,7 @@ class ActuatorParameters:
         v.one_of(owner, "thermal_model", self.thermal_model, THERMAL_MODELS)
         v.non_negative(owner, "wall_heat_conductance", self.wall_heat_conductance)
         v.positive(owner, "pwm_period", self.pwm_period)
+        v.one_of(owner, "pwm_sampling", self.pwm_sampling, PWM_SAMPLINGS)
         fc = v.non_negative(owner, "coulomb_friction", self.coulomb_friction)
         fs = v.non_negative(owner, "stiction_friction", self.stiction_friction)
         if fs < fc:

@@ -4,6 +4,14 @@ The valve is open (chamber 1 to supply) for ``duty * period`` at the start of ea
 period and exhausting for the rest: a comparator against a sawtooth carrier, evaluated at the
 simulation time, so pulse edges fall on physics steps and the average duty over one period
 equals the command to within one step.
+
+Two samplings of the controller's duty (``ActuatorParameters.pwm_sampling``):
+
+- ``latched`` (the paper): the duty the valve sees is read once at the start of each carrier
+  period (:func:`latch_duties`) and held for the whole period, so the valve opens at most once
+  per period; the simulator splits its physics steps at carrier starts to apply it.
+- ``natural``: the comparator sees the controller's running duty, rewritten every control
+  period, so the valve can switch several times inside one carrier period.
 """
 
 from __future__ import annotations
@@ -13,7 +21,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["count_valve_switches", "valve_is_open", "valve_states"]
+__all__ = ["count_valve_switches", "latch_duties", "valve_is_open", "valve_states"]
 
 _PHASE_GUARD = 1e-9
 """Fraction of a period added to the phase so that times accumulated as k*dt that land a few ulp
@@ -58,3 +66,34 @@ def valve_states(time: float, duty: np.ndarray, period: np.ndarray, out: np.ndar
     """Write each valve's state (1 open, 0 exhausting) at ``time`` [s] into ``out``."""
     for j in range(duty.shape[0]):
         out[j] = 1.0 if valve_is_open(time, duty[j], period[j]) else 0.0
+
+
+@njit(cache=True)
+def latch_duties(step: int, carrier_steps: np.ndarray, latched: np.ndarray, duty: np.ndarray,
+                 valve_duty: np.ndarray) -> int:
+    """Update the duties the valves see at physics step ``step``; return steps to the next latch.
+
+    A latched valve takes the controller's ``duty`` only when ``step`` starts one of its carrier
+    periods (``step % carrier_steps == 0``); a natural valve always follows ``duty``.
+
+    Args:
+        step: Index of the physics step about to be taken (time / timestep).
+        carrier_steps: Carrier period of each valve in physics steps.
+        latched: True for each valve with latched sampling.
+        duty: The controller's running duty of each valve [-].
+        valve_duty: The duty each valve sees [-]; updated in place.
+
+    Returns:
+        Physics steps until the next carrier start of any latched valve (a large number if none
+        is latched): the valve duties must not change before then.
+    """
+    until = 1 << 62
+    for j in range(duty.shape[0]):
+        if latched[j]:
+            phase = step % carrier_steps[j]
+            if phase == 0:
+                valve_duty[j] = duty[j]
+            until = min(until, carrier_steps[j] - phase)
+        else:
+            valve_duty[j] = duty[j]
+    return until

@@ -1,7 +1,8 @@
 """The closed loop: MuJoCo physics with pneumatic actuators, sampled sensors and a controller.
 
 Data flow per control period: true joint state -> :class:`SensorFrontEnd` (A/D, noise,
-filters) -> ``controller.compute`` -> PWM duty in ``data.ctrl`` -> ``mj_step`` for
+filters) -> ``controller.compute`` -> PWM duty -> the duty the valve sees in ``data.ctrl``
+(latched at carrier starts or followed, :func:`pneumarm.pwm.latch_duties`) -> ``mj_step`` for
 ``control_period / timestep`` physics steps, during which the actuator callbacks integrate the
 valve flow and chamber pressures (:mod:`pneumarm.bridge`).
 """
@@ -21,7 +22,7 @@ from pneumarm.bridge import CallbackDispatcher
 from pneumarm.control import MODE_POSITION, Controller, Measurement, Plant, Reference
 from pneumarm.errors import ParameterError
 from pneumarm.models import PneumaticModel, load_model
-from pneumarm.pwm import count_valve_switches, valve_states
+from pneumarm.pwm import count_valve_switches, latch_duties, valve_states
 from pneumarm.recording import SIGNALS, Recording
 from pneumarm.sensors import SensorFrontEnd, SensorSettings, gather
 
@@ -76,9 +77,9 @@ class Simulator:
         v.positive("Simulator", "control_period", control_period)
         self.substeps = v.integer_multiple("Simulator", "control_period", control_period,
                                            "timestep", self.timestep)
-        for joint, params in self.pneumatic.parameters.items():
-            v.integer_multiple(f"ActuatorParameters[{joint}]", "pwm_period", params.pwm_period,
-                               "timestep", self.timestep)
+        carrier_steps = {joint: v.integer_multiple(f"ActuatorParameters[{joint}]", "pwm_period",
+                                                   params.pwm_period, "timestep", self.timestep)
+                         for joint, params in self.pneumatic.parameters.items()}
         self.control_period = control_period
         self.controller = controller
         self.native = native
@@ -92,7 +93,14 @@ class Simulator:
         self.measurement = Measurement(*(np.zeros(n) for _ in range(7)))
         self.reference = Reference.hold(np.zeros(n))
         self.duty = np.zeros(n)
+        # The controller writes ``duty``; ``valve_duty`` is what each valve sees now (latched:
+        # read at its last carrier start) and ``applied_duty`` what it saw at the start of the
+        # last control period (recorded, with the valve state it implies).
+        self.valve_duty = np.zeros(n)
+        self.applied_duty = np.zeros(n)
         self._periods = np.array([p.parameters[j].pwm_period for j in p.joints])
+        self._carrier_steps = np.array([carrier_steps[j] for j in p.joints], dtype=np.int64)
+        self._latched = np.array([p.parameters[j].pwm_sampling == "latched" for j in p.joints])
         self._valve_state = np.zeros(n, dtype=bool)
         self._switches = np.zeros(n, dtype=np.int64)
         self._madr = _diagonal_addresses(self.model, p.dof_addresses)
@@ -169,8 +177,11 @@ class Simulator:
                 d.act[adr - 1] = params.supply_temperature
             p.set_reference_state(joint, float(d.act[adr]), params.supply_temperature)
         d.ctrl[:] = 0.0
+        self.valve_duty[:] = 0.0
+        self.applied_duty[:] = 0.0
         mujoco.mj_forward(m, d)
         self._tick = 0
+        self._physics_step = round(d.time / self.timestep)
         self._switches[:] = 0
         self._valve_state[:] = False
         self._sense(initial=True)
@@ -225,13 +236,24 @@ class Simulator:
         if self._tick:
             self._sense()
         self.controller.compute(d.time, self.reference, self.measurement, self.duty)
-        if self._contiguous:
-            d.ctrl[: len(self.duty)] = self.duty
-        else:
-            d.ctrl[self.pneumatic.actuator_ids] = self.duty
-        count_valve_switches(d.time, self.timestep, self.substeps, self.duty, self._periods,
-                             self._valve_state, self._switches)
-        mujoco.mj_step(self.model, d, nstep=self.substeps)
+        # data.ctrl holds the duty the valve sees. With latched sampling it changes only at a
+        # carrier start, so the physics steps are split there; between writes it is constant,
+        # so no integrator stage (RK4 probes t + dt/2 and t + dt) can see a new duty mid-step.
+        remaining = self.substeps
+        while remaining:
+            chunk = min(remaining, latch_duties(self._physics_step, self._carrier_steps, self._latched,
+                                                self.duty, self.valve_duty))
+            if remaining == self.substeps:
+                self.applied_duty[:] = self.valve_duty
+            if self._contiguous:
+                d.ctrl[: len(self.valve_duty)] = self.valve_duty
+            else:
+                d.ctrl[self.pneumatic.actuator_ids] = self.valve_duty
+            count_valve_switches(d.time, self.timestep, chunk, self.valve_duty, self._periods,
+                                 self._valve_state, self._switches)
+            mujoco.mj_step(self.model, d, nstep=chunk)
+            self._physics_step += chunk
+            remaining -= chunk
         self._tick += 1
         if d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:
             raise RuntimeError(f"MuJoCo diverged (bad qacc) at t = {d.time:.4f} s")
@@ -272,8 +294,8 @@ class Simulator:
                                   p.dof_addresses, p.pressure_addresses, p.mass_addresses)
                 self.step(ref)
                 if record:
-                    row[_DUTY] = self.duty
-                    valve_states(rec.time[k], self.duty, self._periods, row[_VALVE])
+                    row[_DUTY] = self.applied_duty
+                    valve_states(rec.time[k], self.applied_duty, self._periods, row[_VALVE])
                     rec.size = k + 1
                 if observer is not None and k % observe_every == 0:
                     observer(self)

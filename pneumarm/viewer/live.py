@@ -156,7 +156,7 @@ class LiveViewer:
         time = float(simulator.time)
         shown = [j for j in simulator.joints if j in self.scene.pressure_ranges]
         index = {j: k for k, j in enumerate(simulator.joints)}
-        pressure, duty = simulator.chamber_pressures(), simulator.duty
+        pressure, duty = simulator.chamber_pressures(), simulator.valve_duty
         periods = {j: simulator.pneumatic.parameters[j].pwm_period for j in shown}
         valves = {j: valve_is_open(time, float(duty[index[j]]), periods[j]) for j in shown}
         targets = {j: float(simulator.reference.position[index[j]]) for j in simulator.joints
