@@ -1,7 +1,7 @@
 """pneumarm: pneumatic robot arms in MuJoCo.
 
 Chamber and on-off valve physics run inside MuJoCo as user actuators; the paper's PWM cascade
-controller (Ye, Wang et al., ASME JDSMC 1990) and others run per joint. The viewer
+controller (J.-Y. Lai, C.-H. Menq and R. Singh, ASME JDSMC 112(4), 1990) and others run per joint. The viewer
 (:mod:`pneumarm.viewer`) and plots are optional adapters the core never imports.
 """
 

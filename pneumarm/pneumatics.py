@@ -5,8 +5,8 @@ MuJoCo, so the same functions serve the unit tests, the gain design and the nati
 callbacks (they are compiled with numba and called from the ``cfunc`` callbacks in
 :mod:`pneumarm.bridge`; from Python they run as ordinary functions on floats).
 
-Equation numbers refer to Ye, Wang et al., "Accurate position control of a pneumatic actuator",
-ASME JDSMC 1990, as corrected in the project's physics notes (docs/physics.md).
+Equation numbers refer to J.-Y. Lai, C.-H. Menq and R. Singh, "Accurate Position Control of a
+Pneumatic Actuator", ASME J. Dynamic Systems, Measurement, and Control 112(4), 1990, as corrected in the project's physics notes (docs/physics.md).
 """
 
 from __future__ import annotations
