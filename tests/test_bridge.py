@@ -89,13 +89,20 @@ def test_pressure_stays_between_exhaust_and_supply(rng: np.random.Generator) -> 
             assert p.max() <= params.supply_pressure * (1 + 1e-6)
 
 
-def test_blocked_valve_and_held_piston_keep_pressure(single_axis: PneumaticModel) -> None:
-    model = single_axis.with_parameters(extend=blocked(single_axis.parameters["extend"]))
-    with Simulator(model, ConstantDuty(0.5)) as sim:
-        # 150 kPa pushes less than the rod side: the piston stays on its retracted stop.
-        sim.reset({"extend": 0.0}, {"extend": 150e3})
-        rec = sim.run(1.0)
-    assert np.ptp(rec.signal("pressure", "extend")) < 1.0  # Pa
+def test_blocked_valve_with_a_moving_piston_keeps_its_polytrope(single_axis: PneumaticModel) -> None:
+    """Plugged ports: the piston oscillates on the air spring while p1 V1^n stays constant."""
+    params = single_axis.parameters["extend"]
+    model = single_axis.with_parameters(extend=dataclasses.replace(blocked(params), coulomb_friction=2.0,
+                                                                   stiction_friction=2.0))
+    with Simulator(model, ConstantDuty(0.5), timestep=2.5e-5) as sim:
+        # 230 kPa pushes well beyond the friction: the load accelerates out from mid-stroke.
+        sim.reset({"extend": 0.1}, {"extend": 230e3})
+        rec = sim.run(0.5)
+        assert sim.data.act[0] == 0.0  # no mass crossed the plugged ports
+    x, p = rec.signal("position", "extend"), rec.signal("pressure", "extend")
+    assert np.ptp(x) > 5e-3 and np.ptp(p) > 20e3  # it really moved and compressed
+    invariant = p * (params.dead_volume + params.controlled_displacement * x) ** params.polytropic_exponent
+    assert np.ptp(invariant) / invariant[0] < 5e-4  # Euler drift: 6.1e-4 at 0.1 ms, 1.5e-4 at 25 us
 
 
 def test_zero_flow_at_equal_pressure_in_the_actuator_kernel(single_axis: PneumaticModel) -> None:

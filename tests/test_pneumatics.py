@@ -17,8 +17,11 @@ def test_constants_of_air() -> None:
     assert phys.critical_pressure_ratio(GAMMA) == pytest.approx(0.528, abs=5e-4)
     assert phys.flow_constant(GAMMA, R) == pytest.approx(0.0404, abs=1e-4)
     rc = phys.critical_pressure_ratio(GAMMA)
-    kn = math.sqrt(rc ** (2 / GAMMA) - rc ** ((GAMMA + 1) / GAMMA))
-    assert kn == pytest.approx(0.2588, abs=1e-4)
+    assert phys.flow_normaliser(GAMMA, rc) == pytest.approx(0.2588, abs=1e-4)
+    # Another gas: the constants follow gamma and R (K without g: 0.0404 is SI).
+    assert phys.critical_pressure_ratio(1.3) == pytest.approx(0.5457, abs=1e-4)
+    assert phys.flow_constant(1.3, 296.8) == pytest.approx(math.sqrt(1.3 / 296.8 * (2 / 2.3) ** (2.3 / 0.3)),
+                                                           rel=1e-14)
 
 
 def test_flow_function_is_continuous_with_zero_slope_at_critical_ratio() -> None:
@@ -110,9 +113,41 @@ def test_energy_balance_rates_conserve_mass_and_energy() -> None:
     assert dudt == pytest.approx(cp * t_flow * mdot - p * vdot + heat, rel=1e-5)
 
 
-def test_blocked_still_chamber_keeps_its_pressure() -> None:
-    assert phys.chamber_pressure_rate_polytropic(2e5, TS, 1e-4, 0.0, 0.0, 1.4, R) == 0.0
-    assert phys.chamber_pressure_rate_energy(2e5, 1e-4, 0.0, TS, 0.0, 0.0, GAMMA, R) == 0.0
+@pytest.mark.parametrize("n", [1.0, 1.25, 1.4])
+def test_sealed_chamber_follows_its_polytrope(n: float) -> None:
+    # No flow: d/dt (p V^n) = 0 for the polytropic rate, and the energy balance is adiabatic (n = gamma).
+    p, vol, vdot = 2.3e5, 7e-5, -3e-4
+    pdot = phys.chamber_pressure_rate_polytropic(p, 310.0, vol, vdot, 0.0, n, R)
+    assert pdot * vol + n * p * vdot == pytest.approx(0.0, abs=1e-9 * p * abs(vdot))
+    assert pdot > 0  # compression raises the pressure
+    pdot_energy = phys.chamber_pressure_rate_energy(p, vol, vdot, TS, 0.0, 0.0, GAMMA, R)
+    assert pdot_energy == pytest.approx(-GAMMA * p * vdot / vol, rel=1e-14)
+
+
+def test_discharge_coefficient_falls_with_the_pressure_ratio() -> None:
+    # Cd = Ca - Cb p_down/p_up (the paper's Cd1 and, corrected, Cd2), on both sides of r_c.
+    ca, cb, area = 0.4, 0.2, 3e-6
+    k = phys.flow_constant(GAMMA, R)
+    for pd in (0.2 * PS, 0.5 * PS, 0.7 * PS, 0.95 * PS):
+        r = pd / PS
+        expected = (ca - cb * r) * area * PS * k / math.sqrt(TS) * phys.flow_function(r, GAMMA)
+        assert phys.orifice_mass_flow(PS, TS, pd, TS, area, ca, cb, GAMMA, R) == pytest.approx(expected, rel=1e-14)
+        assert phys.orifice_mass_flow(pd, TS, PS, TS, area, ca, cb, GAMMA, R) == pytest.approx(-expected, rel=1e-14)
+    # Choked: the flow falls only through Cd, linearly in the downstream pressure.
+    choked = [phys.orifice_mass_flow(PS, TS, r * PS, TS, area, ca, cb, GAMMA, R) for r in (0.1, 0.3, 0.5)]
+    assert choked[0] - choked[1] == pytest.approx(choked[1] - choked[2], rel=1e-12)
+    assert choked[0] > choked[1] > choked[2]
+
+
+def test_flow_scales_with_upstream_temperature() -> None:
+    # mdot ~ 1/sqrt(T_up): the upstream gas sets the flow; the downstream temperature does not.
+    hot = phys.orifice_mass_flow(PS, 4 * TS, P4, TS, 2e-6, 0.5, 0.1, GAMMA, R)
+    cold = phys.orifice_mass_flow(PS, TS, P4, 4 * TS, 2e-6, 0.5, 0.1, GAMMA, R)
+    assert hot == pytest.approx(cold / 2, rel=1e-14)
+    back = phys.orifice_mass_flow(P4, TS, PS, 4 * TS, 2e-6, 0.5, 0.1, GAMMA, R)
+    assert back == pytest.approx(-hot, rel=1e-14)
+    iso_hot = phys.iso6358_mass_flow(PS, 4 * TS, P4, TS, 1e-8, 0.3)
+    assert iso_hot == pytest.approx(phys.iso6358_mass_flow(PS, TS, P4, 4 * TS, 1e-8, 0.3) / 2, rel=1e-14)
 
 
 def test_piston_force_balance_at_holding_pressure() -> None:
