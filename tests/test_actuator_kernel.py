@@ -132,12 +132,17 @@ def test_kernel_matches_the_corrected_equations(name: str, params: ActuatorParam
 
 
 def test_kernel_uses_the_polytropic_reference_state() -> None:
-    act = np.array([0.0, 0.0, 250e3])
-    at_p4 = kernel_rates(PARAMS, 101.3e3, 293.15, act, 0.1, 0.2, 0.0, 0.0)
-    at_hold = kernel_rates(PARAMS, 182.3e3, 300.0, act, 0.1, 0.2, 0.0, 0.0)
-    np.testing.assert_allclose(at_p4, reference_rates(PARAMS, 101.3e3, 293.15, act, 0.1, 0.2, False), rtol=REL)
-    np.testing.assert_allclose(at_hold, reference_rates(PARAMS, 182.3e3, 300.0, act, 0.1, 0.2, False), rtol=REL)
-    assert at_p4[2] != at_hold[2]
+    """(p10, T10) sets T1 only: filling still enters at Ts, whatever T10 is."""
+    for p_ref, t_ref in ((101.3e3, 293.15), (182.3e3, 300.0), (250e3, 330.0)):
+        for p1 in (150e3, 250e3, 380e3):
+            for duty in (0.0, 1.0):
+                act = np.array([0.0, 0.0, p1])
+                got = kernel_rates(PARAMS, p_ref, t_ref, act, 0.1, 0.2, duty, 0.0)
+                expected = reference_rates(PARAMS, p_ref, t_ref, act, 0.1, 0.2, duty == 1.0)
+                np.testing.assert_allclose(got, expected, rtol=REL, err_msg=f"{p_ref}, {t_ref}, {p1}, {duty}")
+    hot = kernel_rates(PARAMS, 101.3e3, 330.0, np.array([0.0, 0.0, 250e3]), 0.1, 0.2, 0.0, 0.0)
+    cold = kernel_rates(PARAMS, 101.3e3, 293.15, np.array([0.0, 0.0, 250e3]), 0.1, 0.2, 0.0, 0.0)
+    assert hot[2] != cold[2]
 
 
 def test_exhaust_chokes_and_its_discharge_coefficient_uses_p4_over_p1() -> None:
