@@ -3,6 +3,10 @@
 The 3-way valve connects chamber 1 to supply when the switching function
 s = e - t_v v (e = x_d - x, t_v the velocity lead) exceeds +band, and to exhaust when it falls
 below -band; inside the dead band it keeps its last state (a 3-way valve has no closed centre).
+The defaults (t_v = 0, band = 0: valve open while e > 0) are the conventional relay of
+docs/physics.md. A relay drives the valve directly: run it with ``pwm_sampling = "natural"``,
+which passes its 0/1 duty straight to the valve; the latched modulator would hold each relay
+decision until the next carrier start.
 """
 
 from __future__ import annotations
@@ -38,12 +42,12 @@ class OnOffController:
 
     name = "on_off"
 
-    def __init__(self, *, velocity_lead: float = 0.0, dead_band: float = 0.5e-3) -> None:
+    def __init__(self, *, velocity_lead: float = 0.0, dead_band: float = 0.0) -> None:
         """Create the controller.
 
         Args:
             velocity_lead: t_v in [s] (0: no velocity lead, the paper's conventional scheme).
-            dead_band: Half-width of the switching dead band in [m] or [rad].
+            dead_band: Half-width of the switching dead band (hysteresis) in [m] or [rad].
         """
         self.velocity_lead = v.non_negative("OnOffController", "velocity_lead", velocity_lead)
         self.dead_band = v.non_negative("OnOffController", "dead_band", dead_band)

@@ -72,7 +72,8 @@ def parse_assignments(assignments: list[str], model: Any
             changes.setdefault(parts[0], {})[parts[1]] = value
         else:
             raise ParameterError(
-                f"--set {key!r}: must be one of {sorted(run_fields)}, pwm_sampling, sensors.<{'|'.join(sorted(sensor_fields))}>, "
+                f"--set {key!r}: must be one of {sorted(run_fields)}, pwm_sampling, "
+                f"sensors.<{'|'.join(sorted(sensor_fields))}>, "
                 f"controller.<joint>.<{'|'.join(sorted(cascade_fields))}>, "
                 f"controller.<{'|'.join(CONTROLLER_OPTIONS)}>, or <joint>.<actuator parameter> "
                 f"with joint in {list(model.joints)}")

@@ -6,7 +6,8 @@ callbacks (they are compiled with numba and called from the ``cfunc`` callbacks 
 :mod:`pneumarm.bridge`; from Python they run as ordinary functions on floats).
 
 Equation numbers refer to J.-Y. Lai, C.-H. Menq and R. Singh, "Accurate Position Control of a
-Pneumatic Actuator", ASME J. Dynamic Systems, Measurement, and Control 112(4), 1990, as corrected in the project's physics notes (docs/physics.md).
+Pneumatic Actuator", ASME J. Dynamic Systems, Measurement, and Control 112(4), 1990, as corrected
+in the project's physics notes (docs/physics.md).
 """
 
 from __future__ import annotations

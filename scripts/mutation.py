@@ -15,7 +15,7 @@ fast physics selection (``tests/test_pneumatics.py``, ``tests/test_actuator_kern
 Usage::
 
     pip install ".[dev]"                   # cosmic-ray
-    python scripts/mutation.py             # both parts (about 20-40 min on 2 cores)
+    python scripts/mutation.py             # both parts
     python scripts/mutation.py --ocr-only  # part 1 only (under a minute)
     python scripts/mutation.py --json mutation.json
 """
@@ -23,17 +23,21 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import difflib
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
-TESTS = ("tests/test_pneumatics.py", "tests/test_actuator_kernel.py")
+TESTS = ("tests/test_actuator_kernel.py", "tests/test_pneumatics.py")  # the broadest first: -x stops early
 KERNEL = ("pack_parameters", "_port_flow", "actuator_derivatives", "actuator_bias")
 EXHAUST_CALL = "mdot = -_port_flow(gain, bias, GAIN_EXH_A, p1, t1, bias[BIAS_P4], ts, gamma)"
 # Cd2 as printed (ratio p1/p4) or with the supply (p1/ps1), applied to the exhaust only by
@@ -89,7 +93,10 @@ def scratch_copy() -> Path:
 
 
 def environment() -> dict[str, str]:
-    return {**os.environ, "NUMBA_DISABLE_JIT": "1", "PYTHONDONTWRITEBYTECODE": "1"}
+    # No JIT (plain Python, nothing to compile per mutant); no third-party pytest plugins (ray,
+    # hypothesis, playwright) that would otherwise load for every mutant.
+    return {**os.environ, "NUMBA_DISABLE_JIT": "1", "PYTHONDONTWRITEBYTECODE": "1",
+            "PYTEST_DISABLE_PLUGIN_AUTOLOAD": "1"}
 
 
 def test_command() -> list[str]:
@@ -122,39 +129,65 @@ def ocr_errors(folder: Path) -> list[dict[str, object]]:
     return results
 
 
-def cosmic_ray(folder: Path) -> dict[str, object]:
-    """cosmic-ray over the physics module and the kernel functions of the bridge."""
+def cosmic_ray(folder: Path, limit: int | None = None) -> dict[str, object]:
+    """cosmic-ray's mutants of the physics module and the bridge's kernel functions.
+
+    cosmic-ray enumerates the mutants (``cosmic-ray init``) and makes each mutated source; they are
+    tested here by forking a process that has already imported the heavy libraries (numpy,
+    numba, mujoco, pytest) and runs the physics selection in-process on the mutated file: about
+    5x faster than ``cosmic-ray exec``, which starts a new interpreter per mutant.
+    """
+    from cosmic_ray.mutating import mutate_code
+    from cosmic_ray.plugins import get_operator
+    from cosmic_ray.work_db import WorkDB, use_db
+    from cosmic_ray.work_item import TestOutcome, WorkerOutcome, WorkResult
+
     config = folder / "cosmic-ray.toml"
-    command = " ".join(test_command())
     config.write_text(
         "[cosmic-ray]\n"
         'module-path = ["pneumarm/pneumatics.py", "pneumarm/bridge.py"]\n'
         "timeout = 60.0\n"
         "excluded-modules = []\n"
-        f"test-command = {json.dumps(command)}\n"
+        f"test-command = {json.dumps(' '.join(test_command()))}\n"
         '[cosmic-ray.distributor]\nname = "local"\n')
     session = folder / "session.sqlite"
-    env = environment()
-    subprocess.run(["cosmic-ray", "init", str(config), str(session)], cwd=folder, env=env, check=True)
-    _skip_outside_kernel(session)
-    subprocess.run(["cosmic-ray", "exec", str(config), str(session)], cwd=folder, env=env, check=True)
-    dump = subprocess.run(["cosmic-ray", "dump", str(session)], cwd=folder, env=env, check=True,
-                          capture_output=True, text=True).stdout
-    killed, survivors, total = 0, [], 0
-    for line in dump.splitlines():
-        item, result = json.loads(line)
-        if result is None or result["worker_outcome"] == "skipped":
-            continue
-        total += 1
-        if result["test_outcome"] != "survived":  # killed, or incompetent (the tests could not run)
-            killed += 1
-            continue
-        mutation = item["mutations"][0]
-        survivors.append({"module": mutation["module_path"], "function": mutation["definition_name"],
-                          "line": mutation["start_pos"][0], "operator": mutation["operator_name"],
-                          "occurrence": mutation["occurrence"], "diff": result.get("diff", "")})
+    subprocess.run(["cosmic-ray", "init", str(config), str(session)], cwd=folder, env=environment(), check=True,
+                   capture_output=True)
+    survivors: list[dict[str, object]] = []
+    killed = total = 0
+    os.chdir(folder)
+    sys.path.insert(0, str(folder))
+    with use_db(str(session), WorkDB.Mode.open) as db:
+        items = [item for item in db.work_items if _in_scope(item.mutations[0])]
+        if limit is not None:
+            items = items[:limit]
+        for number, item in enumerate(items, start=1):
+            spec = item.mutations[0]
+            path = folder / spec.module_path
+            original = path.read_text()
+            mutated = mutate_code(original, get_operator(spec.operator_name)(**spec.operator_args), spec.occurrence)
+            if mutated is None:
+                continue
+            path.write_text(mutated)
+            try:
+                outcome = _run_forked()
+            finally:
+                path.write_text(original)
+            diff = "\n".join(difflib.unified_diff(original.splitlines(), mutated.splitlines(), lineterm="", n=0))
+            db.set_result(item.job_id, WorkResult(worker_outcome=WorkerOutcome.NORMAL, output="",
+                                                  test_outcome=TestOutcome.SURVIVED if outcome else TestOutcome.KILLED,
+                                                  diff=diff))
+            total += 1
+            if outcome:
+                survivors.append({"module": str(spec.module_path), "function": spec.definition_name,
+                                  "line": spec.start_pos[0], "operator": spec.operator_name,
+                                  "occurrence": spec.occurrence, "diff": diff})
+            else:
+                killed += 1
+            if number % 50 == 0:
+                print(f"  {number}/{len(items)} mutants, {len(survivors)} survived", flush=True)
     score = killed / total if total else float("nan")
-    print(f"cosmic-ray: {killed} of {total} mutants killed (score {score:.3f}); {len(survivors)} survived")
+    print(f"cosmic-ray mutants: {killed} of {total} killed (score {score:.3f}); {len(survivors)} survived")
     for s in survivors:
         print(f"  {s['module']}:{s['line']} {s['function']} {s['operator']}")
         print("    " + "\n    ".join(line for line in str(s["diff"]).splitlines()
@@ -162,17 +195,46 @@ def cosmic_ray(folder: Path) -> dict[str, object]:
     return {"killed": killed, "total": total, "score": score, "survivors": survivors}
 
 
-def _skip_outside_kernel(session: Path) -> None:
-    """Mark the bridge's mutants outside the kernel functions (ctypes plumbing, dispatcher) skipped."""
-    from cosmic_ray.work_db import WorkDB, use_db
-    from cosmic_ray.work_item import WorkerOutcome, WorkResult
+def _in_scope(spec: Any) -> bool:
+    """The physics module, and the bridge's kernel functions (not its ctypes plumbing or dispatcher)."""
+    if Path(str(spec.module_path)).name == "pneumatics.py":
+        return True
+    return (spec.definition_name or "").split(".")[-1] in KERNEL
 
-    with use_db(str(session), WorkDB.Mode.open) as db:
-        skip = [item.job_id for item in db.work_items
-                if any(m.module_path.name == "bridge.py" and (m.definition_name or "").split(".")[-1] not in KERNEL
-                       for m in item.mutations)]
-        db.set_multiple_results(skip, WorkResult(worker_outcome=WorkerOutcome.SKIPPED,
-                                                 output="outside the actuator kernel"))
+
+def _run_forked(timeout: float = 60.0) -> bool:
+    """Run the physics selection in a forked child on the files as they are now; True if it passes."""
+    import pytest
+
+    pid = os.fork()
+    if pid == 0:  # child: fresh imports of pneumarm (never imported by the parent), quiet output
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        code = 1
+        try:
+            code = int(pytest.main(["-x", "-q", "-p", "no:cacheprovider", *TESTS]))
+        finally:
+            os._exit(code)
+    deadline = time.monotonic() + timeout
+    while True:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            return os.waitstatus_to_exitcode(status) == 0
+        if time.monotonic() > deadline:  # an endless loop: the tests did not pass
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+            return False
+        time.sleep(0.01)
+
+
+def _preload() -> None:
+    """Import the heavy libraries once in the parent (never pneumarm: the children import it fresh)."""
+    os.environ.update(environment())
+    import mujoco  # noqa: F401
+    import numba  # noqa: F401
+    import numpy  # noqa: F401
+    import pytest  # noqa: F401
 
 
 def main() -> int:
@@ -180,13 +242,15 @@ def main() -> int:
     parser.add_argument("--ocr-only", action="store_true", help="only apply the known OCR errors")
     parser.add_argument("--json", help="also write the results to this JSON file")
     parser.add_argument("--keep", action="store_true", help="keep the scratch copy")
+    parser.add_argument("--limit", type=int, help="test only the first LIMIT cosmic-ray mutants")
     args = parser.parse_args()
     folder = scratch_copy()
     try:
         print("known OCR errors (each must make the physics tests fail):")
         report: dict[str, object] = {"ocr_errors": ocr_errors(folder)}
         if not args.ocr_only:
-            report["cosmic_ray"] = cosmic_ray(folder)
+            _preload()
+            report["cosmic_ray"] = cosmic_ray(folder, args.limit)
     finally:
         if args.keep:
             print(f"scratch copy kept in {folder}")
