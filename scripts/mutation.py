@@ -129,7 +129,7 @@ def ocr_errors(folder: Path) -> list[dict[str, object]]:
     return results
 
 
-def cosmic_ray(folder: Path, limit: int | None = None) -> dict[str, object]:
+def cosmic_ray(folder: Path, limit: int | None = None, shard: tuple[int, int] = (0, 1)) -> dict[str, object]:
     """cosmic-ray's mutants of the physics module and the bridge's kernel functions.
 
     cosmic-ray enumerates the mutants (``cosmic-ray init``) and makes each mutated source; they are
@@ -159,6 +159,7 @@ def cosmic_ray(folder: Path, limit: int | None = None) -> dict[str, object]:
     sys.path.insert(0, str(folder))
     with use_db(str(session), WorkDB.Mode.open) as db:
         items = [item for item in db.work_items if _in_scope(item.mutations[0])]
+        items = items[shard[0]::shard[1]]
         if limit is not None:
             items = items[:limit]
         for number, item in enumerate(items, start=1):
@@ -243,14 +244,20 @@ def main() -> int:
     parser.add_argument("--json", help="also write the results to this JSON file")
     parser.add_argument("--keep", action="store_true", help="keep the scratch copy")
     parser.add_argument("--limit", type=int, help="test only the first LIMIT cosmic-ray mutants")
+    parser.add_argument("--shard", default="0/1", metavar="K/N",
+                        help="test every N-th cosmic-ray mutant from the K-th (run N of these side by side)")
+    parser.add_argument("--combine", nargs="+", metavar="JSON", help="add up the --json files of N shards")
     args = parser.parse_args()
+    if args.combine:
+        return _combine(args.combine)
+    k, _, n = args.shard.partition("/")
     folder = scratch_copy()
     try:
         print("known OCR errors (each must make the physics tests fail):")
         report: dict[str, object] = {"ocr_errors": ocr_errors(folder)}
         if not args.ocr_only:
             _preload()
-            report["cosmic_ray"] = cosmic_ray(folder, args.limit)
+            report["cosmic_ray"] = cosmic_ray(folder, args.limit, (int(k), int(n)))
     finally:
         if args.keep:
             print(f"scratch copy kept in {folder}")
@@ -261,6 +268,19 @@ def main() -> int:
     ocr = report["ocr_errors"]
     assert isinstance(ocr, list)
     return 0 if all(r["killed"] for r in ocr) else 1
+
+
+def _combine(paths: list[str]) -> int:
+    parts = [json.loads(Path(p).read_text())["cosmic_ray"] for p in paths]
+    killed, total = sum(p["killed"] for p in parts), sum(p["total"] for p in parts)
+    survivors = [s for p in parts for s in p["survivors"]]
+    print(f"cosmic-ray mutants: {killed} of {total} killed (score {killed / total:.3f}); {len(survivors)} survived")
+    for s in sorted(survivors, key=lambda s: (s["module"], s["line"])):
+        changed = [line for line in s["diff"].splitlines() if line.startswith(("+", "-"))
+                   and not line.startswith(("+++", "---"))]
+        print(f"  {s['module']}:{s['line']} {s['function']} {s['operator']}: "
+              + " => ".join(c.strip() for c in changed))
+    return 0
 
 
 if __name__ == "__main__":
