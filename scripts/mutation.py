@@ -247,11 +247,22 @@ def main() -> int:
     parser.add_argument("--shard", default="0/1", metavar="K/N",
                         help="test every N-th cosmic-ray mutant from the K-th (run N of these side by side)")
     parser.add_argument("--combine", nargs="+", metavar="JSON", help="add up the --json files of N shards")
+    parser.add_argument("--recheck", nargs="+", metavar="JSON",
+                        help="test the survivors listed in these --json files against the current tests")
     args = parser.parse_args()
     if args.combine:
         return _combine(args.combine)
     k, _, n = args.shard.partition("/")
     folder = scratch_copy()
+    if args.recheck:
+        _preload()
+        try:
+            still = recheck(folder, args.recheck)
+        finally:
+            shutil.rmtree(folder, ignore_errors=True)
+        if args.json:
+            Path(args.json).write_text(json.dumps({"survivors": still}, indent=2) + "\n")
+        return 0
     try:
         print("known OCR errors (each must make the physics tests fail):")
         report: dict[str, object] = {"ocr_errors": ocr_errors(folder)}
@@ -268,6 +279,38 @@ def main() -> int:
     ocr = report["ocr_errors"]
     assert isinstance(ocr, list)
     return 0 if all(r["killed"] for r in ocr) else 1
+
+
+def recheck(folder: Path, paths: list[str]) -> list[dict[str, object]]:
+    """Test the survivors of earlier runs (their --json files) against the current tests.
+
+    The mutants are rebuilt from (operator, occurrence) on the current sources, so the physics
+    module and the bridge must not have changed since those runs.
+    """
+    from cosmic_ray.mutating import mutate_code
+    from cosmic_ray.plugins import get_operator
+
+    os.chdir(folder)
+    sys.path.insert(0, str(folder))
+    survivors = [s for p in paths for s in json.loads(Path(p).read_text())["cosmic_ray"]["survivors"]]
+    still = []
+    for s in survivors:
+        path = folder / str(s["module"])
+        original = path.read_text()
+        mutated = mutate_code(original, get_operator(str(s["operator"]))(), int(str(s["occurrence"])))
+        if mutated is None or "\n".join(difflib.unified_diff(original.splitlines(), mutated.splitlines(), lineterm="",
+                                                             n=0)) != s["diff"]:
+            raise SystemExit(f"{s['module']}:{s['line']} {s['operator']}: the source changed since the run")
+        path.write_text(mutated)
+        try:
+            survived = _run_forked()
+        finally:
+            path.write_text(original)
+        print(f"  {'SURVIVES' if survived else 'killed  '}  {s['module']}:{s['line']} {s['function']} {s['operator']}")
+        if survived:
+            still.append(s)
+    print(f"{len(survivors) - len(still)} of {len(survivors)} earlier survivors killed by the current tests")
+    return still
 
 
 def _combine(paths: list[str]) -> int:

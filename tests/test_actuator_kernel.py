@@ -191,3 +191,28 @@ def test_gear_reverses_the_chamber_volume() -> None:
     flipped = dataclasses.replace(PARAMS, reference_position=-0.03)
     expected = reference_rates(flipped, 101.3e3, 293.15, np.array([0.0, 0.0, 200e3]), -0.01, 0.2, False)
     np.testing.assert_allclose(out, expected, rtol=REL)
+
+
+def test_kernel_stays_defined_where_an_integrator_stage_overshoots() -> None:
+    """RK4 stages can probe p1 <= 0, T1 <= 0 or a position behind the stop: the rates stay finite.
+
+    The guards clamp p1 and T1 to 1 (Pa, K) and the volume to 1e-3 V0, so air flows back into
+    an "emptied" chamber (positive dp/dt) instead of the state sticking at zero or dividing by it.
+    """
+    p4, ts = PARAMS.atmospheric_pressure, PARAMS.supply_temperature
+    for p1 in (-50.0, 0.0):
+        rates = kernel_rates(PARAMS, p4, ts, np.array([0.0, 0.0, p1]), 0.1, 0.0, 0.0, 0.0)
+        clamped = reference_rates(PARAMS, p4, ts, np.array([0.0, 0.0, 1.0]), 0.1, 0.0, False)
+        np.testing.assert_allclose(rates, clamped, rtol=REL)
+        assert rates[2] > 0.0 and rates[0] > 0.0
+    energy = dataclasses.replace(PARAMS, thermal_model="energy")
+    for t1 in (-5.0, 0.0):
+        rates = kernel_rates(energy, p4, ts, np.array([0.0, 0.0, t1, 250e3]), 0.1, 0.0, 0.0, 0.0)
+        clamped = reference_rates(energy, p4, ts, np.array([0.0, 0.0, 1.0, 250e3]), 0.1, 0.0, False)
+        assert np.all(np.isfinite(rates))
+        np.testing.assert_allclose(rates, clamped, rtol=REL)
+    # Behind the retracted stop the chamber keeps 1e-3 of its dead volume.
+    behind = kernel_rates(PARAMS, p4, ts, np.array([0.0, 0.0, 200e3]), -1.0, -0.1, 0.0, 0.0)
+    params = dataclasses.replace(PARAMS, dead_volume=1e-3 * PARAMS.dead_volume)
+    np.testing.assert_allclose(behind, reference_rates(params, p4, ts, np.array([0.0, 0.0, 200e3]), 0.0, -0.1, False),
+                               rtol=REL)

@@ -155,3 +155,12 @@ def test_piston_force_balance_at_holding_pressure() -> None:
     hold = (d2 * ps2 + (d1 - d2) * P4) / d1  # eq 14 with no friction
     assert phys.piston_force(hold, ps2, P4, d1, d2) == pytest.approx(0.0, abs=1e-9)
     assert hold == pytest.approx(182.3e3, rel=1e-3)  # docs/physics.md "Derived"
+
+
+def test_piston_force_over_the_whole_pressure_range() -> None:
+    # Eq 5: F = D1 (p1 - p4) - D2 (p2 - p4), from below atmosphere to above the supply.
+    d1, d2, ps2 = 7.92e-4, 5.96e-4, 209e3
+    for p1 in (0.6 * P4, P4, 250e3, PS, 1.2 * PS):
+        expected = d1 * (p1 - P4) - d2 * (ps2 - P4)
+        assert phys.piston_force(p1, ps2, P4, d1, d2) == pytest.approx(expected, rel=1e-14)
+    assert phys.piston_force(PS, 4.5e5, P4, d1, d2) == pytest.approx(d1 * (PS - P4) - d2 * (4.5e5 - P4), rel=1e-14)
