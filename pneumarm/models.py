@@ -20,6 +20,7 @@ from pneumarm.bridge import DYN_P_REF, DYN_T_REF, pack_parameters
 from pneumarm.errors import ParameterError
 from pneumarm.motion import JointSpec
 from pneumarm.parameters import ActuatorParameters, CascadeSettings, ParameterFile, load_parameter_file
+from pneumarm.preflight import check_stroke_volumes
 
 __all__ = ["PneumaticModel", "available_models", "load_model", "model_folder", "models_root", "replace_parameter"]
 
@@ -154,6 +155,7 @@ def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters
         gear = float(model.actuator_gear[aid, 0])
         if gear not in (1.0, -1.0):
             raise ParameterError(f"{where}: gear = {gear!r}: must be 1 or -1")
+        check_stroke_volumes(model, jid, params, gear)
         dyn, gain, bias = pack_parameters(params, gear, params.atmospheric_pressure, params.supply_temperature)
         model.actuator_dynprm[aid], model.actuator_gainprm[aid], model.actuator_biasprm[aid] = dyn, gain, bias
         model.dof_frictionloss[model.jnt_dofadr[jid]] = params.stiction_friction

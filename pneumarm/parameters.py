@@ -83,6 +83,10 @@ class Iso6358Valve:
 
 Valve = OrificeValve | Iso6358Valve
 THERMAL_MODELS = ("polytropic", "energy")
+MAX_GAUGE_PRESSURE = 1.6e6
+"""Highest supply pressure above atmosphere pneumarm accepts [Pa]: 16 bar gauge. Standard
+industrial cylinders and valves are rated for 10 bar gauge, high-pressure series for 16 bar
+(docs/physics.md, "Plausible supply pressures")."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -147,9 +151,13 @@ class ActuatorParameters:
         v.positive(owner, "dead_volume", self.dead_volume)
         v.finite(owner, "reference_position", self.reference_position)
         p4 = v.positive(owner, "atmospheric_pressure", self.atmospheric_pressure)
-        v.greater_than(owner, "supply_pressure", self.supply_pressure, "atmospheric_pressure", p4)
+        ps = v.greater_than(owner, "supply_pressure", self.supply_pressure, "atmospheric_pressure", p4)
+        if ps > p4 + MAX_GAUGE_PRESSURE:
+            raise ParameterError(f"{owner}.supply_pressure = {ps!r} Pa: must be <= atmospheric_pressure + "
+                                 f"{MAX_GAUGE_PRESSURE:g} Pa = {p4 + MAX_GAUGE_PRESSURE:g} Pa (16 bar gauge, the "
+                                 "highest rating of standard pneumatic components; docs/physics.md)")
         v.in_range(owner, "regulated_pressure", self.regulated_pressure, p4,
-                   float(self.supply_pressure) * 10.0)
+                   min(ps * 10.0, p4 + MAX_GAUGE_PRESSURE))
         v.positive(owner, "supply_temperature", self.supply_temperature)
         v.in_range(owner, "polytropic_exponent", self.polytropic_exponent, 1.0, 1.67)
         v.in_range(owner, "heat_capacity_ratio", self.heat_capacity_ratio, 1.0, 1.67, low_open=True)

@@ -8,6 +8,8 @@ valve flow and chamber pressures (:mod:`pneumarm.bridge`).
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 import time as wallclock
 from collections.abc import Callable
@@ -17,10 +19,12 @@ import numpy as np
 from numba import njit
 
 from pneumarm import _validate as v
+from pneumarm import health
 from pneumarm.bridge import CallbackDispatcher
 from pneumarm.control import MODE_POSITION, Controller, Measurement, Plant, Reference
-from pneumarm.errors import ParameterError
+from pneumarm.errors import ControllerError, ParameterError, SimulationError
 from pneumarm.models import PneumaticModel, load_model
+from pneumarm.preflight import check_timestep
 from pneumarm.pwm import count_valve_switches, valve_states
 from pneumarm.recording import SIGNALS, Recording
 from pneumarm.sensors import SensorFrontEnd, SensorSettings, gather
@@ -42,7 +46,16 @@ class Simulator:
     """A pneumatic model, its MuJoCo data and a controller, stepped per control period.
 
     Use as a context manager (or call :meth:`close`): it owns a share of the process-global
-    actuator callbacks while open.
+    actuator callbacks (and of MuJoCo's warning handler) while open.
+
+    Each simulator steps its own copy of the compiled model (:attr:`model`, also
+    ``pneumatic.model``), so simulators built from one :class:`PneumaticModel` never share a
+    time step, a reference state or a fault.
+
+    After every control period :meth:`step` checks the controller's duties and the state
+    (:mod:`pneumarm.health`) and raises :class:`~pneumarm.errors.ControllerError` or
+    :class:`~pneumarm.errors.SimulationError` on the first failure. MuJoCo's own warnings are
+    collected in :attr:`warnings` instead of being printed.
     """
 
     def __init__(self, model: PneumaticModel | str, controller: Controller, *,
@@ -52,8 +65,8 @@ class Simulator:
         """Create the simulator.
 
         Args:
-            model: A loaded :class:`PneumaticModel` or a model name (each simulator should own
-                its model: parameters are written into it at reset).
+            model: A loaded :class:`PneumaticModel` or a model name (the simulator copies the
+                compiled model: parameters are written into its copy at reset).
             controller: Any object implementing :class:`pneumarm.control.Controller`.
             control_period: Controller sample period in [s]; an integer multiple of the step.
             timestep: Physics step in [s] (default: the MJCF's).
@@ -63,9 +76,13 @@ class Simulator:
 
         Raises:
             ParameterError: for a control or PWM period that is not an integer multiple of the
-                physics step, or an unknown integrator.
+                physics step, an unknown integrator, a time step too large for the stiffest
+                chamber (:func:`pneumarm.preflight.check_timestep`) or a keyframe without the
+                chamber state.
         """
-        self.pneumatic = load_model(model) if isinstance(model, str) else model
+        loaded = load_model(model) if isinstance(model, str) else model
+        # Own copy: reset writes the reference state into the model, faults change its supplies.
+        self.pneumatic = dataclasses.replace(loaded, model=copy.deepcopy(loaded.model))
         self.model = self.pneumatic.model
         if timestep is not None:
             self.model.opt.timestep = v.positive("Simulator", "timestep", timestep)
@@ -73,6 +90,8 @@ class Simulator:
             v.one_of("Simulator", "integrator", integrator, tuple(INTEGRATORS))
             self.model.opt.integrator = INTEGRATORS[integrator]
         self.timestep = float(self.model.opt.timestep)
+        self.integrator = next(name for name, value in INTEGRATORS.items() if value == self.model.opt.integrator)
+        check_timestep(self.pneumatic, self.model, self.timestep, self.integrator)
         v.positive("Simulator", "control_period", control_period)
         self.substeps = v.integer_multiple("Simulator", "control_period", control_period,
                                            "timestep", self.timestep)
@@ -98,9 +117,20 @@ class Simulator:
         self._madr = _diagonal_addresses(self.model, p.dof_addresses)
         self._contiguous = bool(np.array_equal(p.actuator_ids, np.arange(n)))
         self.data = mujoco.MjData(self.model)
+        self.health_limits = health.HealthLimits.of(self.pneumatic)
+        self._warning_counts = self.data.warning.number  # a live view of d.warning[i].number
+        self._warnings_before = np.zeros_like(self._warning_counts)
+        self._min_advance = health.TIME_ADVANCE * self.substeps * self.timestep
+        self.warnings: list[str] = []
+        """MuJoCo's warning messages raised while stepping this simulator, in order."""
         self._closed = False
         CallbackDispatcher.acquire(native=native)
-        self.reset()
+        health.WarningLog.acquire()
+        try:
+            self.reset()
+        except BaseException:
+            self.close()
+            raise
 
     # --- lifecycle ---------------------------------------------------------------------------
     def close(self) -> None:
@@ -108,6 +138,7 @@ class Simulator:
         if not self._closed:
             self._closed = True
             CallbackDispatcher.release()
+            health.WarningLog.release()
 
     def __enter__(self) -> Simulator:
         return self
@@ -139,6 +170,7 @@ class Simulator:
         if keyframe and key < 0:
             raise ParameterError(f"Simulator.reset.keyframe = {keyframe!r}: the model has no such keyframe")
         if key >= 0:
+            self._check_keyframe(key, keyframe or "")
             mujoco.mj_resetDataKeyframe(m, d, key)
         else:
             mujoco.mj_resetData(m, d)
@@ -170,6 +202,8 @@ class Simulator:
             p.set_reference_state(joint, float(d.act[adr]), params.supply_temperature)
         d.ctrl[:] = 0.0
         mujoco.mj_forward(m, d)
+        self.warnings.extend(health.WarningLog.drain())
+        self._warnings_before[:] = self._warning_counts
         self._tick = 0
         self._switches[:] = 0
         self._valve_state[:] = False
@@ -178,6 +212,21 @@ class Simulator:
         start.update(reference or {})
         self.reference = Reference.hold(np.array([start[j] for j in p.joints]))
         self.controller.reset(self.plant, self.measurement, self.reference, hold_preset)
+
+    def _check_keyframe(self, key: int, name: str) -> None:
+        """Refuse a keyframe whose act does not hold a plausible chamber pressure per joint."""
+        m, p = self.model, self.pneumatic
+        for j, joint in enumerate(p.joints):
+            pressure = float(m.key_act[key, p.pressure_addresses[j]])
+            params = p.parameters[joint]
+            low, high = 0.5 * params.atmospheric_pressure, 2.0 * params.supply_pressure
+            if not low <= pressure <= high:
+                missing = " (the keyframe has no act: MuJoCo fills it with zeros)" if not m.key_act[key].any() else ""
+                raise ParameterError(
+                    f"{p.name}: keyframe {name!r}: act[{p.pressure_addresses[j]}] (chamber-1 pressure of joint "
+                    f"{joint!r}) = {pressure:g} Pa{missing}: must be in [{low:g}, {high:g}] Pa; give the "
+                    f"keyframe an act with [net mass, supply mass, (T1,) p1] per pneumatic actuator, "
+                    f"e.g. p1 = atmospheric_pressure = {params.atmospheric_pressure:g} Pa")
 
     @property
     def time(self) -> float:
@@ -214,7 +263,14 @@ class Simulator:
         gather(d.qfrc_bias, p.dof_addresses, meas.bias_force)
 
     def step(self, reference: Reference | None = None) -> None:
-        """Advance one control period: sense, control, apply the duties, integrate."""
+        """Advance one control period: sense, control, apply the duties, integrate, check health.
+
+        Raises:
+            ControllerError: if the controller returned a duty that is not a finite number in [0, 1].
+            SimulationError: if the state after the period fails a health check
+                (:func:`pneumarm.health.check_state`); the message names the check, the joint,
+                the time and the value.
+        """
         if self._closed or mujoco.get_mjcb_act_dyn() is None:
             # Without the callbacks MuJoCo would silently apply force = act (p1 in Pa as newtons).
             raise RuntimeError("pneumatic actuator callbacks are not installed: the simulator is closed "
@@ -225,16 +281,30 @@ class Simulator:
         if self._tick:
             self._sense()
         self.controller.compute(d.time, self.reference, self.measurement, self.duty)
+        bad = health.check_duties(self.duty)
+        if bad >= 0:
+            raise ControllerError(
+                f"controller {getattr(self.controller, 'name', type(self.controller).__name__)!r} returned duty = "
+                f"{self.duty[bad]!r} for joint {self.joints[bad]!r} at t = {d.time:.6f} s: must be a finite number "
+                "in [0, 1]")
         if self._contiguous:
             d.ctrl[: len(self.duty)] = self.duty
         else:
             d.ctrl[self.pneumatic.actuator_ids] = self.duty
         count_valve_switches(d.time, self.timestep, self.substeps, self.duty, self._periods,
                              self._valve_state, self._switches)
+        time_before = d.time
         mujoco.mj_step(self.model, d, nstep=self.substeps)
         self._tick += 1
-        if d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:
-            raise RuntimeError(f"MuJoCo diverged (bad qacc) at t = {d.time:.4f} s")
+        h = self.health_limits
+        code, index, value = health.check_state(
+            time_before, d.time, self._min_advance, d.qpos, d.qvel, d.act, self._warning_counts,
+            self._warnings_before, h.pressure_index, h.pressure_low, h.pressure_high, h.limit_index,
+            h.limit_low, h.limit_high)
+        if code != health.OK:
+            self.warnings.extend(health.WarningLog.drain())
+            raise SimulationError(health.failure_message(code, index, value, d.time, h, self.model,
+                                                         self.timestep, self.warnings))
 
     def run(self, duration: float, reference: ReferenceSource | None = None, *,
             record: bool = True, progress: Callable[[float, float], None] | None = None,
