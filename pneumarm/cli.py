@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import inspect
 import math
 import sys
 import time
@@ -12,21 +13,57 @@ from typing import Any
 
 from pneumarm.errors import ParameterError
 
-__all__ = ["main", "parse_assignments"]
+__all__ = ["controller_options", "main", "parse_assignments"]
 
 CONTROLLER_OPTIONS = ("friction_feedforward", "model_feedforward", "inertia_feedforward", "bias_feedforward",
                       "velocity_lead", "dead_band")
 """Keyword options of the shipped controllers settable with ``--set controller.<option>=VALUE``."""
 
 
-def _number_or_text(text: str) -> Any:
-    try:
-        return float(text)
-    except ValueError:
-        return {"true": True, "false": False}.get(text.lower(), text)
+def _typed(text: str, kind: str, key: str) -> Any:
+    """``text`` as a value of the annotated type ``kind``: booleans only ``true``/``false``,
+    integers only integers, real numbers only numbers; strings as written."""
+    kind = kind.replace(" | None", "")
+    if kind == "bool":
+        if text not in ("true", "false"):
+            raise ParameterError(f"--set {key}={text!r}: must be true or false")
+        return text == "true"
+    if kind == "int":
+        try:
+            return int(text, 10)
+        except ValueError:
+            raise ParameterError(f"--set {key}={text!r}: must be an integer") from None
+    if kind == "float":
+        try:
+            return float(text)
+        except ValueError:
+            raise ParameterError(f"--set {key}={text!r}: must be a number (SI units)") from None
+    return text
 
 
-def parse_assignments(assignments: list[str], model: Any
+def _field_types(cls: Any) -> dict[str, str]:
+    return {f.name: str(f.type) for f in dataclasses.fields(cls)}
+
+
+def controller_options(name: str) -> dict[str, str]:
+    """The ``--set controller.<option>`` options of a registered controller: name -> type.
+
+    They are the controller's keyword-only constructor arguments of type bool or float.
+
+    Raises:
+        ParameterError: for an unknown controller (the message lists the registered ones).
+    """
+    from controllers import CONTROLLERS
+
+    if name not in CONTROLLERS:
+        raise ParameterError(f"controller = {name!r}: must be one of {sorted(CONTROLLERS)}")
+    parameters = inspect.signature(CONTROLLERS[name].__init__).parameters.values()
+    return {p.name: str(p.annotation).replace(" | None", "") for p in parameters
+            if p.kind is inspect.Parameter.KEYWORD_ONLY
+            and str(p.annotation).replace(" | None", "") in ("bool", "float", "int")}
+
+
+def parse_assignments(assignments: list[str], model: Any, controller: str = "pwm_cascade"
                       ) -> tuple[Any, dict[str, Any], dict[str, Any], dict[str, Any]]:
     """Apply ``--set`` assignments; return (model, run settings, cascade settings, controller options).
 
@@ -36,6 +73,13 @@ def parse_assignments(assignments: list[str], model: Any
         ``controller.<option>=VALUE``               e.g. ``controller.bias_feedforward=false``
         ``sensors.<setting>=VALUE``                 e.g. ``sensors.position_noise=1e-5``
         ``control_period|timestep|integrator|settle_time=VALUE``
+
+    Values are parsed by the type of their target: booleans only ``true``/``false``, integers
+    only integers, numbers only numbers; ``controller.<option>`` must be an option of
+    ``controller`` (see :func:`controller_options`).
+
+    Raises:
+        ParameterError: naming the assignment and what it must be.
     """
     from pneumarm.parameters import ActuatorParameters, CascadeSettings
     from pneumarm.run import RunSettings
@@ -45,6 +89,10 @@ def parse_assignments(assignments: list[str], model: Any
     cascade_fields = {f.name for f in dataclasses.fields(CascadeSettings)}
     run_fields = {f.name for f in dataclasses.fields(RunSettings)} - {"sensors", "native"}
     sensor_fields = {f.name for f in dataclasses.fields(SensorSettings)}
+    types = {**_field_types(RunSettings), **{f"sensors.{k}": t for k, t in _field_types(SensorSettings).items()},
+             **{f"cascade.{k}": t for k, t in _field_types(CascadeSettings).items()},
+             **{f"actuator.{k}": t for k, t in _field_types(ActuatorParameters).items()}}
+    option_types = controller_options(controller)
     run: dict[str, Any] = {}
     sensors: dict[str, Any] = {}
     cascades = dict(model.cascades)
@@ -54,23 +102,28 @@ def parse_assignments(assignments: list[str], model: Any
         key, sep, text = item.partition("=")
         if not sep:
             raise ParameterError(f"--set {item!r}: must be PARAM=VALUE")
-        value = _number_or_text(text)
         parts = key.split(".")
         if len(parts) == 1 and key in run_fields:
-            run[key] = value
+            run[key] = _typed(text, types[key], key)
         elif len(parts) == 2 and parts[0] == "sensors" and parts[1] in sensor_fields:
-            sensors[parts[1]] = int(value) if parts[1] == "seed" else value
-        elif len(parts) == 2 and parts[0] == "controller" and parts[1] in CONTROLLER_OPTIONS:
-            options[parts[1]] = value
+            sensors[parts[1]] = _typed(text, types[key], key)
+        elif len(parts) == 2 and parts[0] == "controller" and parts[1] in option_types:
+            options[parts[1]] = _typed(text, option_types[parts[1]], key)
+        elif len(parts) == 2 and parts[0] == "controller" and parts[1] in CONTROLLER_OPTIONS + tuple(cascades):
+            what = "a joint: give controller.<joint>.<setting>" if parts[1] in cascades else "an option"
+            raise ParameterError(f"--set {key!r}: {parts[1]!r} is not {what} of controller {controller!r}; its "
+                                 f"options: {', '.join(sorted(option_types)) or '(none)'}")
         elif len(parts) == 3 and parts[0] == "controller" and parts[1] in cascades and parts[2] in cascade_fields:
+            value = _typed(text, types[f"cascade.{parts[2]}"], key)
             cascades[parts[1]] = dataclasses.replace(cascades[parts[1]], **{parts[2]: value})
         elif len(parts) == 2 and parts[0] in model.parameters and parts[1] in actuator_fields:
-            changes.setdefault(parts[0], {})[parts[1]] = value
+            changes.setdefault(parts[0], {})[parts[1]] = _typed(text, types[f"actuator.{parts[1]}"], key)
         else:
             raise ParameterError(
                 f"--set {key!r}: must be one of {sorted(run_fields)}, sensors.<{'|'.join(sorted(sensor_fields))}>, "
                 f"controller.<joint>.<{'|'.join(sorted(cascade_fields))}>, "
-                f"controller.<{'|'.join(CONTROLLER_OPTIONS)}>, or <joint>.<actuator parameter> "
+                f"controller.<{'|'.join(sorted(option_types))}> (options of controller {controller!r}), "
+                f"or <joint>.<actuator parameter> "
                 f"with joint in {list(model.joints)}")
     if changes:
         model = model.with_parameters(**{j: dataclasses.replace(model.parameters[j], **c)
@@ -113,7 +166,7 @@ def _run(args: argparse.Namespace, motion: str) -> int:
 
     path = find_motion(motion)
     model = load_model(read_motion_model(path))
-    model, run_changes, cascades, options = parse_assignments(args.set or [], model)
+    model, run_changes, cascades, options = parse_assignments(args.set or [], model, args.controller)
     if args.controller == "pwm_cascade":
         options["settings"] = cascades
     controller = make_controller(args.controller, **options)

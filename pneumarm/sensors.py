@@ -15,6 +15,7 @@ from numba import njit
 
 from pneumarm import _validate as v
 from pneumarm.control import Measurement
+from pneumarm.errors import ParameterError
 
 __all__ = ["SensorFrontEnd", "SensorSettings", "gather", "low_pass_coefficient"]
 
@@ -45,6 +46,8 @@ class SensorSettings:
         for name in ("position_resolution", "velocity_resolution", "pressure_resolution",
                      "position_noise", "velocity_noise", "pressure_noise"):
             v.non_negative("SensorSettings", name, getattr(self, name))
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ParameterError(f"SensorSettings.seed = {self.seed!r}: must be an integer >= 0")
 
     @property
     def noisy(self) -> bool:
