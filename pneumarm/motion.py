@@ -1,6 +1,6 @@
 """Scripted motions: a versioned TOML format, parsed and validated against a joint table.
 
-A motion file is a list of steps (``move``, ``hold``, ``grip``, ``release``) written for one
+A motion file is a list of steps (``move``, ``hold``, ``grip``, ``release``, ``fault``) written for one
 model; ``docs/motion-format.md`` specifies the format completely. :func:`load_motion` reads a
 file and :func:`parse_motion` an already parsed document. Both check every field against the
 caller's :class:`JointSpec` table before any simulation and raise :class:`MotionError` with a
@@ -27,6 +27,8 @@ from pneumarm import _validate as v
 from pneumarm.errors import ParameterError
 
 __all__ = [
+    "FAULTS",
+    "FaultStep",
     "GripStep",
     "HoldStep",
     "JointSpec",
@@ -49,7 +51,13 @@ _STEP_KEYS = {
     "hold": _COMMON_STEP_KEYS,
     "grip": _COMMON_STEP_KEYS + ("force_N",),
     "release": _COMMON_STEP_KEYS,
+    "fault": _COMMON_STEP_KEYS + ("joint", "fault", "pressure_Pa", "sensor", "noise"),
 }
+FAULTS = ("supply_drop", "supply_restore", "valve_stuck_open", "valve_stuck_closed", "valve_free",
+          "sensor_freeze", "sensor_noise", "sensor_restore")
+"""Fault kinds of a ``fault`` step (docs/motion-format.md)."""
+SENSORS = ("position", "velocity", "pressure")
+"""Sensor channels a sensor fault applies to."""
 _SI_UNIT = {"slide": "m", "hinge": "rad"}
 # Target key suffix -> (joint kind it applies to, unit as written, conversion to SI).
 _UNIT_SUFFIXES: dict[str, tuple[str, str, Any]] = {
@@ -202,8 +210,56 @@ class ReleaseStep:
         _check_label("ReleaseStep", self.label)
 
 
-Step = MoveStep | HoldStep | GripStep | ReleaseStep
-_STEP_TYPES = (MoveStep, HoldStep, GripStep, ReleaseStep)
+@dataclass(frozen=True, kw_only=True)
+class FaultStep:
+    """Inject (or clear) a fault on one joint from the step's start; the joints hold meanwhile.
+
+    Attributes:
+        joint: The pneumatic joint the fault concerns (the gripper too).
+        fault: One of :data:`FAULTS`.
+        duration: Time the step takes in [s]; 0 (the default) makes the fault start together
+            with the next step (e.g. a supply lost during a move).
+        pressure: ``supply_drop``: the supply pressure after the drop in [Pa] (absolute);
+            None: atmospheric (the supply is lost).
+        sensor: Sensor faults: "position", "velocity" or "pressure".
+        noise: ``sensor_noise``: standard deviation of the added white noise in the sensor's
+            SI unit ([m] or [rad], [m/s] or [rad/s], [Pa]), > 0.
+        label: Free text naming the step in reports.
+    """
+
+    kind: ClassVar[str] = "fault"
+    joint: str
+    fault: str
+    duration: float = 0.0
+    pressure: float | None = None
+    sensor: str | None = None
+    noise: float | None = None
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        owner = "FaultStep"
+        object.__setattr__(self, "duration", v.non_negative(owner, "duration", self.duration))
+        _check_label(owner, self.label)
+        if not isinstance(self.joint, str) or not self.joint:
+            raise ParameterError(f"{owner}.joint = {self.joint!r}: must be a joint name")
+        v.one_of(owner, "fault", self.fault, FAULTS)
+        needs_sensor = self.fault.startswith("sensor_")
+        if needs_sensor:
+            v.one_of(owner, "sensor", self.sensor, SENSORS)
+        elif self.sensor is not None:
+            raise ParameterError(f"{owner}.sensor = {self.sensor!r}: only sensor faults name a sensor")
+        if self.fault == "sensor_noise":
+            object.__setattr__(self, "noise", v.positive(owner, "noise", self.noise))
+        elif self.noise is not None:
+            raise ParameterError(f"{owner}.noise = {self.noise!r}: only a sensor_noise fault has a noise")
+        if self.pressure is not None:
+            if self.fault != "supply_drop":
+                raise ParameterError(f"{owner}.pressure = {self.pressure!r}: only a supply_drop fault has a pressure")
+            object.__setattr__(self, "pressure", v.positive(owner, "pressure", self.pressure))
+
+
+Step = MoveStep | HoldStep | GripStep | ReleaseStep | FaultStep
+_STEP_TYPES = (MoveStep, HoldStep, GripStep, ReleaseStep, FaultStep)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -231,7 +287,7 @@ class Motion:
         for number, step in enumerate(steps, start=1):
             if not isinstance(step, _STEP_TYPES):
                 raise ParameterError(f"Motion.steps[{number - 1}] = {step!r}: must be a MoveStep, "
-                                     "HoldStep, GripStep or ReleaseStep")
+                                     "HoldStep, GripStep, ReleaseStep or FaultStep")
         object.__setattr__(self, "steps", steps)
         for name in ("description", "source"):
             if not isinstance(getattr(self, name), str):
@@ -324,14 +380,17 @@ class _Reader:
 
     def duration(self, table: Mapping[str, Any]) -> float:
         given = [key for key in ("duration_s", "duration_ms") if key in table]
+        if not given and table.get("kind") == "fault":
+            return 0.0  # a fault takes no time unless it says so
         if not given:
             raise self.fail("missing key 'duration_s' (or 'duration_ms')")
         if len(given) == 2:
             raise self.fail("both duration_s and duration_ms given: give one")
         field = given[0]
         duration = self.number(field, table[field])
-        if duration <= 0.0:
-            raise self.fail(f"{field} = {table[field]!r}: must be > 0")
+        if duration < 0.0 or (duration == 0.0 and table.get("kind") != "fault"):
+            raise self.fail(f"{field} = {table[field]!r}: must be > 0" + (" (>= 0 for a fault)"
+                                                                          if table.get("kind") == "fault" else ""))
         return duration / 1000.0 if field == "duration_ms" else duration
 
     def valid_target_keys(self) -> str:
@@ -411,6 +470,8 @@ class _Reader:
                 return MoveStep(duration=duration, targets=self.targets(table["targets"]), label=label)
             if kind == "hold":
                 return HoldStep(duration=duration, label=label)
+            if kind == "fault":
+                return self.fault_step(table, duration, label)
             if self.gripper is None:
                 raise self.fail(f"kind = {kind!r}: this model has no gripper")
             if kind == "release":
@@ -425,6 +486,44 @@ class _Reader:
             raise
         except ParameterError as error:  # a dataclass check the reader does not repeat
             raise self.fail(str(error)) from None
+
+    def fault_step(self, table: Mapping[str, Any], duration: float, label: str) -> FaultStep:
+        for key in ("joint", "fault"):
+            if key not in table:
+                raise self.fail(f"missing key {key!r}" + (f"; must be one of {_quoted(FAULTS)}" if key == "fault" else ""))
+        joint = self.string("joint", table["joint"])
+        if joint not in self.joints and joint != self.gripper:
+            names = list(self.joints) + ([self.gripper] if self.gripper else [])
+            raise self.fail(f"joint = {joint!r}: unknown joint; must be one of {_quoted(names)}")
+        fault = self.string("fault", table["fault"])
+        if fault not in FAULTS:
+            raise self.fail(f"fault = {fault!r}: unknown fault; must be one of {_quoted(FAULTS)}")
+        sensor = table.get("sensor")
+        if fault.startswith("sensor_"):
+            if sensor is None:
+                raise self.fail(f"missing key 'sensor' (one of {_quoted(SENSORS)}) for a {fault} fault")
+            if sensor not in SENSORS:
+                raise self.fail(f"sensor = {sensor!r}: must be one of {_quoted(SENSORS)}")
+        elif sensor is not None:
+            raise self.fail(f"sensor = {sensor!r}: only the sensor_* faults name a sensor")
+        noise = None
+        if fault == "sensor_noise":
+            if "noise" not in table:
+                raise self.fail("missing key 'noise' (standard deviation in the sensor's SI unit)")
+            noise = self.number("noise", table["noise"])
+            if noise <= 0.0:
+                raise self.fail(f"noise = {table['noise']!r}: must be > 0")
+        elif "noise" in table:
+            raise self.fail("noise: only a sensor_noise fault has a noise")
+        pressure = None
+        if "pressure_Pa" in table:
+            if fault != "supply_drop":
+                raise self.fail("pressure_Pa: only a supply_drop fault has a pressure")
+            pressure = self.number("pressure_Pa", table["pressure_Pa"])
+            if pressure <= 0.0:
+                raise self.fail(f"pressure_Pa = {table['pressure_Pa']!r}: must be > 0 (absolute)")
+        return FaultStep(joint=joint, fault=fault, duration=duration, pressure=pressure, sensor=sensor,
+                         noise=noise, label=label)
 
     def steps(self, document: Mapping[str, Any]) -> tuple[Step, ...]:
         tables = document.get("step")

@@ -121,7 +121,7 @@ def _port_constant(params: ActuatorParameters, port: str) -> float:
 
 
 def _root_slope(params: ActuatorParameters, port: str) -> float:
-    """k of the flow near equal pressures relative to the choked flow: mdot/mdot_choked ~ k sqrt(eps) [-].
+    """K of the flow near equal pressures relative to the choked flow: mdot/mdot_choked ~ k sqrt(eps) [-].
 
     For the orifice N(1 - eps) ~ sqrt((gamma - 1)/gamma eps)/k_n and Cd falls from Ca (choked,
     r -> 0 bound) to Ca - Cb at r = 1; for ISO 6358 sqrt(1 - x^2) ~ sqrt(2 eps/(1 - b)).

@@ -107,6 +107,8 @@ class RunResult:
     recording: Recording
     summary: dict[str, Any]
     out: Path | None
+    faults: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    """The scripted faults as applied (``Simulator.fault_events``)."""
 
 
 def read_motion_model(path: Path) -> str:
@@ -192,7 +194,30 @@ def _summary(result: RunResult, wall: float) -> dict[str, Any]:
         "air_consumed_kg": air, "air_consumed_total_kg": sum(air.values()),
         "valve_switches": {j: int(n) for j, n in zip(model.joints, rec.switches)},
         "moves": _move_report(rec, result.trajectory, model),
+        "faults": _fault_report(rec, result.faults, model),
     }
+
+
+def _fault_report(rec: Recording, faults: list[dict[str, Any]], model: PneumaticModel) -> list[dict[str, Any]]:
+    """Each applied fault with the position errors x_d - x of every joint from the fault until the
+    next fault on the same joint (or the end): the largest |error| and the error at the end, in
+    [m] or [rad].
+    """
+    t = rec.times
+    report = []
+    for i, event in enumerate(faults):
+        start = float(event["t_s"])  # type: ignore[arg-type]
+        end = next((float(later["t_s"]) for later in faults[i + 1:] if later["joint"] == event["joint"]),
+                   float(t[-1]) if rec.size else start)
+        window = (t >= start - 1e-12) & (t <= end + 1e-12)
+        errors = {}
+        for joint in model.joints:
+            error = (rec.signal("command", joint) - rec.signal("position", joint))[window]
+            error = error[np.isfinite(error)]  # no command while a joint is not position-controlled
+            if error.size:
+                errors[joint] = {"max_abs_error": float(np.max(np.abs(error))), "final_error": float(error[-1])}
+        report.append({**event, "until_s": end, "position_errors": errors})
+    return report
 
 
 def _sample_period(rec: Recording) -> float:
@@ -240,6 +265,7 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
         source = MotionReference(trajectory, model.joints, model.gripper)
         source(0.0, sim.reference)
         sim.reset(hold_preset=True, reference=dict(zip(model.joints, sim.reference.position)))
+        sim.schedule_faults(trajectory.faults)
         duration = trajectory.duration + settings.settle_time
         started = wallclock.perf_counter()
         recording = sim.run(duration, source, progress=progress, observer=observer)
@@ -247,7 +273,7 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
     if progress is not None:
         sys.stderr.write("\n")
     result = RunResult(motion=parsed, model=model, trajectory=trajectory, recording=recording, summary={},
-                       out=Path(out) if out is not None else None)
+                       out=Path(out) if out is not None else None, faults=list(sim.fault_events))
     result.summary = _summary(result, wall)
     if out is not None:
         with _deferred_interrupts():  # a second Ctrl-C must not leave half-written files

@@ -8,6 +8,7 @@ cut-off f_s (section 4d) to remove the PWM ripple.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,7 +18,10 @@ from pneumarm import _validate as v
 from pneumarm.control import Measurement
 from pneumarm.errors import ParameterError
 
-__all__ = ["SensorFrontEnd", "SensorSettings", "gather", "low_pass_coefficient"]
+__all__ = ["CHANNELS", "SensorFrontEnd", "SensorSettings", "gather", "low_pass_coefficient"]
+
+CHANNELS = ("position", "velocity", "pressure")
+"""The sensor channels of each joint, as scripted sensor faults name them."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -46,7 +50,7 @@ class SensorSettings:
         for name in ("position_resolution", "velocity_resolution", "pressure_resolution",
                      "position_noise", "velocity_noise", "pressure_noise"):
             v.non_negative("SensorSettings", name, getattr(self, name))
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+        if isinstance(self.seed, bool) or not isinstance(self.seed, numbers.Integral) or self.seed < 0:
             raise ParameterError(f"SensorSettings.seed = {self.seed!r}: must be an integer >= 0")
 
     @property
@@ -107,11 +111,22 @@ class SensorFrontEnd:
         self.settings = settings
         self.coefficient = np.array([low_pass_coefficient(float(f), sample_period) for f in cutoffs])
         self._rng = np.random.default_rng(settings.seed)
+        n = len(cutoffs)
+        # Scripted sensor faults, by channel (position, velocity, pressure) and joint: a held
+        # value (NaN: not frozen) and the standard deviation of added noise (0: none).
+        self._held = np.full((len(CHANNELS), n), np.nan)
+        self._fault_noise = np.zeros((len(CHANNELS), n))
+        self._faulty = False
+        self._fault_rng = np.random.default_rng([settings.seed, 1])
 
     def reset(self, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray,
               out: Measurement) -> None:
         """Start the filters at the given state (arrays by joint) and fill ``out``."""
         self._rng = np.random.default_rng(self.settings.seed)
+        self._fault_rng = np.random.default_rng([self.settings.seed, 1])
+        self._held.fill(np.nan)
+        self._fault_noise.fill(0.0)
+        self._faulty = False
         out.position[:] = position
         out.velocity_raw[:] = velocity
         out.pressure_raw[:] = pressure
@@ -125,12 +140,43 @@ class SensorFrontEnd:
         gather(qpos, qpos_index, out.position)
         gather(qvel, dof_index, out.velocity_raw)
         gather(act, pressure_index, out.pressure_raw)
+        if self._faulty:
+            self._apply_faults(out)
         s = self.settings
         if s.noisy:
             self._add_noise(out)
         _quantise_and_filter(out.position, out.velocity_raw, out.pressure_raw, out.velocity, out.pressure,
                              self.coefficient, s.position_resolution, s.velocity_resolution,
                              s.pressure_resolution)
+
+    def set_fault(self, channel: str, joint: int, fault: str, out: Measurement, noise: float = 0.0) -> None:
+        """Freeze a sensor at its last sample, add white noise to it, or restore it.
+
+        Args:
+            channel: "position", "velocity" or "pressure".
+            joint: Joint index.
+            fault: "sensor_freeze", "sensor_noise" or "sensor_restore".
+            out: The measurement the front end fills (its last raw sample is the frozen value).
+            noise: Standard deviation for "sensor_noise" in the channel's SI unit.
+        """
+        c = CHANNELS.index(channel)
+        if fault == "sensor_freeze":
+            self._held[c, joint] = (out.position, out.velocity_raw, out.pressure_raw)[c][joint]
+        elif fault == "sensor_noise":
+            self._fault_noise[c, joint] = noise
+        else:
+            self._held[c, joint] = np.nan
+            self._fault_noise[c, joint] = 0.0
+        self._faulty = bool(np.any(~np.isnan(self._held)) or np.any(self._fault_noise > 0.0))
+
+    def _apply_faults(self, out: Measurement) -> None:
+        for c, samples in enumerate((out.position, out.velocity_raw, out.pressure_raw)):
+            held = self._held[c]
+            frozen = ~np.isnan(held)
+            samples[frozen] = held[frozen]
+            deviation = self._fault_noise[c]
+            if deviation.any():
+                samples += deviation * self._fault_rng.standard_normal(len(samples))
 
     def _corrupt(self, out: Measurement) -> None:
         s = self.settings

@@ -12,7 +12,7 @@ import copy
 import dataclasses
 import math
 import time as wallclock
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 
 import mujoco
 import numpy as np
@@ -20,10 +20,11 @@ from numba import njit
 
 from pneumarm import _validate as v
 from pneumarm import health
-from pneumarm.bridge import CallbackDispatcher
+from pneumarm.bridge import GAIN_PS1, CallbackDispatcher
 from pneumarm.control import MODE_POSITION, Controller, Measurement, Plant, Reference
 from pneumarm.errors import ControllerError, ParameterError, SimulationError
 from pneumarm.models import PneumaticModel, load_model
+from pneumarm.motion import FaultStep
 from pneumarm.preflight import check_timestep
 from pneumarm.pwm import count_valve_switches, valve_states
 from pneumarm.recording import SIGNALS, Recording
@@ -123,6 +124,12 @@ class Simulator:
         self._min_advance = health.TIME_ADVANCE * self.substeps * self.timestep
         self.warnings: list[str] = []
         """MuJoCo's warning messages raised while stepping this simulator, in order."""
+        self.fault_events: list[dict[str, object]] = []
+        """Faults applied since reset: time [s], joint, fault and its settings, in order."""
+        self._fault_queue: list[tuple[float, int, FaultStep]] = []
+        self._next_fault = math.inf
+        self._stuck = np.full(n, -1.0)  # duty a stuck valve sees (1 open, 0 closed); -1: free
+        self._any_stuck = False
         self._closed = False
         CallbackDispatcher.acquire(native=native)
         health.WarningLog.acquire()
@@ -201,6 +208,7 @@ class Simulator:
                 d.act[adr - 1] = params.supply_temperature
             p.set_reference_state(joint, float(d.act[adr]), params.supply_temperature)
         d.ctrl[:] = 0.0
+        self._clear_faults()
         mujoco.mj_forward(m, d)
         self.warnings.extend(health.WarningLog.drain())
         self._warnings_before[:] = self._warning_counts
@@ -227,6 +235,78 @@ class Simulator:
                     f"{joint!r}) = {pressure:g} Pa{missing}: must be in [{low:g}, {high:g}] Pa; give the "
                     f"keyframe an act with [net mass, supply mass, (T1,) p1] per pneumatic actuator, "
                     f"e.g. p1 = atmospheric_pressure = {params.atmospheric_pressure:g} Pa")
+
+    # --- faults --------------------------------------------------------------------------------
+    def _clear_faults(self) -> None:
+        p = self.pneumatic
+        for j, joint in enumerate(p.joints):
+            self.model.actuator_gainprm[p.actuator_ids[j], GAIN_PS1] = p.parameters[joint].supply_pressure
+        self._stuck.fill(-1.0)
+        self._any_stuck = False
+        self._fault_queue = []
+        self._next_fault = math.inf
+        self.fault_events = []
+
+    def schedule_faults(self, faults: Iterable[tuple[float, int, FaultStep]]) -> None:
+        """Apply each fault when simulated time reaches its start (``Trajectory.faults``).
+
+        Args:
+            faults: ``(start time in [s], step number, FaultStep)``; cleared by :meth:`reset`.
+
+        Raises:
+            ParameterError: for a joint that is not pneumatic or a supply drop outside
+                [atmospheric_pressure, supply_pressure] of the joint.
+        """
+        for start, number, fault in faults:
+            self._check_fault(fault, number)
+            self._fault_queue.append((float(start), number, fault))
+        self._fault_queue.sort(key=lambda item: item[0])
+        self._next_fault = self._fault_queue[0][0] - 1e-6 * self.control_period if self._fault_queue else math.inf
+
+    def inject_fault(self, fault: FaultStep) -> None:
+        """Apply ``fault`` now (see :class:`pneumarm.motion.FaultStep`)."""
+        self._check_fault(fault, 0)
+        self._apply_fault(fault, 0)
+
+    def _check_fault(self, fault: FaultStep, number: int) -> None:
+        where = f"fault (step {number})" if number else "fault"
+        if fault.joint not in self.joints:
+            raise ParameterError(f"{where}.joint = {fault.joint!r}: must be a pneumatic joint: {list(self.joints)}")
+        params = self.pneumatic.parameters[fault.joint]
+        if fault.fault == "supply_drop" and fault.pressure is not None:
+            v.in_range(f"{where}[{fault.joint}]", "pressure", fault.pressure, params.atmospheric_pressure,
+                       params.supply_pressure)
+
+    def _apply_due_faults(self) -> None:
+        # Time accumulates as k * timestep: allow round-off so a fault lands on its own period.
+        slack = 1e-6 * self.control_period
+        while self._fault_queue and self._fault_queue[0][0] - slack <= self.data.time:
+            _, number, fault = self._fault_queue.pop(0)
+            self._apply_fault(fault, number)
+        self._next_fault = self._fault_queue[0][0] - slack if self._fault_queue else math.inf
+
+    def _apply_fault(self, fault: FaultStep, number: int) -> None:
+        j = self.joints.index(fault.joint)
+        params = self.pneumatic.parameters[fault.joint]
+        aid = self.pneumatic.actuator_ids[j]
+        event: dict[str, object] = {"t_s": float(self.data.time), "step": number, "joint": fault.joint,
+                                    "fault": fault.fault}
+        if fault.fault in ("supply_drop", "supply_restore"):
+            pressure = params.supply_pressure if fault.fault == "supply_restore" else (
+                fault.pressure if fault.pressure is not None else params.atmospheric_pressure)
+            # The valve reads its supply from the model (gainprm), which this simulator owns.
+            self.model.actuator_gainprm[aid, GAIN_PS1] = pressure
+            event["supply_pressure_Pa"] = pressure
+        elif fault.fault.startswith("valve_"):
+            self._stuck[j] = {"valve_stuck_open": 1.0, "valve_stuck_closed": 0.0}.get(fault.fault, -1.0)
+            self._any_stuck = bool(np.any(self._stuck >= 0.0))
+        else:
+            assert fault.sensor is not None
+            self.sensors.set_fault(fault.sensor, j, fault.fault, self.measurement, fault.noise or 0.0)
+            event["sensor"] = fault.sensor
+            if fault.noise is not None:
+                event["noise"] = fault.noise
+        self.fault_events.append(event)
 
     @property
     def time(self) -> float:
@@ -278,6 +358,8 @@ class Simulator:
         d = self.data
         if reference is not None:
             self.reference = reference
+        if d.time >= self._next_fault:
+            self._apply_due_faults()
         if self._tick:
             self._sense()
         self.controller.compute(d.time, self.reference, self.measurement, self.duty)
@@ -287,6 +369,8 @@ class Simulator:
                 f"controller {getattr(self.controller, 'name', type(self.controller).__name__)!r} returned duty = "
                 f"{self.duty[bad]!r} for joint {self.joints[bad]!r} at t = {d.time:.6f} s: must be a finite number "
                 "in [0, 1]")
+        if self._any_stuck:  # a stuck valve ignores the command; the recording shows what it sees
+            np.copyto(self.duty, self._stuck, where=self._stuck >= 0.0)
         if self._contiguous:
             d.ctrl[: len(self.duty)] = self.duty
         else:

@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pneumarm import _validate as v
 from pneumarm.errors import ParameterError
-from pneumarm.motion import GripStep, Motion, MoveStep, ReleaseStep
+from pneumarm.motion import FaultStep, GripStep, Motion, MoveStep, ReleaseStep
 
 __all__ = ["Segment", "Trajectory", "minimum_jerk"]
 
@@ -82,7 +82,8 @@ class Segment:
 
     Attributes:
         index: Position of the step in ``Motion.steps`` (0-based); :attr:`number` is 1-based.
-        kind: ``"move"``, ``"hold"``, ``"grip"`` or ``"release"``.
+        kind: ``"move"``, ``"hold"``, ``"grip"``, ``"release"`` or ``"fault"`` (a fault step
+            that takes time; the joints hold).
         label: The step's label ("" if the file gives none).
         t_start: Start time in [s].
         t_end: End time in [s]; the next segment starts here.
@@ -138,7 +139,9 @@ class Trajectory:
 
     Attributes:
         joints: Ordered joint names of the sampled arrays.
-        segments: One :class:`Segment` per motion step, in order.
+        segments: One :class:`Segment` per motion step that takes time, in order (a fault
+            step of duration 0 has none).
+        faults: ``(time in [s], step number, FaultStep)`` of every fault step, in order.
         duration: End time of the last segment in [s].
     """
 
@@ -166,8 +169,13 @@ class Trajectory:
         change: list[NDArray[np.float64]] = []
         self._gripper_times: list[float] = []
         self._gripper_commands: list[tuple[str, float]] = []
+        self.faults: list[tuple[float, int, FaultStep]] = []
         mode, force = GRIPPER_OPEN, 0.0
         for index, step in enumerate(motion.steps):
+            if isinstance(step, FaultStep):
+                self.faults.append((math.fsum(durations), index + 1, step))
+                if step.duration == 0.0:
+                    continue
             t_start = math.fsum(durations)
             t_end = math.fsum(durations + [step.duration])
             target = current.copy()
@@ -191,6 +199,9 @@ class Trajectory:
             change.append(target - current)
             current = target
 
+        if not segments:
+            raise ParameterError(f"Trajectory.motion {motion.source or motion.model!r}: every step takes no time; "
+                                 "a motion needs at least one step with a duration > 0")
         self.joints: tuple[str, ...] = joints
         self.segments: tuple[Segment, ...] = tuple(segments)
         self.duration: float = segments[-1].t_end
