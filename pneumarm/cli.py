@@ -21,8 +21,10 @@ CONTROLLER_OPTIONS = ("friction_feedforward", "model_feedforward", "inertia_feed
 
 
 def _typed(text: str, kind: str, key: str) -> Any:
-    """``text`` as a value of the annotated type ``kind``: booleans only ``true``/``false``,
-    integers only integers, real numbers only numbers; strings as written.
+    """``text`` as a value of the annotated type ``kind``.
+
+    Booleans only ``true``/``false``, integers only integers, real numbers only numbers; strings
+    as written.
     """
     kind = kind.replace(" | None", "")
     if kind == "bool":

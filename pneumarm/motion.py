@@ -490,7 +490,8 @@ class _Reader:
     def fault_step(self, table: Mapping[str, Any], duration: float, label: str) -> FaultStep:
         for key in ("joint", "fault"):
             if key not in table:
-                raise self.fail(f"missing key {key!r}" + (f"; must be one of {_quoted(FAULTS)}" if key == "fault" else ""))
+                hint = f"; must be one of {_quoted(FAULTS)}" if key == "fault" else ""
+                raise self.fail(f"missing key {key!r}{hint}")
         joint = self.string("joint", table["joint"])
         if joint not in self.joints and joint != self.gripper:
             names = list(self.joints) + ([self.gripper] if self.gripper else [])

@@ -197,8 +197,10 @@ def check_timestep(pneumatic: object, model: mujoco.MjModel, timestep: float, in
             else:
                 other = f" (rk4: {rk4:.3g} s)"
         valve = params.valve
-        area = (f"{limit.port}_conductance = {getattr(valve, limit.port + '_conductance'):g} m^3/(s Pa)"
-                if isinstance(valve, Iso6358Valve) else f"{limit.port}_area = {getattr(valve, limit.port + '_area'):g} m^2")
+        if isinstance(valve, Iso6358Valve):
+            area = f"{limit.port}_conductance = {getattr(valve, limit.port + '_conductance'):g} m^3/(s Pa)"
+        else:
+            area = f"{limit.port}_area = {getattr(valve, limit.port + '_area'):g} m^2"
         raise ParameterError(
             f"timestep = {timestep:g} s: too large for the chamber of joint {joint!r} with integrator "
             f"{integrator!r}: dead_volume = {params.dead_volume:g} m^3 (smallest volume on the stroke "

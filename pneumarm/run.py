@@ -199,9 +199,10 @@ def _summary(result: RunResult, wall: float) -> dict[str, Any]:
 
 
 def _fault_report(rec: Recording, faults: list[dict[str, Any]], model: PneumaticModel) -> list[dict[str, Any]]:
-    """Each applied fault with the position errors x_d - x of every joint from the fault until the
-    next fault on the same joint (or the end): the largest |error| and the error at the end, in
-    [m] or [rad].
+    """Each applied fault with the position errors x_d - x it leads to.
+
+    Per joint, from the fault until the next fault on the same joint (or the end): the largest
+    |error| and the error at the end, in [m] or [rad].
     """
     t = rec.times
     report = []
