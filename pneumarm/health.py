@@ -136,6 +136,7 @@ class HealthLimits:
         limit_low, limit_high: Allowed range per limited joint in [m] or [rad] (tolerance included).
         range_low, range_high: The joint's own range in [m] or [rad] (for messages).
         limit_units: "m" or "rad" per limited joint.
+        pressure_tolerance: The allowed pressure excursion as a fraction of p_supply - p_atm [-].
     """
 
     chambers: tuple[str, ...]
@@ -151,14 +152,21 @@ class HealthLimits:
     range_low: np.ndarray
     range_high: np.ndarray
     limit_units: tuple[str, ...]
+    pressure_tolerance: float = PRESSURE_TOLERANCE
 
     @classmethod
-    def of(cls, pneumatic: Any) -> HealthLimits:
-        """The limits of a :class:`pneumarm.models.PneumaticModel`."""
+    def of(cls, pneumatic: Any, pressure_tolerance: float = PRESSURE_TOLERANCE) -> HealthLimits:
+        """The limits of a :class:`pneumarm.models.PneumaticModel`.
+
+        Args:
+            pneumatic: The model.
+            pressure_tolerance: Allowed pressure excursion beyond [p_atm, p_supply] as a
+                fraction of p_supply - p_atm [-].
+        """
         m = pneumatic.model
         p4 = np.array([pneumatic.parameters[j].atmospheric_pressure for j in pneumatic.joints])
         ps = np.array([pneumatic.parameters[j].supply_pressure for j in pneumatic.joints])
-        slack = PRESSURE_TOLERANCE * (ps - p4)
+        slack = pressure_tolerance * (ps - p4)
         names, index, low, high, units = [], [], [], [], []
         for jid in range(m.njnt):
             kind = {int(mujoco.mjtJoint.mjJNT_SLIDE): "slide", int(mujoco.mjtJoint.mjJNT_HINGE): "hinge"}.get(
@@ -177,7 +185,8 @@ class HealthLimits:
                    pressure_low=p4 - slack, pressure_high=ps + slack, atmospheric=p4, supply=ps,
                    limited_joints=tuple(names), limit_index=np.array(index, dtype=np.int64),
                    limit_low=low_a - tolerance, limit_high=high_a + tolerance,
-                   range_low=low_a, range_high=high_a, limit_units=tuple(units))
+                   range_low=low_a, range_high=high_a, limit_units=tuple(units),
+                   pressure_tolerance=pressure_tolerance)
 
 
 def _qpos_owner(model: mujoco.MjModel, index: int, dof: bool) -> str:
@@ -223,8 +232,10 @@ def failure_message(code: int, index: int, value: float, time: float, limits: He
         p4, ps = limits.atmospheric[index], limits.supply[index]
         return (f"{head}: chamber-1 pressure of joint {joint!r} = {value:.6g} Pa is outside "
                 f"[atmospheric_pressure, supply_pressure] = [{p4:g}, {ps:g}] Pa by more than "
-                f"{PRESSURE_TOLERANCE:.0%} of the span: the chamber integration is unstable or too coarse: "
-                f"{smaller}, a larger dead_volume or smaller valve areas")
+                f"{limits.pressure_tolerance:.0%} of the span: either the chamber integration is unstable "
+                f"({smaller}, a larger dead_volume or smaller valve areas) or the piston compresses or expands "
+                f"the chamber faster than its valve can follow (a valve small for the cylinder; the "
+                f"Simulator's pressure_tolerance sets the allowed excursion)")
     joint = limits.limited_joints[index]
     unit = limits.limit_units[index]
     tolerance = limits.range_low[index] - limits.limit_low[index]

@@ -106,8 +106,10 @@ class ActuatorParameters:
         dead_volume: Chamber-1 volume at ``reference_position`` in [m^3].
         reference_position: Joint position at which chamber 1 holds only its dead volume,
             in [m] or [rad] (the retracted end of travel).
-        supply_pressure: Valve supply ps1 in [Pa] (absolute).
-        regulated_pressure: Chamber-2 pressure ps2 in [Pa] (absolute).
+        supply_pressure: Valve supply ps1 in [Pa] (absolute), above atmospheric_pressure by at
+            most 1.6 MPa (16 bar gauge, :data:`MAX_GAUGE_PRESSURE`).
+        regulated_pressure: Chamber-2 pressure ps2 in [Pa] (absolute), in
+            [atmospheric_pressure, supply_pressure] (a regulator reduces the supply).
         atmospheric_pressure: Exhaust pressure p4 in [Pa] (absolute).
         supply_temperature: Supply and ambient temperature in [K].
         polytropic_exponent: n of the chamber process, 1 (isothermal) to 1.67 [-].
@@ -156,8 +158,8 @@ class ActuatorParameters:
             raise ParameterError(f"{owner}.supply_pressure = {ps!r} Pa: must be <= atmospheric_pressure + "
                                  f"{MAX_GAUGE_PRESSURE:g} Pa = {p4 + MAX_GAUGE_PRESSURE:g} Pa (16 bar gauge, the "
                                  "highest rating of standard pneumatic components; docs/physics.md)")
-        v.in_range(owner, "regulated_pressure", self.regulated_pressure, p4,
-                   min(ps * 10.0, p4 + MAX_GAUGE_PRESSURE))
+        # Chamber 2's accumulator is charged through a regulator from the supply, so ps2 <= ps1.
+        v.in_range(owner, "regulated_pressure", self.regulated_pressure, p4, ps)
         v.positive(owner, "supply_temperature", self.supply_temperature)
         v.in_range(owner, "polytropic_exponent", self.polytropic_exponent, 1.0, 1.67)
         v.in_range(owner, "heat_capacity_ratio", self.heat_capacity_ratio, 1.0, 1.67, low_open=True)

@@ -136,20 +136,23 @@ def _root_slope(params: ActuatorParameters, port: str) -> float:
     return flow * (ca - cb) / ca
 
 
-def stiffness_limit(params: ActuatorParameters, volume: float, integrator: str) -> StiffnessLimit:
+def stiffness_limit(params: ActuatorParameters, volume: float, integrator: str,
+                    pressure_tolerance: float = PRESSURE_TOLERANCE) -> StiffnessLimit:
     """Largest time step for one chamber of smallest volume ``volume`` [m^3] (docs/physics.md).
 
     Args:
         params: The actuator's parameters.
         volume: Smallest chamber-1 volume over the stroke in [m^3].
         integrator: MuJoCo integrator name ("euler", "implicit", "implicitfast", "rk4").
+        pressure_tolerance: The health monitor's allowed pressure excursion as a fraction of
+            p_supply - p_atm [-].
     """
     energy = params.thermal_model == "energy"
     exponent = params.heat_capacity_ratio if energy else params.polytropic_exponent
     p4, ps = params.atmospheric_pressure, params.supply_pressure
     # Hottest chamber gas on the polytrope from p4 to ps (a compression from the exhaust state).
     t_max = params.supply_temperature * (ps / p4) ** ((exponent - 1.0) / exponent)
-    tolerance = PRESSURE_TOLERANCE * (ps - p4) * CHATTER_SHARE
+    tolerance = pressure_tolerance * (ps - p4) * CHATTER_SHARE
     best: StiffnessLimit | None = None
     for port, p_eq in (("fill", ps), ("exhaust", p4)):
         constant = _port_constant(params, port)
@@ -168,7 +171,8 @@ def stiffness_limit(params: ActuatorParameters, volume: float, integrator: str) 
     return best
 
 
-def check_timestep(pneumatic: object, model: mujoco.MjModel, timestep: float, integrator: str) -> None:
+def check_timestep(pneumatic: object, model: mujoco.MjModel, timestep: float, integrator: str,
+                   pressure_tolerance: float = PRESSURE_TOLERANCE) -> None:
     """Refuse a time step too large for the stiffest chamber of the model.
 
     Args:
@@ -176,6 +180,7 @@ def check_timestep(pneumatic: object, model: mujoco.MjModel, timestep: float, in
         model: The compiled model the simulator steps (its joint ranges).
         timestep: Physics step in [s].
         integrator: MuJoCo integrator name.
+        pressure_tolerance: The health monitor's allowed pressure excursion [-].
 
     Raises:
         ParameterError: naming the time step, the joint and the parameters that make it stiff,
@@ -186,12 +191,12 @@ def check_timestep(pneumatic: object, model: mujoco.MjModel, timestep: float, in
         params = p.parameters[joint]  # type: ignore[attr-defined]
         jid, gear = int(p.joint_ids[j]), float(p.gears[j])  # type: ignore[attr-defined]
         v_min, _ = stroke_volume_range(model, jid, params, gear)
-        limit = stiffness_limit(params, v_min, integrator)
+        limit = stiffness_limit(params, v_min, integrator, pressure_tolerance)
         if timestep <= limit.max_timestep:
             continue
         other = ""
         if integrator != "rk4":
-            rk4 = stiffness_limit(params, v_min, "rk4").max_timestep
+            rk4 = stiffness_limit(params, v_min, "rk4", pressure_tolerance).max_timestep
             if rk4 >= timestep:
                 other = f", or integrator = 'rk4' (stable up to {rk4:.3g} s)"
             else:

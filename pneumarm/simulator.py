@@ -62,7 +62,7 @@ class Simulator:
     def __init__(self, model: PneumaticModel | str, controller: Controller, *,
                  control_period: float = 1e-3, timestep: float | None = None,
                  integrator: str | None = None, sensors: SensorSettings | None = None,
-                 native: bool = True) -> None:
+                 native: bool = True, pressure_tolerance: float = health.PRESSURE_TOLERANCE) -> None:
         """Create the simulator.
 
         Args:
@@ -74,6 +74,8 @@ class Simulator:
             integrator: "euler", "rk4", "implicitfast" or "implicit" (default: the MJCF's).
             sensors: A/D and noise settings (default ideal).
             native: Use the compiled callbacks (False: Python callbacks, for debugging).
+            pressure_tolerance: How far a chamber pressure may leave [p_atm, p_supply] before the
+                health monitor stops the run, as a fraction of p_supply - p_atm, in (0, 1] [-].
 
         Raises:
             ParameterError: for a control or PWM period that is not an integer multiple of the
@@ -92,7 +94,8 @@ class Simulator:
             self.model.opt.integrator = INTEGRATORS[integrator]
         self.timestep = float(self.model.opt.timestep)
         self.integrator = next(name for name, value in INTEGRATORS.items() if value == self.model.opt.integrator)
-        check_timestep(self.pneumatic, self.model, self.timestep, self.integrator)
+        v.in_range("Simulator", "pressure_tolerance", pressure_tolerance, 0.0, 1.0, low_open=True)
+        check_timestep(self.pneumatic, self.model, self.timestep, self.integrator, pressure_tolerance)
         v.positive("Simulator", "control_period", control_period)
         self.substeps = v.integer_multiple("Simulator", "control_period", control_period,
                                            "timestep", self.timestep)
@@ -118,7 +121,7 @@ class Simulator:
         self._madr = _diagonal_addresses(self.model, p.dof_addresses)
         self._contiguous = bool(np.array_equal(p.actuator_ids, np.arange(n)))
         self.data = mujoco.MjData(self.model)
-        self.health_limits = health.HealthLimits.of(self.pneumatic)
+        self.health_limits = health.HealthLimits.of(self.pneumatic, pressure_tolerance)
         self._warning_counts = self.data.warning.number  # a live view of d.warning[i].number
         self._warnings_before = np.zeros_like(self._warning_counts)
         self._min_advance = health.TIME_ADVANCE * self.substeps * self.timestep
@@ -367,8 +370,8 @@ class Simulator:
         if bad >= 0:
             raise ControllerError(
                 f"controller {getattr(self.controller, 'name', type(self.controller).__name__)!r} returned duty = "
-                f"{self.duty[bad]!r} for joint {self.joints[bad]!r} at t = {d.time:.6f} s: must be a finite number "
-                "in [0, 1]")
+                f"{float(self.duty[bad])!r} for joint {self.joints[bad]!r} at t = {d.time:.6f} s: must be a finite "
+                "number in [0, 1]")
         if self._any_stuck:  # a stuck valve ignores the command; the recording shows what it sees
             np.copyto(self.duty, self._stuck, where=self._stuck >= 0.0)
         if self._contiguous:
