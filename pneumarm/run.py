@@ -8,7 +8,8 @@
   ``qpos`` (full MuJoCo state per sample, for replays), ``model`` and ``joints``;
 - ``summary.json``: per move and joint the target, the position reached, the error, the settling
   time after the move and the overshoot; per joint the air consumed [kg] and valve switches; the
-  simulated and wall time and the real-time factor;
+  simulated and wall time and the real-time factor; the scripted faults with the position errors
+  they caused (``faults``) and MuJoCo's warning messages (``mujoco_warnings``);
 - ``positions.png``, ``pressures.png``, ``duties.png``.
 
 An interrupted run (Ctrl-C) writes the same files for the part simulated, flagged
@@ -109,6 +110,8 @@ class RunResult:
     out: Path | None
     faults: list[dict[str, Any]] = dataclasses.field(default_factory=list)
     """The scripted faults as applied (``Simulator.fault_events``)."""
+    warnings: list[str] = dataclasses.field(default_factory=list)
+    """MuJoCo's warning messages during the run (``Simulator.warnings``)."""
 
 
 def read_motion_model(path: Path) -> str:
@@ -195,6 +198,7 @@ def _summary(result: RunResult, wall: float) -> dict[str, Any]:
         "valve_switches": {j: int(n) for j, n in zip(model.joints, rec.switches)},
         "moves": _move_report(rec, result.trajectory, model),
         "faults": _fault_report(rec, result.faults, model),
+        "mujoco_warnings": list(result.warnings),
     }
 
 
@@ -274,7 +278,8 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
     if progress is not None:
         sys.stderr.write("\n")
     result = RunResult(motion=parsed, model=model, trajectory=trajectory, recording=recording, summary={},
-                       out=Path(out) if out is not None else None, faults=list(sim.fault_events))
+                       out=Path(out) if out is not None else None, faults=list(sim.fault_events),
+                       warnings=list(sim.warnings))
     result.summary = _summary(result, wall)
     if out is not None:
         with _deferred_interrupts():  # a second Ctrl-C must not leave half-written files

@@ -39,6 +39,7 @@ def after(result: RunResult, signal: str, t: float) -> np.ndarray:
 def test_supply_loss_during_a_move_is_reported_and_stays_physical(tmp_path: Path) -> None:
     result = run(tmp_path, TO_MID, fault("supply_drop"), STEP_OUT, HOLD)
     [event] = result.summary["faults"]
+    assert result.summary["mujoco_warnings"] == []
     assert event["fault"] == "supply_drop" and event["step"] == 2 and event["supply_pressure_Pa"] == P4
     assert event["t_s"] == pytest.approx(1.0, abs=1e-9)
     pressure, position = after(result, "pressure", 1.5), after(result, "position", 2.0)
