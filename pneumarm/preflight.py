@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import mujoco
 
@@ -33,6 +34,9 @@ from pneumarm import pneumatics as phys
 from pneumarm.errors import ParameterError
 from pneumarm.health import PRESSURE_TOLERANCE
 from pneumarm.parameters import ActuatorParameters, Iso6358Valve
+
+if TYPE_CHECKING:  # models imports this module
+    from pneumarm.models import PneumaticModel
 
 __all__ = ["CHATTER_FACTOR", "LINEAR_LIMIT", "StiffnessLimit", "check_stroke_volumes", "check_timestep",
            "stiffness_limit", "stroke_volume_range"]
@@ -171,7 +175,7 @@ def stiffness_limit(params: ActuatorParameters, volume: float, integrator: str,
     return best
 
 
-def check_timestep(pneumatic: object, model: mujoco.MjModel, timestep: float, integrator: str,
+def check_timestep(pneumatic: PneumaticModel, model: mujoco.MjModel, timestep: float, integrator: str,
                    pressure_tolerance: float = PRESSURE_TOLERANCE) -> None:
     """Refuse a time step too large for the stiffest chamber of the model.
 
@@ -187,9 +191,9 @@ def check_timestep(pneumatic: object, model: mujoco.MjModel, timestep: float, in
             and the largest stable time step (and that of RK4 when it would allow more).
     """
     p = pneumatic
-    for j, joint in enumerate(p.joints):  # type: ignore[attr-defined]
-        params = p.parameters[joint]  # type: ignore[attr-defined]
-        jid, gear = int(p.joint_ids[j]), float(p.gears[j])  # type: ignore[attr-defined]
+    for j, joint in enumerate(p.joints):
+        params = p.parameters[joint]
+        jid, gear = int(p.joint_ids[j]), float(p.gears[j])
         v_min, _ = stroke_volume_range(model, jid, params, gear)
         limit = stiffness_limit(params, v_min, integrator, pressure_tolerance)
         if timestep <= limit.max_timestep:
