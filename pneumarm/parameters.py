@@ -84,9 +84,9 @@ class Iso6358Valve:
 Valve = OrificeValve | Iso6358Valve
 THERMAL_MODELS = ("polytropic", "energy")
 MAX_GAUGE_PRESSURE = 1.6e6
-"""Highest supply pressure above atmosphere pneumarm accepts [Pa]: 16 bar gauge. Standard
-industrial cylinders and valves are rated for 10 bar gauge, high-pressure series for 16 bar
-(docs/physics.md, "Plausible supply pressures")."""
+"""Highest supply pressure above atmosphere pneumarm accepts [Pa]: 16 bar gauge. ISO 15552
+cylinders are specified for 10 bar gauge, high-pressure series for 16 bar (docs/physics.md,
+"Plausible supply pressures")."""
 
 
 @dataclass(frozen=True, kw_only=True)
