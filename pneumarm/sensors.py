@@ -97,6 +97,23 @@ def _quantise_and_filter(position: np.ndarray, velocity_raw: np.ndarray, pressur
     _filter(pressure, pressure_raw, coefficient)
 
 
+@njit(cache=True)
+def _faulty_channel(samples: np.ndarray, held: np.ndarray, deviation: np.ndarray, draws: np.ndarray) -> None:
+    for j in range(samples.shape[0]):
+        if not math.isnan(held[j]):
+            samples[j] = held[j]
+        samples[j] += deviation[j] * draws[j]
+
+
+@njit(cache=True)
+def _sensor_faults(position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray, held: np.ndarray,
+                   deviation: np.ndarray, draws: np.ndarray) -> None:
+    """Replace frozen samples by their held values and add the scripted noise (rows: channels)."""
+    _faulty_channel(position, held[0], deviation[0], draws[0])
+    _faulty_channel(velocity, held[1], deviation[1], draws[1])
+    _faulty_channel(pressure, held[2], deviation[2], draws[2])
+
+
 class SensorFrontEnd:
     """Turns true joint states into what the controller sees, one control period at a time."""
 
@@ -117,6 +134,8 @@ class SensorFrontEnd:
         self._held = np.full((len(CHANNELS), n), np.nan)
         self._fault_noise = np.zeros((len(CHANNELS), n))
         self._faulty = False
+        self._fault_noisy = False
+        self._draws = np.zeros((len(CHANNELS), n))
         self._fault_rng = np.random.default_rng([settings.seed, 1])
 
     def reset(self, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray,
@@ -126,7 +145,7 @@ class SensorFrontEnd:
         self._fault_rng = np.random.default_rng([self.settings.seed, 1])
         self._held.fill(np.nan)
         self._fault_noise.fill(0.0)
-        self._faulty = False
+        self._faulty = self._fault_noisy = False
         out.position[:] = position
         out.velocity_raw[:] = velocity
         out.pressure_raw[:] = pressure
@@ -167,16 +186,13 @@ class SensorFrontEnd:
         else:
             self._held[c, joint] = np.nan
             self._fault_noise[c, joint] = 0.0
-        self._faulty = bool(np.any(~np.isnan(self._held)) or np.any(self._fault_noise > 0.0))
+        self._fault_noisy = bool(np.any(self._fault_noise > 0.0))
+        self._faulty = bool(np.any(~np.isnan(self._held))) or self._fault_noisy
 
     def _apply_faults(self, out: Measurement) -> None:
-        for c, samples in enumerate((out.position, out.velocity_raw, out.pressure_raw)):
-            held = self._held[c]
-            frozen = ~np.isnan(held)
-            samples[frozen] = held[frozen]
-            deviation = self._fault_noise[c]
-            if deviation.any():
-                samples += deviation * self._fault_rng.standard_normal(len(samples))
+        if self._fault_noisy:
+            self._draws[:] = self._fault_rng.standard_normal(self._draws.shape)
+        _sensor_faults(out.position, out.velocity_raw, out.pressure_raw, self._held, self._fault_noise, self._draws)
 
     def _corrupt(self, out: Measurement) -> None:
         s = self.settings
