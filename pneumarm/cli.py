@@ -44,8 +44,13 @@ def _typed(text: str, kind: str, key: str) -> Any:
     return text
 
 
+def _type_name(annotation: Any) -> str:
+    """An annotation as text ("float", "bool | None"), whether or not it was postponed."""
+    return annotation if isinstance(annotation, str) else getattr(annotation, "__name__", str(annotation))
+
+
 def _field_types(cls: Any) -> dict[str, str]:
-    return {f.name: str(f.type) for f in dataclasses.fields(cls)}
+    return {f.name: _type_name(f.type) for f in dataclasses.fields(cls)}
 
 
 def controller_options(name: str) -> dict[str, str]:
@@ -61,9 +66,9 @@ def controller_options(name: str) -> dict[str, str]:
     if name not in CONTROLLERS:
         raise ParameterError(f"controller = {name!r}: must be one of {sorted(CONTROLLERS)}")
     parameters = inspect.signature(CONTROLLERS[name].__init__).parameters.values()
-    return {p.name: str(p.annotation).replace(" | None", "") for p in parameters
+    return {p.name: _type_name(p.annotation).replace(" | None", "") for p in parameters
             if p.kind is inspect.Parameter.KEYWORD_ONLY
-            and str(p.annotation).replace(" | None", "") in ("bool", "float", "int")}
+            and _type_name(p.annotation).replace(" | None", "") in ("bool", "float", "int")}
 
 
 def parse_assignments(assignments: list[str], model: Any, controller: str = "pwm_cascade"

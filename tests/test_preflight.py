@@ -200,3 +200,38 @@ class _Scripted:
         duty[:] = self.duties[min(self.k, len(self.duties) - 1)]
         self.k += 1
 
+
+
+@pytest.mark.parametrize("integrator", ["euler", "rk4"])
+def test_chatter_factor_of_the_square_root_singularity(integrator: str) -> None:
+    """de/dt = -c sign(e) sqrt|e| ends in a two-step chatter of amplitude kappa (h c)^2."""
+    from pneumarm.preflight import CHATTER_FACTOR
+
+    def rate(e: float) -> float:
+        return -math.copysign(math.sqrt(abs(e)), e)  # c = 1
+
+    for h in (0.3, 1.0, 3.0):
+        e = 5.0 * h * h
+        for _ in range(2000):
+            if integrator == "euler":
+                e += h * rate(e)
+            else:
+                k1 = rate(e)
+                k2 = rate(e + h / 2 * k1)
+                k3 = rate(e + h / 2 * k2)
+                e += h / 6 * (k1 + 2 * k2 + 2 * k3 + rate(e + h * k3))
+        assert abs(e) == pytest.approx(CHATTER_FACTOR[integrator] * h * h, rel=2e-3)
+
+
+def test_iso6358_valve_is_checked_by_its_conductance(single_axis: PneumaticModel) -> None:
+    from pneumarm.parameters import Iso6358Valve
+
+    # About the orifice valve's flow: C rho0 sqrt(T0) close to Cd A K.
+    valve = Iso6358Valve(fill_conductance=5e-9, fill_critical_ratio=0.4, exhaust_conductance=5e-9,
+                         exhaust_critical_ratio=0.4)
+    params = dataclasses.replace(single_axis.parameters["extend"], valve=valve)
+    shipped = stiffness_limit(params, params.dead_volume, "euler")
+    assert shipped.max_timestep > 30 * single_axis.model.opt.timestep
+    with pytest.raises(ParameterError, match=r"valve (fill|exhaust)_conductance = 5e-09 m\^3/\(s Pa\)"):
+        Simulator(single_axis.with_parameters(extend=dataclasses.replace(params, dead_volume=1e-8)),
+                  PwmCascadeController())
