@@ -235,7 +235,7 @@ def failure_message(code: int, index: int, value: float, time: float, limits: He
                 f"{limits.pressure_tolerance:.0%} of the span: either the chamber integration is unstable "
                 f"({smaller}, a larger dead_volume or smaller valve areas) or the piston compresses or expands "
                 f"the chamber faster than its valve can follow (a valve small for the cylinder; the "
-                f"Simulator's pressure_tolerance sets the allowed excursion)")
+                f"allowed excursion is the Simulator's pressure_tolerance, --set pressure_tolerance=...)")
     joint = limits.limited_joints[index]
     unit = limits.limit_units[index]
     tolerance = limits.range_low[index] - limits.limit_low[index]

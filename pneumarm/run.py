@@ -37,6 +37,7 @@ import numpy as np
 from pneumarm import _validate as v
 from pneumarm.control import MODE_FORCE, MODE_VENT, Controller, Reference
 from pneumarm.errors import ParameterError
+from pneumarm.health import PRESSURE_TOLERANCE
 from pneumarm.metrics import step_metrics
 from pneumarm.models import PneumaticModel, available_models, load_model, models_root
 from pneumarm.motion import Motion, MotionError, load_motion
@@ -85,6 +86,8 @@ class RunSettings:
         settle_time: Extra simulated time after the motion's last step in [s].
         sensors: A/D and noise settings.
         native: Compiled actuator callbacks.
+        pressure_tolerance: Allowed chamber-pressure excursion beyond [p_atm, p_supply] before the
+            health monitor stops the run, as a fraction of p_supply - p_atm [-].
     """
 
     control_period: float = 1e-3
@@ -93,9 +96,11 @@ class RunSettings:
     settle_time: float = 0.0
     sensors: SensorSettings = dataclasses.field(default_factory=SensorSettings)
     native: bool = True
+    pressure_tolerance: float = PRESSURE_TOLERANCE
 
     def __post_init__(self) -> None:
         v.non_negative("RunSettings", "settle_time", self.settle_time)
+        v.in_range("RunSettings", "pressure_tolerance", self.pressure_tolerance, 0.0, 1.0, low_open=True)
 
 
 @dataclass
@@ -260,7 +265,8 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
     parsed = load_motion(path, model.joint_specs(), model.gripper, model_name=model.name)
     controller = controller or PwmCascadeController()
     with Simulator(model, controller, control_period=settings.control_period, timestep=settings.timestep,
-                   integrator=settings.integrator, sensors=settings.sensors, native=settings.native) as sim:
+                   integrator=settings.integrator, sensors=settings.sensors, native=settings.native,
+                   pressure_tolerance=settings.pressure_tolerance) as sim:
         # One control period first, so that compiling (or loading) the loop's kernels is not
         # counted in the timed run; the reset below starts the real run from the keyframe.
         sim.run(settings.control_period)
