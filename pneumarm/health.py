@@ -272,6 +272,7 @@ class WarningLog:
             if cls._users == 0:
                 cls._previous = mujoco.get_mju_user_warning()
                 mujoco.set_mju_user_warning(cls._handler)
+                cls._local.messages = []  # nothing left over from an earlier session
             cls._users += 1
 
     @classmethod
