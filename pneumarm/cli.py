@@ -118,9 +118,13 @@ def parse_assignments(assignments: list[str], model: Any, controller: str = "pwm
         elif len(parts) == 2 and parts[0] == "controller" and parts[1] in option_types:
             options[parts[1]] = _typed(text, option_types[parts[1]], key)
         elif len(parts) == 2 and parts[0] == "controller" and parts[1] in CONTROLLER_OPTIONS + tuple(cascades):
-            what = "a joint: give controller.<joint>.<setting>" if parts[1] in cascades else "an option"
-            raise ParameterError(f"--set {key!r}: {parts[1]!r} is not {what} of controller {controller!r}; its "
-                                 f"options: {', '.join(sorted(option_types)) or '(none)'}")
+            listed = ", ".join(sorted(option_types)) or "(none)"
+            if parts[1] in cascades:
+                raise ParameterError(f"--set {key!r}: a joint's setting is controller.{parts[1]}.<"
+                                     f"{'|'.join(sorted(cascade_fields))}>; options of controller {controller!r}: "
+                                     f"{listed}")
+            raise ParameterError(f"--set {key!r}: {parts[1]!r} is not an option of controller {controller!r}; its "
+                                 f"options: {listed}")
         elif len(parts) == 3 and parts[0] == "controller" and parts[1] in cascades and parts[2] in cascade_fields:
             value = _typed(text, types[f"cascade.{parts[2]}"], key)
             cascades[parts[1]] = dataclasses.replace(cascades[parts[1]], **{parts[2]: value})
