@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import shutil
 from pathlib import Path
@@ -210,3 +211,22 @@ def test_simulators_sharing_a_model_do_not_cross_talk(single_axis: PneumaticMode
             other.step()
             trace.append(_trace(sim, 1)[0])
     np.testing.assert_array_equal(np.array(trace), reference)
+
+
+@pytest.mark.parametrize(("dead_volume", "integrator", "check"), [
+    (1e-8, "euler", "chamber pressure"),  # the issue's -3.2e11 Pa run
+    (1e-12, "rk4", ""),  # the issue's auto-reset run, stopped before MuJoCo resets it
+])
+def test_monitor_stops_the_runs_the_preflight_refuses(single_axis: PneumaticModel, monkeypatch: pytest.MonkeyPatch,
+                                                     dead_volume: float, integrator: str, check: str) -> None:
+    """With the pre-flight stiffness check bypassed, the health monitor still stops the run."""
+    import pneumarm.simulator
+
+    monkeypatch.setattr(pneumarm.simulator, "check_timestep", lambda *args: None)
+    stiff = single_axis.with_parameters(extend=dataclasses.replace(single_axis.parameters["extend"],
+                                                                   dead_volume=dead_volume))
+    with Simulator(stiff, PwmCascadeController(), integrator=integrator) as sim:
+        sim.reset(positions={"extend": 0.0}, reference={"extend": 0.025})
+        with pytest.raises(SimulationError, match=rf"health check '{check}[^']*' failed at t = 0.00\d+ s") as caught:
+            sim.run(1.0)
+    assert sim.time < 0.01, str(caught.value)
