@@ -159,7 +159,10 @@ class ActuatorParameters:
                                  f"{MAX_GAUGE_PRESSURE:g} Pa = {p4 + MAX_GAUGE_PRESSURE:g} Pa (16 bar gauge, the "
                                  "highest rating of standard pneumatic components; docs/physics.md)")
         # Chamber 2's accumulator is charged through a regulator from the supply, so ps2 <= ps1.
-        v.in_range(owner, "regulated_pressure", self.regulated_pressure, p4, ps)
+        ps2 = v.finite(owner, "regulated_pressure", self.regulated_pressure)
+        if not p4 <= ps2 <= ps:
+            raise ParameterError(f"{owner}.regulated_pressure = {ps2!r} Pa: must be in [atmospheric_pressure, "
+                                 f"supply_pressure] = [{p4:g}, {ps:g}] Pa (a regulator fed by the supply holds it)")
         v.positive(owner, "supply_temperature", self.supply_temperature)
         v.in_range(owner, "polytropic_exponent", self.polytropic_exponent, 1.0, 1.67)
         v.in_range(owner, "heat_capacity_ratio", self.heat_capacity_ratio, 1.0, 1.67, low_open=True)
