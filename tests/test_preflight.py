@@ -79,6 +79,12 @@ def test_api_refuses_an_implausible_supply(single_axis: PneumaticModel) -> None:
         dataclasses.replace(single_axis.parameters["extend"], supply_pressure=2.0e6)
 
 
+def test_api_refuses_a_regulated_pressure_above_the_supply(single_axis: PneumaticModel) -> None:
+    with pytest.raises(ParameterError, match=r"regulated_pressure = 209000.0 Pa: must be in \[atmospheric_pressure, "
+                                             r"supply_pressure\] = \[101300, 200000\] Pa"):
+        dataclasses.replace(single_axis.parameters["extend"], supply_pressure=2.0e5)
+
+
 @pytest.mark.parametrize("name", available_models())
 @pytest.mark.parametrize("integrator", ["euler", "rk4"])
 def test_shipped_models_pass_with_margin(name: str, integrator: str) -> None:
