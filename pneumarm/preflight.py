@@ -166,7 +166,10 @@ def stiffness_limit(params: ActuatorParameters, volume: float, integrator: str,
         temperature_factor = t_max / math.sqrt(params.supply_temperature) if port == "fill" else math.sqrt(t_max)
         rate = exponent * params.gas_constant * temperature_factor * constant / volume
         k = _root_slope(params, port)
-        chatter = math.sqrt(tolerance / (CHATTER_FACTOR[integrator] * k * k * p_eq))
+        # Cd = Ca - Cb r can vanish at r = 1 (Ca = Cb): then the flow has no singular slope.
+        chatter = math.sqrt(tolerance / (CHATTER_FACTOR[integrator] * k * k * p_eq)) if k > 0.0 else math.inf
+        # The linear limit belongs to the exhaust's decay; on the fill side (constant choked rate)
+        # it also keeps one step from jumping past the supply from the choked range.
         limit = min(LINEAR_LIMIT[integrator], chatter) / rate
         if best is None or limit < best.max_timestep:
             best = StiffnessLimit(joint=params.joint, port=port, rate=rate, volume=volume, max_timestep=limit)
