@@ -85,6 +85,11 @@ Valve = OrificeValve | Iso6358Valve
 THERMAL_MODELS = ("polytropic", "energy")
 PWM_SAMPLINGS = ("latched", "natural")
 
+MAX_GAUGE_PRESSURE = 1.6e6
+"""Highest supply pressure above atmosphere pneumarm accepts [Pa]: 16 bar gauge. ISO 15552
+cylinders are specified for 10 bar gauge, high-pressure series for 16 bar (docs/physics.md,
+"Plausible supply pressures")."""
+
 
 @dataclass(frozen=True, kw_only=True)
 class ActuatorParameters:
@@ -103,8 +108,10 @@ class ActuatorParameters:
         dead_volume: Chamber-1 volume at ``reference_position`` in [m^3].
         reference_position: Joint position at which chamber 1 holds only its dead volume,
             in [m] or [rad] (the retracted end of travel).
-        supply_pressure: Valve supply ps1 in [Pa] (absolute).
-        regulated_pressure: Chamber-2 pressure ps2 in [Pa] (absolute).
+        supply_pressure: Valve supply ps1 in [Pa] (absolute), above atmospheric_pressure by at
+            most 1.6 MPa (16 bar gauge, :data:`MAX_GAUGE_PRESSURE`).
+        regulated_pressure: Chamber-2 pressure ps2 in [Pa] (absolute), in
+            [atmospheric_pressure, supply_pressure] (a regulator reduces the supply).
         atmospheric_pressure: Exhaust pressure p4 in [Pa] (absolute).
         supply_temperature: Supply and ambient temperature in [K].
         polytropic_exponent: n of the chamber process, 1 (isothermal) to 1.67 [-].
@@ -154,9 +161,16 @@ class ActuatorParameters:
         v.positive(owner, "dead_volume", self.dead_volume)
         v.finite(owner, "reference_position", self.reference_position)
         p4 = v.positive(owner, "atmospheric_pressure", self.atmospheric_pressure)
-        v.greater_than(owner, "supply_pressure", self.supply_pressure, "atmospheric_pressure", p4)
-        v.in_range(owner, "regulated_pressure", self.regulated_pressure, p4,
-                   float(self.supply_pressure) * 10.0)
+        ps = v.greater_than(owner, "supply_pressure", self.supply_pressure, "atmospheric_pressure", p4)
+        if ps > p4 + MAX_GAUGE_PRESSURE:
+            raise ParameterError(f"{owner}.supply_pressure = {ps!r} Pa: must be <= atmospheric_pressure + "
+                                 f"{MAX_GAUGE_PRESSURE:g} Pa = {p4 + MAX_GAUGE_PRESSURE:g} Pa (16 bar gauge, the "
+                                 "highest rating of standard pneumatic components; docs/physics.md)")
+        # Chamber 2's accumulator is charged through a regulator from the supply, so ps2 <= ps1.
+        ps2 = v.finite(owner, "regulated_pressure", self.regulated_pressure)
+        if not p4 <= ps2 <= ps:
+            raise ParameterError(f"{owner}.regulated_pressure = {ps2!r} Pa: must be in [atmospheric_pressure, "
+                                 f"supply_pressure] = [{p4:g}, {ps:g}] Pa (a regulator fed by the supply holds it)")
         v.positive(owner, "supply_temperature", self.supply_temperature)
         v.in_range(owner, "polytropic_exponent", self.polytropic_exponent, 1.0, 1.67)
         v.in_range(owner, "heat_capacity_ratio", self.heat_capacity_ratio, 1.0, 1.67, low_open=True)

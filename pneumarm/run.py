@@ -8,7 +8,8 @@
   ``qpos`` (full MuJoCo state per sample, for replays), ``model`` and ``joints``;
 - ``summary.json``: per move and joint the target, the position reached, the error, the settling
   time after the move and the overshoot; per joint the air consumed [kg] and valve switches; the
-  simulated and wall time and the real-time factor;
+  simulated and wall time and the real-time factor; the scripted faults with the position errors
+  they caused (``faults``) and MuJoCo's warning messages (``mujoco_warnings``);
 - ``positions.png``, ``pressures.png``, ``duties.png``.
 
 An interrupted run (Ctrl-C) writes the same files for the part simulated, flagged
@@ -36,6 +37,7 @@ import numpy as np
 from pneumarm import _validate as v
 from pneumarm.control import MODE_FORCE, MODE_VENT, Controller, Reference
 from pneumarm.errors import ParameterError
+from pneumarm.health import PRESSURE_TOLERANCE
 from pneumarm.metrics import step_metrics
 from pneumarm.models import PneumaticModel, available_models, load_model, models_root
 from pneumarm.motion import Motion, MotionError, load_motion
@@ -84,6 +86,8 @@ class RunSettings:
         settle_time: Extra simulated time after the motion's last step in [s].
         sensors: A/D and noise settings.
         native: Compiled actuator callbacks.
+        pressure_tolerance: Allowed chamber-pressure excursion beyond [p_atm, p_supply] before the
+            health monitor stops the run, as a fraction of p_supply - p_atm [-].
     """
 
     control_period: float = 1e-3
@@ -92,9 +96,11 @@ class RunSettings:
     settle_time: float = 0.0
     sensors: SensorSettings = dataclasses.field(default_factory=SensorSettings)
     native: bool = True
+    pressure_tolerance: float = PRESSURE_TOLERANCE
 
     def __post_init__(self) -> None:
         v.non_negative("RunSettings", "settle_time", self.settle_time)
+        v.in_range("RunSettings", "pressure_tolerance", self.pressure_tolerance, 0.0, 1.0, low_open=True)
 
 
 @dataclass
@@ -107,6 +113,10 @@ class RunResult:
     recording: Recording
     summary: dict[str, Any]
     out: Path | None
+    faults: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    """The scripted faults as applied (``Simulator.fault_events``)."""
+    warnings: list[str] = dataclasses.field(default_factory=list)
+    """MuJoCo's warning messages during the run (``Simulator.warnings``)."""
 
 
 def read_motion_model(path: Path) -> str:
@@ -192,7 +202,32 @@ def _summary(result: RunResult, wall: float) -> dict[str, Any]:
         "air_consumed_kg": air, "air_consumed_total_kg": sum(air.values()),
         "valve_switches": {j: int(n) for j, n in zip(model.joints, rec.switches)},
         "moves": _move_report(rec, result.trajectory, model),
+        "faults": _fault_report(rec, result.faults, model),
+        "mujoco_warnings": list(result.warnings),
     }
+
+
+def _fault_report(rec: Recording, faults: list[dict[str, Any]], model: PneumaticModel) -> list[dict[str, Any]]:
+    """Each applied fault with the position errors x_d - x it leads to.
+
+    Per joint, from the fault until the next fault on the same joint (or the end): the largest
+    |error| and the error at the end, in [m] or [rad].
+    """
+    t = rec.times
+    report = []
+    for i, event in enumerate(faults):
+        start = float(event["t_s"])  # type: ignore[arg-type]
+        end = next((float(later["t_s"]) for later in faults[i + 1:] if later["joint"] == event["joint"]),
+                   float(t[-1]) if rec.size else start)
+        window = (t >= start - 1e-12) & (t <= end + 1e-12)
+        errors = {}
+        for joint in model.joints:
+            error = (rec.signal("command", joint) - rec.signal("position", joint))[window]
+            error = error[np.isfinite(error)]  # no command while a joint is not position-controlled
+            if error.size:
+                errors[joint] = {"max_abs_error": float(np.max(np.abs(error))), "final_error": float(error[-1])}
+        report.append({**event, "until_s": end, "position_errors": errors})
+    return report
 
 
 def _sample_period(rec: Recording) -> float:
@@ -230,7 +265,8 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
     parsed = load_motion(path, model.joint_specs(), model.gripper, model_name=model.name)
     controller = controller or PwmCascadeController()
     with Simulator(model, controller, control_period=settings.control_period, timestep=settings.timestep,
-                   integrator=settings.integrator, sensors=settings.sensors, native=settings.native) as sim:
+                   integrator=settings.integrator, sensors=settings.sensors, native=settings.native,
+                   pressure_tolerance=settings.pressure_tolerance) as sim:
         # One control period first, so that compiling (or loading) the loop's kernels is not
         # counted in the timed run; the reset below starts the real run from the keyframe.
         sim.run(settings.control_period)
@@ -240,6 +276,7 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
         source = MotionReference(trajectory, model.joints, model.gripper)
         source(0.0, sim.reference)
         sim.reset(hold_preset=True, reference=dict(zip(model.joints, sim.reference.position)))
+        sim.schedule_faults(trajectory.faults)
         duration = trajectory.duration + settings.settle_time
         started = wallclock.perf_counter()
         recording = sim.run(duration, source, progress=progress, observer=observer)
@@ -247,7 +284,8 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
     if progress is not None:
         sys.stderr.write("\n")
     result = RunResult(motion=parsed, model=model, trajectory=trajectory, recording=recording, summary={},
-                       out=Path(out) if out is not None else None)
+                       out=Path(out) if out is not None else None, faults=list(sim.fault_events),
+                       warnings=list(sim.warnings))
     result.summary = _summary(result, wall)
     if out is not None:
         with _deferred_interrupts():  # a second Ctrl-C must not leave half-written files

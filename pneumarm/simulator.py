@@ -9,19 +9,24 @@ valve flow and chamber pressures (:mod:`pneumarm.bridge`).
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 import time as wallclock
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 
 import mujoco
 import numpy as np
 from numba import njit
 
 from pneumarm import _validate as v
-from pneumarm.bridge import CallbackDispatcher
+from pneumarm import health
+from pneumarm.bridge import GAIN_PS1, CallbackDispatcher
 from pneumarm.control import MODE_POSITION, Controller, Measurement, Plant, Reference
-from pneumarm.errors import ParameterError
+from pneumarm.errors import ControllerError, ParameterError, SimulationError
 from pneumarm.models import PneumaticModel, load_model
+from pneumarm.motion import FaultStep
+from pneumarm.preflight import check_timestep
 from pneumarm.pwm import count_valve_switches, latch_duties, valve_states
 from pneumarm.recording import SIGNALS, Recording
 from pneumarm.sensors import SensorFrontEnd, SensorSettings, gather
@@ -43,30 +48,45 @@ class Simulator:
     """A pneumatic model, its MuJoCo data and a controller, stepped per control period.
 
     Use as a context manager (or call :meth:`close`): it owns a share of the process-global
-    actuator callbacks while open.
+    actuator callbacks (and of MuJoCo's warning handler) while open.
+
+    Each simulator steps its own copy of the compiled model (:attr:`model`, also
+    ``pneumatic.model``), so simulators built from one :class:`PneumaticModel` never share a
+    time step, a reference state or a fault.
+
+    After every control period :meth:`step` checks the controller's duties and the state
+    (:mod:`pneumarm.health`) and raises :class:`~pneumarm.errors.ControllerError` or
+    :class:`~pneumarm.errors.SimulationError` on the first failure. MuJoCo's own warnings are
+    collected in :attr:`warnings` instead of being printed.
     """
 
     def __init__(self, model: PneumaticModel | str, controller: Controller, *,
                  control_period: float = 1e-3, timestep: float | None = None,
                  integrator: str | None = None, sensors: SensorSettings | None = None,
-                 native: bool = True) -> None:
+                 native: bool = True, pressure_tolerance: float = health.PRESSURE_TOLERANCE) -> None:
         """Create the simulator.
 
         Args:
-            model: A loaded :class:`PneumaticModel` or a model name (each simulator should own
-                its model: parameters are written into it at reset).
+            model: A loaded :class:`PneumaticModel` or a model name (the simulator copies the
+                compiled model: parameters are written into its copy at reset).
             controller: Any object implementing :class:`pneumarm.control.Controller`.
             control_period: Controller sample period in [s]; an integer multiple of the step.
             timestep: Physics step in [s] (default: the MJCF's).
             integrator: "euler", "rk4", "implicitfast" or "implicit" (default: the MJCF's).
             sensors: A/D and noise settings (default ideal).
             native: Use the compiled callbacks (False: Python callbacks, for debugging).
+            pressure_tolerance: How far a chamber pressure may leave [p_atm, p_supply] before the
+                health monitor stops the run, as a fraction of p_supply - p_atm, in (0, 1] [-].
 
         Raises:
             ParameterError: for a control or PWM period that is not an integer multiple of the
-                physics step, or an unknown integrator.
+                physics step, an unknown integrator, a time step too large for the stiffest
+                chamber (:func:`pneumarm.preflight.check_timestep`) or a keyframe without the
+                chamber state.
         """
-        self.pneumatic = load_model(model) if isinstance(model, str) else model
+        loaded = load_model(model) if isinstance(model, str) else model
+        # Own copy: reset writes the reference state into the model, faults change its supplies.
+        self.pneumatic = dataclasses.replace(loaded, model=copy.deepcopy(loaded.model))
         self.model = self.pneumatic.model
         if timestep is not None:
             self.model.opt.timestep = v.positive("Simulator", "timestep", timestep)
@@ -74,6 +94,9 @@ class Simulator:
             v.one_of("Simulator", "integrator", integrator, tuple(INTEGRATORS))
             self.model.opt.integrator = INTEGRATORS[integrator]
         self.timestep = float(self.model.opt.timestep)
+        self.integrator = next(name for name, value in INTEGRATORS.items() if value == self.model.opt.integrator)
+        v.in_range("Simulator", "pressure_tolerance", pressure_tolerance, 0.0, 1.0, low_open=True)
+        check_timestep(self.pneumatic, self.model, self.timestep, self.integrator, pressure_tolerance)
         v.positive("Simulator", "control_period", control_period)
         self.substeps = v.integer_multiple("Simulator", "control_period", control_period,
                                            "timestep", self.timestep)
@@ -106,9 +129,28 @@ class Simulator:
         self._madr = _diagonal_addresses(self.model, p.dof_addresses)
         self._contiguous = bool(np.array_equal(p.actuator_ids, np.arange(n)))
         self.data = mujoco.MjData(self.model)
+        self.health_limits = health.HealthLimits.of(self.pneumatic, pressure_tolerance)
+        self._warning_counts = self.data.warning.number  # a live view of d.warning[i].number
+        # Views of the state for the per-period check (each d.<field> access builds a new view).
+        self._state = (self.data.qpos, self.data.qvel, self.data.act)
+        self._warnings_before = np.zeros_like(self._warning_counts)
+        self._min_advance = health.TIME_ADVANCE * self.substeps * self.timestep
+        self.warnings: list[str] = []
+        """MuJoCo's warning messages raised while stepping this simulator, in order."""
+        self.fault_events: list[dict[str, object]] = []
+        """Faults applied since reset: time [s], joint, fault and its settings, in order."""
+        self._fault_queue: list[tuple[float, int, FaultStep]] = []
+        self._next_fault = math.inf
+        self._stuck = np.full(n, -1.0)  # duty a stuck valve sees (1 open, 0 closed); -1: free
+        self._any_stuck = False
         self._closed = False
         CallbackDispatcher.acquire(native=native)
-        self.reset()
+        health.WarningLog.acquire()
+        try:
+            self.reset()
+        except BaseException:
+            self.close()
+            raise
 
     # --- lifecycle ---------------------------------------------------------------------------
     def close(self) -> None:
@@ -116,6 +158,7 @@ class Simulator:
         if not self._closed:
             self._closed = True
             CallbackDispatcher.release()
+            health.WarningLog.release()
 
     def __enter__(self) -> Simulator:
         return self
@@ -147,6 +190,7 @@ class Simulator:
         if keyframe and key < 0:
             raise ParameterError(f"Simulator.reset.keyframe = {keyframe!r}: the model has no such keyframe")
         if key >= 0:
+            self._check_keyframe(key, keyframe or "")
             mujoco.mj_resetDataKeyframe(m, d, key)
         else:
             mujoco.mj_resetData(m, d)
@@ -179,7 +223,10 @@ class Simulator:
         d.ctrl[:] = 0.0
         self.valve_duty[:] = 0.0
         self.applied_duty[:] = 0.0
+        self._clear_faults()
         mujoco.mj_forward(m, d)
+        self.warnings.extend(health.WarningLog.drain())
+        self._warnings_before[:] = self._warning_counts
         self._tick = 0
         self._physics_step = round(d.time / self.timestep)
         self._switches[:] = 0
@@ -189,6 +236,93 @@ class Simulator:
         start.update(reference or {})
         self.reference = Reference.hold(np.array([start[j] for j in p.joints]))
         self.controller.reset(self.plant, self.measurement, self.reference, hold_preset)
+
+    def _check_keyframe(self, key: int, name: str) -> None:
+        """Refuse a keyframe whose act does not hold a plausible chamber pressure per joint."""
+        m, p = self.model, self.pneumatic
+        for j, joint in enumerate(p.joints):
+            pressure = float(m.key_act[key, p.pressure_addresses[j]])
+            params = p.parameters[joint]
+            low, high = 0.5 * params.atmospheric_pressure, 2.0 * params.supply_pressure
+            if not low <= pressure <= high:
+                missing = " (the keyframe has no act: MuJoCo fills it with zeros)" if not m.key_act[key].any() else ""
+                raise ParameterError(
+                    f"{p.name}: keyframe {name!r}: act[{p.pressure_addresses[j]}] (chamber-1 pressure of joint "
+                    f"{joint!r}) = {pressure:g} Pa{missing}: must be in [{low:g}, {high:g}] Pa; give the "
+                    f"keyframe an act with [net mass, supply mass, (T1,) p1] per pneumatic actuator, "
+                    f"e.g. p1 = atmospheric_pressure = {params.atmospheric_pressure:g} Pa")
+
+    # --- faults --------------------------------------------------------------------------------
+    def _clear_faults(self) -> None:
+        p = self.pneumatic
+        for j, joint in enumerate(p.joints):
+            self.model.actuator_gainprm[p.actuator_ids[j], GAIN_PS1] = p.parameters[joint].supply_pressure
+        self._stuck.fill(-1.0)
+        self._any_stuck = False
+        self._fault_queue = []
+        self._next_fault = math.inf
+        self.fault_events = []
+
+    def schedule_faults(self, faults: Iterable[tuple[float, int, FaultStep]]) -> None:
+        """Apply each fault when simulated time reaches its start (``Trajectory.faults``).
+
+        Args:
+            faults: ``(start time in [s], step number, FaultStep)``; cleared by :meth:`reset`.
+
+        Raises:
+            ParameterError: for a joint that is not pneumatic or a supply drop outside
+                [atmospheric_pressure, supply_pressure] of the joint.
+        """
+        for start, number, fault in faults:
+            self._check_fault(fault, number)
+            self._fault_queue.append((float(start), number, fault))
+        self._fault_queue.sort(key=lambda item: item[0])
+        self._next_fault = self._fault_queue[0][0] - 1e-6 * self.control_period if self._fault_queue else math.inf
+
+    def inject_fault(self, fault: FaultStep) -> None:
+        """Apply ``fault`` now (see :class:`pneumarm.motion.FaultStep`)."""
+        self._check_fault(fault, 0)
+        self._apply_fault(fault, 0)
+
+    def _check_fault(self, fault: FaultStep, number: int) -> None:
+        where = f"fault (step {number})" if number else "fault"
+        if fault.joint not in self.joints:
+            raise ParameterError(f"{where}.joint = {fault.joint!r}: must be a pneumatic joint: {list(self.joints)}")
+        params = self.pneumatic.parameters[fault.joint]
+        if fault.fault == "supply_drop" and fault.pressure is not None:
+            v.in_range(f"{where}[{fault.joint}]", "pressure", fault.pressure, params.atmospheric_pressure,
+                       params.supply_pressure)
+
+    def _apply_due_faults(self) -> None:
+        # Time accumulates as k * timestep: allow round-off so a fault lands on its own period.
+        slack = 1e-6 * self.control_period
+        while self._fault_queue and self._fault_queue[0][0] - slack <= self.data.time:
+            _, number, fault = self._fault_queue.pop(0)
+            self._apply_fault(fault, number)
+        self._next_fault = self._fault_queue[0][0] - slack if self._fault_queue else math.inf
+
+    def _apply_fault(self, fault: FaultStep, number: int) -> None:
+        j = self.joints.index(fault.joint)
+        params = self.pneumatic.parameters[fault.joint]
+        aid = self.pneumatic.actuator_ids[j]
+        event: dict[str, object] = {"t_s": float(self.data.time), "step": number, "joint": fault.joint,
+                                    "fault": fault.fault}
+        if fault.fault in ("supply_drop", "supply_restore"):
+            pressure = params.supply_pressure if fault.fault == "supply_restore" else (
+                fault.pressure if fault.pressure is not None else params.atmospheric_pressure)
+            # The valve reads its supply from the model (gainprm), which this simulator owns.
+            self.model.actuator_gainprm[aid, GAIN_PS1] = pressure
+            event["supply_pressure_Pa"] = pressure
+        elif fault.fault.startswith("valve_"):
+            self._stuck[j] = {"valve_stuck_open": 1.0, "valve_stuck_closed": 0.0}.get(fault.fault, -1.0)
+            self._any_stuck = bool(np.any(self._stuck >= 0.0))
+        else:
+            assert fault.sensor is not None
+            self.sensors.set_fault(fault.sensor, j, fault.fault, self.measurement, fault.noise or 0.0)
+            event["sensor"] = fault.sensor
+            if fault.noise is not None:
+                event["noise"] = fault.noise
+        self.fault_events.append(event)
 
     @property
     def time(self) -> float:
@@ -225,7 +359,14 @@ class Simulator:
         gather(d.qfrc_bias, p.dof_addresses, meas.bias_force)
 
     def step(self, reference: Reference | None = None) -> None:
-        """Advance one control period: sense, control, apply the duties, integrate."""
+        """Advance one control period: sense, control, apply the duties, integrate, check health.
+
+        Raises:
+            ControllerError: if the controller returned a duty that is not a finite number in [0, 1].
+            SimulationError: if the state after the period fails a health check
+                (:func:`pneumarm.health.check_state`); the message names the check, the joint,
+                the time and the value.
+        """
         if self._closed or mujoco.get_mjcb_act_dyn() is None:
             # Without the callbacks MuJoCo would silently apply force = act (p1 in Pa as newtons).
             raise RuntimeError("pneumatic actuator callbacks are not installed: the simulator is closed "
@@ -233,9 +374,18 @@ class Simulator:
         d = self.data
         if reference is not None:
             self.reference = reference
+        if d.time >= self._next_fault:
+            self._apply_due_faults()
         if self._tick:
             self._sense()
         self.controller.compute(d.time, self.reference, self.measurement, self.duty)
+        bad = health.check_duties(self.duty)
+        if bad >= 0:
+            raise ControllerError(
+                f"controller {getattr(self.controller, 'name', type(self.controller).__name__)!r} returned duty = "
+                f"{float(self.duty[bad])!r} for joint {self.joints[bad]!r} at t = {d.time:.6f} s: must be a finite "
+                "number in [0, 1]")
+        time_before = d.time
         # data.ctrl holds the duty the valve sees. With latched sampling it changes only at a
         # carrier start, so the physics steps are split there; between writes it is constant,
         # so no integrator stage (RK4 probes t + dt/2 and t + dt) can see a new duty mid-step.
@@ -243,6 +393,8 @@ class Simulator:
         while remaining:
             chunk = min(remaining, latch_duties(self._physics_step, self._carrier_steps, self._latched,
                                                 self.duty, self.valve_duty))
+            if self._any_stuck:  # a stuck valve ignores the modulator; the recording shows what it sees
+                np.copyto(self.valve_duty, self._stuck, where=self._stuck >= 0.0)
             if remaining == self.substeps:
                 self.applied_duty[:] = self.valve_duty
             if self._contiguous:
@@ -255,8 +407,16 @@ class Simulator:
             self._physics_step += chunk
             remaining -= chunk
         self._tick += 1
-        if d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:
-            raise RuntimeError(f"MuJoCo diverged (bad qacc) at t = {d.time:.4f} s")
+        h = self.health_limits
+        qpos, qvel, act = self._state
+        code, index, value = health.check_state(
+            time_before, d.time, self._min_advance, qpos, qvel, act, self._warning_counts,
+            self._warnings_before, h.pressure_index, h.pressure_low, h.pressure_high, h.limit_index,
+            h.limit_low, h.limit_high)
+        if code != health.OK:
+            self.warnings.extend(health.WarningLog.drain())
+            raise SimulationError(health.failure_message(code, index, value, d.time, h, self.model,
+                                                         self.timestep, self.warnings))
 
     def run(self, duration: float, reference: ReferenceSource | None = None, *,
             record: bool = True, progress: Callable[[float, float], None] | None = None,
