@@ -16,10 +16,12 @@ sqrt(T_up)``, the pressure rate near a port's pressure behaves like
     dp/dt = lambda k sqrt(p_eq) sqrt(e)    (subsonic, e = p_eq - p -> 0; k from N(r) near r = 1)
 
 The first is a linear decay: explicit Euler keeps p > 0 only for h lambda < 1 (RK4 is stable
-for h lambda < 2.785). The second has an infinite slope at e = 0: any explicit step ends in a
-two-step chatter of amplitude e* = kappa k^2 (h lambda)^2 p_eq around the port pressure (kappa =
-1/4 for Euler, 0.0607 for RK4, found by iterating the scalar map). The check asks for e* to stay
-below half the health monitor's pressure tolerance.
+for h lambda < 2.785). A choked fill rises at the constant rate lambda p_s: an Euler step from
+just below r_c p_s overshoots the supply unless h lambda <= 1 - r_c (+ the tolerance share).
+The second has an infinite slope at e = 0: any explicit step ends in a two-step chatter of
+amplitude e* = kappa k^2 (h lambda)^2 p_eq around the port pressure (kappa = 1/4 for Euler,
+0.0607 for RK4, found by iterating the scalar map). The check asks for e* to stay below half the
+health monitor's pressure tolerance.
 """
 
 from __future__ import annotations
@@ -140,6 +142,14 @@ def _root_slope(params: ActuatorParameters, port: str) -> float:
     return flow * (ca - cb) / ca
 
 
+def _critical_ratio(params: ActuatorParameters) -> float:
+    """Pressure ratio below which the fill port is choked [-]."""
+    valve = params.valve
+    if isinstance(valve, Iso6358Valve):
+        return valve.fill_critical_ratio
+    return phys.critical_pressure_ratio(params.heat_capacity_ratio)
+
+
 def stiffness_limit(params: ActuatorParameters, volume: float, integrator: str,
                     pressure_tolerance: float = PRESSURE_TOLERANCE) -> StiffnessLimit:
     """Largest time step for one chamber of smallest volume ``volume`` [m^3] (docs/physics.md).
@@ -168,9 +178,12 @@ def stiffness_limit(params: ActuatorParameters, volume: float, integrator: str,
         k = _root_slope(params, port)
         # Cd = Ca - Cb r can vanish at r = 1 (Ca = Cb): then the flow has no singular slope.
         chatter = math.sqrt(tolerance / (CHATTER_FACTOR[integrator] * k * k * p_eq)) if k > 0.0 else math.inf
-        # The linear limit belongs to the exhaust's decay; on the fill side (constant choked rate)
-        # it also keeps one step from jumping past the supply from the choked range.
-        limit = min(LINEAR_LIMIT[integrator], chatter) / rate
+        limit = min(LINEAR_LIMIT[integrator], chatter)
+        if port == "fill" and integrator != "rk4":
+            # A choked fill rises at the constant rate lambda p_s: an Euler step from just below
+            # r_c p_s must not land beyond the supply by more than the tolerance share.
+            limit = min(limit, 1.0 - _critical_ratio(params) + tolerance / ps)
+        limit /= rate
         if best is None or limit < best.max_timestep:
             best = StiffnessLimit(joint=params.joint, port=port, rate=rate, volume=volume, max_timestep=limit)
     if best is None:
