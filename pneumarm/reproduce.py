@@ -70,8 +70,21 @@ def _cases() -> Iterator[Case]:
 
 CASES: tuple[Case, ...] = tuple(_cases())
 
-TITLES = {4: "Fig 4: friction feedforward (F_c = 17.78 N)", 6: "Fig 6: on-off vs PWM control",
-          7: "Fig 7: PWM carrier period T_c", 8: "Fig 8: outer-loop natural frequency (k_x = omega_n^2)"}
+TITLES = {4: "Fig 4: friction feedforward $F_{{ff}} = \\alpha F_c\\,\\mathrm{{sgn}}(e)$ for $|e| > \\delta$ (eq 18), "
+             "$F_c$ = {coulomb:.4g} N",
+          6: "Fig 6: on-off vs PWM control", 7: "Fig 7: PWM carrier period $T_c$",
+          8: "Fig 8: outer-loop natural frequency $\\omega_n$ ($k_x = \\omega_n^2$)"}
+"""Figure titles (math text); ``{coulomb}`` is the single-axis model's Coulomb friction F_c in [N]."""
+TOLERANCE = 0.5e-3  # m: the positioning band drawn around the target
+_LEGEND = {"alpha": ("$\\alpha$ = {:g}", 1.0), "pwm_period_s": ("$T_c$ = {:g} ms", 1e3),
+           "natural_frequency_rad_s": ("$\\omega_n$ = {:g} rad/s", 1.0)}
+
+
+def _legend_label(case: Case) -> str:
+    if case.parameter in _LEGEND and isinstance(case.value, int | float):
+        text, scale = _LEGEND[case.parameter]
+        return text.format(case.value * scale)
+    return case.case
 
 
 def _plot(figure: int, results: list[tuple[Case, StepResult]], path: Path) -> None:
@@ -80,27 +93,38 @@ def _plot(figure: int, results: list[tuple[Case, StepResult]], path: Path) -> No
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    extend = load_model("single_axis").parameters["extend"]
     starts = sorted({c.start for c, _ in results}, key=["end", "mid"].index)
-    fig, axes = plt.subplots(2, len(starts), figsize=(6.5 * len(starts), 7), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(2, len(starts), figsize=(6.5 * len(starts), 7.4), sharex=True, squeeze=False)
     for column, start in enumerate(starts):
         ax_x, ax_p = axes[0, column], axes[1, column]
+        target = None
         for case, result in results:
             if case.start != start:
                 continue
             rec = result.recording
             t = rec.times - result.step_time
-            ax_x.plot(t, rec.signal("position", "extend") * 1e3, label=case.case, lw=1.2)
-            ax_p.plot(t, rec.signal("pressure", "extend") / 1e3, lw=0.8)
-        x0 = 0.0 if start == "end" else 100.0
-        ax_x.axhline(x0 + STEP * 1e3, color="k", ls="--", lw=0.8, label="x_d")
-        ax_x.set_title(f"{start} of stroke, {STEP * 1e3:g} mm step")
-        ax_x.set_ylabel("x [mm]")
-        ax_p.set_ylabel("p1 [kPa abs]")
-        ax_p.set_xlabel("time after step [s]")
-        ax_x.legend(fontsize=8)
+            line, = ax_x.plot(t, rec.signal("position", "extend") * 1e3, label=_legend_label(case), lw=1.2)
+            ax_p.plot(t, rec.signal("pressure", "extend") / 1e3, lw=0.8, color=line.get_color())
+            target = (float(rec.signal("position", "extend")[0]) + case.step) * 1e3
+        if target is not None:
+            ax_x.axhspan(target - TOLERANCE * 1e3, target + TOLERANCE * 1e3, color="tab:green", alpha=0.2, lw=0,
+                         label=f"$x_d \\pm$ {TOLERANCE * 1e3:g} mm")
+            ax_x.axhline(target, color="k", ls="--", lw=0.8, label="target $x_d$")
         for ax in (ax_x, ax_p):
+            ax.axvline(0.0, color="0.4", ls=":", lw=0.8)
             ax.grid(alpha=0.3)
-    fig.suptitle(TITLES[figure])
+        ax_p.axhline(extend.supply_pressure / 1e3, color="tab:red", ls="--", lw=0.8, label="supply $p_{s1}$")
+        ax_p.axhline(extend.regulated_pressure / 1e3, color="tab:purple", ls="-.", lw=0.8,
+                     label="chamber 2 $p_{s2}$")
+        ax_p.axhline(extend.atmospheric_pressure / 1e3, color="tab:blue", ls="--", lw=0.8, label="exhaust $p_4$")
+        ax_x.set_title(f"{start} of stroke, {STEP * 1e3:g} mm step at $t = 0$")
+        ax_x.set_ylabel("position $x$ [mm]")
+        ax_p.set_ylabel("chamber pressure $p_1$ [kPa abs]")
+        ax_p.set_xlabel("time after the step $t - t_{step}$ [s]")
+        ax_x.legend(fontsize=8)
+        ax_p.legend(fontsize=7, loc="lower right")
+    fig.suptitle(TITLES[figure].format(coulomb=extend.coulomb_friction))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -9,7 +9,7 @@
 - ``summary.json``: per move and joint the target, the position reached, the error, the settling
   time after the move and the overshoot; per joint the air consumed [kg] and valve switches; the
   simulated and wall time and the real-time factor;
-- ``positions.png``, ``pressures.png``, ``duties.png``.
+- ``positions.png``, ``pressures.png``, ``duties.png``, ``air.png`` (see :mod:`pneumarm.plots`).
 
 An interrupted run (Ctrl-C) writes the same files for the part simulated, flagged
 ``"interrupted": true``.
@@ -283,6 +283,7 @@ def write_results(result: RunResult, plots: bool = True) -> None:
     if plots and rec.size:
         from pneumarm.plots import plot_run
 
-        plot_run(rec, result.model.joint_kinds, out, title=f"{result.model.name}: {Path(result.motion.source).stem}")
+        plot_run(rec, result.model.joint_kinds, out, title=f"{result.model.name}: {Path(result.motion.source).stem}",
+                 moves=result.summary.get("moves"), parameters=result.model.parameters)
 
 
