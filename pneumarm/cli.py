@@ -124,7 +124,7 @@ def _run(args: argparse.Namespace, motion: str) -> int:
     if getattr(args, "view", False):
         from pneumarm.viewer import open_live_viewer
 
-        viewer = open_live_viewer(model.name, speed=args.speed, open_browser=args.open_browser)
+        viewer = open_live_viewer(model.name, speed=args.speed, open_browser=args.open_browser, motion=path.stem)
         print(f"meshcat viewer: {viewer.url}")
         observer = viewer.observe
     print(f"running {path.stem} on {model.name} with {controller.name} -> {out}")

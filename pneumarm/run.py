@@ -108,6 +108,12 @@ class RunResult:
     summary: dict[str, Any]
     out: Path | None
 
+    def _repr_html_(self) -> str:
+        """The run's replay as an embedded self-contained 3-D scene (Jupyter shows it inline)."""
+        from pneumarm.viewer import RecordedRun
+
+        return RecordedRun.from_recording(self.recording, self.summary, self.out)._repr_html_()
+
 
 def read_motion_model(path: Path) -> str:
     """The ``model`` named by a motion file (read before the full validation needs the model)."""

@@ -34,7 +34,7 @@ from pneumarm.viewer import (
     replay,
 )
 from pneumarm.viewer._models import model_files, pressure_ranges
-from pneumarm.viewer.scene import VALVE_CLOSED_COLOR, VALVE_OPEN_COLOR
+from pneumarm.viewer.scene import PRESSURE_STOPS, VALVE_CLOSED_COLOR, VALVE_OPEN_COLOR
 from pneumarm.viewer.server import meshcat_geometry
 
 MODEL = "mm2_arm"
@@ -477,9 +477,14 @@ def test_actuator_visuals_follow_the_naming_rule(session, arm, ranges):
 def test_pressure_colour_runs_from_blue_at_atmosphere_to_red_at_supply():
     blue, red = pressure_color(101300.0, 101300.0, 5e5), pressure_color(5e5, 101300.0, 5e5)
     assert blue[2] > 0.9 > blue[0] and red[0] > 0.9 > red[2]
-    middle = pressure_color((101300.0 + 5e5) / 2.0, 101300.0, 5e5)
-    np.testing.assert_allclose(middle, (np.array(blue) + np.array(red)) / 2.0)
-    assert pressure_color(2e6, 101300.0, 5e5) == red  # the display saturates
+    low, high = 101300.0, 5e5
+    for (f0, *c0), (f1, *c1) in zip(PRESSURE_STOPS[:-1], PRESSURE_STOPS[1:], strict=True):
+        np.testing.assert_allclose(pressure_color(low + f0 * (high - low), low, high), c0, atol=1e-12)
+        halfway = pressure_color(low + (f0 + f1) / 2 * (high - low), low, high)
+        np.testing.assert_allclose(halfway, (np.array(c0) + np.array(c1)) / 2.0, atol=1e-12)  # linear between stops
+    # Holding pressures a quarter of the range apart get clearly different colours (not one purple).
+    assert np.abs(np.subtract(pressure_color(2.0e5, low, high), pressure_color(3.0e5, low, high))).max() > 0.3
+    assert pressure_color(2e6, low, high) == red  # the display saturates
 
 
 # --- live view ------------------------------------------------------------------------------------

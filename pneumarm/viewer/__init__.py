@@ -7,11 +7,23 @@ A thin adapter outside the simulation core (nothing in the core imports it):
 * :class:`ArmScene`: the URDF's links posed by yourdfpy forward kinematics, the MJCF scene's
   table and object, actuator links tinted by chamber pressure, valve lamps, the target ghost.
 * :func:`open_live_viewer` / :class:`LiveViewer`: per-frame updates paced by the wall clock.
-* :func:`replay` / :func:`export_html`: recorded runs as meshcat animations.
+* :func:`replay` / :func:`export_html` / :func:`replay_html`: recorded runs as meshcat animations
+  (from a run folder or from a run in memory, :meth:`RecordedRun.from_recording`).
+* :func:`embed_html`: a replay inline in Jupyter (``RecordedRun._repr_html_``).
+* Every page shows an overlay (:mod:`pneumarm.viewer.hud`): title, colour bar, readout, time.
 """
 
 from pneumarm.viewer.live import FramePacer, LiveViewer, open_live_viewer
-from pneumarm.viewer.replay import RecordedRun, Replay, animation_frame_indices, export_html, load_run, replay
+from pneumarm.viewer.notebook import embed_html
+from pneumarm.viewer.replay import (
+    RecordedRun,
+    Replay,
+    animation_frame_indices,
+    export_html,
+    load_run,
+    replay,
+    replay_html,
+)
 from pneumarm.viewer.scene import ArmScene, pressure_color
 from pneumarm.viewer.server import MeshcatSession, ViewerError, decode_static_html
 
@@ -25,9 +37,11 @@ __all__ = [
     "ViewerError",
     "animation_frame_indices",
     "decode_static_html",
+    "embed_html",
     "export_html",
     "load_run",
     "open_live_viewer",
     "pressure_color",
     "replay",
+    "replay_html",
 ]

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from pneumarm.errors import ParameterError
+from pneumarm.viewer import hud
 from pneumarm.viewer._models import model_files
 from pneumarm.viewer._models import pressure_ranges as read_pressure_ranges
 from pneumarm.viewer.scene import ArmScene, JointValues
@@ -93,12 +94,13 @@ class LiveViewer:
         pressure_ranges: (atmospheric, supply) pressure in [Pa] per pneumatic joint; default:
             from the model's ``pneumatics.toml``.
         pacer: Frame timing (default ``FramePacer(speed)``).
+        motion: Name of the motion shown, for the page title ("" if none).
         scene_options: Passed on to :class:`ArmScene` (``actuator_visuals``, ``tool_links``).
     """
 
     def __init__(self, model: str | Path, speed: float = 1.0, *, session: MeshcatSession | None = None,
                  pressure_ranges: Mapping[str, tuple[float, float]] | None = None,
-                 pacer: FramePacer | None = None, **scene_options: Any) -> None:
+                 pacer: FramePacer | None = None, motion: str = "", **scene_options: Any) -> None:
         files = model_files(model)
         if pressure_ranges is None:
             pressure_ranges = {} if files.pneumatics is None else read_pressure_ranges(files.pneumatics)
@@ -109,6 +111,12 @@ class LiveViewer:
             self.scene = ArmScene(self.session.visualizer, files.urdf, mjcf=files.mjcf,
                                   pressure_ranges=pressure_ranges, **scene_options)
             self.scene.frame_camera()
+            self.title = f"pneumarm · {files.name}" + (f": {motion}" if motion else "")
+            speed_text = "as fast as simulated" if math.isinf(self.pacer.speed) else f"speed {self.pacer.speed:g}x"
+            hud.send_layout(self.session.visualizer, title=self.title,
+                            subtitle=f"live simulation, {speed_text}",
+                            joints=[(j, self.scene.joint_kind(j)) for j in self.scene.readout_joints],
+                            pressure_ranges=self.scene.pressure_ranges)
         except BaseException:
             self.close()
             raise
@@ -139,6 +147,11 @@ class LiveViewer:
         if not self.pacer.wait(time):
             return False
         self.scene.show(qpos_by_joint, pressures, valve_open, targets)
+        positions = {j: self.scene.configuration[j] for j in self.scene.readout_joints
+                     if j in self.scene.configuration}
+        kinds = {j: self.scene.joint_kind(j) for j in self.scene.readout_joints}
+        hud.send_state(self.session.visualizer, time,
+                       hud.joint_rows(kinds, positions, targets or {}, pressures or {}, valve_open or {}))
         return True
 
     def observe(self, simulator: Any) -> bool:
@@ -180,19 +193,21 @@ class LiveViewer:
         self.close()
 
 
-def open_live_viewer(model_name: str | Path, speed: float = 1.0, open_browser: bool = False) -> LiveViewer:
+def open_live_viewer(model_name: str | Path, speed: float = 1.0, open_browser: bool = False,
+                     motion: str = "") -> LiveViewer:
     """Start a meshcat server with the model drawn, ready for :meth:`LiveViewer.update` calls.
 
     Args:
         model_name: Model name under ``models/`` (e.g. ``"mm2_arm"``), model folder, or URDF path.
         speed: Simulated seconds per wall-clock second (1: real time).
         open_browser: Also open the page in the user's web browser.
+        motion: Name of the motion shown, for the page title.
 
     Returns:
         The viewer; its ``web_url`` is the page to open. Close it (or use it as a context
         manager) to stop the server.
     """
-    viewer = LiveViewer(model_name, speed=speed)
+    viewer = LiveViewer(model_name, speed=speed, motion=motion)
     if open_browser:
         viewer.open_browser()
     return viewer

@@ -1,9 +1,14 @@
 """Replays of recorded runs as meshcat animations (play, pause, scrub), live or as one HTML file.
 
-A recorded run is a folder with ``summary.json`` (its ``"model"`` names the model folder under
+A replay shows a :class:`RecordedRun`: made in memory from a run's recording and summary
+(:meth:`RecordedRun.from_recording`, whatever format the run was stored in), or read by
+:func:`load_run` from a folder with ``summary.json`` (its ``"model"`` names the model folder under
 ``models/``) and ``timeseries.npz`` holding ``time`` (N,) [s], ``qpos`` (N, nq) (the full qpos of
 the model's MJCF scene) and, per pneumatic joint ``j``, ``j.command`` [m|rad], ``j.pressure`` [Pa]
 and ``j.valve`` (1 supply, 0 exhaust).
+
+The page shows the overlay of :mod:`pneumarm.viewer.hud`: the model and motion as title, the
+simulated time and per joint the position, error, pressure and valve of the frame shown.
 """
 
 from __future__ import annotations
@@ -11,18 +16,20 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from pneumarm.errors import ParameterError
+from pneumarm.viewer import hud
 from pneumarm.viewer._models import model_files, pressure_ranges
 from pneumarm.viewer.scene import ArmScene
 from pneumarm.viewer.server import MeshcatSession, meshcat_animation
 
-__all__ = ["RecordedRun", "Replay", "animation_frame_indices", "export_html", "load_run", "replay"]
+__all__ = ["RecordedRun", "Replay", "animation_frame_indices", "export_html", "load_run", "replay", "replay_html"]
 
 DEFAULT_FPS = 30
 _WAIT_POLL_S = 0.5
@@ -39,9 +46,12 @@ class RecordedRun:
         qpos: Full MuJoCo qpos per sample, shape (N, nq).
         joints: Pneumatic joints (those with a ``<joint>.pressure`` column).
         pressure, command, valve: Per joint, shape (N,): [Pa], [m|rad], 1 supply / 0 exhaust.
+        motion: Name of the motion (from ``summary.json``; "" if not known).
+        goal: Per joint, shape (N,): the target of the move in progress [m|rad] (from the summary's
+            moves; the command between moves), where the ghost is drawn. Empty: the command.
     """
 
-    folder: Path
+    folder: Path | None
     model: str
     time: np.ndarray
     qpos: np.ndarray
@@ -49,6 +59,65 @@ class RecordedRun:
     pressure: dict[str, np.ndarray]
     command: dict[str, np.ndarray]
     valve: dict[str, np.ndarray]
+    motion: str = ""
+    goal: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @classmethod
+    def from_recording(cls, recording: Any, summary: Mapping[str, Any], folder: str | Path | None = None
+                       ) -> RecordedRun:
+        """The replay's view of a run held in memory.
+
+        Args:
+            recording: A :class:`pneumarm.recording.Recording` (``times``, ``qpos``, ``joints``,
+                ``signal(name, joint)``).
+            summary: The run's summary (``"model"``, optionally ``"motion"``).
+            folder: Where the run is stored, if anywhere.
+
+        Raises:
+            ParameterError: if the summary names no model or the recording is empty.
+        """
+        if "model" not in summary:
+            raise ParameterError("summary: no 'model' entry")
+        time = np.asarray(recording.times, dtype=np.float64)
+        if len(time) == 0:
+            raise ParameterError("recording: no samples (size 0)")
+        joints = tuple(recording.joints)
+        command = {j: np.array(recording.signal("command", j)) for j in joints}
+        return cls(folder=None if folder is None else Path(folder), model=str(summary["model"]),
+                   time=time.copy(), qpos=np.asarray(recording.qpos[: len(time)], dtype=np.float64).copy(),
+                   joints=joints, motion=str(summary.get("motion") or ""),
+                   pressure={j: np.array(recording.signal("pressure", j)) for j in joints}, command=command,
+                   valve={j: np.array(recording.signal("valve", j)) for j in joints},
+                   goal=move_goals(time, command, summary.get("moves") or ()))
+
+    def _repr_html_(self) -> str:
+        """The replay as an embedded self-contained scene (Jupyter displays it inline)."""
+        from pneumarm.viewer.notebook import embed_html
+
+        return embed_html(self)
+
+
+def move_goals(time: np.ndarray, command: Mapping[str, np.ndarray], moves: Any) -> dict[str, np.ndarray]:
+    """Per joint and sample, the target of the move in progress [m|rad], else the command.
+
+    Args:
+        time: Sample times in [s], shape (N,).
+        command: Commanded x_d per joint, shape (N,) (NaN while not position-controlled).
+        moves: ``summary["moves"]``: dicts with ``t_start_s``, ``t_end_s`` and per joint a
+            ``target`` under ``joints``.
+    """
+    goals = {j: np.array(c, dtype=np.float64) for j, c in command.items()}
+    for move in moves:
+        try:
+            start, end = float(move["t_start_s"]), float(move["t_end_s"])
+            targets = {j: float(r["target"]) for j, r in move["joints"].items()}
+        except (KeyError, TypeError, ValueError):
+            continue  # not a move entry this viewer understands: the ghost follows the command there
+        during = (time >= start - 1e-12) & (time < end - 1e-12)
+        for joint, target in targets.items():
+            if joint in goals:
+                goals[joint][during & np.isfinite(goals[joint])] = target
+    return goals
 
 
 def load_run(run_dir: str | Path) -> RecordedRun:
@@ -84,7 +153,10 @@ def load_run(run_dir: str | Path) -> RecordedRun:
             raise ParameterError(f"{series_path}: '{name}' must be an array of shape {time.shape}")
         return columns[name]
 
-    return RecordedRun(folder=folder, model=str(summary["model"]), time=time, qpos=qpos, joints=joints,
+    commands = {j: column(j, "command") for j in joints}
+    return RecordedRun(folder=folder, model=str(summary["model"]), motion=str(summary.get("motion") or ""),
+                       goal=move_goals(time, commands, summary.get("moves") or ()),
+                       time=time, qpos=qpos, joints=joints,
                        pressure={j: column(j, "pressure") for j in joints},
                        command={j: column(j, "command") for j in joints},
                        valve={j: column(j, "valve") for j in joints})
@@ -149,7 +221,8 @@ def _frame_state(run: RecordedRun, i: int) -> tuple[dict[str, float], dict[str, 
     pressures = {j: float(run.pressure[j][i]) for j in run.joints}
     valves = {j: bool(run.valve[j][i] > 0.5) for j in run.joints}
     # NaN: the joint is not position-controlled then (a gripper gripping); its ghost follows it.
-    targets = {j: float(run.command[j][i]) for j in run.joints if np.isfinite(run.command[j][i])}
+    goal = run.goal or run.command
+    targets = {j: float(goal[j][i]) for j in run.joints if j in goal and np.isfinite(goal[j][i])}
     return pressures, valves, targets
 
 
@@ -186,21 +259,49 @@ def _load_replay(session: MeshcatSession, run: RecordedRun, model: str | Path | 
     if scene.model is not None and run.qpos.shape[1] != scene.model.nq:
         raise ParameterError(f"run qpos has {run.qpos.shape[1]} columns, "
                              f"{files.mjcf.name} has nq = {scene.model.nq}")
-    scene.frame_camera()
     indices = animation_frame_indices(run.time, fps)
+    # Frame the whole run: the arm at every tenth frame (and the scene's other bodies).
+    scene.frame_camera(configurations=[run.qpos[i] for i in indices[::10]] + [run.qpos[indices[-1]]])
     scene.show(run.qpos[indices[0]], *_frame_state(run, int(indices[0])))
     animation = _build_animation(scene, run, indices, fps)
     session.visualizer.set_animation(animation, play=play, repetitions=1)
+    _send_overlay(session, scene, run, indices, fps, files.name)
     return scene, len(indices)
 
 
-def replay(run_dir: str | Path, *, session: MeshcatSession | None = None, model: str | Path | None = None,
+def _send_overlay(session: MeshcatSession, scene: ArmScene, run: RecordedRun, indices: np.ndarray, fps: float,
+                  model_name: str) -> None:
+    """The page title and the readout of every animation frame."""
+    joints = scene.readout_joints
+    title = f"pneumarm · {model_name}" + (f": {run.motion}" if run.motion else "") + " (replay)"
+    hud.send_layout(session.visualizer, title=title,
+                    subtitle=f"recorded run, {len(indices)} frames at {fps:g} fps, {run.time[-1] - run.time[0]:.2f} s",
+                    joints=[(j, scene.joint_kind(j)) for j in joints], pressure_ranges=scene.pressure_ranges)
+    assert scene.model is not None
+    series: dict[str, dict[str, np.ndarray]] = {}
+    for joint in joints:
+        scale, _ = hud.display_scale(scene.joint_kind(joint))
+        address = int(scene.model.jnt_qposadr[scene.model.joint(joint).id])
+        position = run.qpos[indices, address]
+        command = run.command[joint][indices] if joint in run.command else np.full(len(indices), np.nan)
+        series[joint] = {
+            "position": np.round(scale * position, 4),
+            "error": np.round(scale * (command - position), 4),
+            "pressure_kpa": np.round(run.pressure[joint][indices] / 1e3, 2) if joint in run.pressure
+            else np.full(len(indices), np.nan),
+            "valve": run.valve[joint][indices] > 0.5 if joint in run.valve else np.zeros(len(indices), bool),
+        }
+    hud.send_timeline(session.visualizer, fps, run.time[indices], series)
+
+
+def replay(run_dir: str | Path | RecordedRun, *, session: MeshcatSession | None = None, model: str | Path | None = None,
            fps: float = DEFAULT_FPS, play: bool = True, open_browser: bool = False,
            wait: bool = False) -> Replay:
     """Load a recorded run into a meshcat server as an animation.
 
     Args:
-        run_dir: The run folder (``summary.json``, ``timeseries.npz``).
+        run_dir: The run folder (``summary.json``, ``timeseries.npz``), or a :class:`RecordedRun`
+            (e.g. :meth:`RecordedRun.from_recording` of a run in memory).
         session: Server to use (default: start one; the returned replay then owns it).
         model: Model name or folder (default: the run's ``summary.json`` entry).
         fps: Animation frame rate in [1/s]; the time series is subsampled to it.
@@ -217,7 +318,7 @@ def replay(run_dir: str | Path, *, session: MeshcatSession | None = None, model:
     Raises:
         ViewerError: with ``wait``, if the server dies while serving.
     """
-    run = load_run(run_dir)
+    run = run_dir if isinstance(run_dir, RecordedRun) else load_run(run_dir)
     owns = session is None
     session = MeshcatSession() if session is None else session
     try:
@@ -232,7 +333,7 @@ def replay(run_dir: str | Path, *, session: MeshcatSession | None = None, model:
     if wait:
         with result:
             try:
-                print(f"replay of {run.folder} ({frames} frames at {fps:g} fps): {session.web_url}  "
+                print(f"replay of {run.folder or run.model} ({frames} frames at {fps:g} fps): {session.web_url}  "
                       "(Ctrl-C to stop)", flush=True)
                 while True:
                     time.sleep(_WAIT_POLL_S)
@@ -242,16 +343,29 @@ def replay(run_dir: str | Path, *, session: MeshcatSession | None = None, model:
     return result
 
 
-def export_html(run_dir: str | Path, html_path: str | Path, *, model: str | Path | None = None,
+def replay_html(run: str | Path | RecordedRun, *, model: str | Path | None = None,
+                fps: float = DEFAULT_FPS) -> tuple[str, Replay]:
+    """A recorded run as one self-contained HTML page (opens from disk, no server, no network).
+
+    Returns:
+        The page and the replay it shows (its session is already closed).
+    """
+    with replay(run, model=model, fps=fps, play=True) as loaded:
+        page = loaded.session.static_html()
+    return page, loaded
+
+
+def export_html(run_dir: str | Path | RecordedRun, html_path: str | Path, *, model: str | Path | None = None,
                 fps: float = DEFAULT_FPS) -> Replay:
-    """Write a recorded run as one self-contained HTML file: opens from disk, no server, no network.
+    """Write a recorded run (a folder or a :class:`RecordedRun`) as one self-contained HTML file.
+
+    The file opens from disk with no server and no network.
 
     Returns:
         The replay that was exported (its session is already closed); ``frames`` is the number
         of animation frames in the file.
     """
-    with replay(run_dir, model=model, fps=fps, play=True) as loaded:
-        html = loaded.session.static_html()
+    html, loaded = replay_html(run_dir, model=model, fps=fps)
     path = Path(html_path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(html, encoding="utf-8")

@@ -32,20 +32,26 @@ from trimesh import transformations
 from pneumarm.errors import ParameterError
 from pneumarm.viewer.server import meshcat_geometry as g
 
-__all__ = ["ATMOSPHERE_COLOR", "GHOST_COLOR", "SUPPLY_COLOR", "VALVE_CLOSED_COLOR", "VALVE_OPEN_COLOR",
-           "ArmScene", "JointValues", "pressure_color", "qpos_by_joint"]
+__all__ = ["ATMOSPHERE_COLOR", "GHOST_COLOR", "PRESSURE_STOPS", "SUPPLY_COLOR", "VALVE_CLOSED_COLOR",
+           "VALVE_OPEN_COLOR", "ArmScene", "JointValues", "pressure_color", "qpos_by_joint"]
 
 ATMOSPHERE_COLOR = (0.15, 0.35, 1.0)
 """Tint of an actuator link whose chamber is at atmospheric pressure (RGB, 0..1)."""
 SUPPLY_COLOR = (1.0, 0.12, 0.08)
 """Tint of an actuator link whose chamber is at supply pressure."""
+PRESSURE_STOPS = ((0.0, *ATMOSPHERE_COLOR), (0.35, 0.0, 0.78, 0.9), (0.65, 0.98, 0.84, 0.1), (1.0, *SUPPLY_COLOR))
+"""The pressure colour map: (fraction of the way from atmosphere to supply, R, G, B), linear between
+stops. Blue, cyan, yellow, red: a holding pressure near the middle of the range is cyan to yellow,
+and a few tens of kPa change its hue visibly (a straight blue-red blend is purple for all of them)."""
 VALVE_OPEN_COLOR = (0.1, 1.0, 0.2)
 """Valve lamp while chamber 1 is connected to the supply."""
 VALVE_CLOSED_COLOR = (0.12, 0.12, 0.12)
 """Valve lamp while chamber 1 is connected to the exhaust."""
-GHOST_COLOR = (0.2, 0.85, 0.35)
-GHOST_OPACITY = 0.35
-VALVE_LAMP_RADIUS = 0.012  # [m]
+GHOST_COLOR = (1.0, 0.35, 1.0)  # magenta: in neither the pressure colour map nor the valve lamps
+GHOST_OPACITY = 0.5
+VALVE_LAMP_RADIUS = 0.02  # [m]: about 20 px across in the default view
+FLOOR_GRID_COLOR = 0x8c96a8
+FLOOR_GRID_SPACING = 0.1  # [m]
 _ACTUATOR_WORDS = {"cylinder", "barrel", "vane", "housing", "actuator"}
 _QPOS_WIDTH = {int(mujoco.mjtJoint.mjJNT_FREE): 7, int(mujoco.mjtJoint.mjJNT_BALL): 4}
 
@@ -58,14 +64,18 @@ _Y_TO_Z = transformations.rotation_matrix(np.pi / 2.0, [1.0, 0.0, 0.0])
 
 
 def pressure_color(pressure: float, atmospheric_pressure: float, supply_pressure: float) -> tuple[float, ...]:
-    """RGB tint for a chamber pressure in [Pa]: linear from atmosphere (blue) to supply (red).
+    """RGB tint for a chamber pressure in [Pa] by :data:`PRESSURE_STOPS`: blue at atmosphere, red at supply.
 
     Pressures outside [atmospheric, supply] take the end colours (a display saturates, the value
     itself is not changed).
     """
     fraction = (float(pressure) - atmospheric_pressure) / (supply_pressure - atmospheric_pressure)
     fraction = min(1.0, max(0.0, fraction))
-    return tuple(a + fraction * (b - a) for a, b in zip(ATMOSPHERE_COLOR, SUPPLY_COLOR, strict=True))
+    for (f0, *c0), (f1, *c1) in zip(PRESSURE_STOPS[:-1], PRESSURE_STOPS[1:], strict=True):
+        if fraction <= f1:
+            weight = (fraction - f0) / (f1 - f0)
+            return tuple(a + weight * (b - a) for a, b in zip(c0, c1, strict=True))
+    return tuple(PRESSURE_STOPS[-1][1:])
 
 
 def _color_int(rgb: Sequence[float]) -> int:
@@ -92,6 +102,12 @@ def _box_corners(half: np.ndarray, transform: np.ndarray) -> np.ndarray:
     signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
     points = signs * half @ transform[:3, :3].T + transform[:3, 3]
     return np.stack([points.min(axis=0), points.max(axis=0)])
+
+
+def _corners(bounds: np.ndarray) -> np.ndarray:
+    """The eight corners of an axis-aligned box given by its (2, 3) low and high corners."""
+    lo, hi = bounds
+    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
 
 
 def _urdf_visuals(urdf: yourdfpy.URDF, link: yourdfpy.Link, urdf_dir: Path) -> list[_Visual]:
@@ -422,6 +438,7 @@ class ArmScene:
                                  dict.fromkeys(self.pneumatic_joints, False))
         if self.data is not None:
             self._send_world_bodies()
+        self.draw_floor_grid()
 
     def _lamp_placement(self, joint: str) -> tuple[str, np.ndarray]:
         """Link and pose of a valve lamp: against the -y face of the joint's actuator visuals."""
@@ -435,34 +452,82 @@ class ArmScene:
             transform[:3, 3] = [(lo[0] + hi[0]) / 2.0, lo[1] - VALVE_LAMP_RADIUS, (lo[2] + hi[2]) / 2.0]
         return link, transform
 
-    def frame_camera(self, *, azimuth_deg: float = 70.0, elevation_deg: float = -20.0,
-                     min_distance: float = 1.2, fov_deg: float = 75.0) -> None:
-        """Aim the camera at the centre of the arm's geometry, far enough to see all of it.
+    def extent_points(self, configurations: Sequence[JointValues] = ()) -> np.ndarray:
+        """Corners of the bounding boxes of every visual, in the world [m], shape (N, 3).
+
+        The arm's visuals are taken at each of ``configurations`` (default: the configuration
+        shown), the scene's other bodies (table, object) where they are shown.
+        """
+        saved = dict(self.configuration)
+        corners = []
+        try:
+            for qpos in list(configurations) or [dict(saved)]:
+                poses = self.link_poses(qpos)
+                for link, visuals in self.visuals.items():
+                    corners += [_corners(v.bounds) @ poses[link][:3, :3].T + poses[link][:3, 3] for v in visuals]
+        finally:
+            self.configuration.update(saved)
+        for body, pose in self.world_body_poses().items():
+            corners += [_corners(v.bounds) @ pose[:3, :3].T + pose[:3, 3] for v in self.world_bodies[body]]
+        return np.concatenate(corners) if corners else np.zeros((0, 3))
+
+    def floor_height(self) -> float:
+        """Height of the floor in [m]: the MJCF's lowest plane geom, else the lowest visual point."""
+        if self.model is not None and self.data is not None:
+            planes = [g for g in range(self.model.ngeom)
+                      if int(self.model.geom_type[g]) == int(mujoco.mjtGeom.mjGEOM_PLANE)]
+            if planes:
+                return float(min(self.data.geom_xpos[g][2] for g in planes))
+        points = self.extent_points()
+        return float(points[:, 2].min()) if len(points) else 0.0
+
+    def draw_floor_grid(self, points: np.ndarray | None = None) -> None:
+        """Replace meshcat's fixed 20 m grid by one at the floor, sized to ``points`` (default: the scene).
+
+        Lines every :data:`FLOOR_GRID_SPACING` over the points' horizontal extent plus two cells.
+        """
+        points = self.extent_points() if points is None else np.asarray(points, dtype=np.float64)
+        if len(points) == 0:
+            return
+        spacing = FLOOR_GRID_SPACING
+        low = np.floor(points[:, :2].min(axis=0) / spacing) * spacing - 2 * spacing
+        high = np.ceil(points[:, :2].max(axis=0) / spacing) * spacing + 2 * spacing
+        z = self.floor_height() + 1e-3  # just above the floor, so that the lines are not hidden in it
+        segments = []
+        for x in np.arange(low[0], high[0] + spacing / 2, spacing):
+            segments += [[x, low[1], z], [x, high[1], z]]
+        for y in np.arange(low[1], high[1] + spacing / 2, spacing):
+            segments += [[low[0], y, z], [high[0], y, z]]
+        geometry = g.PointsGeometry(np.asarray(segments, dtype=np.float32).T)
+        node = self._node(f"{self.prefix}_world", "floor_grid")
+        node.set_object(g.LineSegments(geometry, g.LineBasicMaterial(color=FLOOR_GRID_COLOR)))
+        self.visualizer["/Grid"].set_property("visible", False)
+
+    def frame_camera(self, *, azimuth_deg: float = 60.0, elevation_deg: float = -25.0,
+                     fov_deg: float = 75.0, aspect: float = 4.0 / 3.0,
+                     configurations: Sequence[JointValues] = ()) -> tuple[np.ndarray, float]:
+        """Aim the camera at the arm and the scene's other bodies, just far enough to see all of them.
 
         Args:
             azimuth_deg: Viewing direction about +z in [deg] (0 looks along +x, as in MuJoCo).
             elevation_deg: Viewing direction above the horizon in [deg] (negative: looking down).
-            min_distance: Least distance from the centre in [m].
             fov_deg: The viewer's vertical field of view in [deg] (meshcat's default camera: 75).
+            aspect: Width over height assumed for the page (a wider page shows more at the sides).
+            configurations: Arm configurations that must all be in view (e.g. frames of a
+                replay); default: the one shown.
+
+        Returns:
+            The look-at point in [m] and the camera distance in [m].
         """
-        poses = self.link_poses(self.configuration)
-        corners = []
-        for link, visuals in self.visuals.items():
-            for visual in visuals:
-                lo, hi = visual.bounds
-                box = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
-                                for z in (lo[2], hi[2])])
-                corners.append(box @ poses[link][:3, :3].T + poses[link][:3, 3])
-        if not corners:
-            return
-        points = np.concatenate(corners)
-        centre = (points.min(axis=0) + points.max(axis=0)) / 2.0
-        radius = float(np.max(np.linalg.norm(points - centre, axis=1)))
-        distance = max(min_distance, radius / np.sin(np.radians(fov_deg) / 2.0))
-        azimuth, elevation = np.radians(azimuth_deg), np.radians(elevation_deg)
-        forward = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
-                            np.sin(elevation)])
-        self.set_camera(centre - distance * forward, centre)
+        from pneumarm.framing import fit_view, view_direction
+
+        points = self.extent_points(configurations)
+        if len(points) == 0:
+            return np.zeros(3), 0.0
+        # The overlays cover the page's corners: keep the scene within 80 % of the half view.
+        centre, distance = fit_view(points, azimuth_deg, elevation_deg, fov_deg, aspect=aspect, margin=0.8)
+        self.set_camera(centre - distance * view_direction(azimuth_deg, elevation_deg), centre)
+        return centre, distance
 
     def set_camera(self, position: Sequence[float], target: Sequence[float] = (0.0, 0.0, 0.3)) -> None:
         """Place the viewer's camera at ``position`` looking at ``target`` (world, [m]).
@@ -473,12 +538,22 @@ class ArmScene:
         """
         target = np.asarray(target, dtype=np.float64)
         shift = transformations.translation_matrix(-target)
-        for node in ("/meshcat", "/Grid", "/Axes"):
+        for node in ("/meshcat", "/Axes"):
             self.visualizer[node].set_transform(shift)
         self.visualizer["/Cameras/default"].set_transform(np.eye(4))
         x, y, z = (np.asarray(position, dtype=np.float64) - target).tolist()
         # The camera's parent node 'rotated' is Y-up: world (x, y, z) is (x, z, -y) there.
         self.visualizer["/Cameras/default/rotated/<object>"].set_property("position", [x, z, -y])
+
+    def joint_kind(self, joint: str) -> str:
+        """The URDF type of ``joint`` (``"prismatic"``, ``"revolute"``, ...)."""
+        self._require_joint(joint, "joint_kind")
+        return str(self._joint_by_name[joint].type)
+
+    @property
+    def readout_joints(self) -> tuple[str, ...]:
+        """The joints of the overlay's readout: the pneumatic ones, else every actuated one."""
+        return self.pneumatic_joints or self.actuated_joints
 
     # --- kinematics ------------------------------------------------------------------------------
     def joint_values(self, qpos: JointValues) -> dict[str, Any]:
