@@ -118,6 +118,8 @@ def _run(args: argparse.Namespace, motion: str) -> int:
         options["settings"] = cascades
     controller = make_controller(args.controller, **options)
     settings = RunSettings(**run_changes)
+    if getattr(args, "still", None) or getattr(args, "video", None):
+        _picture_options(args, model)  # bad picture options fail before the simulation runs
     out = Path(args.out)
     observer = None
     viewer = None
@@ -138,13 +140,7 @@ def _run(args: argparse.Namespace, motion: str) -> int:
             viewer.close()
     s = result.summary
     if getattr(args, "still", None) or getattr(args, "video", None):
-        from pneumarm.render import render_still, render_video
-
-        rec = result.recording
-        if args.still:
-            render_still(model.model, rec.qpos[rec.size - 1], out / args.still)
-        if args.video:
-            render_video(model.model, rec.times, rec.qpos[: rec.size], out / args.video)
+        _pictures(args, model, result.recording, out)
     print(_accuracy_table(s))
     print(_worst_errors(s))
     print(f"air consumed {s['air_consumed_total_kg'] * 1e3:.2f} g, valve switches "
@@ -153,6 +149,42 @@ def _run(args: argparse.Namespace, motion: str) -> int:
           + ("  [INTERRUPTED: partial results]" if s["interrupted"] else ""))
     print(f"results in {out}/")
     return 130 if s["interrupted"] else 0
+
+
+def _pictures(args: argparse.Namespace, model: Any, rec: Any, out: Path) -> None:
+    """The ``--still`` and ``--video`` of a run, with the ``--camera``/``--size`` options."""
+    from pneumarm.render import render_still, render_video
+
+    (width, height), camera = _picture_options(args, model)
+    if args.still:
+        render_still(model.model, rec.qpos[rec.size - 1], out / args.still, width, height, camera)
+    if args.video:
+        render_video(model.model, rec.times, rec.qpos[: rec.size], out / args.video, width=width, height=height,
+                     camera=camera)
+
+
+def _picture_options(args: argparse.Namespace, model: Any) -> tuple[tuple[int, int], Any]:
+    """The (width, height) and camera of ``--still``/``--video``, checked before the run starts."""
+    import mujoco
+
+    from pneumarm.framing import CAMERA_PRESETS, resolve_view
+    from pneumarm.render import parse_size
+
+    size = parse_size(args.size)
+    camera: Any = args.camera
+    overrides = {"azimuth": args.azimuth, "elevation": args.elevation, "distance": args.distance}
+    if camera is not None and camera not in CAMERA_PRESETS:
+        if mujoco.mj_name2id(model.model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
+            names = [model.model.camera(i).name for i in range(model.model.ncam)]
+            raise ParameterError(f"--camera {camera!r}: must be a preset {sorted(CAMERA_PRESETS)} or one of the "
+                                 f"model's cameras {names}")
+        if any(v is not None for v in overrides.values()):
+            raise ParameterError(f"--camera {camera!r} is a camera of the model: --azimuth, --elevation and "
+                                 "--distance apply to the presets only")
+        return size, camera
+    if camera is None and model.model.ncam > 0 and all(v is None for v in overrides.values()):
+        return size, None  # the model's first camera
+    return size, resolve_view(camera, **overrides)
 
 
 def _wait_for_interrupt() -> None:
@@ -205,6 +237,13 @@ def build_parser() -> argparse.ArgumentParser:
                        help="override a parameter (SI units), e.g. extend.supply_pressure=4e5")
         p.add_argument("--video", metavar="FILE.mp4", help="also render an MP4 into the output folder")
         p.add_argument("--still", metavar="FILE.png", help="also render a still of the final pose")
+        p.add_argument("--camera", metavar="NAME", help="view of --still/--video: a preset (default, front, back, "
+                       "side, top) or a camera of the model (default: the model's first camera, else 'default')")
+        p.add_argument("--azimuth", type=float, metavar="DEG", help="camera azimuth [deg] (0 looks along +x)")
+        p.add_argument("--elevation", type=float, metavar="DEG", help="camera elevation [deg] (negative: from above)")
+        p.add_argument("--distance", type=float, metavar="M", help="camera distance [m] (default: fitted to the scene)")
+        p.add_argument("--size", default="640x480", metavar="WxH",
+                       help="image size of --still/--video in pixels (default: %(default)s)")
 
     demo = sub.add_parser("demo", help="run the default pick-and-place headless and print its accuracy")
     run_options(demo, "runs/demo")

@@ -18,8 +18,10 @@ from pneumarm.errors import ParameterError
 
 __all__ = ["CAMERA_PRESETS", "CameraView", "fit_view", "resolve_view", "view_direction"]
 
+_CENTRING_ROUNDS = 3
+
 CAMERA_PRESETS: Mapping[str, tuple[float, float]] = {
-    "default": (60.0, -25.0),
+    "default": (-30.0, -25.0),
     "front": (90.0, -12.0),
     "back": (-90.0, -12.0),
     "side": (0.0, -12.0),
@@ -27,7 +29,7 @@ CAMERA_PRESETS: Mapping[str, tuple[float, float]] = {
 }
 """(azimuth, elevation) in [deg] per preset name. "front" looks along +y (from the -y side),
 "side" along +x (from the -x side), "top" straight down; "default" is a three-quarter view from
-above."""
+above, from the side opposite the mm2_arm's table (the arm in front of its workspace)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -80,10 +82,11 @@ def fit_view(points: np.ndarray, azimuth_deg: float, elevation_deg: float, fov_d
              aspect: float = 4.0 / 3.0, margin: float = 0.9) -> tuple[np.ndarray, float]:
     """Look-at point and least camera distance that show every point of ``points``.
 
-    The camera looks at the centre of the points' bounding box along
-    :func:`view_direction`; a point at offset (x right, y up, z along the view) from that centre is
-    in view when ``|y| <= margin tan(fov/2) (d + z)`` and ``|x| <= aspect`` times that, which
-    gives the distance ``d`` in closed form.
+    The camera looks along :func:`view_direction`; a point at offset (x right, y up, z along the
+    view) from the look-at point is in view when ``|y| <= margin tan(fov/2) (d + z)`` and
+    ``|x| <= aspect`` times that, which gives the distance ``d`` in closed form. The look-at point
+    starts at the centre of the points' bounding box and is moved (a few rounds) so that the
+    points' image is centred in the frame.
 
     Args:
         points: World points in [m], shape (N, 3), N >= 1.
@@ -103,16 +106,25 @@ def fit_view(points: np.ndarray, azimuth_deg: float, elevation_deg: float, fov_d
         raise ParameterError(f"fov_deg = {fov_deg!r}: must be in (0, 180)")
     if not (aspect > 0.0 and 0.0 < margin <= 1.0):
         raise ParameterError(f"aspect = {aspect!r}, margin = {margin!r}: must be > 0 and in (0, 1]")
-    centre = (points.min(axis=0) + points.max(axis=0)) / 2.0
     forward = view_direction(azimuth_deg, elevation_deg)
     right = np.cross(forward, [0.0, 0.0, 1.0])
     right /= np.linalg.norm(right)
     up = np.cross(right, forward)
-    offsets = points - centre
-    x, y, z = offsets @ right, offsets @ up, offsets @ forward
     tan_v = margin * math.tan(math.radians(fov_deg) / 2.0)
     tan_h = tan_v * aspect
+    centre = (points.min(axis=0) + points.max(axis=0)) / 2.0
+    for _ in range(_CENTRING_ROUNDS):
+        offsets = points - centre
+        x, y, z = offsets @ right, offsets @ up, offsets @ forward
+        distance = float(np.max(np.maximum(np.abs(y) / tan_v, np.abs(x) / tan_h) - z))
+        # Never inside the points: at least a little in front of the nearest one.
+        distance = max(distance, float(np.max(-z)) + 1e-3)
+        # Perspective makes near parts look larger: move the look-at point so that the image of
+        # the points is centred, then fit the distance again.
+        u, w = x / (distance + z), y / (distance + z)
+        shift = (u.max() + u.min()) / 2.0 * right + (w.max() + w.min()) / 2.0 * up
+        centre = centre + distance * shift
+    offsets = points - centre
+    x, y, z = offsets @ right, offsets @ up, offsets @ forward
     distance = float(np.max(np.maximum(np.abs(y) / tan_v, np.abs(x) / tan_h) - z))
-    # Never inside the points: at least a little in front of the nearest one.
-    distance = max(distance, float(np.max(-z)) + 1e-3)
-    return centre, distance
+    return centre, max(distance, float(np.max(-z)) + 1e-3)

@@ -26,17 +26,20 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from pneumarm.errors import ParameterError  # noqa: E402
+from pneumarm.framing import CAMERA_PRESETS, CameraView, fit_view, resolve_view  # noqa: E402
 
-__all__ = ["DEFAULT_CAMERA_AZIMUTH", "DEFAULT_CAMERA_DISTANCE", "DEFAULT_CAMERA_ELEVATION",
-           "OffscreenRenderer", "RenderError", "default_camera", "render_still", "render_video",
-           "video_frame_indices"]
+__all__ = ["CAMERA_PRESETS", "DEFAULT_CAMERA_AZIMUTH", "DEFAULT_CAMERA_DISTANCE", "DEFAULT_CAMERA_ELEVATION",
+           "CameraView", "OffscreenRenderer", "RenderError", "default_camera", "parse_size", "render_still",
+           "render_video", "resolve_view", "scene_points", "video_frame_indices"]
 
-DEFAULT_CAMERA_DISTANCE = 1.2
-"""Least distance of the default free camera from the arm's centre in [m]."""
-DEFAULT_CAMERA_AZIMUTH = 70.0
+DEFAULT_CAMERA_DISTANCE = 0.3
+"""Least distance of the default free camera from the centre of what it frames in [m]."""
+DEFAULT_CAMERA_AZIMUTH = CAMERA_PRESETS["default"][0]
 """Azimuth of the default free camera in [deg] (MuJoCo's convention: 0 looks along +x)."""
-DEFAULT_CAMERA_ELEVATION = -20.0
+DEFAULT_CAMERA_ELEVATION = CAMERA_PRESETS["default"][1]
 """Elevation of the default free camera in [deg] (negative: looking down)."""
+FRAME_MARGIN = 0.88
+"""Share of the half field of view the framed geometry may fill (a small border stays free)."""
 
 _BACKENDS = ("egl", "osmesa", "glfw")
 
@@ -75,12 +78,17 @@ class OffscreenRenderer:
         model: The compiled model.
         width: Image width in [px].
         height: Image height in [px].
+        samples: Multisampling (anti-aliasing) samples per pixel, 0 for none; None: the model's
+            ``visual/quality/offsamples``. In software OpenGL 4 samples cost about 3x the time of 0.
 
     Raises:
         RenderError: if no OpenGL context can be created.
     """
 
-    def __init__(self, model: mujoco.MjModel, width: int = 640, height: int = 480) -> None:
+    def __init__(self, model: mujoco.MjModel, width: int = 640, height: int = 480, *,
+                 samples: int | None = None) -> None:
+        if samples is not None and not (isinstance(samples, int | np.integer) and 0 <= samples <= 16):
+            raise ParameterError(f"OffscreenRenderer.samples = {samples!r}: must be an integer in [0, 16] or None")
         for name, value in (("width", width), ("height", height)):
             if not (isinstance(value, int | np.integer) and value > 0):
                 raise ParameterError(f"OffscreenRenderer.{name} = {value!r} px: must be a positive integer")
@@ -93,13 +101,15 @@ class OffscreenRenderer:
             self._gl = context_class(self.width, self.height)
             self._gl.make_current()
             # The framebuffer is sized from the model when the context is made: grow it if needed.
-            visual = model.vis.global_
-            saved = (visual.offwidth, visual.offheight)
+            visual, quality = model.vis.global_, model.vis.quality
+            saved = (visual.offwidth, visual.offheight, quality.offsamples)
             visual.offwidth, visual.offheight = max(saved[0], self.width), max(saved[1], self.height)
+            if samples is not None:
+                quality.offsamples = int(samples)
             try:
                 self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
             finally:
-                visual.offwidth, visual.offheight = saved
+                visual.offwidth, visual.offheight, quality.offsamples = saved
             mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._context)
         except RenderError:
             self.close()
@@ -111,7 +121,8 @@ class OffscreenRenderer:
         self._rect = mujoco.MjrRect(0, 0, self.width, self.height)
 
     def render(self, data: mujoco.MjData, camera: mujoco.MjvCamera,
-               scene_option: mujoco.MjvOption | None = None, *, shadows: bool = True) -> np.ndarray:
+               scene_option: mujoco.MjvOption | None = None, *, shadows: bool = True,
+               reflections: bool = True) -> np.ndarray:
         """An RGB image (height, width, 3) of ``data`` (its kinematics already computed), uint8.
 
         Args:
@@ -119,6 +130,8 @@ class OffscreenRenderer:
             camera: The view.
             scene_option: Visualisation options (visible geom groups, ...); default MuJoCo's.
             shadows: Draw shadows (about 2/3 of the time of a frame in software OpenGL).
+            reflections: Draw reflections in reflective materials (the floor): the scene is drawn
+                once more for them.
         """
         if self._context is None:
             raise RenderError("the renderer is closed")
@@ -127,6 +140,7 @@ class OffscreenRenderer:
         mujoco.mjv_updateScene(self.model, data, option, None, camera, mujoco.mjtCatBit.mjCAT_ALL.value,
                                self._scene)
         self._scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(shadows)
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = bool(reflections)
         mujoco.mjr_render(self._rect, self._scene, self._context)
         pixels = np.empty((self.height, self.width, 3), dtype=np.uint8)
         mujoco.mjr_readPixels(pixels, None, self._rect, self._context)
@@ -155,55 +169,85 @@ class OffscreenRenderer:
             pass
 
 
-def _arm_geoms(model: mujoco.MjModel) -> list[int]:
-    """Visible geoms of the kinematic trees that hold a hinge or slide joint (the arm, not the furniture)."""
-    moving = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
-    roots = {int(model.body_rootid[model.jnt_bodyid[j]]) for j in range(model.njnt)
-             if int(model.jnt_type[j]) in moving}
+def _framed_geoms(model: mujoco.MjModel) -> list[int]:
+    """Visible geoms (groups 0-2, not transparent) other than planes: the arm and the furniture."""
+    plane = int(mujoco.mjtGeom.mjGEOM_PLANE)
     return [g for g in range(model.ngeom)
-            if int(model.body_rootid[model.geom_bodyid[g]]) in roots and model.geom_group[g] <= 2
-            and model.geom_rgba[g][3] > 0.0]
+            if int(model.geom_type[g]) != plane and model.geom_group[g] <= 2 and model.geom_rgba[g][3] > 0.0]
 
 
-def default_camera(model: mujoco.MjModel, data: mujoco.MjData) -> mujoco.MjvCamera:
-    """A free camera that frames the arm, for models without a camera of their own.
+def scene_points(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """Corners of the bounding boxes of the framed geoms in the world at ``data`` [m], shape (N, 3).
 
-    It looks at the centre of the bounding box of the arm's geoms (all geoms but planes if no
-    body has a hinge or slide joint) from azimuth ``DEFAULT_CAMERA_AZIMUTH`` and elevation
-    ``DEFAULT_CAMERA_ELEVATION``, at ``DEFAULT_CAMERA_DISTANCE`` or, for an arm too large for
-    that, at the distance where the arm's bounding sphere fills the vertical field of view.
+    ``data`` must have its kinematics computed. The boxes are MuJoCo's ``geom_aabb`` (in each
+    geom's frame), so a long thin geom (a mast) counts by its ends, not by a bounding sphere.
     """
+    geoms = _framed_geoms(model)
+    if not geoms:
+        return np.zeros((0, 3))
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
+    aabb = np.asarray(model.geom_aabb[geoms], dtype=np.float64)
+    local = aabb[:, None, :3] + signs[None, :, :] * aabb[:, None, 3:]  # (G, 8, 3)
+    rotation = np.asarray(data.geom_xmat[geoms], dtype=np.float64).reshape(-1, 3, 3)
+    world = np.einsum("gij,gkj->gki", rotation, local) + np.asarray(data.geom_xpos[geoms])[:, None, :]
+    return world.reshape(-1, 3)
+
+
+def default_camera(model: mujoco.MjModel, data: mujoco.MjData, view: CameraView | None = None, *,
+                   aspect: float = 4.0 / 3.0, points: np.ndarray | None = None) -> mujoco.MjvCamera:
+    """A free camera that frames the arm and the scene's furniture, computed from the model's extent.
+
+    The camera looks along ``view`` (default: the ``"default"`` preset) at the centre of the
+    bounding box of ``points`` (default: :func:`scene_points` at ``data``), from the least
+    distance at which all of them are in view (:func:`pneumarm.framing.fit_view` with the model's
+    vertical field of view), unless ``view.distance`` fixes it.
+
+    Args:
+        model: The compiled model.
+        data: The state (kinematics computed).
+        view: Direction and optional distance.
+        aspect: Image width over height.
+        points: World points in [m], shape (N, 3), that must be in view (e.g. over a video).
+    """
+    view = resolve_view() if view is None else view
     camera = mujoco.MjvCamera()
     mujoco.mjv_defaultFreeCamera(model, camera)
-    geoms = _arm_geoms(model) or [g for g in range(model.ngeom)
-                                  if int(model.geom_type[g]) != int(mujoco.mjtGeom.mjGEOM_PLANE)]
-    camera.distance = DEFAULT_CAMERA_DISTANCE
-    if geoms:
-        radius = model.geom_rbound[geoms][:, None]
-        centres = data.geom_xpos[geoms]
-        lookat = ((centres - radius).min(axis=0) + (centres + radius).max(axis=0)) / 2.0
+    points = scene_points(model, data) if points is None else np.asarray(points, dtype=np.float64)
+    if len(points):
+        lookat, distance = fit_view(points, view.azimuth, view.elevation, float(model.vis.global_.fovy),
+                                    aspect=aspect, margin=FRAME_MARGIN)
         camera.lookat[:] = lookat
-        extent = float(np.max(np.linalg.norm(centres - lookat, axis=1) + radius[:, 0]))
-        half_fov = math.radians(float(model.vis.global_.fovy)) / 2.0
-        camera.distance = max(DEFAULT_CAMERA_DISTANCE, extent / math.sin(half_fov))
-    camera.azimuth = DEFAULT_CAMERA_AZIMUTH
-    camera.elevation = DEFAULT_CAMERA_ELEVATION
+        camera.distance = max(DEFAULT_CAMERA_DISTANCE, distance)
+    if view.distance is not None:
+        camera.distance = view.distance
+    camera.azimuth = view.azimuth
+    camera.elevation = view.elevation
     return camera
 
 
-def _camera(model: mujoco.MjModel, data: mujoco.MjData,
-            camera: str | int | mujoco.MjvCamera | None) -> mujoco.MjvCamera:
+Camera = str | int | CameraView | mujoco.MjvCamera | None
+"""A view: a camera name or id of the model, a preset name (:data:`CAMERA_PRESETS`), a
+:class:`CameraView`, an ``MjvCamera``, or None (the model's first camera, else the default view)."""
+
+
+def _camera(model: mujoco.MjModel, data: mujoco.MjData, camera: Camera, aspect: float,
+            points: np.ndarray | None = None) -> mujoco.MjvCamera:
     if isinstance(camera, mujoco.MjvCamera):
         return camera
+    if isinstance(camera, CameraView):
+        return default_camera(model, data, camera, aspect=aspect, points=points)
     if camera is None:
         if model.ncam == 0:
-            return default_camera(model, data)
+            return default_camera(model, data, aspect=aspect, points=points)
         camera = 0
     if isinstance(camera, str):
         index = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        if index < 0 and camera in CAMERA_PRESETS:
+            return default_camera(model, data, resolve_view(camera), aspect=aspect, points=points)
         if index < 0:
             names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
-            raise ParameterError(f"camera = {camera!r}: must be one of {names} or None (free camera)")
+            raise ParameterError(f"camera = {camera!r}: must be one of the model's cameras {names}, a preset "
+                                 f"{sorted(CAMERA_PRESETS)}, or None (free camera)")
         camera = index
     if not 0 <= int(camera) < model.ncam:
         raise ParameterError(f"camera = {camera!r}: must be a camera id in [0, {model.ncam})")
@@ -211,6 +255,18 @@ def _camera(model: mujoco.MjModel, data: mujoco.MjData,
     fixed.type = mujoco.mjtCamera.mjCAMERA_FIXED
     fixed.fixedcamid = int(camera)
     return fixed
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``"WIDTHxHEIGHT"`` in [px] as a pair of positive integers.
+
+    Raises:
+        ParameterError: if the text is not of that form.
+    """
+    width, sep, height = str(text).lower().partition("x")
+    if not (sep and width.isdigit() and height.isdigit() and int(width) > 0 and int(height) > 0):
+        raise ParameterError(f"size = {text!r}: must be WIDTHxHEIGHT in pixels, e.g. 1280x720")
+    return int(width), int(height)
 
 
 def _posed_data(model: mujoco.MjModel, qpos: np.ndarray, data: mujoco.MjData | None = None) -> mujoco.MjData:
@@ -230,9 +286,9 @@ def _posed_data(model: mujoco.MjModel, qpos: np.ndarray, data: mujoco.MjData | N
 
 
 def render_still(model: mujoco.MjModel, data_or_qpos: mujoco.MjData | np.ndarray | Sequence[float],
-                 path: str | Path, width: int = 640, height: int = 480,
-                 camera: str | int | mujoco.MjvCamera | None = None, *,
-                 scene_option: mujoco.MjvOption | None = None, shadows: bool = True) -> Path:
+                 path: str | Path, width: int = 640, height: int = 480, camera: Camera = None, *,
+                 scene_option: mujoco.MjvOption | None = None, shadows: bool = True, reflections: bool = True,
+                 samples: int | None = None) -> Path:
     """Write a PNG of the model in one configuration.
 
     Args:
@@ -242,10 +298,13 @@ def render_still(model: mujoco.MjModel, data_or_qpos: mujoco.MjData | np.ndarray
         path: The PNG file to write.
         width: Image width in [px].
         height: Image height in [px].
-        camera: A camera name or id of the model, an ``MjvCamera``, or None: the model's first
-            camera, else :func:`default_camera`.
+        camera: A camera name or id of the model, a preset name (:data:`CAMERA_PRESETS`), a
+            :class:`CameraView` (preset direction with overrides: :func:`resolve_view`), an
+            ``MjvCamera``, or None: the model's first camera, else :func:`default_camera`.
         scene_option: Visualisation options (e.g. visible geom groups).
         shadows: Draw shadows.
+        reflections: Draw reflections (the floor).
+        samples: Anti-aliasing samples per pixel (None: the model's).
 
     Returns:
         The path written.
@@ -254,8 +313,9 @@ def render_still(model: mujoco.MjModel, data_or_qpos: mujoco.MjData | np.ndarray
         data = data_or_qpos
     else:
         data = _posed_data(model, np.asarray(data_or_qpos))
-    with OffscreenRenderer(model, width, height) as renderer:
-        image = renderer.render(data, _camera(model, data, camera), scene_option, shadows=shadows)
+    with OffscreenRenderer(model, width, height, samples=samples) as renderer:
+        view = _camera(model, data, camera, aspect=width / height)
+        image = renderer.render(data, view, scene_option, shadows=shadows, reflections=reflections)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     iio.imwrite(path, image, extension=".png")
@@ -281,10 +341,15 @@ def video_frame_indices(times: np.ndarray, fps: float) -> np.ndarray:
     return np.clip(indices, 0, len(times) - 1)
 
 
+VIDEO_SAMPLES = 0
+"""Default anti-aliasing samples of video frames: none (4 samples triple a frame's time in software)."""
+_FRAMING_FRAMES = 40  # frames of a video whose poses the default camera keeps in view
+
+
 def render_video(model: mujoco.MjModel, times: np.ndarray | Sequence[float], qpos_frames: np.ndarray,
-                 path: str | Path, fps: float = 30, width: int = 640, height: int = 480,
-                 camera: str | int | mujoco.MjvCamera | None = None, *,
-                 scene_option: mujoco.MjvOption | None = None, shadows: bool = False) -> Path:
+                 path: str | Path, fps: float = 30, width: int = 640, height: int = 480, camera: Camera = None, *,
+                 scene_option: mujoco.MjvOption | None = None, shadows: bool = False, reflections: bool = False,
+                 samples: int | None = VIDEO_SAMPLES, preset: str = "veryfast") -> Path:
     """Write an H.264 MP4 of a trajectory, ``round(duration * fps)`` frames long.
 
     Args:
@@ -295,10 +360,14 @@ def render_video(model: mujoco.MjModel, times: np.ndarray | Sequence[float], qpo
         fps: Frame rate in [1/s].
         width: Image width in [px] (even: H.264 with 4:2:0 chroma).
         height: Image height in [px] (even).
-        camera: As for :func:`render_still`; the default free camera is aimed at the first frame.
+        camera: As for :func:`render_still`; a free camera (the default, or a preset) keeps the
+            arm in view over the whole video (its poses at up to 40 frames spread over it).
         scene_option: Visualisation options (e.g. visible geom groups).
-        shadows: Draw shadows. Off by default: in software OpenGL (no GPU) a 640x480 frame of
-            the mm2_arm scene takes about 0.2 s with shadows and 0.08 s without.
+        shadows: Draw shadows. Off by default, as are reflections and anti-aliasing: in software
+            OpenGL (no GPU) they multiply a frame's time (``scripts/bench_render.py`` measures it).
+        reflections: Draw reflections (the floor).
+        samples: Anti-aliasing samples per pixel (None: the model's ``offsamples``).
+        preset: The x264 speed preset (``ultrafast`` ... ``veryslow``).
 
     Returns:
         The path written.
@@ -315,17 +384,21 @@ def render_video(model: mujoco.MjModel, times: np.ndarray | Sequence[float], qpo
         raise ParameterError(f"fps = {fps!r}: must be finite")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    data = _posed_data(model, qpos_frames[indices[0]])
-    view = _camera(model, data, camera)
+    data = mujoco.MjData(model)
+    framed = indices[np.unique(np.linspace(0, len(indices) - 1, min(len(indices), _FRAMING_FRAMES)).astype(int))]
+    points = np.concatenate([scene_points(model, _posed_data(model, qpos_frames[i], data)) for i in framed])
+    _posed_data(model, qpos_frames[indices[0]], data)
+    view = _camera(model, data, camera, aspect=width / height, points=points)
     writer = imageio_ffmpeg.write_frames(str(path), (width, height), fps=fps, codec="libx264",
                                          pix_fmt_out="yuv420p", macro_block_size=2,
-                                         ffmpeg_log_level="error")
+                                         ffmpeg_log_level="error", output_params=["-preset", preset])
     writer.send(None)
     try:
-        with OffscreenRenderer(model, width, height) as renderer:
+        with OffscreenRenderer(model, width, height, samples=samples) as renderer:
             for index in indices:
                 _posed_data(model, qpos_frames[index], data)
-                writer.send(np.ascontiguousarray(renderer.render(data, view, scene_option, shadows=shadows)))
+                frame = renderer.render(data, view, scene_option, shadows=shadows, reflections=reflections)
+                writer.send(np.ascontiguousarray(frame))
     finally:
         writer.close()
     return path

@@ -14,13 +14,18 @@ import numpy as np
 import pytest
 
 from pneumarm.errors import ParameterError
+from pneumarm.framing import fit_view, view_direction
 from pneumarm.render import (
+    CAMERA_PRESETS,
     DEFAULT_CAMERA_DISTANCE,
+    CameraView,
     OffscreenRenderer,
     RenderError,
     default_camera,
+    parse_size,
     render_still,
     render_video,
+    resolve_view,
     video_frame_indices,
 )
 from pneumarm.viewer._models import model_files
@@ -103,10 +108,76 @@ def test_default_camera_frames_the_arm(scene_model, home):
     mujoco.mj_kinematics(scene_model, data)
     camera = default_camera(scene_model, data)
     base = data.xpos[scene_model.body("base").id]
-    gripper = data.xpos[scene_model.body("gripper_body").id]
-    low, high = np.minimum(base, gripper) - 0.1, np.maximum(base, gripper) + 0.1
+    table = data.xpos[scene_model.body("table").id]
+    low, high = np.minimum(base, table) - 0.3, np.maximum(base, table) + 0.6
     assert np.all(camera.lookat >= low) and np.all(camera.lookat <= high)
-    assert DEFAULT_CAMERA_DISTANCE <= camera.distance < 2.5
+    assert DEFAULT_CAMERA_DISTANCE <= camera.distance < 3.0
+    assert (camera.azimuth, camera.elevation) == CAMERA_PRESETS["default"]
+
+
+def arm_mask(scene_model, qpos, tmp_path, camera=None, size=(320, 240)) -> np.ndarray:
+    """Pixels that change when the arm's visual geoms are hidden (no shadows or reflections of it)."""
+    plain = {"samples": 0, "shadows": False, "reflections": False}
+    shown = iio.imread(render_still(scene_model, qpos, tmp_path / "a.png", *size, camera, **plain))
+    without_arm = mujoco.MjvOption()
+    without_arm.geomgroup[ARM_GEOM_GROUP] = 0
+    hidden = iio.imread(render_still(scene_model, qpos, tmp_path / "b.png", *size, camera,
+                                     scene_option=without_arm, **plain))
+    return np.abs(shown.astype(np.int32) - hidden.astype(np.int32)).sum(axis=2) > 60
+
+
+@pytest.mark.parametrize("camera", [None, "front", "side", "top", "back"])
+def test_the_still_frames_the_whole_arm(tmp_path, scene_model, home, camera):
+    mask = arm_mask(scene_model, home, tmp_path, camera)
+    rows, columns = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    assert mask.mean() > 0.02
+    # The arm, top of the mast included, stays clear of every edge of the picture.
+    assert rows[0] > 2 and rows[-1] < mask.shape[0] - 3, (rows[0], rows[-1])
+    assert columns[0] > 2 and columns[-1] < mask.shape[1] - 3, (columns[0], columns[-1])
+
+
+def test_camera_options_turn_the_view(tmp_path, scene_model, home):
+    front = iio.imread(render_still(scene_model, home, tmp_path / "f.png", 160, 120, "front", samples=0))
+    turned = resolve_view("front", azimuth=CAMERA_PRESETS["front"][0] + 90.0)
+    side = iio.imread(render_still(scene_model, home, tmp_path / "s.png", 160, 120, turned, samples=0))
+    assert np.abs(front.astype(np.int32) - side.astype(np.int32)).mean() > 10
+    data = mujoco.MjData(scene_model)
+    data.qpos[:] = home
+    mujoco.mj_kinematics(scene_model, data)
+    assert default_camera(scene_model, data, resolve_view(distance=4.0)).distance == 4.0
+    with pytest.raises(ParameterError, match="must be one of .*'front'"):
+        resolve_view("overhead")
+    with pytest.raises(ParameterError, match="elevation"):
+        CameraView(azimuth=0.0, elevation=90.0)
+    with pytest.raises(ParameterError, match="distance"):
+        resolve_view(distance=-1.0)
+    assert parse_size("1280x720") == (1280, 720)
+    for bad in ("1280", "0x10", "axb", "12x-3"):
+        with pytest.raises(ParameterError, match="WIDTHxHEIGHT"):
+            parse_size(bad)
+
+
+def test_fit_view_puts_every_point_inside_the_frustum_and_is_tight():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        points = rng.normal(size=(50, 3)) * rng.uniform(0.1, 2.0, 3) + rng.uniform(-1, 1, 3)
+        azimuth, elevation = rng.uniform(-180, 180), rng.uniform(-80, 80)
+        fov, aspect, margin = rng.uniform(30, 90), rng.uniform(0.5, 2.0), rng.uniform(0.5, 1.0)
+        lookat, distance = fit_view(points, azimuth, elevation, fov, aspect=aspect, margin=margin)
+        forward = view_direction(azimuth, elevation)
+        right = np.cross(forward, [0, 0, 1])
+        right /= np.linalg.norm(right)
+        up = np.cross(right, forward)
+        offsets = points - (lookat - distance * forward)  # from the camera
+        depth = offsets @ forward
+        assert np.all(depth > 0)
+        u = np.abs(offsets @ right) / depth / (np.tan(np.radians(fov) / 2) * margin * aspect)
+        v = np.abs(offsets @ up) / depth / (np.tan(np.radians(fov) / 2) * margin)
+        worst = np.maximum(u, v)
+        assert worst.max() <= 1 + 1e-9  # all in view
+        assert worst.max() > 0.999  # and no farther than needed
+    with pytest.raises(ParameterError, match="points"):
+        fit_view(np.zeros((0, 3)), 0, 0, 45)
 
 
 def test_bad_requests_are_reported(tmp_path, scene_model, home):
