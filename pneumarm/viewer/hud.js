@@ -13,13 +13,13 @@
   const css = `
     #pneumarm-hud { position: absolute; inset: 0; pointer-events: none; font: 12px/1.35 system-ui,
       -apple-system, "Segoe UI", Helvetica, Arial, sans-serif; color: #f4f6fa; }
-    #pneumarm-hud .panel { position: absolute; background: rgba(16, 22, 36, 0.78); border-radius: 6px;
-      padding: 8px 10px; pointer-events: auto; }
+    #pneumarm-hud .panel { position: absolute; background: rgba(16, 22, 36, 0.72); border-radius: 6px;
+      padding: 6px 9px; pointer-events: auto; }
     #pneumarm-title { left: 10px; top: 10px; font-size: 15px; font-weight: 600; }
     #pneumarm-title .sub { display: block; font-size: 11px; font-weight: 400; color: #b8c2d6; }
     #pneumarm-time { left: 10px; bottom: 10px; font: 600 16px/1.2 ui-monospace, Menlo, Consolas, monospace; }
-    #pneumarm-readout { left: 10px; top: 68px; }
-    #pneumarm-readout table { border-collapse: collapse; font: 12px/1.4 ui-monospace, Menlo, Consolas,
+    #pneumarm-readout { left: 10px; bottom: 48px; }
+    #pneumarm-readout table { border-collapse: collapse; font: 11px/1.35 ui-monospace, Menlo, Consolas,
       monospace; }
     #pneumarm-readout th { font-weight: 600; color: #b8c2d6; text-align: right; padding: 0 6px; }
     #pneumarm-readout th:first-child, #pneumarm-readout td:first-child { text-align: left; }
@@ -28,12 +28,11 @@
       vertical-align: -1px; margin-right: 4px; border: 1px solid rgba(255,255,255,0.5); }
     #pneumarm-readout .lamp { display: inline-block; width: 10px; height: 10px; border-radius: 50%;
       vertical-align: -1px; margin-right: 4px; }
-    #pneumarm-colorbar { right: 10px; bottom: 10px; width: 250px; }
+    #pneumarm-colorbar { right: 10px; bottom: 10px; width: 240px; padding-right: 16px; }
     #pneumarm-colorbar .bar { height: 12px; border-radius: 2px; margin: 3px 0 0 0; }
     #pneumarm-colorbar .ticks { position: relative; height: 14px; font-size: 10px; color: #d8deea; }
     #pneumarm-colorbar .ticks span { position: absolute; transform: translateX(-50%); }
     #pneumarm-colorbar .label { font-size: 10px; color: #b8c2d6; margin-top: 2px; }
-    #pneumarm-help { right: 10px; bottom: 10px; font-size: 11px; color: #c8d0e0; }
   `;
   const style = document.createElement("style");
   style.textContent = css;
@@ -159,8 +158,13 @@
     if (command.type === "pneumarm_hud") handle(command);
     else original(command);
   };
-  // meshcat starts with its controls closed: show them (scene tree, animation play/pause/scrub).
-  if (viewer.gui) viewer.gui.open();
+  // meshcat starts with its controls closed: show them (animation play, pause, scrub), with the
+  // scene tree folded so that it does not cover the view (one click opens it).
+  if (viewer.gui) {
+    viewer.gui.open();
+    const scene = viewer.gui.__folders && viewer.gui.__folders["Scene"];
+    if (scene) scene.close();
+  }
   window.pneumarm_hud = state;
   requestAnimationFrame(tick);
 })();

@@ -524,8 +524,8 @@ class ArmScene:
         points = self.extent_points(configurations)
         if len(points) == 0:
             return np.zeros(3), 0.0
-        # The overlays cover the page's corners: keep the scene within 80 % of the half view.
-        centre, distance = fit_view(points, azimuth_deg, elevation_deg, fov_deg, aspect=aspect, margin=0.8)
+        # The overlays cover parts of the page's edges: keep the scene within 75 % of the half view.
+        centre, distance = fit_view(points, azimuth_deg, elevation_deg, fov_deg, aspect=aspect, margin=0.75)
         self.set_camera(centre - distance * view_direction(azimuth_deg, elevation_deg), centre)
         return centre, distance
 
