@@ -211,3 +211,18 @@ def test_unusable_gl_backend_gives_a_clear_error():
     assert "RenderError: cannot create an offscreen OpenGL context with MUJOCO_GL='egl'" in result.stdout, (
         result.stdout + result.stderr)
     assert "libegl1" in result.stdout
+
+
+def test_cli_picture_options(tmp_path, capsys):
+    from pneumarm.cli import main
+
+    out = tmp_path / "run"
+    assert main(["run", "step_wrist_roll", "--out", str(out), "--still", "end.png", "--camera", "top",
+                 "--elevation", "-80", "--size", "320x240"]) == 0
+    assert iio.imread(out / "end.png").shape == (240, 320, 3)
+    # Bad picture options are reported before the simulation runs (no results written).
+    for options in (["--camera", "overhead"], ["--size", "320"], ["--elevation", "95"]):
+        bad = tmp_path / "bad"
+        assert main(["run", "step_wrist_roll", "--out", str(bad), "--still", "x.png", *options]) == 2
+        assert not bad.exists()
+    assert "must be a preset" in capsys.readouterr().err

@@ -684,3 +684,76 @@ def test_bad_run_folders_are_reported(tmp_path):
     np.savez(run_dir / "timeseries.npz", **series)
     with pytest.raises(ParameterError, match="nq"):
         replay(run_dir)
+
+
+# --- overlay and notebook ---------------------------------------------------------------------------
+def hud_commands(commands: list[dict]) -> dict[str, dict]:
+    return {c["kind"]: c["data"] for c in commands if c["type"] == "pneumarm_hud"}
+
+
+def test_live_overlay_commands_carry_the_readout(ranges):
+    with LiveViewer(MODEL, speed=float("inf"), motion="demo") as viewer:
+        pressures = dict.fromkeys(ranges, 2.5e5)
+        qpos = viewer.scene.model.qpos0.copy()
+        qpos[joint_qpos_address(viewer.scene.model, "base_yaw")] = 0.5
+        viewer.update(0.75, qpos, pressures, {j: j == "lift" for j in ranges}, {"base_yaw": 0.6})
+        hud = hud_commands(viewer.session.scene_commands())
+        page = viewer.session.static_html()
+    assert hud["layout"]["title"] == "pneumarm · mm2_arm: demo"
+    assert [j["name"] for j in hud["layout"]["joints"]] == list(ranges)
+    assert {j["name"]: j["unit"] for j in hud["layout"]["joints"]}["extend"] == "mm"
+    assert sorted(r["high_kpa"] for r in hud["layout"]["ranges"]) == sorted({ranges[j][1] / 1e3 for j in ranges})
+    state = hud["state"]
+    assert state["time"] == 0.75
+    row = state["rows"]["base_yaw"]
+    assert row["position"] == pytest.approx(np.degrees(0.5)) and row["error"] == pytest.approx(np.degrees(0.1))
+    assert row["pressure_kpa"] == 250.0 and row["valve"] is False and state["rows"]["lift"]["valve"] is True
+    assert state["rows"]["extend"]["error"] is None  # no target: no error
+    assert "<title>pneumarm · mm2_arm: demo</title>" in page and "pneumarm-hud" in page
+
+
+def test_move_goals_hold_each_move_target():
+    from pneumarm.viewer.replay import move_goals
+
+    time_s = np.arange(0.0, 3.0, 0.1)
+    command = {"lift": np.linspace(0.0, 0.3, len(time_s)), "extend": np.where(time_s > 2.0, np.nan, 0.1)}
+    moves = [{"t_start_s": 1.0, "t_end_s": 2.0, "joints": {"lift": {"target": 0.25}}},
+             {"t_start_s": 1.5, "t_end_s": 2.5, "joints": {"extend": {"target": 0.2}}}, {"no": "move"}]
+    goals = move_goals(time_s, command, moves)
+    during = (time_s >= 1.0 - 1e-9) & (time_s < 2.0 - 1e-9)
+    np.testing.assert_array_equal(goals["lift"][during], 0.25)
+    np.testing.assert_array_equal(goals["lift"][~during], command["lift"][~during])
+    assert np.isnan(goals["extend"][time_s > 2.05]).all()  # not position-controlled stays so
+    np.testing.assert_array_equal(goals["extend"][(time_s >= 1.5 - 1e-9) & (time_s <= 2.0)], 0.2)
+
+
+def test_a_run_in_memory_shows_inline_as_a_self_contained_iframe(scene_model):
+    import html as html_module
+
+    from controllers import make_controller
+    from pneumarm.recording import SIGNALS
+    from pneumarm.simulator import Simulator
+    from pneumarm.viewer import RecordedRun, embed_html
+
+    with Simulator(MODEL, make_controller("pwm_cascade")) as simulator:
+        recording = simulator.run(0.3)
+    run = RecordedRun.from_recording(recording, {"model": MODEL, "motion": "hold"})
+    np.testing.assert_array_equal(run.pressure["lift"], recording.data[: recording.size, SIGNALS.index("pressure"), 1])
+    snippet = run._repr_html_()
+    assert snippet.startswith("<iframe srcdoc=\"") and embed_html(run).startswith("<iframe srcdoc=\"")
+    page = html_module.unescape(snippet.split('srcdoc="', 1)[1].split('" style=', 1)[0])
+    assert page.startswith("<!DOCTYPE html>") and "<title>pneumarm · mm2_arm: hold (replay)</title>" in page
+    assert external_references(page) == []
+    commands = decode_static_html(page)
+    hud = hud_commands(commands)
+    indices = animation_frame_indices(run.time, 30)
+    timeline = hud["timeline"]
+    assert len(timeline["time"]) == len(indices) == 9
+    np.testing.assert_allclose(timeline["time"], run.time[indices])
+    np.testing.assert_allclose(timeline["rows"]["lift"]["pressure_kpa"], run.pressure["lift"][indices] / 1e3,
+                               atol=0.005)
+    lift = scene_model.joint("lift").qposadr[0]
+    np.testing.assert_allclose(timeline["rows"]["lift"]["position"], run.qpos[indices, lift] * 1e3, atol=1e-4)
+    assert any(c["type"] == "set_animation" for c in commands)
+    with pytest.raises(ParameterError, match="model"):
+        RecordedRun.from_recording(recording, {})
