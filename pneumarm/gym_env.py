@@ -63,7 +63,7 @@ class DutyInput:
         duty[:] = self.command
 
 
-class PneumaticArmEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
+class PneumaticArmEnv(gymnasium.Env[dict[str, Any], np.ndarray]):
     """A pneumatic arm whose valves the agent drives by their PWM duties (see the module docstring).
 
     Args:
@@ -104,7 +104,7 @@ class PneumaticArmEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
         # MuJoCo's joint limits are soft: leave a tenth of the travel either side for penetration.
         slack = POSITION_SLACK * self._span
         self.action_space = spaces.Box(0.0, 1.0, (n,), np.float32)
-        self.observation_space = spaces.Dict({
+        self.observation_space: spaces.Dict = spaces.Dict({
             "position": spaces.Box((self.position_range[:, 0] - slack).astype(np.float32),
                                    (self.position_range[:, 1] + slack).astype(np.float32), (n,), np.float32),
             "velocity": spaces.Box(-np.inf, np.inf, (n,), np.float32),
@@ -119,7 +119,8 @@ class PneumaticArmEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
         self._episode_start = 0.0
 
     def _middle(self) -> np.ndarray:
-        return self.position_range.mean(axis=1)
+        middle: np.ndarray = self.position_range.mean(axis=1)
+        return middle
 
     # --- gymnasium API ---------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None

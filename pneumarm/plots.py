@@ -166,7 +166,7 @@ def _scale(kind: str) -> tuple[float, str]:
     return (1e3, "mm") if kind == "slide" else (180.0 / math.pi, "deg")
 
 
-def _mark_moves(axes: Sequence[Any], marks: Sequence[MoveMark], label_axes: Sequence[Any]) -> None:
+def _mark_moves(axes: Any, marks: Sequence[MoveMark], label_axes: Any) -> None:
     """Shade each move's duration (alternating tones) and number it at the top of ``label_axes``."""
     for ax in axes:
         for k, mark in enumerate(marks):
@@ -214,7 +214,7 @@ def _pwm_period(parameters: Mapping[str, Any] | None, joint: str) -> float | Non
 
 def _top(fig: Any, marks: Sequence[MoveMark]) -> float:
     """Top of the panels' area (figure fraction): room for the title and the move key."""
-    return 1.0 - (0.8 if marks else 0.5) / fig.get_figheight()
+    return 1.0 - (0.8 if marks else 0.5) / float(fig.get_figheight())
 
 
 def _savefig(fig: Any, path: Path) -> Path:
