@@ -159,12 +159,14 @@ class LiveViewer:
 
         Pass it as ``Simulator.run(..., observer=viewer.observe)``. Reads the simulator's time,
         ``data.qpos`` (by joint name, through the simulator's own model), chamber pressures, PWM
-        duties (valve state at the current carrier phase) and reference positions.
+        duties (valve state at the current carrier phase) and reference positions (of the joints
+        under position control).
 
         Returns:
             False if the frame was dropped (see :meth:`update`).
         """
-        from pneumarm.pwm import valve_is_open  # the viewer needs the core only when observing it
+        from pneumarm.control import MODE_POSITION  # the viewer needs the core only when observing it
+        from pneumarm.pwm import valve_is_open
 
         time = float(simulator.time)
         shown = [j for j in simulator.joints if j in self.scene.pressure_ranges]
@@ -172,8 +174,10 @@ class LiveViewer:
         pressure, duty = simulator.chamber_pressures(), simulator.duty
         periods = {j: simulator.pneumatic.parameters[j].pwm_period for j in shown}
         valves = {j: valve_is_open(time, float(duty[index[j]]), periods[j]) for j in shown}
-        targets = {j: float(simulator.reference.position[index[j]]) for j in simulator.joints
-                   if j in self.scene.configuration}
+        # A joint under force control (a gripper gripping) has no position target: no ghost, no error.
+        reference = simulator.reference
+        targets = {j: float(reference.position[index[j]]) for j in simulator.joints
+                   if j in self.scene.configuration and int(reference.mode[index[j]]) == MODE_POSITION}
         return self.update(time, joint_positions(simulator.model, simulator.data.qpos),
                            {j: float(pressure[index[j]]) for j in shown}, valves, targets)
 
