@@ -280,8 +280,12 @@ def test_twenty_sessions_leave_no_process_and_no_port():
             used_ports |= {port_of(s.web_url), port_of(s.zmq_url)}
     assert child_pids() - before == set()
     assert not any(Path(f"/proc/{pid}").exists() for pid in pids)
-    assert not used_ports & system_listeners()
-    assert all(port_is_free(port) for port in used_ports)
+    # Other programs on the machine (another test run) may take the freed ports at once: only this
+    # process and its children must hold none of them, and the ports nobody else took are free.
+    ours = {port for pid in (os.getpid(), *child_pids()) for _, port in listening_sockets(pid)}
+    assert not used_ports & ours
+    foreign = system_listeners()
+    assert all(port_is_free(port) for port in used_ports - foreign)
 
 
 def test_many_browser_connections_do_not_block_the_server(session):
