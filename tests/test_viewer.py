@@ -761,3 +761,10 @@ def test_a_run_in_memory_shows_inline_as_a_self_contained_iframe(scene_model):
     assert any(c["type"] == "set_animation" for c in commands)
     with pytest.raises(ParameterError, match="model"):
         RecordedRun.from_recording(recording, {})
+    # A run_motion result displays the same way (its summary names the model and motion).
+    from pneumarm.run import RunResult
+
+    result = RunResult(motion=None, model=None, trajectory=None, recording=recording,
+                       summary={"model": MODEL, "motion": "hold", "moves": []}, out=None)
+    inline = html_module.unescape(result._repr_html_())
+    assert "<title>pneumarm · mm2_arm: hold (replay)</title>" in inline
