@@ -128,7 +128,7 @@ def _run(args: argparse.Namespace, motion: str) -> int:
 
         viewer = open_live_viewer(model.name, speed=args.speed, open_browser=args.open_browser, motion=path.stem)
         print(f"meshcat viewer: {viewer.url}")
-        observer = viewer.observe
+        observer = viewer  # an observer that is also told the trajectory (its ghost shows each move's target)
     print(f"running {path.stem} on {model.name} with {controller.name} -> {out}")
     try:
         result = run_motion(path, out, controller=controller, model=model, settings=settings, observer=observer)

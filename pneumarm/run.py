@@ -225,7 +225,9 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
         model: A loaded model (default: the one the motion names).
         settings: Simulation settings.
         progress: Called with (simulated, total) [s] about once a second; None for silence.
-        observer: Called with the simulator every ~1/30 s of simulated time (live views).
+        observer: Called with the simulator every ~1/30 s of simulated time (live views). If it
+            has a ``set_trajectory`` method, that is called with the run's trajectory first (a
+            live view then shows where each move is going).
         plots: Write PNG plots.
     """
     from controllers import PwmCascadeController
@@ -248,6 +250,8 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
         sim.reset(hold_preset=True, reference=dict(zip(model.joints, sim.reference.position)))
         duration = trajectory.duration + settings.settle_time
         started = wallclock.perf_counter()
+        if observer is not None and callable(getattr(observer, "set_trajectory", None)):
+            observer.set_trajectory(trajectory)  # type: ignore[attr-defined]
         recording = sim.run(duration, source, progress=progress, observer=observer)
         wall = wallclock.perf_counter() - started
     if progress is not None:

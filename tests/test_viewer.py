@@ -768,3 +768,30 @@ def test_a_run_in_memory_shows_inline_as_a_self_contained_iframe(scene_model):
                        summary={"model": MODEL, "motion": "hold", "moves": []}, out=None)
     inline = html_module.unescape(result._repr_html_())
     assert "<title>pneumarm · mm2_arm: hold (replay)</title>" in inline
+
+
+def test_live_view_ghost_shows_the_target_of_the_move_in_progress(scene_model):
+    from pneumarm.run import run_motion
+
+    class Recorder(LiveViewer):
+        def __init__(self) -> None:
+            super().__init__(MODEL, speed=float("inf"), motion="step_lift")
+            self.frames: list[tuple[float, dict, dict]] = []
+
+        def update(self, time, qpos_by_joint, pressures=None, valve_open=None, targets=None, goals=None):
+            self.frames.append((time, dict(targets or {}), dict(goals or {})))
+            return super().update(time, qpos_by_joint, pressures, valve_open, targets, goals)
+
+    with Recorder() as viewer:
+        result = run_motion("step_lift", observer=viewer, progress=None, plots=False)
+    moves = [m for m in result.summary["moves"] if "lift" in m["joints"]]
+    assert moves
+    move = moves[0]
+    start, end = move["t_start_s"], move["t_end_s"]
+    middle = [(x, g) for t, x, g in viewer.frames if start + 0.25 * (end - start) < t < start + 0.75 * (end - start)]
+    assert middle
+    target = move["joints"]["lift"]["target"]
+    step = abs(target - middle[0][0]["lift"])
+    for commanded, goal in middle:  # the ghost is at the move's end, the readout's x_d on the way there
+        assert goal["lift"] == pytest.approx(target)
+        assert abs(commanded["lift"] - target) > 0.05 * step > 0

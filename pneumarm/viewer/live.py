@@ -106,6 +106,7 @@ class LiveViewer:
             pressure_ranges = {} if files.pneumatics is None else read_pressure_ranges(files.pneumatics)
         self.pacer = pacer if pacer is not None else FramePacer(speed=speed)
         self._owns_session = session is None
+        self._trajectory: Any = None
         self.session = MeshcatSession() if session is None else session
         try:
             self.scene = ArmScene(self.session.visualizer, files.urdf, mjcf=files.mjcf,
@@ -121,6 +122,18 @@ class LiveViewer:
             self.close()
             raise
 
+    def set_trajectory(self, trajectory: Any) -> None:
+        """Show each move's target as the ghost (a :class:`pneumarm.trajectory.Trajectory`).
+
+        Without a trajectory, :meth:`observe` shows the reference of the moment, which leads the
+        arm only by its tracking lag. ``run_motion`` calls this for an observer that has it.
+        """
+        self._trajectory = trajectory
+
+    def __call__(self, simulator: Any) -> bool:
+        """Same as :meth:`observe` (a viewer can be passed as ``observer`` itself)."""
+        return self.observe(simulator)
+
     @property
     def web_url(self) -> str:
         """Address of the viewer page (loopback)."""
@@ -133,7 +146,7 @@ class LiveViewer:
 
     def update(self, time: float, qpos_by_joint: JointValues, pressures: Mapping[str, float] | None = None,
                valve_open: Mapping[str, bool] | None = None,
-               targets: Mapping[str, float] | None = None) -> bool:
+               targets: Mapping[str, float] | None = None, goals: Mapping[str, float] | None = None) -> bool:
         """Show one frame when it is due (blocks until then); returns False if it was dropped.
 
         Args:
@@ -142,11 +155,15 @@ class LiveViewer:
                 or the full MuJoCo ``qpos`` of the model's MJCF scene (also poses the object).
             pressures: Chamber-1 pressure in [Pa] per pneumatic joint.
             valve_open: Per pneumatic joint, True while the valve connects chamber 1 to the supply.
-            targets: Commanded target position x_d per joint in [m] or [rad].
+            targets: Commanded position x_d per joint in [m] or [rad]: the readout's error is
+                x_d - x.
+            goals: Where the ghost is drawn, per joint in [m] or [rad] (e.g. the target of the
+                move in progress); default: ``targets``.
         """
         if not self.pacer.wait(time):
             return False
-        self.scene.show(qpos_by_joint, pressures, valve_open, targets)
+        ghost = targets if goals is None else {**(targets or {}), **goals}
+        self.scene.show(qpos_by_joint, pressures, valve_open, ghost)
         positions = {j: self.scene.configuration[j] for j in self.scene.readout_joints
                      if j in self.scene.configuration}
         kinds = {j: self.scene.joint_kind(j) for j in self.scene.readout_joints}
@@ -160,7 +177,7 @@ class LiveViewer:
         Pass it as ``Simulator.run(..., observer=viewer.observe)``. Reads the simulator's time,
         ``data.qpos`` (by joint name, through the simulator's own model), chamber pressures, PWM
         duties (valve state at the current carrier phase) and reference positions (of the joints
-        under position control).
+        under position control; with :meth:`set_trajectory`, the target of the move in progress).
 
         Returns:
             False if the frame was dropped (see :meth:`update`).
@@ -178,8 +195,12 @@ class LiveViewer:
         reference = simulator.reference
         targets = {j: float(reference.position[index[j]]) for j in simulator.joints
                    if j in self.scene.configuration and int(reference.mode[index[j]]) == MODE_POSITION}
+        goals = None
+        if self._trajectory is not None:
+            segment_targets = self._trajectory.segment_at(time).targets
+            goals = {j: float(segment_targets[j]) for j in targets if j in segment_targets}
         return self.update(time, joint_positions(simulator.model, simulator.data.qpos),
-                           {j: float(pressure[index[j]]) for j in shown}, valves, targets)
+                           {j: float(pressure[index[j]]) for j in shown}, valves, targets, goals)
 
     def open_browser(self) -> None:
         """Open the viewer page in the user's web browser."""
