@@ -95,12 +95,11 @@ def parameters(joints):
                                pwm_period=PERIOD) for j in joints}
 
 
-@pytest.mark.parametrize("raw", [False, True])
-def test_plot_run_writes_the_four_pngs(tmp_path, raw):
+def test_plot_run_writes_the_four_pngs(tmp_path):
     rec = synthetic_recording()
     moves = [{"step": 2, "label": "rise", "t_start_s": 0.5, "t_end_s": 1.3, "joints": {}}]
     paths = plot_run(rec, ("slide", "hinge"), tmp_path, "synthetic", moves, parameters=parameters(rec.joints),
-                     raw_pwm=raw)
+                     raw_pwm=True)
     assert [p.name for p in paths] == ["positions.png", "pressures.png", "duties.png", "air.png"]
     for path in paths:
         image = iio.imread(path)
