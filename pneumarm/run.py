@@ -10,7 +10,7 @@
   time after the move and the overshoot; per joint the air consumed [kg] and valve switches; the
   simulated and wall time and the real-time factor; the scripted faults with the position errors
   they caused (``faults``) and MuJoCo's warning messages (``mujoco_warnings``);
-- ``positions.png``, ``pressures.png``, ``duties.png``.
+- ``positions.png``, ``pressures.png``, ``duties.png``, ``air.png`` (see :mod:`pneumarm.plots`).
 
 An interrupted run (Ctrl-C) writes the same files for the part simulated, flagged
 ``"interrupted": true``.
@@ -117,6 +117,12 @@ class RunResult:
     """The scripted faults as applied (``Simulator.fault_events``)."""
     warnings: list[str] = dataclasses.field(default_factory=list)
     """MuJoCo's warning messages during the run (``Simulator.warnings``)."""
+
+    def _repr_html_(self) -> str:
+        """The run's replay as an embedded self-contained 3-D scene (Jupyter shows it inline)."""
+        from pneumarm.viewer import RecordedRun
+
+        return RecordedRun.from_recording(self.recording, self.summary, self.out)._repr_html_()
 
 
 def read_motion_model(path: Path) -> str:
@@ -254,7 +260,9 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
         model: A loaded model (default: the one the motion names).
         settings: Simulation settings.
         progress: Called with (simulated, total) [s] about once a second; None for silence.
-        observer: Called with the simulator every ~1/30 s of simulated time (live views).
+        observer: Called with the simulator every ~1/30 s of simulated time (live views). If it
+            has a ``set_trajectory`` method, that is called with the run's trajectory first (a
+            live view then shows where each move is going).
         plots: Write PNG plots.
     """
     from controllers import PwmCascadeController
@@ -279,6 +287,8 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
         sim.schedule_faults(trajectory.faults)
         duration = trajectory.duration + settings.settle_time
         started = wallclock.perf_counter()
+        if observer is not None and callable(getattr(observer, "set_trajectory", None)):
+            observer.set_trajectory(trajectory)  # type: ignore[attr-defined]
         recording = sim.run(duration, source, progress=progress, observer=observer)
         wall = wallclock.perf_counter() - started
     if progress is not None:
@@ -321,6 +331,7 @@ def write_results(result: RunResult, plots: bool = True) -> None:
     if plots and rec.size:
         from pneumarm.plots import plot_run
 
-        plot_run(rec, result.model.joint_kinds, out, title=f"{result.model.name}: {Path(result.motion.source).stem}")
+        plot_run(rec, result.model.joint_kinds, out, title=f"{result.model.name}: {Path(result.motion.source).stem}",
+                 moves=result.summary.get("moves"), parameters=result.model.parameters)
 
 

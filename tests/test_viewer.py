@@ -34,7 +34,7 @@ from pneumarm.viewer import (
     replay,
 )
 from pneumarm.viewer._models import model_files, pressure_ranges
-from pneumarm.viewer.scene import VALVE_CLOSED_COLOR, VALVE_OPEN_COLOR
+from pneumarm.viewer.scene import PRESSURE_STOPS, VALVE_CLOSED_COLOR, VALVE_OPEN_COLOR
 from pneumarm.viewer.server import meshcat_geometry
 
 MODEL = "mm2_arm"
@@ -280,8 +280,12 @@ def test_twenty_sessions_leave_no_process_and_no_port():
             used_ports |= {port_of(s.web_url), port_of(s.zmq_url)}
     assert child_pids() - before == set()
     assert not any(Path(f"/proc/{pid}").exists() for pid in pids)
-    assert not used_ports & system_listeners()
-    assert all(port_is_free(port) for port in used_ports)
+    # Other programs on the machine (another test run) may take the freed ports at once: only this
+    # process and its children must hold none of them, and the ports nobody else took are free.
+    ours = {port for pid in (os.getpid(), *child_pids()) for _, port in listening_sockets(pid)}
+    assert not used_ports & ours
+    foreign = system_listeners()
+    assert all(port_is_free(port) for port in used_ports - foreign)
 
 
 def test_many_browser_connections_do_not_block_the_server(session):
@@ -477,9 +481,14 @@ def test_actuator_visuals_follow_the_naming_rule(session, arm, ranges):
 def test_pressure_colour_runs_from_blue_at_atmosphere_to_red_at_supply():
     blue, red = pressure_color(101300.0, 101300.0, 5e5), pressure_color(5e5, 101300.0, 5e5)
     assert blue[2] > 0.9 > blue[0] and red[0] > 0.9 > red[2]
-    middle = pressure_color((101300.0 + 5e5) / 2.0, 101300.0, 5e5)
-    np.testing.assert_allclose(middle, (np.array(blue) + np.array(red)) / 2.0)
-    assert pressure_color(2e6, 101300.0, 5e5) == red  # the display saturates
+    low, high = 101300.0, 5e5
+    for (f0, *c0), (f1, *c1) in zip(PRESSURE_STOPS[:-1], PRESSURE_STOPS[1:], strict=True):
+        np.testing.assert_allclose(pressure_color(low + f0 * (high - low), low, high), c0, atol=1e-12)
+        halfway = pressure_color(low + (f0 + f1) / 2 * (high - low), low, high)
+        np.testing.assert_allclose(halfway, (np.array(c0) + np.array(c1)) / 2.0, atol=1e-12)  # linear between stops
+    # Holding pressures a quarter of the range apart get clearly different colours (not one purple).
+    assert np.abs(np.subtract(pressure_color(2.0e5, low, high), pressure_color(3.0e5, low, high))).max() > 0.3
+    assert pressure_color(2e6, low, high) == red  # the display saturates
 
 
 # --- live view ------------------------------------------------------------------------------------
@@ -679,3 +688,110 @@ def test_bad_run_folders_are_reported(tmp_path):
     np.savez(run_dir / "timeseries.npz", **series)
     with pytest.raises(ParameterError, match="nq"):
         replay(run_dir)
+
+
+# --- overlay and notebook ---------------------------------------------------------------------------
+def hud_commands(commands: list[dict]) -> dict[str, dict]:
+    return {c["kind"]: c["data"] for c in commands if c["type"] == "pneumarm_hud"}
+
+
+def test_live_overlay_commands_carry_the_readout(ranges):
+    with LiveViewer(MODEL, speed=float("inf"), motion="demo") as viewer:
+        pressures = dict.fromkeys(ranges, 2.5e5)
+        qpos = viewer.scene.model.qpos0.copy()
+        qpos[joint_qpos_address(viewer.scene.model, "base_yaw")] = 0.5
+        viewer.update(0.75, qpos, pressures, {j: j == "lift" for j in ranges}, {"base_yaw": 0.6})
+        hud = hud_commands(viewer.session.scene_commands())
+        page = viewer.session.static_html()
+    assert hud["layout"]["title"] == "pneumarm · mm2_arm: demo"
+    assert [j["name"] for j in hud["layout"]["joints"]] == list(ranges)
+    assert {j["name"]: j["unit"] for j in hud["layout"]["joints"]}["extend"] == "mm"
+    assert sorted(r["high_kpa"] for r in hud["layout"]["ranges"]) == sorted({ranges[j][1] / 1e3 for j in ranges})
+    state = hud["state"]
+    assert state["time"] == 0.75
+    row = state["rows"]["base_yaw"]
+    assert row["position"] == pytest.approx(np.degrees(0.5)) and row["error"] == pytest.approx(np.degrees(0.1))
+    assert row["pressure_kpa"] == 250.0 and row["valve"] is False and state["rows"]["lift"]["valve"] is True
+    assert state["rows"]["extend"]["error"] is None  # no target: no error
+    assert "<title>pneumarm · mm2_arm: demo</title>" in page and "pneumarm-hud" in page
+
+
+def test_move_goals_hold_each_move_target():
+    from pneumarm.viewer.replay import move_goals
+
+    time_s = np.arange(0.0, 3.0, 0.1)
+    command = {"lift": np.linspace(0.0, 0.3, len(time_s)), "extend": np.where(time_s > 2.0, np.nan, 0.1)}
+    moves = [{"t_start_s": 1.0, "t_end_s": 2.0, "joints": {"lift": {"target": 0.25}}},
+             {"t_start_s": 1.5, "t_end_s": 2.5, "joints": {"extend": {"target": 0.2}}}, {"no": "move"}]
+    goals = move_goals(time_s, command, moves)
+    during = (time_s >= 1.0 - 1e-9) & (time_s < 2.0 - 1e-9)
+    np.testing.assert_array_equal(goals["lift"][during], 0.25)
+    np.testing.assert_array_equal(goals["lift"][~during], command["lift"][~during])
+    assert np.isnan(goals["extend"][time_s > 2.05]).all()  # not position-controlled stays so
+    np.testing.assert_array_equal(goals["extend"][(time_s >= 1.5 - 1e-9) & (time_s <= 2.0)], 0.2)
+
+
+def test_a_run_in_memory_shows_inline_as_a_self_contained_iframe(scene_model):
+    import html as html_module
+
+    from controllers import make_controller
+    from pneumarm.recording import SIGNALS
+    from pneumarm.simulator import Simulator
+    from pneumarm.viewer import RecordedRun, embed_html
+
+    with Simulator(MODEL, make_controller("pwm_cascade")) as simulator:
+        recording = simulator.run(0.3)
+    run = RecordedRun.from_recording(recording, {"model": MODEL, "motion": "hold"})
+    np.testing.assert_array_equal(run.pressure["lift"], recording.data[: recording.size, SIGNALS.index("pressure"), 1])
+    snippet = run._repr_html_()
+    assert snippet.startswith("<iframe srcdoc=\"") and embed_html(run).startswith("<iframe srcdoc=\"")
+    page = html_module.unescape(snippet.split('srcdoc="', 1)[1].split('" style=', 1)[0])
+    assert page.startswith("<!DOCTYPE html>") and "<title>pneumarm · mm2_arm: hold (replay)</title>" in page
+    assert external_references(page) == []
+    commands = decode_static_html(page)
+    hud = hud_commands(commands)
+    indices = animation_frame_indices(run.time, 30)
+    timeline = hud["timeline"]
+    assert len(timeline["time"]) == len(indices) == 9
+    np.testing.assert_allclose(timeline["time"], run.time[indices])
+    np.testing.assert_allclose(timeline["rows"]["lift"]["pressure_kpa"], run.pressure["lift"][indices] / 1e3,
+                               atol=0.005)
+    lift = scene_model.joint("lift").qposadr[0]
+    np.testing.assert_allclose(timeline["rows"]["lift"]["position"], run.qpos[indices, lift] * 1e3, atol=1e-4)
+    assert any(c["type"] == "set_animation" for c in commands)
+    with pytest.raises(ParameterError, match="model"):
+        RecordedRun.from_recording(recording, {})
+    # A run_motion result displays the same way (its summary names the model and motion).
+    from pneumarm.run import RunResult
+
+    result = RunResult(motion=None, model=None, trajectory=None, recording=recording,
+                       summary={"model": MODEL, "motion": "hold", "moves": []}, out=None)
+    inline = html_module.unescape(result._repr_html_())
+    assert "<title>pneumarm · mm2_arm: hold (replay)</title>" in inline
+
+
+def test_live_view_ghost_shows_the_target_of_the_move_in_progress(scene_model):
+    from pneumarm.run import run_motion
+
+    class Recorder(LiveViewer):
+        def __init__(self) -> None:
+            super().__init__(MODEL, speed=float("inf"), motion="step_lift")
+            self.frames: list[tuple[float, dict, dict]] = []
+
+        def update(self, time, qpos_by_joint, pressures=None, valve_open=None, targets=None, goals=None):
+            self.frames.append((time, dict(targets or {}), dict(goals or {})))
+            return super().update(time, qpos_by_joint, pressures, valve_open, targets, goals)
+
+    with Recorder() as viewer:
+        result = run_motion("step_lift", observer=viewer, progress=None, plots=False)
+    moves = [m for m in result.summary["moves"] if "lift" in m["joints"]]
+    assert moves
+    move = moves[0]
+    start, end = move["t_start_s"], move["t_end_s"]
+    middle = [(x, g) for t, x, g in viewer.frames if start + 0.25 * (end - start) < t < start + 0.75 * (end - start)]
+    assert middle
+    target = move["joints"]["lift"]["target"]
+    step = abs(target - middle[0][0]["lift"])
+    for commanded, goal in middle:  # the ghost is at the move's end, the readout's x_d on the way there
+        assert goal["lift"] == pytest.approx(target)
+        assert abs(commanded["lift"] - target) > 0.05 * step > 0

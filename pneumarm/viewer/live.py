@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from pneumarm.errors import ParameterError
+from pneumarm.viewer import hud
 from pneumarm.viewer._models import model_files
 from pneumarm.viewer._models import pressure_ranges as read_pressure_ranges
 from pneumarm.viewer.scene import ArmScene, JointValues
@@ -93,25 +94,45 @@ class LiveViewer:
         pressure_ranges: (atmospheric, supply) pressure in [Pa] per pneumatic joint; default:
             from the model's ``pneumatics.toml``.
         pacer: Frame timing (default ``FramePacer(speed)``).
+        motion: Name of the motion shown, for the page title ("" if none).
         scene_options: Passed on to :class:`ArmScene` (``actuator_visuals``, ``tool_links``).
     """
 
     def __init__(self, model: str | Path, speed: float = 1.0, *, session: MeshcatSession | None = None,
                  pressure_ranges: Mapping[str, tuple[float, float]] | None = None,
-                 pacer: FramePacer | None = None, **scene_options: Any) -> None:
+                 pacer: FramePacer | None = None, motion: str = "", **scene_options: Any) -> None:
         files = model_files(model)
         if pressure_ranges is None:
             pressure_ranges = {} if files.pneumatics is None else read_pressure_ranges(files.pneumatics)
         self.pacer = pacer if pacer is not None else FramePacer(speed=speed)
         self._owns_session = session is None
+        self._trajectory: Any = None
         self.session = MeshcatSession() if session is None else session
         try:
             self.scene = ArmScene(self.session.visualizer, files.urdf, mjcf=files.mjcf,
                                   pressure_ranges=pressure_ranges, **scene_options)
             self.scene.frame_camera()
+            self.title = f"pneumarm · {files.name}" + (f": {motion}" if motion else "")
+            speed_text = "as fast as simulated" if math.isinf(self.pacer.speed) else f"speed {self.pacer.speed:g}x"
+            hud.send_layout(self.session.visualizer, title=self.title,
+                            subtitle=f"live simulation, {speed_text}",
+                            joints=[(j, self.scene.joint_kind(j)) for j in self.scene.readout_joints],
+                            pressure_ranges=self.scene.pressure_ranges)
         except BaseException:
             self.close()
             raise
+
+    def set_trajectory(self, trajectory: Any) -> None:
+        """Show each move's target as the ghost (a :class:`pneumarm.trajectory.Trajectory`).
+
+        Without a trajectory, :meth:`observe` shows the reference of the moment, which leads the
+        arm only by its tracking lag. ``run_motion`` calls this for an observer that has it.
+        """
+        self._trajectory = trajectory
+
+    def __call__(self, simulator: Any) -> bool:
+        """Same as :meth:`observe` (a viewer can be passed as ``observer`` itself)."""
+        return self.observe(simulator)
 
     @property
     def web_url(self) -> str:
@@ -125,7 +146,7 @@ class LiveViewer:
 
     def update(self, time: float, qpos_by_joint: JointValues, pressures: Mapping[str, float] | None = None,
                valve_open: Mapping[str, bool] | None = None,
-               targets: Mapping[str, float] | None = None) -> bool:
+               targets: Mapping[str, float] | None = None, goals: Mapping[str, float] | None = None) -> bool:
         """Show one frame when it is due (blocks until then); returns False if it was dropped.
 
         Args:
@@ -134,11 +155,20 @@ class LiveViewer:
                 or the full MuJoCo ``qpos`` of the model's MJCF scene (also poses the object).
             pressures: Chamber-1 pressure in [Pa] per pneumatic joint.
             valve_open: Per pneumatic joint, True while the valve connects chamber 1 to the supply.
-            targets: Commanded target position x_d per joint in [m] or [rad].
+            targets: Commanded position x_d per joint in [m] or [rad]: the readout's error is
+                x_d - x.
+            goals: Where the ghost is drawn, per joint in [m] or [rad] (e.g. the target of the
+                move in progress); default: ``targets``.
         """
         if not self.pacer.wait(time):
             return False
-        self.scene.show(qpos_by_joint, pressures, valve_open, targets)
+        ghost = targets if goals is None else {**(targets or {}), **goals}
+        self.scene.show(qpos_by_joint, pressures, valve_open, ghost)
+        positions = {j: self.scene.configuration[j] for j in self.scene.readout_joints
+                     if j in self.scene.configuration}
+        kinds = {j: self.scene.joint_kind(j) for j in self.scene.readout_joints}
+        hud.send_state(self.session.visualizer, time,
+                       hud.joint_rows(kinds, positions, targets or {}, pressures or {}, valve_open or {}))
         return True
 
     def observe(self, simulator: Any) -> bool:
@@ -146,12 +176,14 @@ class LiveViewer:
 
         Pass it as ``Simulator.run(..., observer=viewer.observe)``. Reads the simulator's time,
         ``data.qpos`` (by joint name, through the simulator's own model), chamber pressures, PWM
-        duties (valve state at the current carrier phase) and reference positions.
+        duties (valve state at the current carrier phase) and reference positions (of the joints
+        under position control; with :meth:`set_trajectory`, the target of the move in progress).
 
         Returns:
             False if the frame was dropped (see :meth:`update`).
         """
-        from pneumarm.pwm import valve_is_open  # the viewer needs the core only when observing it
+        from pneumarm.control import MODE_POSITION  # the viewer needs the core only when observing it
+        from pneumarm.pwm import valve_is_open
 
         time = float(simulator.time)
         shown = [j for j in simulator.joints if j in self.scene.pressure_ranges]
@@ -159,10 +191,16 @@ class LiveViewer:
         pressure, duty = simulator.chamber_pressures(), simulator.valve_duty
         periods = {j: simulator.pneumatic.parameters[j].pwm_period for j in shown}
         valves = {j: valve_is_open(time, float(duty[index[j]]), periods[j]) for j in shown}
-        targets = {j: float(simulator.reference.position[index[j]]) for j in simulator.joints
-                   if j in self.scene.configuration}
+        # A joint under force control (a gripper gripping) has no position target: no ghost, no error.
+        reference = simulator.reference
+        targets = {j: float(reference.position[index[j]]) for j in simulator.joints
+                   if j in self.scene.configuration and int(reference.mode[index[j]]) == MODE_POSITION}
+        goals = None
+        if self._trajectory is not None:
+            segment_targets = self._trajectory.segment_at(time).targets
+            goals = {j: float(segment_targets[j]) for j in targets if j in segment_targets}
         return self.update(time, joint_positions(simulator.model, simulator.data.qpos),
-                           {j: float(pressure[index[j]]) for j in shown}, valves, targets)
+                           {j: float(pressure[index[j]]) for j in shown}, valves, targets, goals)
 
     def open_browser(self) -> None:
         """Open the viewer page in the user's web browser."""
@@ -180,19 +218,21 @@ class LiveViewer:
         self.close()
 
 
-def open_live_viewer(model_name: str | Path, speed: float = 1.0, open_browser: bool = False) -> LiveViewer:
+def open_live_viewer(model_name: str | Path, speed: float = 1.0, open_browser: bool = False,
+                     motion: str = "") -> LiveViewer:
     """Start a meshcat server with the model drawn, ready for :meth:`LiveViewer.update` calls.
 
     Args:
         model_name: Model name under ``models/`` (e.g. ``"mm2_arm"``), model folder, or URDF path.
         speed: Simulated seconds per wall-clock second (1: real time).
         open_browser: Also open the page in the user's web browser.
+        motion: Name of the motion shown, for the page title.
 
     Returns:
         The viewer; its ``web_url`` is the page to open. Close it (or use it as a context
         manager) to stop the server.
     """
-    viewer = LiveViewer(model_name, speed=speed)
+    viewer = LiveViewer(model_name, speed=speed, motion=motion)
     if open_browser:
         viewer.open_browser()
     return viewer
