@@ -19,6 +19,7 @@ import math
 import tomllib
 import types
 from collections.abc import Mapping, Sequence
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -27,6 +28,7 @@ from pneumarm import _validate as v
 from pneumarm.errors import ParameterError
 
 __all__ = [
+    "DEFAULT_TOLERANCE",
     "GripStep",
     "HoldStep",
     "JointSpec",
@@ -36,16 +38,23 @@ __all__ = [
     "ReleaseStep",
     "Step",
     "load_motion",
+    "check_motion",
+    "grip",
+    "hold",
+    "move",
     "parse_motion",
+    "release",
 ]
 
 _FORMAT = "pneumarm-motion"
 _VERSION = 1
 _JOINT_KINDS = ("slide", "hinge")
-_TOP_LEVEL_KEYS = ("format", "version", "model", "description", "step")
+_TOLERANCE_KEYS = ("tolerance_mm", "tolerance_deg", "tolerances")
+_TOP_LEVEL_KEYS = ("format", "version", "model", "description", "step") + _TOLERANCE_KEYS + (
+    "allow_contacts", "time_scaling")
 _COMMON_STEP_KEYS = ("kind", "label", "duration_s", "duration_ms")
 _STEP_KEYS = {
-    "move": _COMMON_STEP_KEYS + ("targets",),
+    "move": _COMMON_STEP_KEYS + ("targets",) + _TOLERANCE_KEYS,
     "hold": _COMMON_STEP_KEYS,
     "grip": _COMMON_STEP_KEYS + ("force_N",),
     "release": _COMMON_STEP_KEYS,
@@ -59,6 +68,8 @@ _UNIT_SUFFIXES: dict[str, tuple[str, str, Any]] = {
 # Relative tolerance of the limit check, so a limit written in another unit than the joint
 # table's (150 deg vs 2.6179938779914944 rad) is not rejected for a round-off.
 _LIMIT_TOLERANCE = 1e-9
+DEFAULT_TOLERANCE = types.MappingProxyType({"slide": 0.5e-3, "hinge": math.radians(0.2)})
+"""Positioning tolerance of a move by joint kind when the motion gives none: 0.5 mm, 0.2 deg."""
 
 
 class MotionError(ParameterError):
@@ -114,6 +125,17 @@ def _check_label(owner: str, label: str) -> None:
         raise ParameterError(f"{owner}.label = {label!r}: must be a string")
 
 
+def _tolerance_map(owner: str, tolerances: Any) -> Mapping[str, float]:
+    if not isinstance(tolerances, Mapping):
+        raise ParameterError(f"{owner}.tolerances = {tolerances!r}: must map joint names to tolerances")
+    checked = {}
+    for name, value in tolerances.items():
+        if not isinstance(name, str) or not name:
+            raise ParameterError(f"{owner}.tolerances: key {name!r} must be a joint name")
+        checked[name] = v.positive(owner, f"tolerances[{name}]", value)
+    return types.MappingProxyType(checked)
+
+
 @dataclass(frozen=True, kw_only=True)
 class MoveStep:
     """Move the named joints to their targets together along a minimum-jerk profile.
@@ -123,12 +145,15 @@ class MoveStep:
         targets: Target position by joint name in [m] (slide) or [rad] (hinge). Joints not
             named hold their previous target.
         label: Free text naming the step in reports.
+        tolerances: Positioning tolerance of this move by joint name in [m] or [rad] (> 0);
+            a joint not listed takes the motion's tolerance (:meth:`Motion.tolerance`).
     """
 
     kind: ClassVar[str] = "move"
     duration: float
     targets: Mapping[str, float]
     label: str = ""
+    tolerances: Mapping[str, float] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         owner = "MoveStep"
@@ -143,6 +168,7 @@ class MoveStep:
                 raise ParameterError(f"{owner}.targets: key {name!r} must be a joint name")
             targets[name] = v.finite(owner, f"targets[{name}]", position)
         object.__setattr__(self, "targets", types.MappingProxyType(targets))
+        object.__setattr__(self, "tolerances", _tolerance_map(owner, self.tolerances))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -215,12 +241,25 @@ class Motion:
         steps: The steps, in order.
         description: Free text describing the motion.
         source: Where the motion came from (the file path as given), for messages.
+        tolerances: Positioning tolerance by joint name in [m] or [rad] (> 0) for every move
+            that gives none; a joint not listed takes ``slide_tolerance``/``hinge_tolerance``.
+        slide_tolerance: Default tolerance of slide joints in [m] (0.5 mm).
+        hinge_tolerance: Default tolerance of hinge joints in [rad] (0.2 deg).
+        allow_contacts: Geom or body names whose contacts with the arm are expected (``"*"``:
+            every contact); any other contact of an arm link counts as a failure.
+        time_scaling: Stretch moves the arm cannot make in time to their shortest feasible
+            duration instead of refusing the motion (:mod:`pneumarm.capability`).
     """
 
     model: str
     steps: tuple[Step, ...]
     description: str = ""
     source: str = ""
+    tolerances: Mapping[str, float] = dataclasses.field(default_factory=dict)
+    slide_tolerance: float = DEFAULT_TOLERANCE["slide"]
+    hinge_tolerance: float = DEFAULT_TOLERANCE["hinge"]
+    allow_contacts: tuple[str, ...] = ()
+    time_scaling: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.model, str) or not self.model:
@@ -236,6 +275,28 @@ class Motion:
         for name in ("description", "source"):
             if not isinstance(getattr(self, name), str):
                 raise ParameterError(f"Motion.{name} = {getattr(self, name)!r}: must be a string")
+        object.__setattr__(self, "tolerances", _tolerance_map("Motion", self.tolerances))
+        v.positive("Motion", "slide_tolerance", self.slide_tolerance)
+        v.positive("Motion", "hinge_tolerance", self.hinge_tolerance)
+        contacts = (self.allow_contacts,) if isinstance(self.allow_contacts, str) else tuple(self.allow_contacts)
+        if not all(isinstance(name, str) and name for name in contacts):
+            raise ParameterError(f"Motion.allow_contacts = {self.allow_contacts!r}: must be geom or body names "
+                                 "(or '*')")
+        object.__setattr__(self, "allow_contacts", contacts)
+        if not isinstance(self.time_scaling, bool):
+            raise ParameterError(f"Motion.time_scaling = {self.time_scaling!r}: must be true or false")
+
+    def tolerance(self, joint: str, kind: str, step: Step | None = None) -> float:
+        """Positioning tolerance of ``joint`` (``kind`` "slide" or "hinge") in a move, in [m] or [rad].
+
+        The step's own value wins, then the motion's value for the joint, then its default for
+        the joint kind.
+        """
+        if isinstance(step, MoveStep) and joint in step.tolerances:
+            return step.tolerances[joint]
+        if joint in self.tolerances:
+            return self.tolerances[joint]
+        return self.slide_tolerance if kind == "slide" else self.hinge_tolerance
 
     @property
     def duration(self) -> float:
@@ -391,6 +452,33 @@ class _Reader:
             written[spec.name] = key
         return targets
 
+    def tolerances(self, table: Mapping[str, Any], joints: Sequence[str] | None = None) -> dict[str, float]:
+        """Per-joint tolerances in SI from ``tolerance_mm``/``tolerance_deg`` (applied to ``joints``,
+        or kept by kind under the keys "slide"/"hinge" when None) and a ``tolerances`` table."""
+        out: dict[str, float] = {}
+        for key, kind, to_si in (("tolerance_mm", "slide", lambda x: x / 1000.0),
+                                 ("tolerance_deg", "hinge", math.radians)):
+            if key not in table:
+                continue
+            value = self.number(key, table[key])
+            if value <= 0.0:
+                raise self.fail(f"{key} = {table[key]!r}: must be > 0")
+            if joints is None:
+                out[kind] = to_si(value)
+            else:
+                out.update({name: to_si(value) for name in joints if self.joints[name].kind == kind})
+        given = table.get("tolerances", {})
+        if not isinstance(given, Mapping):
+            raise self.fail(f"tolerances = {given!r}: must be a table of joint tolerances, "
+                            f"not {type(given).__name__}")
+        for key, raw in given.items():
+            spec, _, to_si = self.resolve(str(key))
+            value = self.number(f"tolerances.{key}", raw)
+            if value <= 0.0:
+                raise self.fail(f"tolerances.{key} = {raw!r}: must be > 0")
+            out[spec.name] = to_si(value)
+        return out
+
     def step(self, number: int, table: Any) -> Step:
         self.step_number, self.step_kind = number, ""
         if not isinstance(table, Mapping):
@@ -408,7 +496,9 @@ class _Reader:
             if kind == "move":
                 if "targets" not in table:
                     raise self.fail("missing key 'targets' (a table of joint targets)")
-                return MoveStep(duration=duration, targets=self.targets(table["targets"]), label=label)
+                targets = self.targets(table["targets"])
+                return MoveStep(duration=duration, targets=targets, label=label,
+                                tolerances=self.tolerances(table, tuple(targets)))
             if kind == "hold":
                 return HoldStep(duration=duration, label=label)
             if self.gripper is None:
@@ -477,8 +567,22 @@ def parse_motion(document: Mapping[str, Any], source: str, joints: Sequence[Join
     if not isinstance(document, Mapping):
         raise reader.fail(f"must be a table of keys, not {type(document).__name__}")
     model, description = reader.header(document, model_name)
+    tolerances = reader.tolerances(document)
+    contacts = document.get("allow_contacts", ())
+    if isinstance(contacts, bool):
+        contacts = ("*",) if contacts else ()
+    if isinstance(contacts, str) or not isinstance(contacts, list | tuple) or not all(
+            isinstance(name, str) and name for name in contacts):
+        raise reader.fail(f"allow_contacts = {contacts!r}: must be true, false or a list of geom or body names")
+    scaling = document.get("time_scaling", False)
+    if not isinstance(scaling, bool):
+        raise reader.fail(f"time_scaling = {scaling!r}: must be true or false")
     steps = reader.steps(document)
-    return Motion(model=model, description=description, steps=steps, source=str(source))
+    defaults = {kind: tolerances.pop(kind) for kind in ("slide", "hinge") if kind in tolerances}
+    return Motion(model=model, description=description, steps=steps, source=str(source),
+                  tolerances=tolerances, slide_tolerance=defaults.get("slide", DEFAULT_TOLERANCE["slide"]),
+                  hinge_tolerance=defaults.get("hinge", DEFAULT_TOLERANCE["hinge"]),
+                  allow_contacts=tuple(contacts), time_scaling=scaling)
 
 
 def load_motion(path: str | Path, joints: Sequence[JointSpec], gripper: str | None,
@@ -507,3 +611,91 @@ def load_motion(path: str | Path, joints: Sequence[JointSpec], gripper: str | No
     except tomllib.TOMLDecodeError as error:
         raise MotionError(f"{source}: not valid TOML: {error}") from None
     return parse_motion(document, source, joints, gripper, model_name)
+
+
+# --- motions built in Python ------------------------------------------------------------------
+
+def _si_targets(owner: str, written: Mapping[str, float]) -> dict[str, float]:
+    """Targets keyed like a motion file (``lift_mm``, ``base_yaw_deg``, ``lift``) in SI units."""
+    out: dict[str, float] = {}
+    for key, value in written.items():
+        name, to_si = key, float
+        for suffix, (_, _, convert) in _UNIT_SUFFIXES.items():
+            if key.endswith(suffix) and len(key) > len(suffix):
+                name, to_si = key.removesuffix(suffix), convert
+        if name in out:
+            raise ParameterError(f"{owner}: joint {name!r} is given twice")
+        out[name] = to_si(v.finite(owner, key, value))
+    return out
+
+
+def move(duration_s: float, *, label: str = "", tolerances: Mapping[str, float] | None = None,
+         **targets: float) -> MoveStep:
+    """A move step written as in a motion file: ``move(1.5, lift_mm=50, base_yaw_deg=30)``.
+
+    Args:
+        duration_s: Move duration in [s].
+        label: Name of the step in reports.
+        tolerances: Tolerances keyed like the targets (``{"lift_mm": 1.0}``; SI without suffix).
+        **targets: Targets by joint name in SI ([m], [rad]) or with a ``_mm``/``_deg`` suffix.
+    """
+    return MoveStep(duration=duration_s, targets=_si_targets("move", targets), label=label,
+                    tolerances=_si_targets("move.tolerances", tolerances or {}))
+
+
+def hold(duration_s: float, *, label: str = "") -> HoldStep:
+    """A hold step of ``duration_s`` [s]."""
+    return HoldStep(duration=duration_s, label=label)
+
+
+def grip(force_N: float, duration_s: float, *, label: str = "") -> GripStep:  # noqa: N803 (unit suffix)
+    """A grip step closing the gripper with ``force_N`` [N] over ``duration_s`` [s]."""
+    return GripStep(duration=duration_s, force=force_N, label=label)
+
+
+def release(duration_s: float, *, label: str = "") -> ReleaseStep:
+    """A release step opening the gripper over ``duration_s`` [s]."""
+    return ReleaseStep(duration=duration_s, label=label)
+
+
+def check_motion(motion: Motion, joints: Sequence[JointSpec], gripper: str | None,
+                 model_name: str | None = None) -> Motion:
+    """Validate a :class:`Motion` built in Python against a model's joint table, like a file.
+
+    Raises:
+        MotionError: naming the step (1-based) and the field of the first invalid entry:
+            a model mismatch, an unknown joint or the gripper as a target or tolerance key,
+            a target outside the joint limits, grip or release on a model without a gripper.
+    """
+    if not isinstance(motion, Motion):
+        raise ParameterError(f"motion = {motion!r}: must be a Motion")
+    reader = _Reader(motion.source or "<motion>", joints, gripper)
+    if model_name is not None and motion.model != model_name:
+        raise reader.fail(f"model = {motion.model!r}: this motion is written for model {motion.model!r}, "
+                          f"not for {model_name!r}")
+
+    def known(name: str, field: str) -> JointSpec:
+        if name in reader.joints:
+            return reader.joints[name]
+        if gripper is not None and name == gripper:
+            raise reader.fail(f"{field}: the gripper {gripper!r} is commanded only by grip and release steps")
+        raise reader.fail(f"{field}: unknown joint; valid joints: {', '.join(reader.joints)}")
+
+    for name in motion.tolerances:
+        known(name, f"tolerances.{name}")
+    for number, step in enumerate(motion.steps, start=1):
+        reader.step_number, reader.step_kind = number, step.kind
+        if isinstance(step, (GripStep, ReleaseStep)) and gripper is None:
+            raise reader.fail(f"kind = {step.kind!r}: this model has no gripper")
+        if not isinstance(step, MoveStep):
+            continue
+        for name, position in step.targets.items():
+            spec = known(name, f"targets.{name}")
+            span = spec.upper - spec.lower
+            slack = _LIMIT_TOLERANCE * max(1.0, span) if math.isfinite(span) else 0.0
+            if not spec.lower - slack <= position <= spec.upper + slack:
+                raise reader.fail(f"targets.{name} = {position!r}: outside the range [{spec.lower:g}, "
+                                  f"{spec.upper:g}] {spec.unit} of joint {name!r}")
+        for name in step.tolerances:
+            known(name, f"tolerances.{name}")
+    return motion

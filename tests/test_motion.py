@@ -67,7 +67,7 @@ BAD_FILES = [
     ("model_mismatch.toml", None, "model", "not for 'mm2_arm'"),
     ("model_missing.toml", None, "model", "missing"),
     ("description_not_string.toml", None, "description", "string"),
-    ("top_unknown_key.toml", None, "steps", "description, format, model, step, version"),
+    ("top_unknown_key.toml", None, "steps", "description, format, model, step"),
     ("steps_missing.toml", None, "step", "at least one step"),
     ("step_not_table.toml", 1, "[[step]]", "not int"),
     ("invalid_toml.toml", None, "not valid TOML", "line"),
