@@ -81,16 +81,36 @@ def parse_assignments(assignments: list[str], model: Any
 
 
 def _accuracy_table(summary: dict[str, Any]) -> str:
-    rows = [f"{'step':>4} {'joint':<11} {'target':>10} {'reached':>10} {'error':>9} {'unit':<4} "
-            f"{'settle':>8} {'overshoot':>9}"]
+    rows = [f"{'step':>4} {'joint':<11} {'target':>10} {'reached':>10} {'error':>9} {'tol':>6} {'unit':<4} "
+            f"{'settle':>8} {'oversh.':>8} {'pass':>4}"]
     for move in summary["moves"]:
         for joint, r in move["joints"].items():
             scale, unit = (1e3, "mm") if r["unit"] == "m" else (180 / math.pi, "deg")
-            settle = r["settle_after_move_s"]
+            settle = r["settle_s"]
+            overshoot = "n/a" if r["overshoot_pct"] is None else f"{r['overshoot_pct']:.1f}%"
             rows.append(f"{move['step']:>4} {joint:<11} {r['target'] * scale:10.3f} {r['reached'] * scale:10.3f} "
-                        f"{r['error'] * scale:9.3f} {unit:<4} "
-                        f"{'-' if settle is None else f'{max(settle, 0.0):.2f} s':>8} "
-                        f"{r['overshoot_pct'] or 0.0:8.2f}%")
+                        f"{r['error'] * scale:9.3f} {r['tolerance'] * scale:6.3f} {unit:<4} "
+                        f"{'never' if settle is None else f'{settle:.2f} s':>8} {overshoot:>8} "
+                        f"{'ok' if r['passed'] else 'FAIL':>4}")
+        knocked = [f"{j} {r['peak_deviation'] * (1e3 if r['unit'] == 'm' else 180 / math.pi):.3f}"
+                   f"{' mm' if r['unit'] == 'm' else ' deg'}" for j, r in move.get("disturbance", {}).items()
+                   if r["peak_deviation"] > 0.1 * r["tolerance"]]
+        if knocked:
+            rows.append(f"{'':>4} holding joints knocked by this move (peak): {', '.join(knocked)}")
+    for grip in summary.get("grips", []):
+        rows.append(f"grip (step {grip['step']}): commanded {grip['commanded_N']:.1f} N, achieved "
+                    f"{grip['achieved_N']:.1f} N, opening {grip['opening_m'] * 1e3:.2f} mm")
+    for c in summary.get("contacts", []):
+        rows.append(f"{'allowed' if c['allowed'] else 'UNEXPECTED'} contact: {c['body1']} ({c['geom1']}) with "
+                    f"{c['body2']} ({c['geom2']}) {c['t_start_s']:.3f}-{c['t_end_s']:.3f} s, peak "
+                    f"{c['peak_force_N']:.1f} N")
+    for scaled in summary.get("time_scaled", []):
+        rows.append(f"time-scaled: step {scaled['step']} {scaled['written_s']:.3g} s -> {scaled['scaled_s']:.3g} s "
+                    f"({scaled['joint']} {scaled['limit']} limit)")
+    rows.append("legend: error = target - reached, judged at the end of the move's settling window (before "
+                "the next move or grip change); tol = tolerance; settle = time after the move's end until it "
+                "stays within tol ('never': it ends outside); oversh. = overshoot beyond the target in % of "
+                "the move ('n/a': move below 10x the noise floor)")
     return "\n".join(rows)
 
 
@@ -129,7 +149,8 @@ def _run(args: argparse.Namespace, motion: str) -> int:
         observer = viewer.observe
     print(f"running {path.stem} on {model.name} with {controller.name} -> {out}")
     try:
-        result = run_motion(path, out, controller=controller, model=model, settings=settings, observer=observer)
+        result = run_motion(path, out, controller=controller, model=model, settings=settings, observer=observer,
+                            time_scale=True if getattr(args, "time_scale", False) else None)
         if viewer is not None and getattr(args, "keep_open", False) and not result.recording.interrupted:
             print(f"motion done; the viewer stays at {viewer.url} until Ctrl-C")
             _wait_for_interrupt()
@@ -152,7 +173,15 @@ def _run(args: argparse.Namespace, motion: str) -> int:
           f"{s['wall_time_s']:.2f} s ({s['real_time_factor']:.1f}x real time)"
           + ("  [INTERRUPTED: partial results]" if s["interrupted"] else ""))
     print(f"results in {out}/")
-    return 130 if s["interrupted"] else 0
+    if s["interrupted"]:
+        return 130
+    if getattr(args, "check", False):
+        check = s["check"]
+        print("check: " + ("passed" if check["passed"] else "FAILED"))
+        for failure in check["failures"]:
+            print(f"  {failure}")
+        return 0 if check["passed"] else 1
+    return 0
 
 
 def _wait_for_interrupt() -> None:
@@ -205,6 +234,12 @@ def build_parser() -> argparse.ArgumentParser:
                        help="override a parameter (SI units), e.g. extend.supply_pressure=4e5")
         p.add_argument("--video", metavar="FILE.mp4", help="also render an MP4 into the output folder")
         p.add_argument("--still", metavar="FILE.png", help="also render a still of the final pose")
+        p.add_argument("--check", action="store_true",
+                       help="exit 1 unless every move ends within its tolerance, settles in its window and "
+                            "no unexpected contact happens")
+        p.add_argument("--time-scale", action="store_true",
+                       help="stretch moves beyond the arm's capability to their shortest feasible duration "
+                            "(default: refuse them)")
 
     demo = sub.add_parser("demo", help="run the default pick-and-place headless and print its accuracy")
     run_options(demo, "runs/demo")

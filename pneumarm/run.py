@@ -34,11 +34,12 @@ from typing import Any
 import numpy as np
 
 from pneumarm import _validate as v
+from pneumarm.contacts import ContactMonitor
 from pneumarm.control import MODE_FORCE, MODE_VENT, Controller, Reference
 from pneumarm.errors import ParameterError
 from pneumarm.metrics import step_metrics
 from pneumarm.models import PneumaticModel, available_models, load_model, models_root
-from pneumarm.motion import Motion, MotionError, load_motion
+from pneumarm.motion import HoldStep, Motion, MotionError, check_motion, load_motion
 from pneumarm.recording import UNITS, Recording
 from pneumarm.sensors import SensorSettings
 from pneumarm.simulator import Observer, Simulator
@@ -139,42 +140,144 @@ class MotionReference:
             ref.force[self.gripper] = -force
 
 
-def _move_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel) -> list[dict[str, Any]]:
-    t = rec.times
-    moves = []
+def _judging_windows(trajectory: Trajectory) -> list[tuple[Any, float]]:
+    """Each move segment and the end of its settling window [s]: the start of the next step
+    that moves a joint or changes the grip (or the end of the motion)."""
     segments = trajectory.segments
+    out = []
     for number, seg in enumerate(segments):
         if seg.kind != "move":
             continue
-        joints = {}
-        for joint in seg.moved:
-            if joint not in model.joints:
-                continue
-            # A joint's move is judged when its next move starts, or a grip or release changes its
-            # load (or the motion ends): it holds the target meanwhile, whatever the others do.
-            until = next((s.t_start for s in segments[number + 1:]
-                          if joint in s.moved or s.kind in ("grip", "release")), trajectory.duration)
-            window = (t >= seg.t_start - 1e-12) & (t <= until + 1e-12)
-            if window.sum() < 2:
-                continue
+        until = next((s.t_start for s in segments[number + 1:] if s.kind in ("move", "grip", "release")),
+                     trajectory.duration)
+        out.append((seg, until))
+    return out
+
+
+def _move_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel,
+                 motion: Motion | None = None) -> list[dict[str, Any]]:
+    """Per move: each moved joint judged at the end of the move's own settling window, and the
+    peak deviation of every holding joint while the move runs (flat scalars, SI units)."""
+    t = rec.times
+    moves = []
+    motion = motion or Motion(model=model.name, steps=(HoldStep(duration=1.0),))
+    positioned = [j for j in model.joints if j != model.gripper]
+    for seg, until in _judging_windows(trajectory):
+        window = (t >= seg.t_start - 1e-12) & (t <= until + 1e-12)
+        if window.sum() < 2:
+            continue
+        tw = t[window]
+        step = motion.steps[seg.index] if seg.index < len(motion.steps) else None
+        joints: dict[str, dict[str, Any]] = {}
+        held: dict[str, dict[str, Any]] = {}
+        for joint in positioned:
             kind = model.joint_kinds[model.joints.index(joint)]
+            tolerance = motion.tolerance(joint, kind, step)
             x = rec.signal("position", joint)[window]
-            tail = min(0.3, 0.5 * (until - seg.t_end)) if until > seg.t_end else 0.05
-            m = step_metrics(t[window], x, seg.t_start, seg.start[joint], seg.targets[joint],
-                             window=max(tail, 0.01), settle_floor=SETTLE_BAND[kind],
-                             settle_fraction=0.0, rest_band=REST_BAND[kind])
-            reached = float(x[-1])
+            target = seg.targets[joint]
+            error = target - float(x[-1])
+            unit = "m" if kind == "slide" else "rad"
+            if joint not in seg.moved:
+                deviation = np.abs(x - x[0])
+                held[joint] = {"peak_deviation": float(np.max(deviation)),
+                               "peak_at_s": float(tw[int(np.argmax(deviation))]),
+                               "error": error, "tolerance": tolerance, "unit": unit,
+                               "passed": bool(abs(error) <= tolerance)}
+                continue
+            size = abs(target - seg.start[joint])
+            floor = REST_BAND[kind]
+            direction = 1.0 if target >= seg.start[joint] else -1.0
+            beyond = max(0.0, float(np.max(direction * (x - target))))
+            beyond = beyond if beyond > floor else 0.0
+            outside = np.abs(x - target) > tolerance
+            after = tw >= seg.t_end - 1e-12
+            settled = not bool(outside[-1])
+            settle_s: float | None = None
+            if settled:
+                late = np.flatnonzero(outside & after)
+                settle_s = float(max(0.0, tw[late[-1] + 1] - seg.t_end)) if late.size else 0.0
+            final = float(np.mean(x[tw >= tw[-1] - min(0.1, 0.5 * (until - seg.t_end) + 1e-9)]))
+            moving = np.abs(x - final) > floor
+            rest_idx = np.flatnonzero(moving & after)
+            rest_s = (None if moving[-1] else
+                      float(max(0.0, tw[rest_idx[-1] + 1] - seg.t_end)) if rest_idx.size else 0.0)
             joints[joint] = {
-                "target": seg.targets[joint], "reached": reached, "error": seg.targets[joint] - reached,
-                "unit": "m" if kind == "slide" else "rad",
-                "settle_after_move_s": m.settle_s - seg.duration if not math.isnan(m.settle_s) else None,
-                "rest_after_move_s": m.rest_s - seg.duration if not math.isnan(m.rest_s) else None,
-                "overshoot_pct": m.overshoot_pct if not math.isnan(m.overshoot_pct) else None,
-                "judged_at_s": float(t[window][-1]),
+                "target": target, "reached": float(x[-1]), "error": error, "unit": unit,
+                "tolerance": tolerance, "settled": settled, "settle_s": settle_s, "rest_s": rest_s,
+                "overshoot": beyond,
+                # A percentage only for moves well above the noise floor: a sub-resolution move
+                # has no meaningful relative overshoot.
+                "overshoot_pct": beyond / size * 100.0 if size >= 10.0 * floor else None,
+                "passed": bool(settled and abs(error) <= tolerance),
+                "judged_at_s": float(tw[-1]), "window_s": float(until - seg.t_end),
             }
         moves.append({"step": seg.number, "label": seg.label, "t_start_s": seg.t_start,
-                      "t_end_s": seg.t_end, "joints": joints})
+                      "t_end_s": seg.t_end, "joints": joints, "disturbance": held})
     return moves
+
+
+def _grip_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel) -> list[dict[str, Any]]:
+    """Per grip step: commanded and achieved grip force [N] at the end of the step (eq 5 from the
+    gripper's chamber pressure) and the finger opening [m]."""
+    if model.gripper is None or not rec.size:
+        return []
+    joint = model.gripper
+    prm = model.parameters[joint]
+    t = rec.times
+    out = []
+    for seg in trajectory.segments:
+        if seg.kind != "grip":
+            continue
+        k = min(int(np.searchsorted(t, seg.t_end - 1e-12)), rec.size - 1)
+        pressure = float(rec.signal("pressure", joint)[k])
+        force = prm.controlled_displacement * pressure - prm.holding_force_offset()
+        out.append({"step": seg.number, "label": seg.label, "commanded_N": seg.grip_force,
+                    "achieved_N": force, "opening_m": float(rec.signal("position", joint)[k])})
+    return out
+
+
+def _check(summary: dict[str, Any]) -> dict[str, Any]:
+    """Pass/fail of a run: every move within tolerance and settled in its window, every holding
+    joint back within tolerance, no unexpected contact that the motion does not allow."""
+    failures = []
+    for move in summary["moves"]:
+        for joint, r in move["joints"].items():
+            if not r["passed"]:
+                why = "did not settle in its window" if not r["settled"] else "missed its tolerance"
+                failures.append(f"step {move['step']} {joint}: {why} (error {_fmt(r['error'], r['unit'])}, "
+                                f"tolerance {_fmt(r['tolerance'], r['unit'])})")
+        for joint, r in move.get("disturbance", {}).items():
+            if not r["passed"]:
+                failures.append(f"step {move['step']} {joint} (holding): ended {_fmt(r['error'], r['unit'])} off "
+                                f"(tolerance {_fmt(r['tolerance'], r['unit'])})")
+    for c in summary.get("contacts", []):
+        if not c["allowed"]:
+            failures.append(f"contact {c['body1']}/{c['geom1']} with {c['body2']}/{c['geom2']} at "
+                            f"{c['t_start_s']:.3f}-{c['t_end_s']:.3f} s, peak {c['peak_force_N']:.1f} N")
+    if summary.get("status", "ok") != "ok" or summary.get("interrupted"):
+        failures.append("the run did not finish")
+    return {"passed": not failures, "failures": failures}
+
+
+def _fmt(value: float, unit: str) -> str:
+    return f"{value * 1e3:.3f} mm" if unit == "m" else f"{math.degrees(value):.3f} deg"
+
+
+def _capable(model: PneumaticModel, motion: Motion, start: dict[str, float], scale: bool
+             ) -> tuple[Motion, list[dict[str, Any]]]:
+    """Refuse a motion with a move beyond the arm's capability, or stretch it (``scale``)."""
+    from pneumarm.capability import assess_motion, time_scaled
+
+    capabilities = assess_motion(model, motion, start)
+    infeasible = [c for c in capabilities if not c.feasible]
+    if not infeasible:
+        return motion, []
+    if not scale:
+        raise ParameterError(infeasible[0].message(motion.source) + " (stretch it with --time-scale or "
+                             "time_scaling = true)")
+    scaled = time_scaled(motion, capabilities)
+    return scaled, [{"step": c.step, "label": c.label, "joint": c.joint, "limit": c.limit[c.joint],
+                     "written_s": c.duration, "scaled_s": c.shortest_duration} for c in infeasible]
 
 
 def _summary(result: RunResult, wall: float) -> dict[str, Any]:
@@ -184,14 +287,14 @@ def _summary(result: RunResult, wall: float) -> dict[str, Any]:
            for j in model.joints}
     return {
         "format": "pneumarm-run", "version": 1,
-        "model": model.name, "motion": Path(result.motion.source).stem, "description": result.motion.description,
+        "model": model.name, "motion": Path(result.motion.source).stem if result.motion.source else "", "description": result.motion.description,
         "joints": list(model.joints), "units": UNITS,
         "interrupted": rec.interrupted,
         "simulated_time_s": simulated, "wall_time_s": wall,  # the simulation loop, not start-up
         "real_time_factor": simulated / wall if wall > 0 else None,
         "air_consumed_kg": air, "air_consumed_total_kg": sum(air.values()),
         "valve_switches": {j: int(n) for j, n in zip(model.joints, rec.switches)},
-        "moves": _move_report(rec, result.trajectory, model),
+        "moves": _move_report(rec, result.trajectory, model, result.motion),
     }
 
 
@@ -206,14 +309,15 @@ def _progress(simulated: float, total: float) -> None:
     sys.stderr.flush()
 
 
-def run_motion(motion: str | Path, out: str | Path | None = None, *, controller: Controller | None = None,
+def run_motion(motion: str | Path | Motion, out: str | Path | None = None, *, controller: Controller | None = None,
                model: PneumaticModel | None = None, settings: RunSettings | None = None,
                progress: Callable[[float, float], None] | None = _progress, observer: Observer | None = None,
-               plots: bool = True) -> RunResult:
+               plots: bool = True, time_scale: bool | None = None) -> RunResult:
     """Simulate a scripted motion headless and (if ``out``) write its results.
 
     Args:
-        motion: Motion file or shipped motion name.
+        motion: Motion file, shipped motion name, or a :class:`~pneumarm.motion.Motion` built in
+            Python (validated against the model like a file).
         out: Output folder (created), or None to keep results in memory only.
         controller: Controller instance (default: the PWM cascade with the model's settings).
         model: A loaded model (default: the one the motion names).
@@ -221,13 +325,23 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
         progress: Called with (simulated, total) [s] about once a second; None for silence.
         observer: Called with the simulator every ~1/30 s of simulated time (live views).
         plots: Write PNG plots.
+        time_scale: Stretch moves the arm cannot make in time to their shortest feasible
+            duration (None: the motion's ``time_scaling``); otherwise such a motion is refused.
+
+    Raises:
+        ParameterError: for a move beyond the arm's capability (:mod:`pneumarm.capability`),
+            naming the step, the joint and the shortest feasible duration, unless time-scaled.
     """
     from controllers import PwmCascadeController
 
-    path = find_motion(motion)
     settings = settings or RunSettings()
-    model = model or load_model(read_motion_model(path))
-    parsed = load_motion(path, model.joint_specs(), model.gripper, model_name=model.name)
+    if isinstance(motion, Motion):
+        model = model or load_model(motion.model)
+        parsed = check_motion(motion, model.joint_specs(), model.gripper, model_name=model.name)
+    else:
+        path = find_motion(motion)
+        model = model or load_model(read_motion_model(path))
+        parsed = load_motion(path, model.joint_specs(), model.gripper, model_name=model.name)
     controller = controller or PwmCascadeController()
     with Simulator(model, controller, control_period=settings.control_period, timestep=settings.timestep,
                    integrator=settings.integrator, sensors=settings.sensors, native=settings.native) as sim:
@@ -236,8 +350,16 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
         sim.run(settings.control_period)
         sim.reset()
         start = dict(zip(model.joints, (float(x) for x in sim.joint_positions())))
+        parsed, scaled = _capable(model, parsed, start, parsed.time_scaling if time_scale is None else time_scale)
         trajectory = Trajectory(parsed, start)
-        source = MotionReference(trajectory, model.joints, model.gripper)
+        reference = MotionReference(trajectory, model.joints, model.gripper)
+        contacts = ContactMonitor(model.model, [j for j in model.joints if j != model.gripper], model.gripper,
+                                  parsed.allow_contacts)
+
+        def source(t: float, ref: Reference, data: Any = sim.data) -> None:
+            reference(t, ref)
+            contacts.sample(data)
+
         source(0.0, sim.reference)
         sim.reset(hold_preset=True, reference=dict(zip(model.joints, sim.reference.position)))
         duration = trajectory.duration + settings.settle_time
@@ -249,6 +371,10 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
     result = RunResult(motion=parsed, model=model, trajectory=trajectory, recording=recording, summary={},
                        out=Path(out) if out is not None else None)
     result.summary = _summary(result, wall)
+    result.summary["time_scaled"] = scaled
+    result.summary["grips"] = _grip_report(recording, trajectory, model)
+    result.summary["contacts"] = contacts.events
+    result.summary["check"] = _check(result.summary)
     if out is not None:
         with _deferred_interrupts():  # a second Ctrl-C must not leave half-written files
             write_results(result, plots=plots)
