@@ -2,7 +2,8 @@
 
 :class:`ContactMonitor` is sampled once per control period. A contact is *expected* when it is
 between geoms that are not arm links (the object on the table), between two arm links, or
-between a finger and a free body (a grasp); every other contact of an arm link (a finger on the
+between a finger and a free body whose centre is within :data:`GRASP_REACH` of the tool site
+(a grasp); every other contact of an arm link (a finger on the
 table, the wrist against the floor, the object against the forearm) is *unexpected*. Contacts
 with a geom or body the motion lists in ``allow_contacts`` (``"*"``: any) are recorded as allowed.
 Samples of one geom pair less than :data:`MERGE_GAP` apart form one event with its start, end
@@ -17,7 +18,10 @@ from typing import Any
 import mujoco
 import numpy as np
 
-__all__ = ["MERGE_GAP", "ContactMonitor"]
+__all__ = ["GRASP_REACH", "MERGE_GAP", "ContactMonitor"]
+
+GRASP_REACH = 0.03
+"""A free body touched by a finger is grasped if its centre is this close to the tool site [m]."""
 
 MERGE_GAP = 0.05
 """Contacts of one geom pair separated by less than this [s] are one event (bouncing, chatter)."""
@@ -55,17 +59,21 @@ class ContactMonitor:
         for jid in range(model.njnt):
             if model.jnt_type[jid] == mujoco.mjtJoint.mjJNT_FREE:
                 self.free[model.jnt_bodyid[jid]] = True
+        self.tool = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "tool")
         self.allowed = set(allowed)
         self._open: dict[tuple[int, int], dict[str, Any]] = {}
         self.events: list[dict[str, Any]] = []
         self._force = np.zeros(6)
 
-    def _expected(self, b1: int, b2: int) -> bool:
+    def _expected(self, data: mujoco.MjData, b1: int, b2: int) -> bool:
         arm1, arm2 = self.arm[b1], self.arm[b2]
         if not (arm1 or arm2) or (arm1 and arm2):
             return True
         link, other = (b1, b2) if arm1 else (b2, b1)
-        return bool(self.finger[link] and self.free[other])
+        if not (self.finger[link] and self.free[other]):
+            return False
+        # The object is between the fingers (a grasp), not struck by a fingertip.
+        return self.tool < 0 or bool(np.linalg.norm(data.xpos[other] - data.site_xpos[self.tool]) <= GRASP_REACH)
 
     def _is_allowed(self, g1: int, g2: int, b1: int, b2: int) -> bool:
         if "*" in self.allowed:
@@ -82,7 +90,7 @@ class ContactMonitor:
             contact = data.contact[i]
             g1, g2 = int(contact.geom1), int(contact.geom2)
             b1, b2 = int(m.geom_bodyid[g1]), int(m.geom_bodyid[g2])
-            if self._expected(b1, b2):
+            if self._expected(data, b1, b2):
                 continue
             mujoco.mj_contactForce(m, data, i, self._force)
             force = float(abs(self._force[0]))
