@@ -33,7 +33,9 @@ def check_accuracy(result: RunResult) -> None:
             tolerance = PRISMATIC_TOLERANCE if r["unit"] == "m" else REVOLUTE_TOLERANCE
             where = f"step {move['step']} ({move['label']}), {joint}"
             assert abs(r["error"]) <= tolerance, where
-            assert r["rest_after_move_s"] is not None and r["rest_after_move_s"] <= REST_AFTER_MOVE, where
+            assert r["passed"], where
+            assert r["rest_s"] is not None and r["rest_s"] <= REST_AFTER_MOVE, where
+    assert result.summary["check"]["passed"], result.summary["check"]["failures"]
 
 
 @pytest.fixture(scope="module")

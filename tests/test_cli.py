@@ -20,9 +20,9 @@ from pneumarm.run import run_motion
 
 SUMMARY_KEYS = {"format", "version", "model", "motion", "joints", "units", "interrupted", "simulated_time_s",
                 "wall_time_s", "real_time_factor", "air_consumed_kg", "air_consumed_total_kg",
-                "valve_switches", "moves"}
-MOVE_KEYS = {"target", "reached", "error", "unit", "settle_after_move_s", "rest_after_move_s",
-             "overshoot_pct", "judged_at_s"}
+                "valve_switches", "moves", "contacts", "check", "time_scaled", "grips"}
+MOVE_KEYS = {"target", "reached", "error", "unit", "tolerance", "settled", "settle_s", "rest_s", "overshoot",
+             "overshoot_pct", "passed", "judged_at_s"}
 FILES = ("timeseries.npz", "timeseries.csv", "summary.json", "positions.png", "pressures.png", "duties.png")
 
 
