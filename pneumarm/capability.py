@@ -110,7 +110,8 @@ class MoveCapability:
         label = f" '{self.label}'" if self.label else ""
         need = self.limit[self.joint]
         what = "force (chamber pressure outside the usable range)" if need == "force" else "valve flow"
-        shortest = (f"shortest feasible duration {self.shortest_duration:.3g} s" if math.isfinite(self.shortest_duration)
+        shortest = (f"shortest feasible duration {self.shortest_duration:.3g} s"
+                    if math.isfinite(self.shortest_duration)
                     else "no duration makes it feasible (the joint cannot hold this pose)")
         return (f"{where}step {self.step} (move{label}): joint {self.joint!r} needs "
                 f"{self.utilisation[self.joint]:.2f}x its usable {what} in {self.duration:.3g} s; {shortest}")
@@ -157,8 +158,11 @@ class _Dynamics:
         return mass
 
     def forces(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-        """Joint forces [N] or [N m] of the pneumatic joints for positions, velocities, accelerations
-        of the pneumatic joints (rows: samples); other joints at rest at their keyframe."""
+        """Joint forces [N] or [N m] of the pneumatic joints (rows: samples).
+
+        From positions, velocities and accelerations of the pneumatic joints; the other joints
+        rest at their keyframe.
+        """
         m, d, p = self.model, self.data, self.pneumatic
         out = np.empty_like(q)
         result = np.zeros(m.nv)
@@ -262,8 +266,11 @@ def move_utilisation(model: PneumaticModel, start: Mapping[str, float], target: 
 def shortest_duration(model: PneumaticModel, start: Mapping[str, float], target: Mapping[str, float],
                       duration: float, *, payload: float = 0.0, settings: CapabilitySettings | None = None,
                       dynamics: _Dynamics | None = None) -> float:
-    """Shortest feasible duration [s] of a move (to 1 %), or inf if it is infeasible even when
-    stretched ``max_stretch`` times; ``duration`` [s] is the written one."""
+    """Shortest feasible duration [s] of a move (to 1 %).
+
+    ``duration`` [s] is the written one; the result is inf if the move is infeasible even when
+    stretched ``max_stretch`` times.
+    """
     settings = settings or CapabilitySettings()
     dynamics = dynamics or _Dynamics(model)
 

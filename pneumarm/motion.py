@@ -15,11 +15,11 @@ steps command.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 import types
 from collections.abc import Mapping, Sequence
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -453,8 +453,11 @@ class _Reader:
         return targets
 
     def tolerances(self, table: Mapping[str, Any], joints: Sequence[str] | None = None) -> dict[str, float]:
-        """Per-joint tolerances in SI from ``tolerance_mm``/``tolerance_deg`` (applied to ``joints``,
-        or kept by kind under the keys "slide"/"hinge" when None) and a ``tolerances`` table."""
+        """Per-joint tolerances in SI from ``tolerance_mm``/``tolerance_deg`` and ``tolerances``.
+
+        The kind-wide values apply to ``joints``, or are kept under the keys "slide"/"hinge"
+        when ``joints`` is None.
+        """
         out: dict[str, float] = {}
         for key, kind, to_si in (("tolerance_mm", "slide", lambda x: x / 1000.0),
                                  ("tolerance_deg", "hinge", math.radians)):

@@ -37,7 +37,6 @@ from pneumarm import _validate as v
 from pneumarm.contacts import ContactMonitor
 from pneumarm.control import MODE_FORCE, MODE_VENT, Controller, Reference
 from pneumarm.errors import ParameterError
-from pneumarm.metrics import step_metrics
 from pneumarm.models import PneumaticModel, available_models, load_model, models_root
 from pneumarm.motion import HoldStep, Motion, MotionError, check_motion, load_motion
 from pneumarm.recording import UNITS, Recording
@@ -141,8 +140,11 @@ class MotionReference:
 
 
 def _judging_windows(trajectory: Trajectory) -> list[tuple[Any, float]]:
-    """Each move segment and the end of its settling window [s]: the start of the next step
-    that moves a joint or changes the grip (or the end of the motion)."""
+    """Each move segment and the end of its settling window [s].
+
+    The window ends where the next step that moves a joint or changes the grip starts (or at
+    the end of the motion).
+    """
     segments = trajectory.segments
     out = []
     for number, seg in enumerate(segments):
@@ -156,8 +158,11 @@ def _judging_windows(trajectory: Trajectory) -> list[tuple[Any, float]]:
 
 def _move_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel,
                  motion: Motion | None = None) -> list[dict[str, Any]]:
-    """Per move: each moved joint judged at the end of the move's own settling window, and the
-    peak deviation of every holding joint while the move runs (flat scalars, SI units)."""
+    """Per-move results (flat scalars, SI units).
+
+    Each moved joint is judged at the end of the move's own settling window; every holding
+    joint reports its peak deviation while the move runs.
+    """
     t = rec.times
     moves = []
     motion = motion or Motion(model=model.name, steps=(HoldStep(duration=1.0),))
@@ -217,8 +222,10 @@ def _move_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel,
 
 
 def _grip_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel) -> list[dict[str, Any]]:
-    """Per grip step: commanded and achieved grip force [N] at the end of the step (eq 5 from the
-    gripper's chamber pressure) and the finger opening [m]."""
+    """Per grip step: commanded and achieved grip force [N] and finger opening [m].
+
+    The achieved force is eq 5 from the gripper's chamber pressure at the end of the step.
+    """
     if model.gripper is None or not rec.size:
         return []
     joint = model.gripper
@@ -237,8 +244,11 @@ def _grip_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel) 
 
 
 def _check(summary: dict[str, Any]) -> dict[str, Any]:
-    """Pass/fail of a run: every move within tolerance and settled in its window, every holding
-    joint back within tolerance, no unexpected contact that the motion does not allow."""
+    """Pass/fail of a run.
+
+    Every move within tolerance and settled in its window, every holding joint back within
+    tolerance, no unexpected contact that the motion does not allow.
+    """
     failures = []
     for move in summary["moves"]:
         for joint, r in move["joints"].items():
@@ -287,7 +297,8 @@ def _summary(result: RunResult, wall: float) -> dict[str, Any]:
            for j in model.joints}
     return {
         "format": "pneumarm-run", "version": 1,
-        "model": model.name, "motion": Path(result.motion.source).stem if result.motion.source else "", "description": result.motion.description,
+        "model": model.name, "motion": Path(result.motion.source).stem if result.motion.source else "",
+        "description": result.motion.description,
         "joints": list(model.joints), "units": UNITS,
         "interrupted": rec.interrupted,
         "simulated_time_s": simulated, "wall_time_s": wall,  # the simulation loop, not start-up
