@@ -10,13 +10,15 @@ from typing import Any
 
 from controllers.on_off import OnOffController
 from controllers.pwm_cascade import PwmCascadeController
+from controllers.sliding_mode import SlidingModeController
 from pneumarm.errors import ParameterError
 
-__all__ = ["CONTROLLERS", "OnOffController", "PwmCascadeController", "make_controller"]
+__all__ = ["CONTROLLERS", "OnOffController", "PwmCascadeController", "SlidingModeController", "make_controller"]
 
 CONTROLLERS: dict[str, Any] = {
     PwmCascadeController.name: PwmCascadeController,
     OnOffController.name: OnOffController,
+    SlidingModeController.name: SlidingModeController,
 }
 
 

@@ -1,0 +1,161 @@
+"""Sliding-mode position control on the pressure dynamics, with model-based PWM (beyond the paper).
+
+Sources:
+    E. Richer and Y. Hurmuzlu, "A High Performance Pneumatic Force Actuator System: Part II -
+    Nonlinear Controller Design", ASME Journal of Dynamic Systems, Measurement, and Control
+    122(3), 426-434, 2000: sliding-mode control of a pneumatic actuator in which the chamber
+    pressure dynamics (energy balance of the chamber, valve flow model) are inverted to obtain
+    the valve command that makes the pressure follow the force demand.
+    R. B. van Varseveld and G. M. Bone, "Accurate Position Control of a Pneumatic Actuator Using
+    On/Off Solenoid Valves", IEEE/ASME Transactions on Mechatronics 2(3), 195-204, 1997: on/off
+    valves driven by PWM for accurate pneumatic positioning.
+
+What is implemented here, per joint (not a transcription of either paper; the combination and
+the gain choices are this package's)::
+
+    e = x_d - x,  s = (v_d - v) + lambda e                          (sliding surface)
+    F = m' (a_d + lambda (v_d - v) + lambda s) + F_bias + Fs sat(s / phi)
+    p_d = clip((gear F + F0) / D1, p4, ps1)                          (attainable pressures only)
+    mdot = [V1 (dp_d/dt - k_p (p1 - p_d)) / n + p1 D1 gear v] / (R T1)   (eq 3 inverted)
+    duty = clip((mdot - mdot_exh(p1)) / (mdot_fill(p1) - mdot_exh(p1)), 0, 1)  (eq 4 inverted)
+
+The last line is the model-based PWM: the duty whose mean valve flow over a carrier period is
+the commanded flow. Gains come from the model and the spec, not from tuning:
+
+- lambda = the joint's omega_n (the cascade's bandwidth, so the two are compared fairly);
+- the linear term m' lambda s (Slotine and Li's ``-k s``) gives the error dynamics of the
+  cascade's outer loop (k_x = lambda^2, k_v = 2 lambda) outside the boundary layer;
+- the switching gain is the stiction Fs, the disturbance bound of a joint at rest: any error
+  beyond the boundary layer breaks the load away;
+- phi = lambda tol / 2 with tol the positioning spec (0.5 mm / 0.2 deg): the switching term
+  reaches Fs at an error of tol / 2;
+- k_p = 1 / (2 T_c): the fastest pressure tracking a PWM carrier of period T_c supports;
+- m' and F_bias from MuJoCo's mass matrix and bias forces (as the cascade's model feedforward).
+
+Force mode (gripper) holds p_d = (gear F_cmd + F0) / D1 through the same pressure law; vent mode
+exhausts.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from pneumarm import pneumatics as phys
+from pneumarm.bridge import (
+    BIAS_P4,
+    DYN_D1,
+    DYN_GAMMA,
+    DYN_LREF,
+    DYN_N,
+    DYN_R,
+    DYN_V0,
+    GAIN_EXH_A,
+    GAIN_FILL_A,
+    GAIN_PS1,
+    GAIN_TS,
+    _port_flow,
+    pack_parameters,
+)
+from pneumarm.control import MODE_FORCE, MODE_VENT, Measurement, Plant, Reference
+from pneumarm.errors import ParameterError
+
+__all__ = ["SlidingModeController"]
+
+SPEC = {"slide": 0.5e-3, "hinge": math.radians(0.2)}
+"""Positioning spec by joint kind [m] or [rad] that sets the boundary layer."""
+
+LAMBDA, PHI, K_P, FS, GEAR, F0, RATE_FILTER = range(7)
+
+
+@njit(cache=True)
+def _sliding(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray, force: np.ndarray,
+             x: np.ndarray, v: np.ndarray, p: np.ndarray, inertia: np.ndarray, bias: np.ndarray,
+             c: np.ndarray, dyn: np.ndarray, gain: np.ndarray, bias_rows: np.ndarray, period: float,
+             previous: np.ndarray, rate: np.ndarray, duty: np.ndarray) -> None:
+    for j in range(x.shape[0]):
+        if mode[j] == MODE_VENT:
+            duty[j] = 0.0
+            previous[j] = math.nan
+            continue
+        d1, gear = dyn[j, DYN_D1], c[GEAR, j]
+        p4, ps1 = bias_rows[j, BIAS_P4], gain[j, GAIN_PS1]
+        if mode[j] == MODE_FORCE:
+            joint_force = force[j]
+        else:
+            e = x_d[j] - x[j]
+            de = v_d[j] - v[j]
+            s = de + c[LAMBDA, j] * e
+            sat = min(max(s / c[PHI, j], -1.0), 1.0)
+            joint_force = (inertia[j] * (a_d[j] + c[LAMBDA, j] * (de + s)) + bias[j] + c[FS, j] * sat)
+        p_d = min(max((gear * joint_force + c[F0, j]) / d1, p4), ps1)
+        if math.isnan(previous[j]):
+            rate[j] = 0.0
+        else:
+            rate[j] += c[RATE_FILTER, j] * ((p_d - previous[j]) / period - rate[j])
+        previous[j] = p_d
+        p1 = max(p[j], 1.0)
+        n, r, ts, gamma = dyn[j, DYN_N], dyn[j, DYN_R], gain[j, GAIN_TS], dyn[j, DYN_GAMMA]
+        t1 = phys.polytropic_temperature(p1, p4, ts, n)
+        volume = max(phys.chamber_volume(gear * x[j], dyn[j, DYN_LREF], d1, dyn[j, DYN_V0]), 1e-3 * dyn[j, DYN_V0])
+        mdot = (volume * (rate[j] - c[K_P, j] * (p1 - p_d)) / n + p1 * d1 * gear * v[j]) / (r * t1)
+        fill = _port_flow(gain[j], bias_rows[j], GAIN_FILL_A, ps1, ts, p1, t1, gamma)
+        exhaust = -_port_flow(gain[j], bias_rows[j], GAIN_EXH_A, p1, t1, p4, ts, gamma)
+        span = fill - exhaust
+        d = (mdot - exhaust) / span if span > 0.0 else 0.5
+        duty[j] = min(max(d, 0.0), 1.0)
+
+
+class SlidingModeController:
+    """Sliding-mode position control with an inverted valve-flow model driving the PWM duty."""
+
+    name = "sliding_mode"
+
+    def __init__(self, *, spec: dict[str, float] | None = None) -> None:
+        """Create the controller.
+
+        Args:
+            spec: Positioning spec by joint kind (``"slide"`` [m], ``"hinge"`` [rad]) setting
+                the boundary layer (default 0.5 mm / 0.2 deg).
+        """
+        self.spec = dict(SPEC if spec is None else spec)
+        for kind in ("slide", "hinge"):
+            value = self.spec.get(kind)
+            if value is None or not value > 0.0 or not math.isfinite(value):
+                raise ParameterError(f"SlidingModeController.spec[{kind!r}] = {value!r}: must be a finite "
+                                     "number > 0")
+
+    def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
+        n = len(plant.joints)
+        rows = [pack_parameters(plant.parameters[j], float(g), plant.parameters[j].atmospheric_pressure,
+                                plant.parameters[j].supply_temperature)
+                for j, g in zip(plant.joints, plant.gears)]
+        self.dyn = np.array([r[0] for r in rows])
+        self.gain = np.array([r[1] for r in rows])
+        self.bias_rows = np.array([r[2] for r in rows])
+        c = np.zeros((7, n))
+        for j, joint in enumerate(plant.joints):
+            prm = plant.parameters[joint]
+            omega = plant.cascades[joint].natural_frequency if joint in plant.cascades else 15.0
+            tolerance = self.spec[plant.joint_kinds[j]]
+            c[LAMBDA, j] = omega
+            c[PHI, j] = omega * tolerance / 2.0
+            c[K_P, j] = 0.5 / prm.pwm_period
+            c[FS, j] = prm.stiction_friction
+            c[GEAR, j] = plant.gears[j]
+            c[F0, j] = prm.holding_force_offset()
+            cutoff = plant.cascades[joint].filter_cutoff if joint in plant.cascades else 40.0
+            # First-order filter of the pressure-demand rate at the sensors' cut-off.
+            c[RATE_FILTER, j] = 1.0 - math.exp(-2.0 * math.pi * cutoff * plant.control_period)
+        self.constants = c
+        self.period = plant.control_period
+        self.previous = np.full(n, math.nan)
+        self.rate = np.zeros(n)
+
+    def compute(self, time: float, reference: Reference, measurement: Measurement, duty: np.ndarray) -> None:
+        _sliding(reference.position, reference.velocity, reference.acceleration, reference.mode, reference.force,
+                 measurement.position, measurement.velocity, measurement.pressure, measurement.inertia,
+                 measurement.bias_force, self.constants, self.dyn, self.gain, self.bias_rows, self.period,
+                 self.previous, self.rate, duty)
