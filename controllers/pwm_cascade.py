@@ -17,6 +17,19 @@ at the current configuration (``inertia_feedforward``, ``bias_feedforward``); sw
 each is frozen at its value at reset, as in the paper's decentralised design where a constant
 load is part of F0. A joint in force mode holds p_c = (gear F_cmd + F0)/D1 with the
 inner loop alone (a gripper closing by pressure); in vent mode its valve exhausts.
+
+Beyond the paper (``saturation_handling=True``, off by default so the single axis behaves as in
+the paper; the arm's ``pneumatics.toml`` turns it on, see ``[cascade_options]``):
+
+- the pressure command is limited to the attainable range ``[p4, ps1]`` and the inner
+  integrator is frozen while it is (outer-loop anti-windup: no integral wound up towards a
+  pressure the valve cannot reach);
+- the outer loop approaches the reference no faster than the joint can stop: with
+  ``a_fb = k_v (v_d + sgn(e) min(k_x |e| / k_v, sqrt(2 a_stop |e|)) - v)``, where
+  ``a_stop = 0.2 (force headroom against the motion) / m'`` from the attainable pressures,
+  MuJoCo's bias force and m'. For small errors this is the paper's law
+  ``k_v (v_d - v) + k_x e``; after a saturated stretch it removes the overshoot a large
+  accumulated error would cause.
 """
 
 from __future__ import annotations
@@ -35,7 +48,7 @@ __all__ = ["PwmCascadeController"]
 
 
 # Rows of the per-joint constant table handed to the kernel (one array: fewer call arguments).
-K_X, K_V, K_I, BAND, ALPHA_FC, DELTA, GEAR, F0, D1 = range(9)
+K_X, K_V, K_I, BAND, ALPHA_FC, DELTA, GEAR, F0, D1, P_LOW, P_HIGH, SATURATION = range(12)
 
 
 @njit(cache=True)
@@ -54,13 +67,29 @@ def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray
             friction = 0.0
             if abs(e) > c[DELTA, j]:
                 friction = c[ALPHA_FC, j] * (1.0 if e > 0.0 else -1.0)
-            joint_force = inertia[j] * (a_d[j] + c[K_V, j] * (v_d[j] - v[j]) + c[K_X, j] * e) + friction + bias[j]
+            if c[SATURATION, j] > 0.0:
+                # Approach no faster than the joint can stop (beyond the paper, see module doc).
+                force_low = c[D1, j] * c[P_LOW, j] - c[F0, j]
+                force_high = c[D1, j] * c[P_HIGH, j] - c[F0, j]
+                if c[GEAR, j] < 0.0:
+                    force_low, force_high = -force_high, -force_low
+                headroom = bias[j] - force_low if e > 0.0 else force_high - bias[j]
+                a_stop = 0.2 * max(headroom, 0.0) / inertia[j]
+                approach = min(c[K_X, j] * abs(e) / c[K_V, j], math.sqrt(2.0 * a_stop * abs(e)))
+                feedback = c[K_V, j] * (v_d[j] + (approach if e > 0.0 else -approach) - v[j])
+                joint_force = inertia[j] * (a_d[j] + feedback) + friction + bias[j]
+            else:
+                joint_force = inertia[j] * (a_d[j] + c[K_V, j] * (v_d[j] - v[j]) + c[K_X, j] * e) + friction + bias[j]
         p_c = (c[GEAR, j] * joint_force + c[F0, j]) / c[D1, j]
+        limited = False
+        if c[SATURATION, j] > 0.0 and (p_c < c[P_LOW, j] or p_c > c[P_HIGH, j]):
+            p_c = min(max(p_c, c[P_LOW, j]), c[P_HIGH, j])
+            limited = True
         e_p = p_c - p[j]
         u = e_p + c[K_I, j] * integral[j]
         d = 0.5 + u / (2.0 * c[BAND, j])
         # Conditional integration: freeze the integrator while it would push further into saturation.
-        if not ((d >= 1.0 and e_p > 0.0) or (d <= 0.0 and e_p < 0.0)):
+        if not limited and not ((d >= 1.0 and e_p > 0.0) or (d <= 0.0 and e_p < 0.0)):
             integral[j] += e_p * period
         duty[j] = min(max(d, 0.0), 1.0)
 
@@ -73,7 +102,7 @@ class PwmCascadeController:
     def __init__(self, settings: dict[str, CascadeSettings] | None = None, *,
                  friction_feedforward: bool = True, model_feedforward: bool = True,
                  inertia_feedforward: bool | None = None, bias_feedforward: bool | None = None,
-                 inertia: dict[str, float] | None = None) -> None:
+                 inertia: dict[str, float] | None = None, saturation_handling: bool = False) -> None:
         """Create the controller.
 
         Args:
@@ -86,12 +115,18 @@ class PwmCascadeController:
                 (False: frozen at reset, a constant load offset like F0).
             inertia: Fixed inertia estimates m_a' by joint in [kg] or [kg m^2], overriding
                 MuJoCo's mass matrix.
+            saturation_handling: Pressure command limited to [p4, ps1] with the integrator frozen
+                there, and a capability-limited approach speed (beyond the paper; module doc).
         """
         self.settings = settings
         self.friction_feedforward = friction_feedforward
         self.inertia_feedforward = model_feedforward if inertia_feedforward is None else inertia_feedforward
         self.bias_feedforward = model_feedforward if bias_feedforward is None else bias_feedforward
         self.inertia_override = dict(inertia or {})
+        if not isinstance(saturation_handling, bool):
+            raise ParameterError(f"PwmCascadeController.saturation_handling = {saturation_handling!r}: must be "
+                                 "true or false")
+        self.saturation_handling = saturation_handling
 
     def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
         settings = self.settings if self.settings is not None else plant.cascades
@@ -116,8 +151,11 @@ class PwmCascadeController:
         self.f0 = np.array([q.holding_force_offset() for q in prm])
         self.d1 = np.array([q.controlled_displacement for q in prm])
         self.period = plant.control_period
+        self.p_low = np.array([q.atmospheric_pressure for q in prm])
+        self.p_high = np.array([q.supply_pressure for q in prm])
+        saturation = np.full(len(prm), 1.0 if self.saturation_handling else 0.0)
         self.constants = np.array([self.k_x, self.k_v, self.k_i, self.band, self.alpha_fc, self.delta, self.gear,
-                                   self.f0, self.d1])
+                                   self.f0, self.d1, self.p_low, self.p_high, saturation])
         self.integral = np.zeros(len(plant.joints))
         self._override = np.array([self.inertia_override.get(j, math.nan) for j in plant.joints])
         self._any_override = bool(np.any(~np.isnan(self._override)))

@@ -15,7 +15,7 @@ from pneumarm.errors import ParameterError
 __all__ = ["main", "parse_assignments"]
 
 CONTROLLER_OPTIONS = ("friction_feedforward", "model_feedforward", "inertia_feedforward", "bias_feedforward",
-                      "velocity_lead", "dead_band")
+                      "velocity_lead", "dead_band", "saturation_handling")
 """Keyword options of the shipped controllers settable with ``--set controller.<option>=VALUE``."""
 
 
@@ -135,7 +135,9 @@ def _run(args: argparse.Namespace, motion: str) -> int:
     model = load_model(read_motion_model(path))
     model, run_changes, cascades, options = parse_assignments(args.set or [], model)
     if args.controller == "pwm_cascade":
-        options["settings"] = cascades
+        from pneumarm.run import cascade_options
+
+        options = {**cascade_options(model), **options, "settings": cascades}
     controller = make_controller(args.controller, **options)
     settings = RunSettings(**run_changes)
     out = Path(args.out)

@@ -44,8 +44,8 @@ from pneumarm.sensors import SensorSettings
 from pneumarm.simulator import Observer, Simulator
 from pneumarm.trajectory import Trajectory
 
-__all__ = ["MotionReference", "RunResult", "RunSettings", "available_motions", "find_motion", "run_motion",
-           "write_results"]
+__all__ = ["MotionReference", "RunResult", "RunSettings", "available_motions", "cascade_options", "find_motion",
+           "run_motion", "write_results"]
 
 SETTLE_BAND = {"slide": 0.5e-3, "hinge": math.radians(0.2)}
 """Accuracy bands of the arm's positioning spec: 0.5 mm (prismatic), 0.2 deg (revolute)."""
@@ -273,6 +273,19 @@ def _fmt(value: float, unit: str) -> str:
     return f"{value * 1e3:.3f} mm" if unit == "m" else f"{math.degrees(value):.3f} deg"
 
 
+def cascade_options(model: PneumaticModel) -> dict[str, Any]:
+    """The PWM cascade options a model ships (``[cascade_options]`` in its pneumatics.toml).
+
+    Raises:
+        ParameterError: if the table is not a table of booleans.
+    """
+    options = model.extra.get("cascade_options", {})
+    if not isinstance(options, dict) or not all(isinstance(value, bool) for value in options.values()):
+        raise ParameterError(f"{model.folder / 'pneumatics.toml'}: cascade_options = {options!r}: must be a "
+                             "table of true/false options of PwmCascadeController")
+    return dict(options)
+
+
 def _capable(model: PneumaticModel, motion: Motion, start: dict[str, float], scale: bool
              ) -> tuple[Motion, list[dict[str, Any]]]:
     """Refuse a motion with a move beyond the arm's capability, or stretch it (``scale``)."""
@@ -323,7 +336,7 @@ def _progress(simulated: float, total: float) -> None:
 def run_motion(motion: str | Path | Motion, out: str | Path | None = None, *, controller: Controller | None = None,
                model: PneumaticModel | None = None, settings: RunSettings | None = None,
                progress: Callable[[float, float], None] | None = _progress, observer: Observer | None = None,
-               plots: bool = True, time_scale: bool | None = None) -> RunResult:
+               plots: bool = True, time_scale: bool | None = None, check_capability: bool = True) -> RunResult:
     """Simulate a scripted motion headless and (if ``out``) write its results.
 
     Args:
@@ -338,6 +351,8 @@ def run_motion(motion: str | Path | Motion, out: str | Path | None = None, *, co
         plots: Write PNG plots.
         time_scale: Stretch moves the arm cannot make in time to their shortest feasible
             duration (None: the motion's ``time_scaling``); otherwise such a motion is refused.
+        check_capability: False runs the motion as written, however far beyond the arm's
+            capability (to study saturation).
 
     Raises:
         ParameterError: for a move beyond the arm's capability (:mod:`pneumarm.capability`),
@@ -353,7 +368,8 @@ def run_motion(motion: str | Path | Motion, out: str | Path | None = None, *, co
         path = find_motion(motion)
         model = model or load_model(read_motion_model(path))
         parsed = load_motion(path, model.joint_specs(), model.gripper, model_name=model.name)
-    controller = controller or PwmCascadeController()
+    # A model may ship options of the cascade beyond the paper ([cascade_options] in pneumatics.toml).
+    controller = controller or PwmCascadeController(**cascade_options(model))
     with Simulator(model, controller, control_period=settings.control_period, timestep=settings.timestep,
                    integrator=settings.integrator, sensors=settings.sensors, native=settings.native) as sim:
         # One control period first, so that compiling (or loading) the loop's kernels is not
@@ -361,7 +377,9 @@ def run_motion(motion: str | Path | Motion, out: str | Path | None = None, *, co
         sim.run(settings.control_period)
         sim.reset()
         start = dict(zip(model.joints, (float(x) for x in sim.joint_positions())))
-        parsed, scaled = _capable(model, parsed, start, parsed.time_scaling if time_scale is None else time_scale)
+        scaled: list[dict[str, Any]] = []
+        if check_capability:
+            parsed, scaled = _capable(model, parsed, start, parsed.time_scaling if time_scale is None else time_scale)
         trajectory = Trajectory(parsed, start)
         reference = MotionReference(trajectory, model.joints, model.gripper)
         contacts = ContactMonitor(model.model, [j for j in model.joints if j != model.gripper], model.gripper,

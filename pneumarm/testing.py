@@ -32,7 +32,7 @@ __all__ = ["assert_check_passed", "assert_moves_within", "assert_no_unexpected_c
 
 
 def simulate(motion: Any, *, controller: Any = None, settings: Any = None, time_scale: bool | None = None,
-             out: str | Path | None = None) -> Any:
+             out: str | Path | None = None, check_capability: bool = True) -> Any:
     """Run ``motion`` (shipped name, file or :class:`~pneumarm.motion.Motion`) quietly in memory.
 
     Args:
@@ -41,6 +41,7 @@ def simulate(motion: Any, *, controller: Any = None, settings: Any = None, time_
         settings: :class:`~pneumarm.run.RunSettings`.
         time_scale: Stretch infeasible moves (None: the motion's own ``time_scaling``).
         out: Also write the run folder here (default: nothing is written).
+        check_capability: False simulates moves beyond the arm's capability instead of refusing them.
 
     Returns:
         The :class:`~pneumarm.run.RunResult`.
@@ -48,7 +49,7 @@ def simulate(motion: Any, *, controller: Any = None, settings: Any = None, time_
     from pneumarm.run import run_motion
 
     return run_motion(motion, out, controller=controller, settings=settings, progress=None, plots=False,
-                      time_scale=time_scale)
+                      time_scale=time_scale, check_capability=check_capability)
 
 
 def _unit(value: float, unit: str) -> str:
