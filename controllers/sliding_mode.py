@@ -14,7 +14,7 @@ What is implemented here, per joint (not a transcription of either paper; the co
 the gain choices are this package's)::
 
     e = x_d - x,  s = (v_d - v) + lambda e                          (sliding surface)
-    F = m' (a_d + lambda (v_d - v) + lambda s) + F_bias + Fs sat(s / phi)
+    F = m' (a_d + lambda (v_d - v) + lambda s) + F_bias + K sat(s / phi),  K = 1.25 Fs
     p_d = clip((gear F + F0) / D1, p4, ps1)                          (attainable pressures only)
     mdot = [V1 (dp_d/dt - k_p (p1 - p_d)) / n + p1 D1 gear v] / (R T1)   (eq 3 inverted)
     duty = clip((mdot - mdot_exh(p1)) / (mdot_fill(p1) - mdot_exh(p1)), 0, 1)  (eq 4 inverted)
@@ -25,10 +25,12 @@ the commanded flow. Gains come from the model and the spec, not from tuning:
 - lambda = the joint's omega_n (the cascade's bandwidth, so the two are compared fairly);
 - the linear term m' lambda s (Slotine and Li's ``-k s``) gives the error dynamics of the
   cascade's outer loop (k_x = lambda^2, k_v = 2 lambda) outside the boundary layer;
-- the switching gain is the stiction Fs, the disturbance bound of a joint at rest: any error
-  beyond the boundary layer breaks the load away;
-- phi = lambda tol / 2 with tol the positioning spec (0.5 mm / 0.2 deg): the switching term
-  reaches Fs at an error of tol / 2;
+- the switching gain K is the friction bound Fs with a 25 % margin: outside the boundary
+  layer a load at rest breaks away and, once sliding (friction Fc <= Fs), still accelerates
+  (with K = Fs exactly and Fc = Fs it only creeps: measured on the wrist, 0.8 deg short after
+  2.5 s);
+- phi = lambda tol / 2 with tol the positioning spec (0.5 mm / 0.2 deg): at rest the
+  switching term exceeds Fs beyond an error of 0.4 tol;
 - k_p = 1 / (2 T_c): the fastest pressure tracking a PWM carrier of period T_c supports;
 - m' and F_bias from MuJoCo's mass matrix and bias forces (as the cascade's model feedforward).
 
@@ -143,7 +145,7 @@ class SlidingModeController:
             c[LAMBDA, j] = omega
             c[PHI, j] = omega * tolerance / 2.0
             c[K_P, j] = 0.5 / prm.pwm_period
-            c[FS, j] = prm.stiction_friction
+            c[FS, j] = 1.25 * prm.stiction_friction
             c[GEAR, j] = plant.gears[j]
             c[F0, j] = prm.holding_force_offset()
             cutoff = plant.cascades[joint].filter_cutoff if joint in plant.cascades else 40.0
