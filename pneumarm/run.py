@@ -206,8 +206,11 @@ def _move_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel,
             rest_idx = np.flatnonzero(moving & after)
             rest_s = (None if moving[-1] else
                       float(max(0.0, tw[rest_idx[-1] + 1] - seg.t_end)) if rest_idx.size else 0.0)
+            # Peak-to-peak over the last 0.3 s of the window: a sustained limit cycle shows here.
+            tail = tw >= tw[-1] - min(0.3, max(until - seg.t_end, 0.0)) - 1e-12
             joints[joint] = {
                 "target": target, "reached": float(x[-1]), "error": error, "unit": unit,
+                "ripple": float(np.ptp(x[tail])),
                 "tolerance": tolerance, "settled": settled, "settle_s": settle_s, "rest_s": rest_s,
                 "overshoot": beyond,
                 # A percentage only for moves well above the noise floor: a sub-resolution move

@@ -28,7 +28,7 @@ from typing import Any
 import pytest
 
 __all__ = ["assert_check_passed", "assert_moves_within", "assert_no_unexpected_contacts", "assert_settled",
-           "pneumarm_run", "simulate"]
+           "pneumarm_run", "random_arm_motion", "simulate"]
 
 
 def simulate(motion: Any, *, controller: Any = None, settings: Any = None, time_scale: bool | None = None,
@@ -115,6 +115,62 @@ def assert_check_passed(result: Any) -> None:
     check = result.summary["check"]
     if not check["passed"]:
         pytest.fail("check failed:\n  " + "\n  ".join(check["failures"]))
+
+
+def _collides(model: Any, data: Any, start: dict[str, float], target: dict[str, float]) -> bool:
+    """Whether a finger comes within 20 mm of the table or the block along a joint-space move."""
+    import mujoco
+    import numpy as np
+
+    pads = {model.geom("finger_left_pad").id, model.geom("finger_right_pad").id}
+    for s in np.linspace(0.0, 1.0, 50):
+        for joint in target:
+            data.qpos[model.joint(joint).qposadr[0]] = start[joint] + s * (target[joint] - start[joint])
+        mujoco.mj_kinematics(model, data)
+        for pad in pads:
+            for other in (model.geom("table_top").id, model.geom("object").id):
+                if mujoco.mj_geomDistance(model, data, pad, other, 0.05, None) < 0.02:
+                    return True
+    return False
+
+
+def random_arm_motion(seed: int, moves: int = 4, hold_s: float = 1.5) -> Any:
+    """A seeded random motion of the ``mm2_arm`` scene over its whole workspace.
+
+    Each move sends all four positioning joints at once to uniform random targets within
+    their ranges, with a uniform random duration in [0.4, 2.5] s (often beyond the arm's
+    capability: run it time-scaled), followed by a hold of ``hold_s`` [s]. Targets are
+    reachable: the fingers stay 20 mm clear of the table top and the block along the whole
+    joint-space move (a target that would not is drawn again).
+
+    Args:
+        seed: Seed of the draws.
+        moves: Number of moves.
+        hold_s: Hold after each move in [s].
+
+    Returns:
+        The :class:`~pneumarm.motion.Motion` (``source`` = ``"random-<seed>"``).
+    """
+    import mujoco
+    import numpy as np
+
+    from pneumarm.models import load_model
+    from pneumarm.motion import Motion, hold, move
+
+    rng = np.random.default_rng(seed)
+    model = load_model("mm2_arm").model
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    current = {j: float(data.qpos[model.joint(j).qposadr[0]]) for j in ("base_yaw", "lift", "extend", "wrist_roll")}
+    steps = []
+    while len(steps) < 2 * moves:
+        targets = {"base_yaw": math.radians(rng.uniform(-150, 150)), "lift": rng.uniform(0.0, 0.15),
+                   "extend": rng.uniform(0.0, 0.2), "wrist_roll": math.radians(rng.uniform(-90, 90))}
+        if _collides(model, data, current, targets):
+            continue
+        steps += [move(float(rng.uniform(0.4, 2.5)), **targets), hold(hold_s)]
+        current = targets
+    return Motion(model="mm2_arm", steps=tuple(steps), source=f"random-{seed}")
 
 
 @pytest.fixture

@@ -18,7 +18,7 @@ from pneumarm.cli import main
 from pneumarm.errors import ParameterError
 from pneumarm.motion import Motion, grip, hold, move, release
 from pneumarm.run import RunResult, run_motion
-from pneumarm.testing import assert_check_passed, assert_moves_within, simulate
+from pneumarm.testing import assert_check_passed, assert_moves_within, random_arm_motion, simulate
 
 DATA = Path(__file__).parent / "data" / "arm"
 PLACE_TOLERANCE = 5e-3  # m
@@ -129,44 +129,8 @@ def test_payload_at_full_extension_through_a_90_deg_swing_is_placed_back() -> No
     assert_moves_within(result)
 
 
-def _collides(model: mujoco.MjModel, data: mujoco.MjData, start: dict[str, float], target: dict[str, float]) -> bool:
-    """Whether a finger comes within 20 mm of the table or the block along a joint-space move."""
-    pads = {model.geom("finger_left_pad").id, model.geom("finger_right_pad").id}
-    for s in np.linspace(0.0, 1.0, 50):
-        for joint in target:
-            data.qpos[model.joint(joint).qposadr[0]] = start[joint] + s * (target[joint] - start[joint])
-        mujoco.mj_kinematics(model, data)
-        for pad in pads:
-            for other in (model.geom("table_top").id, model.geom("object").id):
-                if mujoco.mj_geomDistance(model, data, pad, other, 0.05, None) < 0.02:
-                    return True
-    return False
-
-
-def _generated_motion(seed: int) -> Motion:
-    """Random reachable targets for all four positioning joints at once, random durations.
-
-    Reachable: the fingers stay clear of the table and the block along the whole move (a
-    target that would drive them into either is drawn again).
-    """
-    rng = np.random.default_rng(seed)
-    model = mujoco.MjModel.from_xml_path(str(Path(__file__).parents[1] / "models" / "mm2_arm" / "scene.xml"))
-    data = mujoco.MjData(model)
-    mujoco.mj_resetDataKeyframe(model, data, 0)
-    current = {j: float(data.qpos[model.joint(j).qposadr[0]]) for j in ("base_yaw", "lift", "extend", "wrist_roll")}
-    steps = []
-    while len(steps) < 8:
-        targets = {"base_yaw": math.radians(rng.uniform(-150, 150)), "lift": rng.uniform(0.0, 0.15),
-                   "extend": rng.uniform(0.0, 0.2), "wrist_roll": math.radians(rng.uniform(-90, 90))}
-        if _collides(model, data, current, targets):
-            continue
-        steps += [move(float(rng.uniform(0.4, 2.5)), **targets), hold(1.5)]
-        current = targets
-    return Motion(model="mm2_arm", steps=tuple(steps), source=f"generated-{seed}")
-
-
 def _check_generated(seed: int) -> None:
-    motion = _generated_motion(seed)
+    motion = random_arm_motion(seed)
     try:
         result: RunResult = simulate(motion)
     except ParameterError as error:
@@ -175,6 +139,10 @@ def _check_generated(seed: int) -> None:
         result = simulate(motion, time_scale=True)
         assert result.summary["time_scaled"]
     assert_check_passed(result)
+    # No sustained limit cycle at the end of any hold: the load is still within a fraction of its band.
+    for move_record in result.summary["moves"]:
+        for joint, record in move_record["joints"].items():
+            assert record["ripple"] <= 0.25 * record["tolerance"], (move_record["step"], joint, record["ripple"])
 
 
 @pytest.mark.parametrize("seed", [1, 2])

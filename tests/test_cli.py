@@ -22,7 +22,7 @@ SUMMARY_KEYS = {"format", "version", "model", "motion", "joints", "units", "inte
                 "wall_time_s", "real_time_factor", "air_consumed_kg", "air_consumed_total_kg",
                 "valve_switches", "moves", "contacts", "check", "time_scaled", "grips"}
 MOVE_KEYS = {"target", "reached", "error", "unit", "tolerance", "settled", "settle_s", "rest_s", "overshoot",
-             "overshoot_pct", "passed", "judged_at_s"}
+             "overshoot_pct", "passed", "judged_at_s", "ripple"}
 FILES = ("timeseries.npz", "timeseries.csv", "summary.json", "positions.png", "pressures.png", "duties.png")
 
 
