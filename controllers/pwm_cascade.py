@@ -30,11 +30,21 @@ the paper; the arm's ``pneumatics.toml`` turns it on, see ``[cascade_options]``)
   MuJoCo's bias force and m'. For small errors this is the paper's law
   ``k_v (v_d - v) + k_x e``; after a saturated stretch it removes the overshoot a large
   accumulated error would cause.
+
+``load_compensation=True`` (beyond the paper; on for the arm) adds a load estimate to the joint
+force: the position error integrated outside the eq-18 dead band ``|e| > delta`` while the joint's
+reference is at rest (so a tracking lag during a move does not wind it up), scaled
+``m' k_x omega_n / 2`` (in N per m s), bounded by a quarter of chamber 1's force range, frozen
+at the pressure limits and while the valve is saturated in the direction it would push; a
+release restores the estimate held before the grip. It carries a payload (or any constant load
+the model does not know) without the integral hunting of stick-slip: inside the dead band it
+holds its value.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from numba import njit
@@ -48,18 +58,19 @@ __all__ = ["PwmCascadeController"]
 
 
 # Rows of the per-joint constant table handed to the kernel (one array: fewer call arguments).
-K_X, K_V, K_I, BAND, ALPHA_FC, DELTA, GEAR, F0, D1, P_LOW, P_HIGH, SATURATION = range(12)
+K_X, K_V, K_I, BAND, ALPHA_FC, DELTA, GEAR, F0, D1, P_LOW, P_HIGH, SATURATION, LOAD_RATE, LOAD_LIMIT = range(14)
 
 
 @njit(cache=True)
 def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray, force: np.ndarray,
              x: np.ndarray, v: np.ndarray, p: np.ndarray, inertia: np.ndarray, bias: np.ndarray,
-             c: np.ndarray, period: float, integral: np.ndarray, duty: np.ndarray) -> None:
+             c: np.ndarray, period: float, integral: np.ndarray, duty: np.ndarray, load: np.ndarray) -> None:
     for j in range(x.shape[0]):
         if mode[j] == MODE_VENT:
             integral[j] = 0.0
             duty[j] = 0.0
             continue
+        e = 0.0
         if mode[j] == MODE_FORCE:
             joint_force = force[j]
         else:
@@ -80,6 +91,8 @@ def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray
                 joint_force = inertia[j] * (a_d[j] + feedback) + friction + bias[j]
             else:
                 joint_force = inertia[j] * (a_d[j] + c[K_V, j] * (v_d[j] - v[j]) + c[K_X, j] * e) + friction + bias[j]
+            if c[LOAD_RATE, j] > 0.0:
+                joint_force += load[j]
         p_c = (c[GEAR, j] * joint_force + c[F0, j]) / c[D1, j]
         limited = False
         if c[SATURATION, j] > 0.0 and (p_c < c[P_LOW, j] or p_c > c[P_HIGH, j]):
@@ -89,8 +102,18 @@ def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray
         u = e_p + c[K_I, j] * integral[j]
         d = 0.5 + u / (2.0 * c[BAND, j])
         # Conditional integration: freeze the integrator while it would push further into saturation.
-        if not limited and not ((d >= 1.0 and e_p > 0.0) or (d <= 0.0 and e_p < 0.0)):
+        saturated = (d >= 1.0 and e_p > 0.0) or (d <= 0.0 and e_p < 0.0)
+        if not limited and not saturated:
             integral[j] += e_p * period
+        if (c[LOAD_RATE, j] > 0.0 and mode[j] != MODE_FORCE and v_d[j] == 0.0 and abs(e) > c[DELTA, j]
+                and not limited):
+            # Load estimate (beyond the paper): integral of the position error outside the eq-18
+            # dead band while this joint's reference is at rest (a tracking lag is not a load),
+            # in force units, bounded, frozen at the pressure limits.
+            pushing = (c[GEAR, j] * e > 0.0 and d >= 1.0) or (c[GEAR, j] * e < 0.0 and d <= 0.0)
+            if not pushing:
+                step = inertia[j] * c[K_X, j] * c[LOAD_RATE, j] * e * period
+                load[j] = min(max(load[j] + step, -c[LOAD_LIMIT, j]), c[LOAD_LIMIT, j])
         duty[j] = min(max(d, 0.0), 1.0)
 
 
@@ -102,7 +125,8 @@ class PwmCascadeController:
     def __init__(self, settings: dict[str, CascadeSettings] | None = None, *,
                  friction_feedforward: bool = True, model_feedforward: bool = True,
                  inertia_feedforward: bool | None = None, bias_feedforward: bool | None = None,
-                 inertia: dict[str, float] | None = None, saturation_handling: bool = False) -> None:
+                 inertia: dict[str, float] | None = None, saturation_handling: bool = False,
+                 load_compensation: bool | Sequence[str] = False) -> None:
         """Create the controller.
 
         Args:
@@ -117,6 +141,9 @@ class PwmCascadeController:
                 MuJoCo's mass matrix.
             saturation_handling: Pressure command limited to [p4, ps1] with the integrator frozen
                 there, and a capability-limited approach speed (beyond the paper; module doc).
+            load_compensation: Estimate an unmodelled load (a payload) by integrating the position
+                error outside the eq-18 dead band (beyond the paper; module doc): True for every
+                joint, or the names of the joints that use it.
         """
         self.settings = settings
         self.friction_feedforward = friction_feedforward
@@ -127,6 +154,12 @@ class PwmCascadeController:
             raise ParameterError(f"PwmCascadeController.saturation_handling = {saturation_handling!r}: must be "
                                  "true or false")
         self.saturation_handling = saturation_handling
+        if not isinstance(load_compensation, bool) and (
+                isinstance(load_compensation, str) or not all(isinstance(j, str) for j in load_compensation)):
+            raise ParameterError(f"PwmCascadeController.load_compensation = {load_compensation!r}: must be "
+                                 "true, false or a list of joint names")
+        self.load_compensation: bool | tuple[str, ...] = (
+            load_compensation if isinstance(load_compensation, bool) else tuple(load_compensation))
 
     def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
         settings = self.settings if self.settings is not None else plant.cascades
@@ -154,8 +187,24 @@ class PwmCascadeController:
         self.p_low = np.array([q.atmospheric_pressure for q in prm])
         self.p_high = np.array([q.supply_pressure for q in prm])
         saturation = np.full(len(prm), 1.0 if self.saturation_handling else 0.0)
+        # Load estimate: integral rate omega_n / 2 (Routh: k_v k_x = 2 omega_n^3 > k_x omega_n / 2,
+        # the loop stays stable and damped; omega_n / 5 was too slow to carry a 0.3 kg block
+        # within a 0.6 s hold); bounded by a quarter of chamber 1's force range (p4 to ps1).
+        chosen = self.load_compensation
+        if not isinstance(chosen, bool):
+            unknown_load = sorted(set(chosen) - set(plant.joints))
+            if unknown_load:
+                raise ParameterError(f"PwmCascadeController.load_compensation: unknown joints {unknown_load}; "
+                                     f"allowed: {list(plant.joints)}")
+        uses = [chosen if isinstance(chosen, bool) else j in chosen for j in plant.joints]
+        load_rate = np.array([c.natural_frequency / 2.0 if use else 0.0 for c, use in zip(s, uses)])
+        load_limit = np.array([0.25 * q.controlled_displacement * (q.supply_pressure - q.atmospheric_pressure)
+                               for q in prm])
         self.constants = np.array([self.k_x, self.k_v, self.k_i, self.band, self.alpha_fc, self.delta, self.gear,
-                                   self.f0, self.d1, self.p_low, self.p_high, saturation])
+                                   self.f0, self.d1, self.p_low, self.p_high, saturation, load_rate, load_limit])
+        self.load = np.zeros(len(plant.joints))
+        self._load_before_grip = self.load.copy()
+        self._gripping = bool(np.any(reference.mode == MODE_FORCE))
         self.integral = np.zeros(len(plant.joints))
         self._override = np.array([self.inertia_override.get(j, math.nan) for j in plant.joints])
         self._any_override = bool(np.any(~np.isnan(self._override)))
@@ -168,6 +217,16 @@ class PwmCascadeController:
                 self.integral[j] = u_hold / self.k_i[j] if self.k_i[j] > 0 else 0.0
 
     def compute(self, time: float, reference: Reference, measurement: Measurement, duty: np.ndarray) -> None:
+        if self.load_compensation:
+            gripping = bool(np.any(reference.mode == MODE_FORCE))
+            if gripping != self._gripping:
+                # A grip picks a payload up, a release puts it down: the load estimated before
+                # the grip is the one to go back to after the release.
+                if gripping:
+                    self._load_before_grip = self.load.copy()
+                else:
+                    self.load[:] = self._load_before_grip
+                self._gripping = gripping
         inertia, bias = self._inertia, self._bias
         if self.bias_feedforward:
             bias = measurement.bias_force
@@ -178,4 +237,4 @@ class PwmCascadeController:
                 inertia = measurement.inertia
         _cascade(reference.position, reference.velocity, reference.acceleration, reference.mode,
                  reference.force, measurement.position, measurement.velocity, measurement.pressure,
-                 inertia, bias, self.constants, self.period, self.integral, duty)
+                 inertia, bias, self.constants, self.period, self.integral, duty, self.load)

@@ -15,7 +15,7 @@ from pneumarm.errors import ParameterError
 __all__ = ["main", "parse_assignments"]
 
 CONTROLLER_OPTIONS = ("friction_feedforward", "model_feedforward", "inertia_feedforward", "bias_feedforward",
-                      "velocity_lead", "dead_band", "saturation_handling")
+                      "velocity_lead", "dead_band", "saturation_handling", "load_compensation")
 """Keyword options of the shipped controllers settable with ``--set controller.<option>=VALUE``."""
 
 

@@ -280,12 +280,14 @@ def cascade_options(model: PneumaticModel) -> dict[str, Any]:
     """The PWM cascade options a model ships (``[cascade_options]`` in its pneumatics.toml).
 
     Raises:
-        ParameterError: if the table is not a table of booleans.
+        ParameterError: if the table is not a table of booleans or joint-name lists.
     """
     options = model.extra.get("cascade_options", {})
-    if not isinstance(options, dict) or not all(isinstance(value, bool) for value in options.values()):
+    if not isinstance(options, dict) or not all(
+            isinstance(value, bool) or (isinstance(value, list) and all(isinstance(x, str) for x in value))
+            for value in options.values()):
         raise ParameterError(f"{model.folder / 'pneumatics.toml'}: cascade_options = {options!r}: must be a "
-                             "table of true/false options of PwmCascadeController")
+                             "table of options of PwmCascadeController (true/false or lists of joint names)")
     return dict(options)
 
 

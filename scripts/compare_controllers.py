@@ -1,5 +1,8 @@
 """Compare the shipped controllers on the same arm motions; prints a Markdown table.
 
+Controllers: the paper's cascade, the cascade with the arm's options beyond the paper
+(``[cascade_options]`` of models/mm2_arm/pneumatics.toml) and the sliding-mode controller.
+
 Every motion runs time-scaled to the capability bound (so all controllers see the same, feasible
 reference). Per motion and controller: worst |error| of the slide and hinge joints at the end of
 their settling windows, the longest settle time (after the move's end), air drawn, valve
@@ -15,12 +18,14 @@ import math
 from typing import Any
 
 from controllers import PwmCascadeController, SlidingModeController
+from pneumarm.models import load_model
+from pneumarm.run import cascade_options
 from pneumarm.testing import random_arm_motion, simulate
 
 MOTIONS = ["step_base_yaw", "step_lift", "step_extend", "step_wrist_roll", "coordinated", "pick_and_place"]
 CONTROLLERS = {
     "pwm_cascade (paper)": lambda: PwmCascadeController(),
-    "pwm_cascade + saturation_handling": lambda: PwmCascadeController(saturation_handling=True),
+    "pwm_cascade, arm options": lambda: PwmCascadeController(**cascade_options(load_model("mm2_arm"))),
     "sliding_mode": lambda: SlidingModeController(),
 }
 

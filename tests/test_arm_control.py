@@ -12,7 +12,7 @@ from test_bridge import ConstantDuty
 
 from controllers import PwmCascadeController
 from pneumarm.models import load_model
-from pneumarm.run import RunResult, RunSettings, run_motion
+from pneumarm.run import RunResult, RunSettings, cascade_options, run_motion
 from pneumarm.sensors import SensorSettings
 from pneumarm.simulator import Simulator
 
@@ -155,8 +155,10 @@ def test_testbed_and_arm_stepped_alternately_match_running_alone() -> None:
 def test_model_feedforward_halves_the_yaw_tracking_error(pick_and_place: RunResult) -> None:
     """Decentralised control (inertia and gravity frozen at the start, as in the paper) still meets
     the waypoint spec, but tracks the yaw swing, whose inertia grows with reach and payload, worse."""
-    decentralised = run_motion("pick_and_place", None, controller=PwmCascadeController(model_feedforward=False),
-                               progress=None)
+    # The arm's shipped cascade options (beyond the paper) in both runs; only the feedforward differs.
+    options = cascade_options(pick_and_place.model)
+    decentralised = run_motion("pick_and_place", None,
+                               controller=PwmCascadeController(model_feedforward=False, **options), progress=None)
     check_accuracy(decentralised)
 
     def peak_yaw_error(result: RunResult) -> float:

@@ -11,7 +11,7 @@ import pytest
 from controllers import CONTROLLERS, PwmCascadeController, SlidingModeController, make_controller
 from pneumarm.errors import ParameterError
 from pneumarm.models import load_model
-from pneumarm.run import cascade_options
+from pneumarm.run import cascade_options, run_motion
 from pneumarm.scenarios import run_step
 from pneumarm.testing import assert_check_passed, simulate
 
@@ -40,7 +40,8 @@ def test_sliding_mode_positions_the_arm() -> None:
 def test_saturation_handling_is_off_in_the_paper_cascade_and_on_for_the_arm() -> None:
     assert PwmCascadeController().saturation_handling is False
     assert cascade_options(load_model("single_axis")) == {}
-    assert cascade_options(load_model("mm2_arm")) == {"saturation_handling": True}
+    assert cascade_options(load_model("mm2_arm")) == {"saturation_handling": True, "load_compensation": ["lift"]}
+    assert PwmCascadeController().load_compensation is False
 
 
 def test_saturation_handling_changes_nothing_on_a_feasible_motion() -> None:
@@ -60,3 +61,22 @@ def test_saturation_handling_ends_the_yaw_cycle_after_an_infeasible_swing() -> N
         errors[handled] = abs(move["joints"]["base_yaw"]["error"])
     assert errors[False] > math.radians(5.0)
     assert errors[True] < 0.25 * errors[False]
+
+
+@pytest.mark.parametrize("mass", [1.0])
+def test_load_compensation_carries_a_heavy_payload_in_spec(mass: float) -> None:
+    """pick_and_place with a 1 kg block: the arm's cascade (load compensation on) passes --check;
+    the paper's cascade sags 3.4 mm while holding the block."""
+    def run(controller: PwmCascadeController | None) -> dict:
+        model = load_model("mm2_arm")
+        body = model.model.body("object").id
+        model.model.body_inertia[body] *= mass / model.model.body_mass[body]
+        model.model.body_mass[body] = mass
+        return run_motion("pick_and_place", None, model=model, controller=controller, progress=None,
+                          plots=False, time_scale=True).summary
+
+    assert run(None)["check"]["passed"]
+    paper = run(PwmCascadeController())
+    assert not paper["check"]["passed"]
+    carried = next(m for m in paper["moves"] if m["label"] == "swing to the place target")
+    assert abs(carried["disturbance"]["lift"]["error"]) > 1e-3
