@@ -10,6 +10,10 @@ import pytest
 from pneumarm.models import PneumaticModel, load_model
 from pneumarm.parameters import ActuatorParameters, OrificeValve
 
+# pneumarm's pytest tools; installed, the pytest11 entry point registers them under this same
+# name (and pytest then skips this line), from a source checkout this line does.
+pytest_plugins = ["pneumarm.testing"]
+
 
 @pytest.fixture
 def single_axis() -> PneumaticModel:
