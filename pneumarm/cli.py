@@ -36,6 +36,7 @@ def parse_assignments(assignments: list[str], model: Any
         ``controller.<option>=VALUE``               e.g. ``controller.bias_feedforward=false``
         ``sensors.<setting>=VALUE``                 e.g. ``sensors.position_noise=1e-5``
         ``control_period|timestep|integrator|settle_time=VALUE``
+        ``scene.<body>.mass=VALUE``                 e.g. ``scene.object.mass=0.6`` (a payload), in [kg]
     """
     from pneumarm.parameters import ActuatorParameters, CascadeSettings
     from pneumarm.run import RunSettings
@@ -50,6 +51,7 @@ def parse_assignments(assignments: list[str], model: Any
     cascades = dict(model.cascades)
     changes: dict[str, dict[str, Any]] = {}
     options: dict[str, Any] = {}
+    masses: dict[str, Any] = {}
     for item in assignments:
         key, sep, text = item.partition("=")
         if not sep:
@@ -66,18 +68,38 @@ def parse_assignments(assignments: list[str], model: Any
             cascades[parts[1]] = dataclasses.replace(cascades[parts[1]], **{parts[2]: value})
         elif len(parts) == 2 and parts[0] in model.parameters and parts[1] in actuator_fields:
             changes.setdefault(parts[0], {})[parts[1]] = value
+        elif len(parts) == 3 and parts[0] == "scene" and parts[2] == "mass":
+            masses[parts[1]] = value
         else:
             raise ParameterError(
                 f"--set {key!r}: must be one of {sorted(run_fields)}, sensors.<{'|'.join(sorted(sensor_fields))}>, "
                 f"controller.<joint>.<{'|'.join(sorted(cascade_fields))}>, "
-                f"controller.<{'|'.join(CONTROLLER_OPTIONS)}>, or <joint>.<actuator parameter> "
+                f"controller.<{'|'.join(CONTROLLER_OPTIONS)}>, scene.<body>.mass, or <joint>.<actuator parameter> "
                 f"with joint in {list(model.joints)}")
     if changes:
         model = model.with_parameters(**{j: dataclasses.replace(model.parameters[j], **c)
                                          for j, c in changes.items()})
+    if masses:
+        from pneumarm.models import with_body_masses
+
+        model = with_body_masses(model, masses)
     if sensors:
         run["sensors"] = SensorSettings(**sensors)
     return model, run, cascades, options
+
+
+def parse_options(assignments: list[str]) -> dict[str, Any]:
+    """Controller constructor options from ``--controller-option NAME=VALUE`` items (checked later
+    against the controller's constructor by :mod:`pneumarm.controller_registry`)."""
+    options: dict[str, Any] = {}
+    masses: dict[str, Any] = {}
+    for item in assignments:
+        name, sep, text = item.partition("=")
+        if not sep or not name.isidentifier():
+            raise ParameterError(f"--controller-option {item!r}: must be NAME=VALUE with NAME a keyword "
+                                 "of the controller's constructor")
+        options[name] = _number_or_text(text)
+    return options
 
 
 def _accuracy_table(summary: dict[str, Any]) -> str:
@@ -107,16 +129,15 @@ def _worst_errors(summary: dict[str, Any]) -> str:
 
 
 def _run(args: argparse.Namespace, motion: str) -> int:
-    from controllers import make_controller
+    from pneumarm.controller_registry import make_configured_controller
     from pneumarm.models import load_model
     from pneumarm.run import RunSettings, find_motion, read_motion_model, run_motion
 
     path = find_motion(motion)
     model = load_model(read_motion_model(path))
     model, run_changes, cascades, options = parse_assignments(args.set or [], model)
-    if args.controller == "pwm_cascade":
-        options["settings"] = cascades
-    controller = make_controller(args.controller, **options)
+    options.update(parse_options(getattr(args, "controller_option", None) or []))
+    controller = make_configured_controller(args.controller, options, cascades, model.cascades)
     settings = RunSettings(**run_changes)
     out = Path(args.out)
     observer = None
@@ -164,7 +185,7 @@ def _wait_for_interrupt() -> None:
 
 
 def _list(_: argparse.Namespace) -> int:
-    from controllers import CONTROLLERS
+    from pneumarm.controller_registry import available_controllers
     from pneumarm.models import available_models
     from pneumarm.run import available_motions
 
@@ -172,7 +193,7 @@ def _list(_: argparse.Namespace) -> int:
     print("motions:")
     for name, path in available_motions().items():
         print(f"  {name:<20} ({path.parent.parent.name})")
-    print("controllers: " + ", ".join(sorted(CONTROLLERS)))
+    print("controllers: " + ", ".join(available_controllers()))
     return 0
 
 
@@ -200,7 +221,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     def run_options(p: argparse.ArgumentParser, out: str) -> None:
         p.add_argument("--out", default=out, help="output folder (default: %(default)s)")
-        p.add_argument("--controller", default="pwm_cascade", help="controller name (pneumarm list)")
+        p.add_argument("--controller", default="pwm_cascade",
+                       help="controller: a name (pneumarm list) or an import path package.module:Class")
+        p.add_argument("--controller-option", action="append", metavar="NAME=VALUE",
+                       help="keyword option of the controller's constructor, e.g. dead_band=1e-3")
         p.add_argument("--set", action="append", metavar="PARAM=VALUE",
                        help="override a parameter (SI units), e.g. extend.supply_pressure=4e5")
         p.add_argument("--video", metavar="FILE.mp4", help="also render an MP4 into the output folder")

@@ -21,7 +21,8 @@ from pneumarm.errors import ParameterError
 from pneumarm.motion import JointSpec
 from pneumarm.parameters import ActuatorParameters, CascadeSettings, ParameterFile, load_parameter_file
 
-__all__ = ["PneumaticModel", "available_models", "load_model", "model_folder", "models_root", "replace_parameter"]
+__all__ = ["PneumaticModel", "available_models", "load_model", "model_folder", "models_root", "replace_parameter",
+           "with_body_masses"]
 
 
 def models_root() -> Path:
@@ -201,3 +202,35 @@ def replace_parameter(model: PneumaticModel, joint: str, **changes: object) -> P
     if joint not in model.parameters:
         raise ParameterError(f"joint = {joint!r}: must be one of {list(model.joints)}")
     return model.with_parameters(**{joint: dataclasses.replace(model.parameters[joint], **changes)})
+
+
+def with_body_masses(model: PneumaticModel, masses: dict[str, object]) -> PneumaticModel:
+    """A freshly compiled copy with the mass of some bodies changed (a payload, a heavier link).
+
+    Each body keeps its shape and centre of mass: its rotational inertia scales with its mass
+    (uniform density), and MuJoCo's derived constants are recomputed (``mj_setConst``), so the
+    result equals compiling the MJCF with those masses.
+
+    Args:
+        model: The model to copy.
+        masses: New mass by MJCF body name in [kg], > 0.
+
+    Raises:
+        ParameterError: for an unknown body (listing the bodies) or a mass that is not > 0.
+    """
+    copy = model.with_parameters()
+    m = copy.model
+    for body, mass in masses.items():
+        bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
+        if bid <= 0:
+            names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, i) for i in range(1, m.nbody)]
+            raise ParameterError(f"scene.{body}.mass: no body {body!r}; bodies: {names}")
+        if isinstance(mass, bool) or not isinstance(mass, (int, float)) or not 0.0 < mass < float("inf"):
+            raise ParameterError(f"scene.{body}.mass = {mass!r} kg: must be a finite number > 0")
+        if m.body_mass[bid] <= 0.0:
+            raise ParameterError(f"scene.{body}.mass: body {body!r} is massless in the MJCF, so it has no "
+                                 "inertia to scale; give it an <inertial> first")
+        m.body_inertia[bid] *= float(mass) / m.body_mass[bid]
+        m.body_mass[bid] = float(mass)
+    mujoco.mj_setConst(m, mujoco.MjData(m))
+    return copy
