@@ -1,4 +1,4 @@
-"""Command line: ``pneumarm {demo,run,list,reproduce,view,replay}``."""
+"""Command line: ``pneumarm {demo,run,list,reproduce,view,replay,sweep}``."""
 
 from __future__ import annotations
 
@@ -215,6 +215,55 @@ def _replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from pneumarm.errors import PneumarmError
+    from pneumarm.study import Study, is_study_file, load_study, run_study
+
+    if len(args.targets) == 1 and is_study_file(args.targets[0]):
+        given = [flag for flag, value in (("--grid", args.grid), ("--random", args.random), ("--samples", args.samples),
+                                          ("--seed", args.seed), ("--controller", args.controller),
+                                          ("--repeat", args.repeat), ("--set", args.set),
+                                          ("--controller-option", args.controller_option)) if value is not None]
+        if given:
+            raise ParameterError(f"{args.targets[0]}: a study file says what to run; {given} cannot be added to it")
+        study = load_study(args.targets[0])
+    else:
+        grid: dict[str, list[str]] = {}
+        for item in args.grid or []:
+            key, sep, values = item.partition("=")
+            if not sep or not values:
+                raise ParameterError(f"--grid {item!r}: must be KEY=V1,V2,...")
+            grid[key] = values.split(",")
+        random: dict[str, tuple[float, float]] = {}
+        for item in args.random or []:
+            key, sep, bounds = item.partition("=")
+            low, colon, high = bounds.partition(":")
+            try:
+                random[key] = (float(low), float(high))
+            except ValueError:
+                raise ParameterError(f"--random {item!r}: must be KEY=LOW:HIGH (numbers)") from None
+            if not sep or not colon:
+                raise ParameterError(f"--random {item!r}: must be KEY=LOW:HIGH")
+        study = Study(targets=args.targets, controllers=(args.controller or "pwm_cascade").split(","), grid=grid,
+                      random=random, samples=args.samples or 0, seed=args.seed or 0, repeat=args.repeat or 1,
+                      set=args.set or [], controller_options=parse_options(args.controller_option or []))
+    try:
+        run = run_study(study, args.out, workers=args.workers, backend=args.backend, address=args.address,
+                        overwrite=args.overwrite, keep_runs=args.keep_runs, plots=not args.no_plots)
+    except KeyboardInterrupt:
+        print(f"pneumarm sweep: interrupted; the finished cases are kept in {args.out}/ (rerun to finish)",
+              file=sys.stderr)
+        raise
+    except PneumarmError as error:
+        if isinstance(error, ParameterError):
+            raise
+        print(f"pneumarm: error: {error}", file=sys.stderr)
+        return 1
+    print(f"{run.cases} cases: {run.ran} run now, {run.skipped} already finished, {run.failures} not ok; "
+          f"{len(run.table)} rows in {Path(args.out) / 'results.parquet'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pneumarm", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -252,6 +301,26 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("reproduce", help="reproduce the paper's Figs 4, 6, 7, 8 (single axis)")
     rep.add_argument("--out", default="runs/reproduce")
     rep.set_defaults(func=_reproduce)
+    sweep = sub.add_parser("sweep", help="run a study: sweeps and Monte Carlo over parameters and controllers")
+    sweep.add_argument("targets", nargs="+", metavar="TARGET",
+                       help="motion name or file, step protocol step:START:SIZE_M, or one study file (TOML)")
+    sweep.add_argument("--grid", action="append", metavar="KEY=V1,V2,...", help="swept values (Cartesian product)")
+    sweep.add_argument("--random", action="append", metavar="KEY=LO:HI", help="uniform draws (Latin hypercube)")
+    sweep.add_argument("--samples", type=int, help="number of random draws")
+    sweep.add_argument("--seed", type=int, help="seed of the draws and the sensor noise (default 0)")
+    sweep.add_argument("--controller", metavar="NAME[,NAME...]", help="controllers (default pwm_cascade)")
+    sweep.add_argument("--controller-option", action="append", metavar="NAME=VALUE",
+                       help="keyword option of the controllers' constructor")
+    sweep.add_argument("--repeat", type=int, help="runs per case with different sensor-noise seeds")
+    sweep.add_argument("--set", action="append", metavar="KEY=VALUE", help="fixed for every case (as for run)")
+    sweep.add_argument("--out", required=True, help="study folder (results.parquet, plots/)")
+    sweep.add_argument("--workers", type=int, help="parallel cases (default: every core)")
+    sweep.add_argument("--backend", default="local", choices=("local", "ray"))
+    sweep.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
+    sweep.add_argument("--overwrite", action="store_true", help="discard earlier results in --out")
+    sweep.add_argument("--keep-runs", action="store_true", help="keep each case's run folder in --out/runs/")
+    sweep.add_argument("--no-plots", action="store_true", help="write no plots")
+    sweep.set_defaults(func=_sweep)
     replay_p = sub.add_parser("replay", help="replay a recorded run in meshcat")
     replay_p.add_argument("run_dir")
     replay_p.add_argument("--html", help="write a self-contained HTML animation instead")

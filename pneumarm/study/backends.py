@@ -1,0 +1,167 @@
+"""Where cases run: a local process pool (default) or Ray tasks on a local or remote cluster.
+
+Both hand every finished case's rows back to the calling process, which commits them, so the
+study folder need only exist where the study was started (``--keep-runs`` folders are written
+by whichever machine ran the case).
+
+Local workers are started with the ``forkserver`` method: MuJoCo's actuator callbacks are
+process-global, and a fresh process installs its own when its first simulator opens (a forked
+copy of a busy parent would inherit the parent's state). Workers ignore SIGINT: Ctrl-C reaches
+the parent, which stops them; an interrupted case is never a result.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any
+
+from pneumarm.errors import ParameterError, PneumarmError
+from pneumarm.study.execute import run_case, warm_up
+from pneumarm.study.spec import Case
+
+__all__ = ["BACKENDS", "LocalBackend", "RayBackend", "default_workers", "make_backend"]
+
+BACKENDS = ("local", "ray")
+OnResult = Callable[[Case, list[dict[str, Any]]], None]
+_PRELOAD = ["pneumarm.study.execute", "pneumarm.simulator", "pneumarm.run", "pneumarm.scenarios",
+            "pneumarm.cli", "controllers"]
+
+
+def default_workers() -> int:
+    """Cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _init_worker(models: Sequence[str]) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for model in models:
+        warm_up(model)
+
+
+class LocalBackend:
+    """Cases on a pool of ``workers`` processes (1: in this process, one after the other).
+
+    A worker that dies (killed, out of memory) breaks the pool: the cases it had not finished are
+    run again on a new pool, at most ``restarts`` times in a study.
+    """
+
+    def __init__(self, workers: int | None = None, restarts: int = 3) -> None:
+        workers = default_workers() if workers is None else workers
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise ParameterError(f"workers = {workers!r}: must be an integer >= 1")
+        self.workers = workers
+        self.restarts = restarts
+
+    def run(self, cases: Sequence[Case], runs: str | None, on_result: OnResult, models: Sequence[str]) -> None:
+        if self.workers == 1 or len(cases) <= 1:
+            for case in cases:
+                on_result(case, run_case(case, runs))
+            return
+        context = multiprocessing.get_context("forkserver")
+        context.set_forkserver_preload(_PRELOAD)
+        pending = {case.key: case for case in cases}
+        broken = 0
+        while pending:
+            pool = ProcessPoolExecutor(max_workers=min(self.workers, len(pending)), mp_context=context,
+                                       initializer=_init_worker, initargs=(tuple(models),))
+            try:
+                futures: dict[Future[list[dict[str, Any]]], Case] = {
+                    pool.submit(run_case, case, runs): case for case in pending.values()}
+                while futures:
+                    done, _ = wait(futures, return_when=FIRST_COMPLETED)
+                    for future in done:
+                        case = futures.pop(future)
+                        rows = future.result()
+                        on_result(case, rows)
+                        del pending[case.key]
+            except BrokenProcessPool:
+                broken += 1
+                if broken > self.restarts:
+                    raise PneumarmError(f"worker processes died {broken} times; {len(pending)} cases not run "
+                                        "(the finished ones are kept: rerun to retry)") from None
+            finally:
+                _stop(pool)
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Shut ``pool`` down at once: cancel queued cases and end the workers (unfinished ones are lost)."""
+    # The executor has no public way to end running workers; its process table is the only handle.
+    workers = dict(getattr(pool, "_processes", None) or {})
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in workers.values():
+        if process.is_alive():
+            process.terminate()
+    for process in workers.values():
+        process.join(timeout=5)
+
+
+def _ray_case(case: Case, runs: str | None) -> list[dict[str, Any]]:
+    return run_case(case, runs)
+
+
+class RayBackend:
+    """Cases as Ray tasks (one CPU each) on the cluster at ``address``.
+
+    Args:
+        address: A running cluster's address (``ray://host:10001``, ``host:6379`` or ``"auto"``),
+            or None / ``"local"`` to start a local Ray instance (with ``workers`` CPUs if given).
+            If Ray is already initialised in this process, that instance is used.
+        workers: CPUs of a local instance started here.
+    """
+
+    def __init__(self, address: str | None = None, workers: int | None = None) -> None:
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise ParameterError("backend = 'ray': Ray is not installed (pip install 'pneumarm[ray]')") from None
+        self.address = address
+        self.workers = workers
+
+    def run(self, cases: Sequence[Case], runs: str | None, on_result: OnResult, models: Sequence[str]) -> None:
+        import ray
+
+        started = False
+        if not ray.is_initialized():
+            local = self.address in (None, "local")
+            options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+            if local and self.workers is not None:
+                options["num_cpus"] = self.workers
+            ray.init(address=None if local else self.address, **options)
+            started = True
+        remote = ray.remote(num_cpus=1, max_retries=3)(_ray_case)
+        refs: dict[Any, Case] = {}
+        try:
+            refs = {remote.remote(case, runs): case for case in cases}
+            while refs:
+                done, _ = ray.wait(list(refs), num_returns=1)
+                for ref in done:
+                    case = refs.pop(ref)
+                    on_result(case, ray.get(ref))
+        finally:
+            for ref in refs:
+                ray.cancel(ref, force=True)
+            if started:
+                ray.shutdown()
+
+
+def make_backend(name: str, workers: int | None = None, address: str | None = None) -> LocalBackend | RayBackend:
+    """The backend called ``name`` (:data:`BACKENDS`).
+
+    Raises:
+        ParameterError: for an unknown backend, or ``address`` given to the local one.
+    """
+    if name == "local":
+        if address is not None:
+            raise ParameterError(f"address = {address!r}: only the ray backend takes an address")
+        return LocalBackend(workers)
+    if name == "ray":
+        return RayBackend(address, workers)
+    raise ParameterError(f"backend = {name!r}: must be one of {list(BACKENDS)}")

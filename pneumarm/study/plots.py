@@ -1,0 +1,142 @@
+"""Plots of a study's table in ``DIR/plots/``.
+
+Every metric is taken per case (a motion's worst |error| per joint over its moves, its air use,
+valve switches, placement error and cycle time; a step's metrics). Swept keys with numeric
+values are axes; everything else that varies (controller, target, boolean or text keys) names
+a series:
+
+- one numeric axis: ``<metric>_vs_<key>.png``, one line per series (the mean over repeats);
+- two: ``<metric>_heatmap_<series>.png``, a heat map per series;
+- more: ``<metric>_vs_<key>.png`` per axis, averaged over the other axes (said in the title);
+- random keys: ``<metric>_vs_<key>.png`` scatter plots; random keys or repeats:
+  ``<metric>_distribution.png``, a histogram per series.
+Only cases with status ``ok`` are drawn.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+from typing import Any
+
+__all__ = ["case_table", "plot_study"]
+
+STEP_METRICS = ("delay_s", "rise_s", "overshoot_pct", "settle_s", "e_ss_m", "ripple_x_m", "ripple_p_Pa", "rest_s",
+                "moved_m")
+CASE_METRICS = ("air_consumed_kg", "valve_switches", "placement_error_m", "cycle_time_s")
+
+
+def case_table(table: Any) -> tuple[Any, list[str]]:
+    """One row per case with its metrics; and the metric column names.
+
+    For motions the per-move rows are reduced to ``worst_error_<joint>``, the largest |error|
+    of the joint over the motion's moves (in [m] or [rad]).
+    """
+    cases = table.drop_duplicates("case_id").set_index("case_id")
+    metrics = [m for m in STEP_METRICS if m in cases and cases[m].notna().any()]
+    if "move" in table and "error" in table:
+        moves = table.dropna(subset=["move"])
+        worst = moves.assign(abs_error=moves["error"].abs()).pivot_table(
+            index="case_id", columns="joint", values="abs_error", aggfunc="max")
+        worst.columns = [f"worst_error_{j}" for j in worst.columns]
+        cases = cases.join(worst)
+        metrics += list(worst.columns)
+    metrics += [m for m in CASE_METRICS if m in cases and cases[m].notna().any()]
+    return cases.reset_index(), metrics
+
+
+def _file(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_")
+
+
+def _numeric(values: Any) -> bool:
+    return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+
+
+def plot_study(table: Any, study: Any, out: str | Path) -> list[Path]:
+    """Write the study's plots into ``out``; return their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cases, metrics = case_table(table)
+    cases = cases[cases["status"] == "ok"]
+    if cases.empty or not metrics:
+        return []
+    columns = {dim: dim.split(",")[0].strip() for dim in study.dimensions}
+    grid_axes = [columns[d] for d in study.grid if _numeric(cases[columns[d]].dropna().unique())]
+    random_axes = [columns[d] for d in study.random]
+    series_keys = [k for k in ("motion", "controller") if cases[k].nunique() > 1]
+    series_keys += [columns[d] for d in study.grid if columns[d] not in grid_axes]
+    label = cases[series_keys].astype(str).agg(" ".join, axis=1) if series_keys else cases["controller"]
+    cases = cases.assign(_series=label)
+    written: list[Path] = []
+
+    def save(fig: Any, name: str) -> None:
+        path = out / f"{_file(name)}.png"
+        fig.tight_layout()
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        written.append(path)
+
+    for metric in metrics:
+        data = cases.dropna(subset=[metric])
+        if data.empty:
+            continue
+        if len(grid_axes) == 2:
+            x_key, y_key = grid_axes
+            for series, group in data.groupby("_series"):
+                grid = group.pivot_table(index=y_key, columns=x_key, values=metric, aggfunc="mean")
+                fig, ax = plt.subplots(figsize=(6.5, 5))
+                image = ax.imshow(grid.values, origin="lower", aspect="auto", cmap="viridis")
+                ax.set_xticks(range(len(grid.columns)), [f"{v:g}" for v in grid.columns])
+                ax.set_yticks(range(len(grid.index)), [f"{v:g}" for v in grid.index])
+                for (i, j), value in _cells(grid.values):
+                    ax.text(j, i, f"{value:.3g}", ha="center", va="center", color="w", fontsize=8)
+                ax.set_xlabel(x_key)
+                ax.set_ylabel(y_key)
+                ax.set_title(f"{metric} ({series})")
+                fig.colorbar(image, ax=ax, label=metric)
+                save(fig, f"{metric}_heatmap_{series}")
+        elif grid_axes:
+            for axis in grid_axes:
+                fig, ax = plt.subplots(figsize=(6.5, 4.5))
+                for series, group in data.groupby("_series"):
+                    mean = group.groupby(axis)[metric].mean()
+                    ax.plot(mean.index, mean.values, marker="o", label=str(series))
+                ax.set_xlabel(axis)
+                ax.set_ylabel(metric)
+                others = [a for a in grid_axes if a != axis]
+                ax.set_title(metric + (f" (mean over {', '.join(others)})" if others else ""))
+                ax.grid(alpha=0.3)
+                ax.legend(fontsize=8)
+                save(fig, f"{metric}_vs_{axis}")
+        for axis in random_axes:
+            fig, ax = plt.subplots(figsize=(6.5, 4.5))
+            for series, group in data.groupby("_series"):
+                ax.scatter(group[axis], group[metric], s=12, label=str(series))
+            ax.set_xlabel(axis)
+            ax.set_ylabel(metric)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+            save(fig, f"{metric}_vs_{axis}")
+        if random_axes or study.repeat > 1:
+            fig, ax = plt.subplots(figsize=(6.5, 4.5))
+            for series, group in data.groupby("_series"):
+                ax.hist(group[metric], bins=max(5, int(math.sqrt(len(group)))), alpha=0.6, label=str(series))
+            ax.set_xlabel(metric)
+            ax.set_ylabel("cases")
+            ax.legend(fontsize=8)
+            save(fig, f"{metric}_distribution")
+    return written
+
+
+def _cells(values: Any) -> Any:
+    for i, row in enumerate(values):
+        for j, value in enumerate(row):
+            if not math.isnan(value):
+                yield (i, j), value

@@ -1,0 +1,125 @@
+"""Running a study: validate every case, skip the finished ones, run the rest, build the table.
+
+``run_study(study, "runs/sweep")`` is what ``pneumarm sweep`` does. Every pending case is
+validated (keys, values, controller options, periods) before the first one runs. Each finished
+case is committed on its own (:mod:`pneumarm.study.store`), so rerunning the same study skips
+what is done and finishes the rest; a case that diverges or is refused is a row with its status
+and message, and the study goes on.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any, TextIO
+
+from pneumarm.errors import ParameterError
+from pneumarm.study.backends import make_backend
+from pneumarm.study.execute import prepare, validate
+from pneumarm.study.progress import Progress
+from pneumarm.study.spec import Case, Study, expand
+from pneumarm.study.store import StudyFolder
+
+__all__ = ["StudyRun", "run_study"]
+
+
+class StudyRun:
+    """What a call of :func:`run_study` did.
+
+    Attributes:
+        table: The study's results (pandas DataFrame, the contents of ``results.parquet``).
+        cases: Cases in the study.
+        skipped: Cases already finished before this call.
+        ran: Cases run by this call.
+        failures: Cases of the study whose status is not ``ok``.
+        folder: The study folder.
+    """
+
+    def __init__(self, table: Any, cases: int, skipped: int, ran: int, failures: int, folder: Path) -> None:
+        self.table = table
+        self.cases = cases
+        self.skipped = skipped
+        self.ran = ran
+        self.failures = failures
+        self.folder = folder
+
+
+def _definition(study: Study) -> dict[str, Any]:
+    return {"description": study.description,
+            "targets": [t if isinstance(t, str) else repr(t) for t in study.targets],
+            "controllers": list(study.controllers), "grid": {k: list(v) for k, v in study.grid.items()},
+            "random": {k: list(v) for k, v in study.random.items()}, "samples": study.samples,
+            "seed": study.seed, "repeat": study.repeat, "set": list(study.set),
+            "controller_options": dict(study.controller_options)}
+
+
+def _check_repeats(study: Study, cases: list[Case]) -> None:
+    if study.repeat == 1:
+        return
+    for case in cases:
+        if case.repeat == 0 and not prepare(case).settings.sensors.noisy:
+            raise ParameterError(f"Study.repeat = {study.repeat}: case {case.number} has no sensor noise, so its "
+                                 "repeats would be identical; set sensors.position_noise (or velocity_/pressure_noise)")
+
+
+def run_study(study: Study, out: str | Path, *, workers: int | None = None, backend: str = "local",
+              address: str | None = None, overwrite: bool = False, keep_runs: bool = False, plots: bool = True,
+              stream: TextIO | None = None, bar: bool | None = None) -> StudyRun:
+    """Run ``study`` into folder ``out`` (resuming whatever an earlier call finished there).
+
+    Args:
+        study: The study.
+        out: Study folder (created).
+        workers: Parallel cases (default: every core; local backend) or CPUs of a local Ray.
+        backend: ``"local"`` (process pool) or ``"ray"``.
+        address: Ray cluster address (ray backend only; None or ``"local"``: a local instance).
+        overwrite: Delete the folder's earlier study results first and run every case.
+        keep_runs: Keep each case's run folder under ``out/runs/<case key>/``.
+        plots: Write ``out/plots/`` at the end.
+        stream: Where progress goes (default stderr).
+        bar: Force the progress bar on or off (default: on a terminal).
+
+    Raises:
+        ParameterError: for any invalid key, value, target or controller (before any case runs).
+        KeyboardInterrupt: on Ctrl-C, after writing the table of the cases finished so far.
+    """
+    stream = stream or sys.stderr
+    runner = make_backend(backend, workers, address)
+    cases = expand(study)
+    folder = StudyFolder(out)
+    if overwrite:
+        folder.clear()
+    finished = folder.finished()
+    pending = [c for c in cases if c.key not in finished]
+    stream.write(f"study: {len(cases)} cases, {len(cases) - len(pending)} already finished in {folder.root}; "
+                 f"validating {len(pending)}\n")
+    for case in pending:
+        validate(case)
+    _check_repeats(study, pending)
+    keys = [c.key for c in cases]
+    folder.write_definition(_definition(study), keys)
+    progress = Progress(len(cases), skipped=len(cases) - len(pending), stream=stream, bar=bar)
+    failures = 0
+
+    def on_result(case: Case, rows: list[dict[str, Any]]) -> None:
+        nonlocal failures
+        folder.commit(case.key, rows)
+        status = str(rows[0]["status"])
+        failures += status != "ok"
+        swept = " ".join(f"{k}={v}" for k, v in case.parameters)
+        progress.update(status, f"{case.target.label} {case.controller} {swept}".strip())
+
+    models = sorted({c.target.model for c in pending})
+    ran_before = progress.done
+    try:
+        runner.run(pending, str(folder.runs) if keep_runs else None, on_result, models)
+    finally:
+        progress.close()
+        table = folder.consolidate(keys)
+    if plots and len(table):
+        from pneumarm.study.plots import plot_study
+
+        plot_study(table, study, folder.plots)
+    total_failures = int((table.drop_duplicates("case_id")["status"] != "ok").sum()) if len(table) else 0
+    return StudyRun(table=table, cases=len(cases), skipped=ran_before, ran=progress.done - ran_before,
+                    failures=total_failures, folder=folder.root)

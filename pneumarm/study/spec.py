@@ -1,0 +1,241 @@
+"""A study's definition and the cases it expands to.
+
+A :class:`Study` says what to run (targets), with which controllers, over which parameters:
+``grid`` keys combine as a Cartesian product, ``random`` keys are drawn uniformly between their
+bounds (seeded; a Latin hypercube when there are several), and every case is repeated
+``repeat`` times with sensor-noise seeds ``seed``, ``seed + 1``, ... (Monte Carlo). A key is
+anything ``pneumarm run --set`` accepts; ``"k1,k2"`` sets several keys to the same value (e.g.
+one shop-air supply for several joints). :func:`expand` lists the cases in a fixed order, each
+with a key that hashes its whole definition and the package version, so a rerun recognises the
+cases it has already finished.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pneumarm.errors import ParameterError
+from pneumarm.study.target import Target, parse_target
+
+__all__ = ["Case", "Study", "expand", "value_text"]
+
+_SEED_KEY = "sensors.seed"
+
+
+def value_text(value: Any) -> str:
+    """A value as ``--set`` text: booleans as true/false, floats round-tripping exactly."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, (int, str)):
+        return str(value)
+    raise ParameterError(f"value {value!r}: must be a number, a boolean or a string")
+
+
+def parse_value(key: str, text: str) -> Any:
+    """The value ``--set`` parses from ``text`` (as stored in the table's parameter column)."""
+    from pneumarm.cli import _number_or_text
+
+    value = _number_or_text(text)
+    if key.endswith("seed") and isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
+def _keys(key: str, where: str) -> tuple[str, ...]:
+    keys = tuple(k.strip() for k in key.split(","))
+    if not all(keys) or any("=" in k or " " in k for k in keys):
+        raise ParameterError(f"{where} key {key!r}: must be a --set key or several joined by commas "
+                             "(e.g. extend.supply_pressure or lift.supply_pressure,base_yaw.supply_pressure)")
+    return keys
+
+
+@dataclass(frozen=True, kw_only=True)
+class Study:
+    """What a study runs (validated on construction; keys and values are checked by the runner).
+
+    Attributes:
+        targets: Step protocols ``step:START:SIZE_M``, motion names or files, or Motion objects.
+        controllers: Controller names or import paths ``package.module:Class``.
+        grid: Swept key -> its values (a Cartesian product over keys).
+        random: Key -> (low, high) bounds of uniform draws.
+        samples: Number of random draws (required with ``random``).
+        seed: Seed of the random draws and of the sensor noise (repeat r uses seed + r).
+        repeat: Runs of every case with different sensor-noise seeds.
+        set: Fixed ``KEY=VALUE`` assignments applied to every case (before the swept ones).
+        controller_options: Constructor options of the controllers (every controller gets them).
+        description: Free text.
+        base: Folder against which relative motion paths are resolved first (a study file's).
+    """
+
+    targets: Sequence[Any]
+    controllers: Sequence[str] = ("pwm_cascade",)
+    grid: Mapping[str, Sequence[Any]] = field(default_factory=dict)
+    random: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    samples: int = 0
+    seed: int = 0
+    repeat: int = 1
+    set: Sequence[str] = ()
+    controller_options: Mapping[str, Any] = field(default_factory=dict)
+    description: str = ""
+    base: Path | None = None
+
+    def __post_init__(self) -> None:
+        targets = tuple(self.targets) if not isinstance(self.targets, str) else (self.targets,)
+        if not targets:
+            raise ParameterError("Study.targets = (): must name at least one target")
+        controllers = (self.controllers,) if isinstance(self.controllers, str) else tuple(self.controllers)
+        if not controllers or not all(isinstance(c, str) and c for c in controllers):
+            raise ParameterError(f"Study.controllers = {self.controllers!r}: must be one or more controller names "
+                                 "or import paths")
+        if len(set(controllers)) != len(controllers):
+            raise ParameterError(f"Study.controllers = {list(controllers)}: names a controller twice")
+        object.__setattr__(self, "targets", targets)
+        object.__setattr__(self, "controllers", controllers)
+        for name in ("samples", "seed", "repeat"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < (1 if name == "repeat" else 0):
+                raise ParameterError(f"Study.{name} = {value!r}: must be an integer >= "
+                                     f"{1 if name == 'repeat' else 0}")
+        grid = {}
+        for key, values in dict(self.grid).items():
+            _keys(key, "grid")
+            values = (values,) if isinstance(values, (str, int, float)) else tuple(values)
+            if not values:
+                raise ParameterError(f"Study.grid[{key!r}] = []: must list at least one value")
+            texts = tuple(value_text(v) for v in values)
+            if len(set(texts)) != len(texts):
+                raise ParameterError(f"Study.grid[{key!r}] = {list(texts)}: lists a value twice")
+            grid[key] = texts
+        random = {}
+        for key, bounds in dict(self.random).items():
+            _keys(key, "random")
+            try:
+                low, high = (float(b) for b in bounds)
+            except (TypeError, ValueError):
+                raise ParameterError(f"Study.random[{key!r}] = {bounds!r}: must be (LOW, HIGH)") from None
+            if not (math.isfinite(low) and math.isfinite(high) and low < high):
+                raise ParameterError(f"Study.random[{key!r}] = ({low!r}, {high!r}): must be finite with LOW < HIGH")
+            random[key] = (low, high)
+        if random and self.samples < 1:
+            raise ParameterError(f"Study.samples = {self.samples}: must be >= 1 with random keys {list(random)}")
+        if self.samples and not random:
+            raise ParameterError(f"Study.samples = {self.samples}: random draws need at least one random key")
+        object.__setattr__(self, "grid", grid)
+        object.__setattr__(self, "random", random)
+        fixed = tuple(self.set)
+        for item in fixed:
+            if not isinstance(item, str) or "=" not in item:
+                raise ParameterError(f"Study.set item {item!r}: must be KEY=VALUE")
+        object.__setattr__(self, "set", fixed)
+        swept = [k for group in (*grid, *random) for k in _keys(group, "swept")]
+        duplicated = sorted({k for k in swept if swept.count(k) > 1}
+                            | {k for k in swept if k in {i.partition("=")[0] for i in fixed}})
+        if duplicated:
+            raise ParameterError(f"Study: keys {duplicated} are given more than once (grid, random, set)")
+        if self.repeat > 1 and (_SEED_KEY in swept or any(i.startswith(_SEED_KEY + "=") for i in fixed)):
+            raise ParameterError(f"Study.repeat = {self.repeat}: repeats draw their own {_SEED_KEY}; do not set it")
+        object.__setattr__(self, "controller_options", dict(self.controller_options))
+        if not isinstance(self.description, str):
+            raise ParameterError(f"Study.description = {self.description!r}: must be a string")
+
+    @property
+    def dimensions(self) -> tuple[str, ...]:
+        """The swept dimensions as written (``"k1,k2"`` for linked keys), grid then random."""
+        return (*self.grid, *self.random)
+
+
+@dataclass(frozen=True)
+class Case:
+    """One run of a study.
+
+    Attributes:
+        number: Position in the study (1-based).
+        target: What it runs.
+        controller: Controller name or import path.
+        controller_options: Constructor options, sorted by name.
+        assignments: ``KEY=VALUE`` items in the order they apply (fixed, swept, seed).
+        parameters: Swept key -> value, as the table's columns show them.
+        repeat: Repeat index (0-based).
+        seed: Sensor-noise seed in effect (None if the study sets it).
+        key: Hash of the definition and the package version.
+    """
+
+    number: int
+    target: Target
+    controller: str
+    controller_options: tuple[tuple[str, Any], ...]
+    assignments: tuple[str, ...]
+    parameters: tuple[tuple[str, Any], ...]
+    repeat: int
+    seed: int | None
+    key: str
+
+
+def _random_points(study: Study) -> list[tuple[float, ...]]:
+    if not study.random:
+        return [()]
+    rng = np.random.default_rng(study.seed)
+    bounds = np.array(list(study.random.values()))
+    if len(bounds) == 1:
+        unit = rng.uniform(size=(study.samples, 1))
+    else:
+        from scipy.stats import qmc
+
+        unit = qmc.LatinHypercube(d=len(bounds), seed=rng).random(study.samples)
+    points = bounds[:, 0] + unit * (bounds[:, 1] - bounds[:, 0])
+    return [tuple(float(x) for x in row) for row in points]
+
+
+def _case_key(target: Target, controller: str, options: tuple[tuple[str, Any], ...],
+              assignments: tuple[str, ...]) -> str:
+    from pneumarm import __version__
+
+    text = json.dumps([target.fingerprint, controller, [[k, repr(v)] for k, v in options], list(assignments),
+                       __version__])
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def expand(study: Study) -> list[Case]:
+    """The study's cases: targets x controllers x grid x random draws x repeats, in that order.
+
+    Raises:
+        ParameterError: for an unknown target (keys and values are checked by the runner).
+    """
+    targets = [parse_target(t, study.base) for t in study.targets]
+    options = tuple(sorted(study.controller_options.items()))
+    grid_axes = [[(key, text) for text in texts] for key, texts in study.grid.items()]
+    random_keys = list(study.random)
+    seeded = any(i.startswith(_SEED_KEY + "=") for i in study.set) or any(
+        _SEED_KEY in _keys(k, "swept") for k in study.dimensions)
+    cases: list[Case] = []
+    for target, controller in itertools.product(targets, study.controllers):
+        for grid_point in itertools.product(*grid_axes):
+            for draw in _random_points(study):
+                swept = list(grid_point) + [(k, repr(x)) for k, x in zip(random_keys, draw)]
+                for r in range(study.repeat):
+                    items = list(study.set)
+                    parameters = []
+                    for group, text in swept:
+                        for key in _keys(group, "swept"):
+                            items.append(f"{key}={text}")
+                            parameters.append((key, parse_value(key, text)))
+                    seed = None if seeded else study.seed + r
+                    if seed is not None:
+                        items.append(f"{_SEED_KEY}={seed}")
+                    assignments = tuple(items)
+                    cases.append(Case(number=len(cases) + 1, target=target, controller=controller,
+                                      controller_options=options, assignments=assignments,
+                                      parameters=tuple(parameters), repeat=r, seed=seed,
+                                      key=_case_key(target, controller, options, assignments)))
+    return cases
