@@ -28,8 +28,8 @@ __all__ = ["BACKENDS", "LocalBackend", "RayBackend", "default_workers", "make_ba
 
 BACKENDS = ("local", "ray")
 OnResult = Callable[[Case, list[dict[str, Any]]], None]
-_PRELOAD = ["pneumarm.study.execute", "pneumarm.simulator", "pneumarm.run", "pneumarm.scenarios",
-            "pneumarm.cli", "controllers"]
+_PRELOAD = ["pneumarm.study.execute", "pneumarm.simulator", "pneumarm.run", "pneumarm.scenarios", "pneumarm.cli",
+            "pneumarm.study._preload"]
 
 
 def default_workers() -> int:
@@ -53,20 +53,30 @@ class LocalBackend:
     run again on a new pool, at most ``restarts`` times in a study.
     """
 
-    def __init__(self, workers: int | None = None, restarts: int = 3) -> None:
+    def __init__(self, workers: int | None = None, restarts: int = 3, start_method: str = "forkserver") -> None:
         workers = default_workers() if workers is None else workers
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
             raise ParameterError(f"workers = {workers!r}: must be an integer >= 1")
         self.workers = workers
         self.restarts = restarts
+        self.start_method = start_method
+
+    def start(self) -> None:
+        """Start the fork server now (it loads and warms up while the caller validates the cases)."""
+        if self.workers > 1 and self.start_method == "forkserver":
+            from multiprocessing import forkserver
+
+            multiprocessing.get_context("forkserver").set_forkserver_preload(_PRELOAD)
+            forkserver.ensure_running()
 
     def run(self, cases: Sequence[Case], runs: str | None, on_result: OnResult, models: Sequence[str]) -> None:
         if self.workers == 1 or len(cases) <= 1:
             for case in cases:
                 on_result(case, run_case(case, runs))
             return
-        context = multiprocessing.get_context("forkserver")
-        context.set_forkserver_preload(_PRELOAD)
+        context = multiprocessing.get_context(self.start_method)
+        if self.start_method == "forkserver":
+            context.set_forkserver_preload(_PRELOAD)
         pending = {case.key: case for case in cases}
         broken = 0
         while pending:
@@ -125,11 +135,14 @@ class RayBackend:
         self.address = address
         self.workers = workers
 
+    def start(self) -> None:
+        """Nothing to start ahead (Ray starts in :meth:`run`)."""
+
     def run(self, cases: Sequence[Case], runs: str | None, on_result: OnResult, models: Sequence[str]) -> None:
         import ray
 
         started = False
-        if not ray.is_initialized():
+        if not ray.is_initialized():  # a cluster the caller connected to is used as it is
             local = self.address in (None, "local")
             options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
             if local and self.workers is not None:

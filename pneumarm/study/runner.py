@@ -91,6 +91,8 @@ def run_study(study: Study, out: str | Path, *, workers: int | None = None, back
         folder.clear()
     finished = folder.finished()
     pending = [c for c in cases if c.key not in finished]
+    if len(pending) > 1:
+        runner.start()
     stream.write(f"study: {len(cases)} cases, {len(cases) - len(pending)} already finished in {folder.root}; "
                  f"validating {len(pending)}\n")
     for case in pending:
