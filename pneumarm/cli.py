@@ -89,10 +89,12 @@ def parse_assignments(assignments: list[str], model: Any
 
 
 def parse_options(assignments: list[str]) -> dict[str, Any]:
-    """Controller constructor options from ``--controller-option NAME=VALUE`` items (checked later
-    against the controller's constructor by :mod:`pneumarm.controller_registry`)."""
+    """Controller constructor options from ``--controller-option NAME=VALUE`` items.
+
+    The names are checked later, against the controller's constructor
+    (:mod:`pneumarm.controller_registry`).
+    """
     options: dict[str, Any] = {}
-    masses: dict[str, Any] = {}
     for item in assignments:
         name, sep, text = item.partition("=")
         if not sep or not name.isidentifier():

@@ -45,7 +45,8 @@ def _build_wheel(folder: Path) -> Path:
         "userctl/__init__.py": "",
         "userctl/proportional.py": CONTROLLER,
         "userctl-0.1.dist-info/METADATA": "Metadata-Version: 2.1\nName: userctl\nVersion: 0.1\n",
-        "userctl-0.1.dist-info/WHEEL": "Wheel-Version: 1.0\nGenerator: test\nRoot-Is-Purelib: true\nTag: py3-none-any\n",
+        "userctl-0.1.dist-info/WHEEL": ("Wheel-Version: 1.0\nGenerator: test\nRoot-Is-Purelib: true\n"
+                                        "Tag: py3-none-any\n"),
         "userctl-0.1.dist-info/entry_points.txt": ENTRY_POINTS,
     }
     record = []

@@ -203,6 +203,7 @@ def run_case(case: Case, runs: str | None = None) -> list[dict[str, Any]]:
                               "model": case.target.model, "controller": case.controller,
                               **dict(case.parameters), "repeat": case.repeat}
     status, failure, rows, seed = "ok", None, None, case.seed
+    result: Any
     try:
         p = prepare(case)
         s = p.settings
