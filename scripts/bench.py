@@ -9,7 +9,11 @@ Prints, for each model (single_axis, mm2_arm):
   >= 0.8);
 - the closed-loop real-time factor with the controllers at 1 kHz: the single-axis 25 mm step
   response (target >= 20x) and the arm's default motion (target >= 10x);
-- the peak resident memory of a 60 s simulated run in a fresh process (target < 300 MB).
+- the peak resident memory of a 60 s simulated run in a fresh process (target < 300 MB);
+- the study speed-up of the local backend (key ``study``): the issue's 16-case single-axis
+  sweep as whole ``pneumarm sweep`` commands with ``--workers 1`` and with every core, timed
+  in alternation (target >= 1.8x on 2 cores; re-measure on an idle machine: other load on
+  the cores takes from the parallel run first).
 """
 
 from __future__ import annotations
@@ -152,6 +156,36 @@ def peak_memory(model_name: str) -> dict[str, float]:
             "simulated_s": 60.0}
 
 
+STUDY_COMMAND = ["sweep", "step:mid:0.025", "--grid", "extend.supply_pressure=3e5,3.5e5,4e5,4.5e5",
+                 "--grid", "controller.extend.natural_frequency=10,15,20,30", "--overwrite"]
+
+
+def study_speedup(rounds: int) -> dict[str, object]:
+    """Wall time of the 16-case sweep command, serial vs all cores, alternating, each a fresh process."""
+    import tempfile
+
+    from pneumarm.study.backends import default_workers
+
+    cores = default_workers()
+    report: dict[str, object] = {"cases": 16, "workers": cores,
+                                 "command": "pneumarm " + " ".join(STUDY_COMMAND) + " --out DIR --workers N"}
+    with tempfile.TemporaryDirectory() as folder:
+        for variant, extra in (("", []), ("no_plots_", ["--no-plots"])):
+            times: dict[int, list[float]] = {1: [], cores: []}
+            for _ in range(rounds):
+                for workers in (1, cores):
+                    command = [sys.executable, "-c", "import sys; from pneumarm.cli import main; sys.exit(main())",
+                               *STUDY_COMMAND, *extra, "--workers", str(workers), "--out", f"{folder}/w{workers}"]
+                    started = time.perf_counter()
+                    subprocess.run(command, check=True, capture_output=True)
+                    times[workers].append(time.perf_counter() - started)
+            ratios = [a / b for a, b in zip(times[1], times[cores])]
+            report.update({f"{variant}serial_s": times[1], f"{variant}parallel_s": times[cores],
+                           f"{variant}speedup_median": statistics.median(ratios),
+                           f"{variant}speedup_min": min(ratios), f"{variant}speedup_max": max(ratios)})
+    return report
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
@@ -160,7 +194,7 @@ def main() -> int:
     rounds, steps, repeats = (3, 20000, 2) if args.quick else (9, 100000, 5)
     report: dict[str, object] = {"mujoco_version": mujoco.__version__}
     targets = {"physics_ratio_min_target": 0.8, "single_axis_rtf_target": 20.0, "arm_rtf_target": 10.0,
-               "peak_memory_MB_target": 300.0}
+               "peak_memory_MB_target": 300.0, "study_speedup_target": 1.8}
     report["targets"] = targets
     for name in ("single_axis", "mm2_arm"):
         if name not in available_models():
@@ -186,6 +220,13 @@ def main() -> int:
               f"{memory['peak_rss_MB']:.0f} MB (after imports {memory['import_rss_MB']:.0f} MB; target < 300 MB)")
         entry["memory"] = memory
         report[name] = entry
+    print("== study (16-case single-axis sweep, whole commands)")
+    study = study_speedup(2 if args.quick else 3)
+    print(f"study: workers 1 {statistics.median(study['serial_s']):.1f} s vs workers {study['workers']} "
+          f"{statistics.median(study['parallel_s']):.1f} s -> speed-up {study['speedup_median']:.2f}x "
+          f"(min {study['speedup_min']:.2f}, max {study['speedup_max']:.2f}; target >= 1.8x on 2 cores); "
+          f"without plots {study['no_plots_speedup_median']:.2f}x")
+    report["study"] = study
     if args.json:
         args.json.write_text(json.dumps(report, indent=2) + "\n")
         print(f"wrote {args.json}")
