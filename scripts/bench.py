@@ -25,6 +25,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -160,14 +161,14 @@ STUDY_COMMAND = ["sweep", "step:mid:0.025", "--grid", "extend.supply_pressure=3e
                  "--grid", "controller.extend.natural_frequency=10,15,20,30", "--overwrite"]
 
 
-def study_speedup(rounds: int) -> dict[str, object]:
+def study_speedup(rounds: int) -> dict[str, Any]:
     """Wall time of the 16-case sweep command, serial vs all cores, alternating, each a fresh process."""
     import tempfile
 
     from pneumarm.study.backends import default_workers
 
     cores = default_workers()
-    report: dict[str, object] = {"cases": 16, "workers": cores,
+    report: dict[str, Any] = {"cases": 16, "workers": cores,
                                  "command": "pneumarm " + " ".join(STUDY_COMMAND) + " --out DIR --workers N"}
     with tempfile.TemporaryDirectory() as folder:
         for variant, extra in (("", []), ("no_plots_", ["--no-plots"])):
