@@ -290,3 +290,60 @@ def test_ray_backend_gives_the_same_table(tmp_path: Path) -> None:
         ray.shutdown()
     pd.testing.assert_frame_equal(local.drop(columns=["wall_time_s"]), remote.drop(columns=["wall_time_s"]))
     assert len(remote) == 4 and set(remote["status"]) == {"ok"}
+
+
+class DiesOnce:
+    """Test controller: the first process to run it is killed (SIGKILL) mid-run, later ones hold."""
+
+    name = "dies_once"
+
+    def __init__(self, *, marker: str) -> None:
+        self.marker = Path(marker)
+
+    def reset(self, plant, measurement, reference, hold_preset):  # type: ignore[no-untyped-def]
+        self.calls = 0
+
+    def compute(self, time, reference, measurement, duty):  # type: ignore[no-untyped-def]
+        self.calls += 1
+        if self.calls == 200 and os.environ.get("PNEUMARM_TEST_PARENT") != str(os.getpid()):
+            try:
+                self.marker.touch(exist_ok=False)
+            except FileExistsError:
+                pass
+            else:
+                os.kill(os.getpid(), signal.SIGKILL)
+        duty[:] = 0.5
+
+
+def test_a_killed_worker_loses_no_finished_case_and_its_case_runs_again(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("PNEUMARM_TEST_PARENT", str(os.getpid()))  # validation in this process must not die
+    marker = tmp_path / "killed"
+    study = Study(targets=["step:end:0.01"], controllers=["test_study:DiesOnce"],
+                  controller_options={"marker": str(marker)},
+                  grid={"extend.supply_pressure": [3e5, 3.5e5, 4e5, 4.5e5, 5e5]})
+    run = run_study(study, tmp_path / "out", workers=2, plots=False)
+    assert marker.exists(), "no worker was killed"
+    assert len(run.table) == 5 and run.table["case_id"].is_unique
+    assert set(run.table["status"]) == {"ok"}
+
+
+def test_progress_bar_on_a_terminal_and_lines_otherwise() -> None:
+    import io
+
+    from pneumarm.study.progress import Progress
+
+    lines = io.StringIO()
+    plain = Progress(3, skipped=1, stream=lines, bar=False)
+    assert plain.eta() is None
+    plain.update("ok", "case a")
+    plain.update("diverged", "case b")
+    text = lines.getvalue().splitlines()
+    assert text[0].startswith("[2/3] ok") and "case a" in text[0] and "0 failed" in text[0]
+    assert text[1].startswith("[3/3] diverged") and "1 failed" in text[1] and "ETA 0 s" in text[1]
+    terminal = io.StringIO()
+    bar = Progress(2, stream=terminal, bar=True)
+    bar.update("ok", "x")
+    bar.update("ok", "y")
+    assert terminal.getvalue().count("\r") == 2 and terminal.getvalue().endswith("\n")
+    assert "[" + "#" * 30 + "] 2/2 cases, 0 failed" in terminal.getvalue()

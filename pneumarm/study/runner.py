@@ -101,13 +101,10 @@ def run_study(study: Study, out: str | Path, *, workers: int | None = None, back
     keys = [c.key for c in cases]
     folder.write_definition(_definition(study), keys)
     progress = Progress(len(cases), skipped=len(cases) - len(pending), stream=stream, bar=bar)
-    failures = 0
 
     def on_result(case: Case, rows: list[dict[str, Any]]) -> None:
-        nonlocal failures
         folder.commit(case.key, rows)
         status = str(rows[0]["status"])
-        failures += status != "ok"
         swept = " ".join(f"{k}={v}" for k, v in case.parameters)
         progress.update(status, f"{case.target.label} {case.controller} {swept}".strip())
 
@@ -118,7 +115,8 @@ def run_study(study: Study, out: str | Path, *, workers: int | None = None, back
     finally:
         progress.close()
         table = folder.consolidate(keys)
-    if plots and len(table):
+    # A rerun that ran nothing keeps the plots it finds (they show the same table).
+    if plots and len(table) and (pending or not folder.plots.is_dir()):
         from pneumarm.study.plots import plot_study
 
         plot_study(table, study, folder.plots)
