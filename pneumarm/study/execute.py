@@ -225,6 +225,10 @@ def run_case(case: Case, runs: str | None = None) -> list[dict[str, Any]]:
                                 progress=None, plots=out is not None)
         if result.recording.interrupted:
             raise KeyboardInterrupt
+        # A run whose health check failed returns its partial recording flagged "diverged"
+        # (run_step does not raise): its metrics would describe half a run.
+        if getattr(result.recording, "status", "ok") == "diverged":
+            raise SimulationError(str(getattr(result.recording, "failure", None) or "the run diverged"))
         body = dict(common, seed=seed)
         rows = _step_rows(body, case, result) if case.target.kind == "step" else _motion_rows(body, result)
     except ParameterError as error:
