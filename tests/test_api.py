@@ -21,3 +21,12 @@ def test_core_runs_without_viewer_or_plotting() -> None:
             "print(bad); sys.exit(1 if bad else 0)")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_study_and_registry_public_names_exist() -> None:
+    import pneumarm.controller_registry as registry
+    import pneumarm.study as study
+
+    for module in (study, registry):
+        for name in module.__all__:
+            assert getattr(module, name) is not None, (module.__name__, name)
