@@ -133,6 +133,10 @@ def test_random_draws_are_seeded_latin_hypercube_and_repeats_need_noise() -> Non
     assert [c.key for c in expand(Study(targets=["step:end:0.01"], random={"extend.supply_pressure": (3e5, 5e5)},
                                         samples=8, seed=4))] != [c.key for c in cases]
 
+    numpy_grid = Study(targets=["step:end:0.01"], grid={"extend.supply_pressure": np.array([3e5, 4e5])})
+    python_grid = Study(targets=["step:end:0.01"], grid={"extend.supply_pressure": [3e5, 4e5]})
+    assert [c.key for c in expand(numpy_grid)] == [c.key for c in expand(python_grid)]
+
     repeated = expand(Study(targets=["step:end:0.01"], repeat=3, seed=10, set=["sensors.position_noise=1e-5"]))
     assert [c.seed for c in repeated] == [10, 11, 12]
     assert len({c.key for c in repeated}) == 3

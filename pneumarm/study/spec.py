@@ -16,6 +16,7 @@ import hashlib
 import itertools
 import json
 import math
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,12 +34,14 @@ _SEED_KEY = "sensors.seed"
 
 def value_text(value: Any) -> str:
     """A value as ``--set`` text: booleans as true/false, floats round-tripping exactly."""
-    if isinstance(value, bool):
+    if isinstance(value, (bool, np.bool_)):
         return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, (int, str)):
-        return str(value)
+    if isinstance(value, str):
+        return value
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):  # NumPy scalars too: repr(np.float64(1.5)) is not "1.5"
+        return repr(float(value))
     raise ParameterError(f"value {value!r}: must be a number, a boolean or a string")
 
 
