@@ -258,7 +258,8 @@ def _sweep(args: argparse.Namespace) -> int:
         raise
     except PneumarmError as error:
         if isinstance(error, ParameterError):
-            raise
+            source = args.targets[0] if study.base is not None else None
+            raise ParameterError(f"{Path(source).name}: {error}" if source else str(error)) from None
         print(f"pneumarm: error: {error}", file=sys.stderr)
         return 1
     print(f"{run.cases} cases: {run.ran} run now, {run.skipped} already finished, {run.failures} not ok; "

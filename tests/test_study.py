@@ -214,6 +214,18 @@ def test_study_files_are_validated_with_file_field_and_allowed_values(tmp_path: 
         load_study(path)
 
 
+def test_a_study_file_with_an_unknown_key_names_the_file_and_the_case(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "typo.toml"
+    path.write_text('format = "pneumarm-study"\nversion = 1\ntarget = "step:mid:0.025"\n'
+                    '[grid]\n"extend.suply_pressure" = [3e5]\n')
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "typo.toml: case 1" in err and "'extend.suply_pressure'" in err
+    assert main(["sweep", str(path), "--grid", "timestep=1e-4", "--out", str(tmp_path / "out")]) == 2
+    assert "cannot be added to it" in capsys.readouterr().err
+
+
 def test_shipped_studies_are_valid() -> None:
     from pneumarm.models import models_root
     from pneumarm.study.execute import validate
