@@ -280,12 +280,14 @@ def test_a_study_killed_half_way_completes_on_rerun_with_every_case_once(tmp_pat
         assert process.returncode == 130, err
         assert "finished cases are kept" in err
         assert set(pd.read_parquet(out / "results.parquet")["case_id"]) == finished
+        assert not list((out / "cases").glob(".*")), "a temporary file was left behind"
     else:
         assert process.returncode == -signal.SIGKILL
-    assert not list((out / "cases").glob(".*")), "a temporary file was left behind"
     rerun = _sweep_process(out)
     stdout, err = rerun.communicate(timeout=300)
     assert rerun.returncode == 0, err
+    # A commit cut short by SIGKILL leaves only a temporary file, which the rerun removes.
+    assert not list((out / "cases").glob(".*")) and not list(out.glob(".*"))
     assert f"6 cases: {6 - len(finished)} run now, {len(finished)} already finished" in stdout
     table = pd.read_parquet(out / "results.parquet")
     assert len(table) == 6 and table["case_id"].is_unique

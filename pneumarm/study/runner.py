@@ -89,6 +89,7 @@ def run_study(study: Study, out: str | Path, *, workers: int | None = None, back
     folder = StudyFolder(out)
     if overwrite:
         folder.clear()
+    folder.remove_partial_files()
     finished = folder.finished()
     pending = [c for c in cases if c.key not in finished]
     if len(pending) > 1:

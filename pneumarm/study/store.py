@@ -53,6 +53,13 @@ class StudyFolder:
         for name in (RESULTS, "study.json"):
             (self.root / name).unlink(missing_ok=True)
 
+    def remove_partial_files(self) -> None:
+        """Delete temporary files a killed writer left (never a committed case)."""
+        for folder in (self.root, self.cases):
+            if folder.is_dir():
+                for path in folder.glob(".*.tmp"):
+                    path.unlink(missing_ok=True)
+
     def finished(self) -> set[str]:
         """Keys of the cases committed so far."""
         if not self.cases.is_dir():
