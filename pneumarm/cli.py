@@ -196,6 +196,9 @@ def _list(_: argparse.Namespace) -> int:
     for name, path in available_motions().items():
         print(f"  {name:<20} ({path.parent.parent.name})")
     print("controllers: " + ", ".join(available_controllers()))
+    from pneumarm.study.studyfile import shipped_studies
+
+    print("studies:     " + ", ".join(shipped_studies()) + "  (pneumarm sweep NAME --out DIR)")
     return 0
 
 
@@ -219,16 +222,18 @@ def _replay(args: argparse.Namespace) -> int:
 
 def _sweep(args: argparse.Namespace) -> int:
     from pneumarm.errors import PneumarmError
-    from pneumarm.study import Study, is_study_file, load_study, run_study
+    from pneumarm.study import Study, load_study, run_study
+    from pneumarm.study.studyfile import find_study
 
-    if len(args.targets) == 1 and is_study_file(args.targets[0]):
+    study_file = find_study(args.targets[0]) if len(args.targets) == 1 else None
+    if study_file is not None:
         given = [flag for flag, value in (("--grid", args.grid), ("--random", args.random), ("--samples", args.samples),
                                           ("--seed", args.seed), ("--controller", args.controller),
                                           ("--repeat", args.repeat), ("--set", args.set),
                                           ("--controller-option", args.controller_option)) if value is not None]
         if given:
             raise ParameterError(f"{args.targets[0]}: a study file says what to run; {given} cannot be added to it")
-        study = load_study(args.targets[0])
+        study = load_study(study_file)
     else:
         grid: dict[str, list[str]] = {}
         for item in args.grid or []:
@@ -258,8 +263,7 @@ def _sweep(args: argparse.Namespace) -> int:
         raise
     except PneumarmError as error:
         if isinstance(error, ParameterError):
-            source = args.targets[0] if study.base is not None else None
-            raise ParameterError(f"{Path(source).name}: {error}" if source else str(error)) from None
+            raise ParameterError(f"{study_file.name}: {error}" if study_file else str(error)) from None
         print(f"pneumarm: error: {error}", file=sys.stderr)
         return 1
     print(f"{run.cases} cases: {run.ran} run now, {run.skipped} already finished, {run.failures} not ok; "
@@ -306,7 +310,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.set_defaults(func=_reproduce)
     sweep = sub.add_parser("sweep", help="run a study: sweeps and Monte Carlo over parameters and controllers")
     sweep.add_argument("targets", nargs="+", metavar="TARGET",
-                       help="motion name or file, step protocol step:START:SIZE_M, or one study file (TOML)")
+                       help="motion name or file, step protocol step:START:SIZE_M, or one study (file or shipped name)")
     sweep.add_argument("--grid", action="append", metavar="KEY=V1,V2,...", help="swept values (Cartesian product)")
     sweep.add_argument("--random", action="append", metavar="KEY=LO:HI", help="uniform draws (Latin hypercube)")
     sweep.add_argument("--samples", type=int, help="number of random draws")

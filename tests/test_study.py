@@ -230,8 +230,12 @@ def test_shipped_studies_are_valid() -> None:
     from pneumarm.models import models_root
     from pneumarm.study.execute import validate
 
+    from pneumarm.study.studyfile import find_study
+
     files = sorted(models_root().glob("*/studies/*.toml"))
     assert {p.stem for p in files} >= {"fig8", "pick_and_place_payload"}
+    assert find_study("fig8") == models_root() / "single_axis" / "studies" / "fig8.toml"
+    assert find_study("step_25mm") is None  # a motion, not a study
     for path in files:
         cases = expand(load_study(path))
         assert len(cases) > 1

@@ -14,7 +14,7 @@ from typing import Any
 from pneumarm.errors import ParameterError
 from pneumarm.study.spec import Study, value_text
 
-__all__ = ["FORMAT", "VERSION", "StudyFileError", "is_study_file", "load_study"]
+__all__ = ["FORMAT", "VERSION", "StudyFileError", "find_study", "is_study_file", "load_study", "shipped_studies"]
 
 FORMAT = "pneumarm-study"
 VERSION = 1
@@ -32,6 +32,20 @@ def _read(path: Path) -> dict[str, Any]:
             return tomllib.load(stream)
     except (OSError, tomllib.TOMLDecodeError) as error:
         raise StudyFileError(f"{path}: {error}") from None
+
+
+def shipped_studies() -> dict[str, Path]:
+    """Shipped study files by name (``models/<model>/studies/<name>.toml``)."""
+    from pneumarm.models import models_root
+
+    return {p.stem: p for p in sorted(models_root().glob("*/studies/*.toml"))}
+
+
+def find_study(name: str | Path) -> Path | None:
+    """The study file ``name`` names (a path, or a shipped study's name), or None if it names none."""
+    if is_study_file(name):
+        return Path(name)
+    return shipped_studies().get(str(name))
 
 
 def is_study_file(path: str | Path) -> bool:
