@@ -151,12 +151,12 @@ def _motion_rows(common: dict[str, Any], result: Any) -> list[dict[str, Any]]:
     rows = []
     for index, move in enumerate(s["moves"], start=1):
         for joint, report in move["joints"].items():
-            row = {**common, "move": index, "step": move.get("step"), "label": move.get("label"),
-                   "t_start_s": move.get("t_start_s"), "t_end_s": move.get("t_end_s"), "joint": joint}
-            # Contract: a joint's move report is a flat dict of scalars; take every one there is.
-            for key, value in report.items():
+            row = {**common, "move": index, "joint": joint}
+            # Contract: a joint's move report is a flat dict of scalars; take every one there is,
+            # and the move's own scalars (step, label, times, ...); a name already taken gets "move_".
+            for key, value in [*move.items(), *report.items()]:
                 if isinstance(value, _SCALAR):
-                    row[key if key not in common else f"move_{key}"] = value
+                    row[key if key not in common and key not in ("move", "joint") else f"move_{key}"] = value
             if "settled" not in report:
                 row["settled"] = report.get("settle_after_move_s") is not None
             row["joint_air_consumed_kg"] = s["air_consumed_kg"].get(joint)
