@@ -287,6 +287,7 @@ def test_a_study_killed_half_way_completes_on_rerun_with_every_case_once(tmp_pat
         assert not list((out / "cases").glob(".*")), "a temporary file was left behind"
     else:
         assert process.returncode == -signal.SIGKILL
+    assert set(load(out)["case_id"]) == finished  # the table of a killed study: its finished cases
     rerun = _sweep_process(out)
     stdout, err = rerun.communicate(timeout=300)
     assert rerun.returncode == 0, err
