@@ -6,7 +6,7 @@ values are axes; everything else that varies (controller, target, boolean or tex
 a series:
 
 - one numeric axis: ``<metric>_vs_<key>.png``, one line per series (the mean over repeats);
-- two: ``<metric>_heatmap_<series>.png``, a heat map per series;
+- two: ``<metric>_heatmap_<series>.png``, a heat map per series (blank where undefined);
 - more: ``<metric>_vs_<key>.png`` per axis, averaged over the other axes (said in the title);
 - random keys: ``<metric>_vs_<key>.png`` scatter plots; random keys or repeats:
   ``<metric>_distribution.png``, a histogram per series.
@@ -34,6 +34,9 @@ def case_table(table: Any) -> tuple[Any, list[str]]:
     of the joint over the motion's moves (in [m] or [rad]).
     """
     cases = table.drop_duplicates("case_id").set_index("case_id")
+    if "move" in cases:  # a motion case's first row holds its first move's results, not step metrics
+        moving = cases["move"].notna()
+        cases.loc[moving, [m for m in STEP_METRICS if m in cases]] = math.nan
     metrics = [m for m in STEP_METRICS if m in cases and cases[m].notna().any()]
     if "move" in table and "error" in table:
         moves = table.dropna(subset=["move"])
@@ -60,6 +63,7 @@ def plot_study(table: Any, study: Any, out: str | Path) -> list[Path]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib import patheffects
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -68,11 +72,13 @@ def plot_study(table: Any, study: Any, out: str | Path) -> list[Path]:
     if cases.empty or not metrics:
         return []
     columns = {dim: dim.split(",")[0].strip() for dim in study.dimensions}
+    linked = {columns[d]: f"{columns[d]} (+{d.count(',')} linked)" for d in study.dimensions if "," in d}
     grid_axes = [columns[d] for d in study.grid if _numeric(cases[columns[d]].dropna().unique())]
     random_axes = [columns[d] for d in study.random]
-    series_keys = [k for k in ("motion", "controller") if cases[k].nunique() > 1]
-    series_keys += [columns[d] for d in study.grid if columns[d] not in grid_axes]
-    label = cases[series_keys].astype(str).agg(" ".join, axis=1) if series_keys else cases["controller"]
+    named = [k for k in ("motion", "controller") if cases[k].nunique() > 1]
+    keyed = [columns[d] for d in study.grid if columns[d] not in grid_axes]
+    parts = [cases[k].astype(str) for k in named] + [k + "=" + cases[k].astype(str) for k in keyed]
+    label = parts[0].str.cat(parts[1:], sep=" ") if parts else cases["controller"]
     cases = cases.assign(_series=label)
     written: list[Path] = []
 
@@ -89,16 +95,18 @@ def plot_study(table: Any, study: Any, out: str | Path) -> list[Path]:
             continue
         if len(grid_axes) == 2:
             x_key, y_key = grid_axes
-            for series, group in data.groupby("_series"):
-                grid = group.pivot_table(index=y_key, columns=x_key, values=metric, aggfunc="mean")
+            # All ok cases, so a cell whose metric is undefined (never settled: NaN) stays, blank.
+            for series, group in cases.groupby("_series"):
+                grid = group.pivot_table(index=y_key, columns=x_key, values=metric, aggfunc="mean", dropna=False)
                 fig, ax = plt.subplots(figsize=(6.5, 5))
                 image = ax.imshow(grid.values, origin="lower", aspect="auto", cmap="viridis")
                 ax.set_xticks(range(len(grid.columns)), [f"{v:g}" for v in grid.columns])
                 ax.set_yticks(range(len(grid.index)), [f"{v:g}" for v in grid.index])
                 for (i, j), value in _cells(grid.values):
-                    ax.text(j, i, f"{value:.3g}", ha="center", va="center", color="w", fontsize=8)
-                ax.set_xlabel(x_key)
-                ax.set_ylabel(y_key)
+                    ax.text(j, i, f"{value:.3g}", ha="center", va="center", color="w", fontsize=8,
+                            path_effects=[patheffects.withStroke(linewidth=2, foreground="k")])
+                ax.set_xlabel(linked.get(x_key, x_key))
+                ax.set_ylabel(linked.get(y_key, y_key))
                 ax.set_title(f"{metric} ({series})")
                 fig.colorbar(image, ax=ax, label=metric)
                 save(fig, f"{metric}_heatmap_{series}")
@@ -108,7 +116,7 @@ def plot_study(table: Any, study: Any, out: str | Path) -> list[Path]:
                 for series, group in data.groupby("_series"):
                     mean = group.groupby(axis)[metric].mean()
                     ax.plot(mean.index, mean.values, marker="o", label=str(series))
-                ax.set_xlabel(axis)
+                ax.set_xlabel(linked.get(axis, axis))
                 ax.set_ylabel(metric)
                 others = [a for a in grid_axes if a != axis]
                 ax.set_title(metric + (f" (mean over {', '.join(others)})" if others else ""))
