@@ -93,12 +93,16 @@ class LocalBackend:
                         on_result(case, rows)
                         del pending[case.key]
             except BrokenProcessPool:
+                _stop(pool)
                 broken += 1
                 if broken > self.restarts:
                     raise PneumarmError(f"worker processes died {broken} times; {len(pending)} cases not run "
                                         "(the finished ones are kept: rerun to retry)") from None
-            finally:
+            except BaseException:  # Ctrl-C, or an error committing a result: stop the workers now
                 _stop(pool)
+                raise
+            else:
+                pool.shutdown(wait=True)
 
 
 def _stop(pool: ProcessPoolExecutor) -> None:
