@@ -36,7 +36,14 @@ ENTRY_POINT_GROUP = "pneumarm.controllers"
 
 
 def _entry_points() -> dict[str, metadata.EntryPoint]:
-    return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
+    points: dict[str, metadata.EntryPoint] = {}
+    for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name in points and points[ep.name].value != ep.value:
+            # Two installed packages claim one name: refuse rather than pick one silently.
+            raise ParameterError(f"controller name {ep.name!r} is registered twice in {ENTRY_POINT_GROUP!r}: "
+                                 f"{points[ep.name].value!r} and {ep.value!r}; uninstall one")
+        points[ep.name] = ep
+    return points
 
 
 def _runtime_registry() -> dict[str, Any]:
