@@ -39,26 +39,26 @@ class ProportionalDuty:
 ENTRY_POINTS = "[pneumarm.controllers]\nproportional_duty = userctl.proportional:ProportionalDuty\n"
 
 
-def _build_wheel(folder: Path) -> Path:
-    """A wheel of package ``userctl`` declaring one controller entry point (no build backend needed)."""
+def _build_wheel(folder: Path, package: str = "userctl", entry_points: str = ENTRY_POINTS) -> Path:
+    """A wheel of ``package`` declaring controller entry points (no build backend needed)."""
+    info = f"{package}-0.1.dist-info"
     files = {
-        "userctl/__init__.py": "",
-        "userctl/proportional.py": CONTROLLER,
-        "userctl-0.1.dist-info/METADATA": "Metadata-Version: 2.1\nName: userctl\nVersion: 0.1\n",
-        "userctl-0.1.dist-info/WHEEL": ("Wheel-Version: 1.0\nGenerator: test\nRoot-Is-Purelib: true\n"
-                                        "Tag: py3-none-any\n"),
-        "userctl-0.1.dist-info/entry_points.txt": ENTRY_POINTS,
+        f"{package}/__init__.py": "",
+        f"{package}/proportional.py": CONTROLLER,
+        f"{info}/METADATA": f"Metadata-Version: 2.1\nName: {package}\nVersion: 0.1\n",
+        f"{info}/WHEEL": "Wheel-Version: 1.0\nGenerator: test\nRoot-Is-Purelib: true\nTag: py3-none-any\n",
+        f"{info}/entry_points.txt": entry_points,
     }
     record = []
     for name, text in files.items():
         digest = base64.urlsafe_b64encode(hashlib.sha256(text.encode()).digest()).rstrip(b"=").decode()
         record.append(f"{name},sha256={digest},{len(text.encode())}")
-    record.append("userctl-0.1.dist-info/RECORD,,")
-    wheel = folder / "userctl-0.1-py3-none-any.whl"
+    record.append(f"{info}/RECORD,,")
+    wheel = folder / f"{package}-0.1-py3-none-any.whl"
     with zipfile.ZipFile(wheel, "w") as archive:
         for name, text in files.items():
             archive.writestr(name, text)
-        archive.writestr("userctl-0.1.dist-info/RECORD", "\n".join(record) + "\n")
+        archive.writestr(f"{info}/RECORD", "\n".join(record) + "\n")
     return wheel
 
 
@@ -158,3 +158,14 @@ def test_installed_package_controller_in_a_sweep_by_entry_point_and_import_path(
     for pressure in (3.5e5, 4.5e5):
         assert by_name[("proportional_duty", pressure)] == by_name[("userctl.proportional:ProportionalDuty", pressure)]
     assert (table["moved_m"] > 0.005).all()  # the proportional valve law does move the load towards the step
+
+
+def test_two_packages_claiming_one_name_is_an_error(user_package: dict[str, str], tmp_path: Path) -> None:
+    wheel = _build_wheel(tmp_path, "otherctl", "[pneumarm.controllers]\nproportional_duty = otherctl.proportional:X\n")
+    target = tmp_path / "site"
+    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-index", "--target",
+                    str(target), str(wheel)], check=True, capture_output=True)
+    env = dict(user_package, PYTHONPATH=os.pathsep.join([str(target), user_package["PYTHONPATH"]]))
+    listed = pneumarm(env, "list")
+    assert listed.returncode == 2
+    assert "'proportional_duty' is registered twice" in listed.stderr

@@ -229,7 +229,6 @@ def test_a_study_file_with_an_unknown_key_names_the_file_and_the_case(
 def test_shipped_studies_are_valid() -> None:
     from pneumarm.models import models_root
     from pneumarm.study.execute import validate
-
     from pneumarm.study.studyfile import find_study
 
     files = sorted(models_root().glob("*/studies/*.toml"))
