@@ -114,6 +114,12 @@ def test_every_key_and_value_is_checked_before_the_first_case(tmp_path: Path,
     assert "START in ['end', 'mid']" in capsys.readouterr().err
     assert main(["sweep", "step:end:0.3", "--out", str(tmp_path)]) == 2
     assert "outside the joint range" in capsys.readouterr().err
+    from pneumarm.run import find_motion
+
+    motion = tmp_path / "far.toml"
+    motion.write_text(find_motion("step_25mm").read_text().replace("extend_mm = 125.0", "extend_mm = 925.0"))
+    assert main(["sweep", str(motion), "--grid", "extend.supply_pressure=4e5,5e5", "--out", str(tmp_path)]) == 2
+    assert "far.toml: step 3 (move): targets.extend_mm = 925.0" in capsys.readouterr().err
     assert not (tmp_path / "cases").exists()
 
 

@@ -21,8 +21,9 @@ from typing import Any
 
 from pneumarm.errors import ControllerError, ParameterError, PneumarmError, SimulationError
 from pneumarm.study.spec import Case
+from pneumarm.study.target import Target
 
-__all__ = ["Prepared", "base_model", "prepare", "run_case", "validate", "warm_up"]
+__all__ = ["Prepared", "base_model", "prepare", "run_case", "validate", "validate_target", "warm_up"]
 
 _MODELS: dict[str, Any] = {}
 _SCALAR = (bool, int, float, str, type(None))
@@ -76,7 +77,7 @@ def validate(case: Case) -> None:
     """Check everything about ``case`` that can be checked without simulating it.
 
     Builds the model, controller and simulator (which checks periods against the time step and
-    resets the controller on the plant) and, for a motion file, validates the motion.
+    resets the controller on the plant); the motion itself is checked by :func:`validate_target`.
 
     Raises:
         ParameterError: naming the case and what is wrong.
@@ -92,10 +93,6 @@ def validate(case: Case) -> None:
             if not low <= x0 + case.target.size <= high:
                 raise ParameterError(f"target {case.target.label!r}: the step ends at {x0 + case.target.size:g} m, "
                                      f"outside the joint range [{low:g}, {high:g}] m")
-        elif case.target.motion is None:
-            from pneumarm.motion import load_motion
-
-            load_motion(Path(case.target.path), p.model.joint_specs(), p.model.gripper, model_name=p.model.name)
         with Simulator(p.model, p.controller, control_period=s.control_period, timestep=s.timestep,
                        integrator=s.integrator, sensors=s.sensors, native=s.native):
             pass
@@ -103,6 +100,19 @@ def validate(case: Case) -> None:
         raise ParameterError(f"{_describe(case)}: {error}") from None
     except (TypeError, ValueError) as error:  # a value of the wrong type reaching a constructor
         raise ParameterError(f"{_describe(case)}: {error}") from None
+
+
+def validate_target(target: Target) -> None:
+    """Check a motion file against its model's joints (once per target: no swept key changes them).
+
+    Raises:
+        MotionError: naming the file, step and field.
+    """
+    if target.kind == "motion" and target.motion is None:
+        from pneumarm.motion import load_motion
+
+        model = base_model(target.model)
+        load_motion(Path(target.path), model.joint_specs(), model.gripper, model_name=model.name)
 
 
 def warm_up(model: str) -> None:

@@ -15,7 +15,7 @@ from typing import Any, TextIO
 
 from pneumarm.errors import ParameterError
 from pneumarm.study.backends import make_backend
-from pneumarm.study.execute import prepare, validate
+from pneumarm.study.execute import prepare, validate, validate_target
 from pneumarm.study.progress import Progress
 from pneumarm.study.spec import Case, Study, expand
 from pneumarm.study.store import StudyFolder
@@ -96,6 +96,8 @@ def run_study(study: Study, out: str | Path, *, workers: int | None = None, back
         runner.start()
     stream.write(f"study: {len(cases)} cases, {len(cases) - len(pending)} already finished in {folder.root}; "
                  f"validating {len(pending)}\n")
+    for target in {c.target.fingerprint: c.target for c in pending}.values():
+        validate_target(target)
     for case in pending:
         validate(case)
     _check_repeats(study, pending)
