@@ -21,7 +21,7 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from pneumarm.errors import ParameterError, PneumarmError
-from pneumarm.study.execute import run_case, warm_up
+from pneumarm.study.execute import run_case
 from pneumarm.study.spec import Case
 
 __all__ = ["BACKENDS", "LocalBackend", "RayBackend", "default_workers", "make_backend"]
@@ -40,17 +40,16 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
-def _init_worker(models: Sequence[str]) -> None:
+def _init_worker() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    for model in models:
-        warm_up(model)
 
 
 class LocalBackend:
     """Cases on a pool of ``workers`` processes (1: in this process, one after the other).
 
-    A worker that dies (killed, out of memory) breaks the pool: the cases it had not finished are
-    run again on a new pool, at most ``restarts`` times in a study.
+    One pool serves a whole study (:meth:`start` to :meth:`close`): validating the cases,
+    running them and drawing the plots. A worker that dies (killed, out of memory) breaks the
+    pool: the cases it had not finished are run again on a new pool, at most ``restarts`` times.
     """
 
     def __init__(self, workers: int | None = None, restarts: int = 3, start_method: str = "forkserver") -> None:
@@ -60,31 +59,62 @@ class LocalBackend:
         self.workers = workers
         self.restarts = restarts
         self.start_method = start_method
+        self._pool: ProcessPoolExecutor | None = None
 
-    def start(self) -> None:
-        """Start the fork server now (it loads and warms up while the caller validates the cases)."""
-        if self.workers > 1 and self.start_method == "forkserver":
-            from multiprocessing import forkserver
-
-            multiprocessing.get_context("forkserver").set_forkserver_preload(_PRELOAD)
-            forkserver.ensure_running()
-
-    def run(self, cases: Sequence[Case], runs: str | None, on_result: OnResult, models: Sequence[str]) -> None:
-        if self.workers == 1 or len(cases) <= 1:
-            for case in cases:
-                on_result(case, run_case(case, runs))
-            return
+    def _new_pool(self) -> ProcessPoolExecutor:
         context = multiprocessing.get_context(self.start_method)
         if self.start_method == "forkserver":
             context.set_forkserver_preload(_PRELOAD)
+        return ProcessPoolExecutor(max_workers=self.workers, mp_context=context, initializer=_init_worker)
+
+    def start(self) -> None:
+        """Start the worker pool (with more than one worker); its fork server loads and warms up at once."""
+        if self.workers > 1 and self._pool is None:
+            if self.start_method == "forkserver":
+                from multiprocessing import forkserver
+
+                multiprocessing.get_context("forkserver").set_forkserver_preload(_PRELOAD)
+                forkserver.ensure_running()
+            self._pool = self._new_pool()
+
+    def close(self) -> None:
+        """Shut the pool down (idempotent)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def _abort(self) -> None:
+        if self._pool is not None:
+            _stop(self._pool)
+            self._pool = None
+
+    def map(self, function: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
+        """``[function(item) for item in items]`` on the pool (in order; the first error is raised)."""
+        if self._pool is None or len(items) <= 1:
+            return [function(item) for item in items]
+        try:
+            return list(self._pool.map(function, items))
+        except BrokenProcessPool:
+            self._abort()
+            raise PneumarmError("a worker process died; rerun the study") from None
+        except BaseException:
+            self._abort()
+            raise
+
+    def run(self, cases: Sequence[Case], runs: str | None, on_result: OnResult) -> None:
+        """Run ``cases``, calling ``on_result(case, rows)`` here as each one finishes."""
+        if self._pool is None or len(cases) <= 1:
+            for case in cases:
+                on_result(case, run_case(case, runs))
+            return
         pending = {case.key: case for case in cases}
         broken = 0
         while pending:
-            pool = ProcessPoolExecutor(max_workers=min(self.workers, len(pending)), mp_context=context,
-                                       initializer=_init_worker, initargs=(tuple(models),))
+            if self._pool is None:
+                self._pool = self._new_pool()
             try:
                 futures: dict[Future[list[dict[str, Any]]], Case] = {
-                    pool.submit(run_case, case, runs): case for case in pending.values()}
+                    self._pool.submit(run_case, case, runs): case for case in pending.values()}
                 while futures:
                     done, _ = wait(futures, return_when=FIRST_COMPLETED)
                     for future in done:
@@ -93,16 +123,14 @@ class LocalBackend:
                         on_result(case, rows)
                         del pending[case.key]
             except BrokenProcessPool:
-                _stop(pool)
+                self._abort()
                 broken += 1
                 if broken > self.restarts:
                     raise PneumarmError(f"worker processes died {broken} times; {len(pending)} cases not run "
                                         "(the finished ones are kept: rerun to retry)") from None
             except BaseException:  # Ctrl-C, or an error committing a result: stop the workers now
-                _stop(pool)
+                self._abort()
                 raise
-            else:
-                pool.shutdown(wait=True)
 
 
 def _stop(pool: ProcessPoolExecutor) -> None:
@@ -142,7 +170,15 @@ class RayBackend:
     def start(self) -> None:
         """Nothing to start ahead (Ray starts in :meth:`run`)."""
 
-    def run(self, cases: Sequence[Case], runs: str | None, on_result: OnResult, models: Sequence[str]) -> None:
+    def close(self) -> None:
+        """Nothing to close (Ray stops at the end of :meth:`run` if it was started there)."""
+
+    def map(self, function: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
+        """``[function(item) for item in items]`` here (validation and plots stay on this machine)."""
+        return [function(item) for item in items]
+
+    def run(self, cases: Sequence[Case], runs: str | None, on_result: OnResult) -> None:
+        """Run ``cases`` as Ray tasks, calling ``on_result(case, rows)`` here as each one finishes."""
         import ray
 
         started = False

@@ -15,8 +15,11 @@ Only cases with status ``ok`` are drawn.
 
 from __future__ import annotations
 
+import functools
 import math
 import re
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -57,14 +60,18 @@ def _numeric(values: Any) -> bool:
     return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
 
 
-def plot_study(table: Any, study: Any, out: str | Path) -> list[Path]:
-    """Write the study's plots into ``out``; return their paths."""
-    import matplotlib
+def plot_study(table: Any, study: Any, out: str | Path,
+               map_function: Callable[[Callable[[str], list[Path]], list[str]], list[list[Path]]] | None = None
+               ) -> list[Path]:
+    """Write the study's plots into ``out``; return their paths.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib import patheffects
-
+    Args:
+        table: The study's results.
+        study: Its definition (which keys are swept, how).
+        out: Folder for the PNG files (created).
+        map_function: Draws the metrics' plots (one call per metric), e.g. on a worker pool;
+            default: one after the other here.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cases, metrics = case_table(table)
@@ -79,7 +86,35 @@ def plot_study(table: Any, study: Any, out: str | Path) -> list[Path]:
     keyed = [columns[d] for d in study.grid if columns[d] not in grid_axes]
     parts = [cases[k].astype(str) for k in named] + [k + "=" + cases[k].astype(str) for k in keyed]
     label = parts[0].str.cat(parts[1:], sep=" ") if parts else cases["controller"]
-    cases = cases.assign(_series=label)
+    keep = list(dict.fromkeys([*grid_axes, *random_axes, *metrics]))
+    layout = _Layout(cases=cases[keep].assign(_series=label.values), grid_axes=grid_axes, random_axes=random_axes,
+                     linked=linked, distributions=bool(random_axes) or study.repeat > 1, out=out)
+    draw = functools.partial(_plot_metric, layout)
+    done = (map_function or (lambda f, items: [f(i) for i in items]))(draw, metrics)
+    return [path for paths in done for path in paths]
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """What every metric's plots share (picklable, for worker processes)."""
+
+    cases: Any
+    grid_axes: list[str]
+    random_axes: list[str]
+    linked: dict[str, str]
+    distributions: bool
+    out: Path
+
+
+def _plot_metric(layout: _Layout, metric: str) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib import patheffects
+
+    cases, grid_axes, random_axes, linked, out = (layout.cases, layout.grid_axes, layout.random_axes,
+                                                  layout.linked, layout.out)
     written: list[Path] = []
 
     def save(fig: Any, name: str) -> None:
@@ -89,57 +124,56 @@ def plot_study(table: Any, study: Any, out: str | Path) -> list[Path]:
         plt.close(fig)
         written.append(path)
 
-    for metric in metrics:
-        data = cases.dropna(subset=[metric])
-        if data.empty:
-            continue
-        if len(grid_axes) == 2:
-            x_key, y_key = grid_axes
-            # All ok cases, so a cell whose metric is undefined (never settled: NaN) stays, blank.
-            for series, group in cases.groupby("_series"):
-                grid = group.pivot_table(index=y_key, columns=x_key, values=metric, aggfunc="mean", dropna=False)
-                fig, ax = plt.subplots(figsize=(6.5, 5))
-                image = ax.imshow(grid.values, origin="lower", aspect="auto", cmap="viridis")
-                ax.set_xticks(range(len(grid.columns)), [f"{v:g}" for v in grid.columns])
-                ax.set_yticks(range(len(grid.index)), [f"{v:g}" for v in grid.index])
-                for (i, j), value in _cells(grid.values):
-                    ax.text(j, i, f"{value:.3g}", ha="center", va="center", color="w", fontsize=8,
-                            path_effects=[patheffects.withStroke(linewidth=2, foreground="k")])
-                ax.set_xlabel(linked.get(x_key, x_key))
-                ax.set_ylabel(linked.get(y_key, y_key))
-                ax.set_title(f"{metric} ({series})")
-                fig.colorbar(image, ax=ax, label=metric)
-                save(fig, f"{metric}_heatmap_{series}")
-        elif grid_axes:
-            for axis in grid_axes:
-                fig, ax = plt.subplots(figsize=(6.5, 4.5))
-                for series, group in data.groupby("_series"):
-                    mean = group.groupby(axis)[metric].mean()
-                    ax.plot(mean.index, mean.values, marker="o", label=str(series))
-                ax.set_xlabel(linked.get(axis, axis))
-                ax.set_ylabel(metric)
-                others = [a for a in grid_axes if a != axis]
-                ax.set_title(metric + (f" (mean over {', '.join(others)})" if others else ""))
-                ax.grid(alpha=0.3)
-                ax.legend(fontsize=8)
-                save(fig, f"{metric}_vs_{axis}")
-        for axis in random_axes:
+    data = cases.dropna(subset=[metric])
+    if data.empty:
+        return written
+    if len(grid_axes) == 2:
+        x_key, y_key = grid_axes
+        # All ok cases, so a cell whose metric is undefined (never settled: NaN) stays, blank.
+        for series, group in cases.groupby("_series"):
+            grid = group.pivot_table(index=y_key, columns=x_key, values=metric, aggfunc="mean", dropna=False)
+            fig, ax = plt.subplots(figsize=(6.5, 5))
+            image = ax.imshow(grid.values, origin="lower", aspect="auto", cmap="viridis")
+            ax.set_xticks(range(len(grid.columns)), [f"{v:g}" for v in grid.columns])
+            ax.set_yticks(range(len(grid.index)), [f"{v:g}" for v in grid.index])
+            for (i, j), value in _cells(grid.values):
+                ax.text(j, i, f"{value:.3g}", ha="center", va="center", color="w", fontsize=8,
+                        path_effects=[patheffects.withStroke(linewidth=2, foreground="k")])
+            ax.set_xlabel(linked.get(x_key, x_key))
+            ax.set_ylabel(linked.get(y_key, y_key))
+            ax.set_title(f"{metric} ({series})")
+            fig.colorbar(image, ax=ax, label=metric)
+            save(fig, f"{metric}_heatmap_{series}")
+    elif grid_axes:
+        for axis in grid_axes:
             fig, ax = plt.subplots(figsize=(6.5, 4.5))
             for series, group in data.groupby("_series"):
-                ax.scatter(group[axis], group[metric], s=12, label=str(series))
-            ax.set_xlabel(axis)
+                mean = group.groupby(axis)[metric].mean()
+                ax.plot(mean.index, mean.values, marker="o", label=str(series))
+            ax.set_xlabel(linked.get(axis, axis))
             ax.set_ylabel(metric)
+            others = [a for a in grid_axes if a != axis]
+            ax.set_title(metric + (f" (mean over {', '.join(others)})" if others else ""))
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)
             save(fig, f"{metric}_vs_{axis}")
-        if random_axes or study.repeat > 1:
-            fig, ax = plt.subplots(figsize=(6.5, 4.5))
-            for series, group in data.groupby("_series"):
-                ax.hist(group[metric], bins=max(5, int(math.sqrt(len(group)))), alpha=0.6, label=str(series))
-            ax.set_xlabel(metric)
-            ax.set_ylabel("cases")
-            ax.legend(fontsize=8)
-            save(fig, f"{metric}_distribution")
+    for axis in random_axes:
+        fig, ax = plt.subplots(figsize=(6.5, 4.5))
+        for series, group in data.groupby("_series"):
+            ax.scatter(group[axis], group[metric], s=12, label=str(series))
+        ax.set_xlabel(axis)
+        ax.set_ylabel(metric)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        save(fig, f"{metric}_vs_{axis}")
+    if layout.distributions:
+        fig, ax = plt.subplots(figsize=(6.5, 4.5))
+        for series, group in data.groupby("_series"):
+            ax.hist(group[metric], bins=max(5, int(math.sqrt(len(group)))), alpha=0.6, label=str(series))
+        ax.set_xlabel(metric)
+        ax.set_ylabel("cases")
+        ax.legend(fontsize=8)
+        save(fig, f"{metric}_distribution")
     return written
 
 

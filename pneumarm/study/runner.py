@@ -93,7 +93,15 @@ def run_study(study: Study, out: str | Path, *, workers: int | None = None, back
     finished = folder.finished()
     pending = [c for c in cases if c.key not in finished]
     if len(pending) > 1:
-        runner.start()
+        runner.start()  # the workers' fork server warms up while this process validates
+    try:
+        return _run(study, runner, cases, pending, folder, keep_runs, plots, stream, bar)
+    finally:
+        runner.close()
+
+
+def _run(study: Study, runner: Any, cases: list[Case], pending: list[Case], folder: StudyFolder, keep_runs: bool,
+         plots: bool, stream: TextIO, bar: bool | None) -> StudyRun:
     stream.write(f"study: {len(cases)} cases, {len(cases) - len(pending)} already finished in {folder.root}; "
                  f"validating {len(pending)}\n")
     for target in {c.target.fingerprint: c.target for c in pending}.values():
@@ -111,10 +119,9 @@ def run_study(study: Study, out: str | Path, *, workers: int | None = None, back
         swept = " ".join(f"{k}={v}" for k, v in case.parameters)
         progress.update(status, f"{case.target.label} {case.controller} {swept}".strip())
 
-    models = sorted({c.target.model for c in pending})
     ran_before = progress.done
     try:
-        runner.run(pending, str(folder.runs) if keep_runs else None, on_result, models)
+        runner.run(pending, str(folder.runs) if keep_runs else None, on_result)
     finally:
         progress.close()
         table = folder.consolidate(keys)
@@ -122,7 +129,7 @@ def run_study(study: Study, out: str | Path, *, workers: int | None = None, back
     if plots and len(table) and (pending or not folder.plots.is_dir()):
         from pneumarm.study.plots import plot_study
 
-        plot_study(table, study, folder.plots)
+        plot_study(table, study, folder.plots, map_function=runner.map)
     total_failures = int((table.drop_duplicates("case_id")["status"] != "ok").sum()) if len(table) else 0
     return StudyRun(table=table, cases=len(cases), skipped=ran_before, ran=progress.done - ran_before,
                     failures=total_failures, folder=folder.root)
