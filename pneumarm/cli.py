@@ -1,4 +1,4 @@
-"""Command line: ``pneumarm {demo,run,list,reproduce,view,replay}``."""
+"""Command line: ``pneumarm {demo,run,list,reproduce,view,replay,sweep}``."""
 
 from __future__ import annotations
 
@@ -18,6 +18,16 @@ __all__ = ["controller_options", "main", "parse_assignments"]
 CONTROLLER_OPTIONS = ("friction_feedforward", "model_feedforward", "inertia_feedforward", "bias_feedforward",
                       "velocity_lead", "dead_band", "saturation_handling", "load_compensation")
 """Keyword options of the shipped controllers settable with ``--set controller.<option>=VALUE``."""
+
+
+def _number_or_text(text: str) -> Any:
+    """A number if ``text`` reads as one, ``true``/``false`` as booleans, else the text itself."""
+    if text in ("true", "false"):
+        return text == "true"
+    try:
+        return float(text)
+    except ValueError:
+        return text
 
 
 def _typed(text: str, kind: str, key: str) -> Any:
@@ -61,11 +71,9 @@ def controller_options(name: str) -> dict[str, str]:
     Raises:
         ParameterError: for an unknown controller (the message lists the registered ones).
     """
-    from controllers import CONTROLLERS
+    from pneumarm.controller_registry import resolve_controller
 
-    if name not in CONTROLLERS:
-        raise ParameterError(f"controller = {name!r}: must be one of {sorted(CONTROLLERS)}")
-    parameters = inspect.signature(CONTROLLERS[name].__init__).parameters.values()
+    parameters = inspect.signature(resolve_controller(name).__init__).parameters.values()
     return {p.name: _type_name(p.annotation).replace(" | None", "") for p in parameters
             if p.kind is inspect.Parameter.KEYWORD_ONLY
             and _type_name(p.annotation).replace(" | None", "") in ("bool", "float", "int")}
@@ -82,6 +90,7 @@ def parse_assignments(assignments: list[str], model: Any, controller: str = "pwm
         ``sensors.<setting>=VALUE``                 e.g. ``sensors.position_noise=1e-5``
         ``control_period|timestep|integrator|settle_time=VALUE``
         ``pwm_sampling=latched|natural``            on every joint (``<joint>.pwm_sampling`` on one)
+        ``scene.<body>.mass=VALUE``                 e.g. ``scene.object.mass=0.6`` (a payload), in [kg]
 
     Values are parsed by the type of their target: booleans only ``true``/``false``, integers
     only integers, numbers only numbers; ``controller.<option>`` must be an option of
@@ -107,6 +116,7 @@ def parse_assignments(assignments: list[str], model: Any, controller: str = "pwm
     cascades = dict(model.cascades)
     changes: dict[str, dict[str, Any]] = {}
     options: dict[str, Any] = {}
+    masses: dict[str, Any] = {}
     for item in assignments:
         key, sep, text = item.partition("=")
         if not sep:
@@ -134,20 +144,42 @@ def parse_assignments(assignments: list[str], model: Any, controller: str = "pwm
             cascades[parts[1]] = dataclasses.replace(cascades[parts[1]], **{parts[2]: value})
         elif len(parts) == 2 and parts[0] in model.parameters and parts[1] in actuator_fields:
             changes.setdefault(parts[0], {})[parts[1]] = _typed(text, types[f"actuator.{parts[1]}"], key)
+        elif len(parts) == 3 and parts[0] == "scene" and parts[2] == "mass":
+            masses[parts[1]] = _typed(text, "float", key)
         else:
             raise ParameterError(
                 f"--set {key!r}: must be one of {sorted(run_fields)}, pwm_sampling, "
                 f"sensors.<{'|'.join(sorted(sensor_fields))}>, "
                 f"controller.<joint>.<{'|'.join(sorted(cascade_fields))}>, "
                 f"controller.<{'|'.join(sorted(option_types))}> (options of controller {controller!r}), "
-                f"or <joint>.<actuator parameter> "
+                f"scene.<body>.mass, or <joint>.<actuator parameter> "
                 f"with joint in {list(model.joints)}")
     if changes:
         model = model.with_parameters(**{j: dataclasses.replace(model.parameters[j], **c)
                                          for j, c in changes.items()})
+    if masses:
+        from pneumarm.models import with_body_masses
+
+        model = with_body_masses(model, masses)
     if sensors:
         run["sensors"] = SensorSettings(**sensors)
     return model, run, cascades, options
+
+
+def parse_options(assignments: list[str]) -> dict[str, Any]:
+    """Controller constructor options from ``--controller-option NAME=VALUE`` items.
+
+    The names are checked later, against the controller's constructor
+    (:mod:`pneumarm.controller_registry`).
+    """
+    options: dict[str, Any] = {}
+    for item in assignments:
+        name, sep, text = item.partition("=")
+        if not sep or not name.isidentifier():
+            raise ParameterError(f"--controller-option {item!r}: must be NAME=VALUE with NAME a keyword "
+                                 "of the controller's constructor")
+        options[name] = _number_or_text(text)
+    return options
 
 
 def _accuracy_table(summary: dict[str, Any]) -> str:
@@ -197,18 +229,19 @@ def _worst_errors(summary: dict[str, Any]) -> str:
 
 
 def _run(args: argparse.Namespace, motion: str) -> int:
-    from controllers import make_controller
+    from pneumarm.controller_registry import make_configured_controller
     from pneumarm.models import load_model
     from pneumarm.run import RunSettings, find_motion, read_motion_model, run_motion
 
     path = find_motion(motion)
     model = load_model(read_motion_model(path))
     model, run_changes, cascades, options = parse_assignments(args.set or [], model, args.controller)
+    options.update(parse_options(getattr(args, "controller_option", None) or []))
     if args.controller == "pwm_cascade":
         from pneumarm.run import cascade_options
 
-        options = {**cascade_options(model), **options, "settings": cascades}
-    controller = make_controller(args.controller, **options)
+        options = {**cascade_options(model), **options}
+    controller = make_configured_controller(args.controller, options, cascades, model.cascades)
     settings = RunSettings(**run_changes)
     if getattr(args, "still", None) or getattr(args, "video", None):
         _picture_options(args, model)  # bad picture options fail before the simulation runs
@@ -297,7 +330,7 @@ def _wait_for_interrupt() -> None:
 
 
 def _list(_: argparse.Namespace) -> int:
-    from controllers import CONTROLLERS
+    from pneumarm.controller_registry import available_controllers
     from pneumarm.models import available_models
     from pneumarm.run import available_motions
 
@@ -305,7 +338,10 @@ def _list(_: argparse.Namespace) -> int:
     print("motions:")
     for name, path in available_motions().items():
         print(f"  {name:<20} ({path.parent.parent.name})")
-    print("controllers: " + ", ".join(sorted(CONTROLLERS)))
+    print("controllers: " + ", ".join(available_controllers()))
+    from pneumarm.study.studyfile import shipped_studies
+
+    print("studies:     " + ", ".join(shipped_studies()) + "  (pneumarm sweep NAME --out DIR)")
     return 0
 
 
@@ -327,13 +363,67 @@ def _replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from pneumarm.errors import PneumarmError
+    from pneumarm.study import Study, load_study, run_study
+    from pneumarm.study.studyfile import find_study
+
+    study_file = find_study(args.targets[0]) if len(args.targets) == 1 else None
+    if study_file is not None:
+        given = [flag for flag, value in (("--grid", args.grid), ("--random", args.random), ("--samples", args.samples),
+                                          ("--seed", args.seed), ("--controller", args.controller),
+                                          ("--repeat", args.repeat), ("--set", args.set),
+                                          ("--controller-option", args.controller_option)) if value is not None]
+        if given:
+            raise ParameterError(f"{args.targets[0]}: a study file says what to run; {given} cannot be added to it")
+        study = load_study(study_file)
+    else:
+        grid: dict[str, list[str]] = {}
+        for item in args.grid or []:
+            key, sep, values = item.partition("=")
+            if not sep or not values:
+                raise ParameterError(f"--grid {item!r}: must be KEY=V1,V2,...")
+            grid[key] = values.split(",")
+        random: dict[str, tuple[float, float]] = {}
+        for item in args.random or []:
+            key, sep, bounds = item.partition("=")
+            low, colon, high = bounds.partition(":")
+            try:
+                random[key] = (float(low), float(high))
+            except ValueError:
+                raise ParameterError(f"--random {item!r}: must be KEY=LOW:HIGH (numbers)") from None
+            if not sep or not colon:
+                raise ParameterError(f"--random {item!r}: must be KEY=LOW:HIGH")
+        study = Study(targets=args.targets, controllers=(args.controller or "pwm_cascade").split(","), grid=grid,
+                      random=random, samples=args.samples or 0, seed=args.seed or 0, repeat=args.repeat or 1,
+                      set=args.set or [], controller_options=parse_options(args.controller_option or []))
+    try:
+        run = run_study(study, args.out, workers=args.workers, backend=args.backend, address=args.address,
+                        overwrite=args.overwrite, keep_runs=args.keep_runs, plots=not args.no_plots)
+    except KeyboardInterrupt:
+        print(f"pneumarm sweep: interrupted; the finished cases are kept in {args.out}/ (rerun to finish)",
+              file=sys.stderr)
+        raise
+    except PneumarmError as error:
+        if isinstance(error, ParameterError):
+            raise ParameterError(f"{study_file.name}: {error}" if study_file else str(error)) from None
+        print(f"pneumarm: error: {error}", file=sys.stderr)
+        return 1
+    print(f"{run.cases} cases: {run.ran} run now, {run.skipped} already finished, {run.failures} not ok; "
+          f"{len(run.table)} rows in {Path(args.out) / 'results.parquet'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pneumarm", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
     def run_options(p: argparse.ArgumentParser, out: str) -> None:
         p.add_argument("--out", default=out, help="output folder (default: %(default)s)")
-        p.add_argument("--controller", default="pwm_cascade", help="controller name (pneumarm list)")
+        p.add_argument("--controller", default="pwm_cascade",
+                       help="controller: a name (pneumarm list) or an import path package.module:Class")
+        p.add_argument("--controller-option", action="append", metavar="NAME=VALUE",
+                       help="keyword option of the controller's constructor, e.g. dead_band=1e-3")
         p.add_argument("--set", action="append", metavar="PARAM=VALUE",
                        help="override a parameter (SI units), e.g. extend.supply_pressure=4e5")
         p.add_argument("--video", metavar="FILE.mp4", help="also render an MP4 into the output folder")
@@ -374,6 +464,26 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("reproduce", help="reproduce the paper's Figs 4, 6, 7, 8 (single axis)")
     rep.add_argument("--out", default="runs/reproduce")
     rep.set_defaults(func=_reproduce)
+    sweep = sub.add_parser("sweep", help="run a study: sweeps and Monte Carlo over parameters and controllers")
+    sweep.add_argument("targets", nargs="+", metavar="TARGET",
+                       help="motion name or file, step protocol step:START:SIZE_M, or one study (file or shipped name)")
+    sweep.add_argument("--grid", action="append", metavar="KEY=V1,V2,...", help="swept values (Cartesian product)")
+    sweep.add_argument("--random", action="append", metavar="KEY=LO:HI", help="uniform draws (Latin hypercube)")
+    sweep.add_argument("--samples", type=int, help="number of random draws")
+    sweep.add_argument("--seed", type=int, help="seed of the draws and the sensor noise (default 0)")
+    sweep.add_argument("--controller", metavar="NAME[,NAME...]", help="controllers (default pwm_cascade)")
+    sweep.add_argument("--controller-option", action="append", metavar="NAME=VALUE",
+                       help="keyword option of the controllers' constructor")
+    sweep.add_argument("--repeat", type=int, help="runs per case with different sensor-noise seeds")
+    sweep.add_argument("--set", action="append", metavar="KEY=VALUE", help="fixed for every case (as for run)")
+    sweep.add_argument("--out", required=True, help="study folder (results.parquet, plots/)")
+    sweep.add_argument("--workers", type=int, help="parallel cases (default: every core)")
+    sweep.add_argument("--backend", default="local", choices=("local", "ray"))
+    sweep.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
+    sweep.add_argument("--overwrite", action="store_true", help="discard earlier results in --out")
+    sweep.add_argument("--keep-runs", action="store_true", help="keep each case's run folder in --out/runs/")
+    sweep.add_argument("--no-plots", action="store_true", help="write no plots")
+    sweep.set_defaults(func=_sweep)
     replay_p = sub.add_parser("replay", help="replay a recorded run in meshcat")
     replay_p.add_argument("run_dir")
     replay_p.add_argument("--html", help="write a self-contained HTML animation instead")
