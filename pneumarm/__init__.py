@@ -20,6 +20,7 @@ from pneumarm.parameters import (
 )
 from pneumarm.recording import Recording
 from pneumarm.run import RunSettings, run_motion
+from pneumarm.runfolder import SavedRun, load_run
 from pneumarm.scenarios import run_step
 from pneumarm.sensors import SensorSettings
 from pneumarm.simulator import Simulator
@@ -45,6 +46,7 @@ __all__ = [
     "Recording",
     "Reference",
     "RunSettings",
+    "SavedRun",
     "SensorSettings",
     "Simulator",
     "StepMetrics",
@@ -54,6 +56,7 @@ __all__ = [
     "load_model",
     "load_motion",
     "load_parameter_file",
+    "load_run",
     "operating_pressure",
     "outer_loop_gains",
     "run_motion",

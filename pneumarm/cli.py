@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from pneumarm.errors import ParameterError
+from pneumarm.errors import ControllerError, ParameterError, SimulationError
 
 __all__ = ["main", "parse_assignments"]
 
@@ -109,7 +109,8 @@ def _worst_errors(summary: dict[str, Any]) -> str:
 def _run(args: argparse.Namespace, motion: str) -> int:
     from controllers import make_controller
     from pneumarm.models import load_model
-    from pneumarm.run import RunSettings, find_motion, read_motion_model, run_motion
+    from pneumarm.run import RunSettings, find_motion, read_motion_model, run_motion, write_summary
+    from pneumarm.runfolder import RunFolder
 
     path = find_motion(motion)
     model = load_model(read_motion_model(path))
@@ -117,42 +118,61 @@ def _run(args: argparse.Namespace, motion: str) -> int:
     if args.controller == "pwm_cascade":
         options["settings"] = cascades
     controller = make_controller(args.controller, **options)
+    if args.record_period is not None:
+        run_changes["record_period"] = args.record_period
     settings = RunSettings(**run_changes)
+    for option in ("still", "video"):
+        name = getattr(args, option, None)
+        if name is not None and Path(name).name != name:
+            raise ParameterError(f"--{option} {name!r}: must be a file name (it is written into the --out folder)")
     out = Path(args.out)
-    observer = None
-    viewer = None
-    if getattr(args, "view", False):
-        from pneumarm.viewer import open_live_viewer
+    with RunFolder.open(out, overwrite=args.overwrite) as folder:
+        observer = None
+        viewer = None
+        if getattr(args, "view", False):
+            from pneumarm.viewer import open_live_viewer
 
-        viewer = open_live_viewer(model.name, speed=args.speed, open_browser=args.open_browser)
-        print(f"meshcat viewer: {viewer.url}")
-        observer = viewer.observe
-    print(f"running {path.stem} on {model.name} with {controller.name} -> {out}")
-    try:
-        result = run_motion(path, out, controller=controller, model=model, settings=settings, observer=observer)
-        if viewer is not None and getattr(args, "keep_open", False) and not result.recording.interrupted:
-            print(f"motion done; the viewer stays at {viewer.url} until Ctrl-C")
-            _wait_for_interrupt()
-    finally:
-        if viewer is not None:
-            viewer.close()
-    s = result.summary
-    if getattr(args, "still", None) or getattr(args, "video", None):
-        from pneumarm.render import render_still, render_video
+            viewer = open_live_viewer(model.name, speed=args.speed, open_browser=args.open_browser)
+            print(f"meshcat viewer: {viewer.url}")
+            observer = viewer.observe
+        print(f"running {path.stem} on {model.name} with {controller.name} -> {out}", flush=True)
+        failure = None
+        try:
+            try:
+                result = run_motion(path, folder, controller=controller, model=model, settings=settings,
+                                    observer=observer, csv=args.csv)
+            except SimulationError as error:
+                if not hasattr(error, "result"):  # no partial results to show
+                    raise
+                result, failure = error.result, error
+            if viewer is not None and getattr(args, "keep_open", False) and result.recording.status == "ok":
+                print(f"motion done; the viewer stays at {viewer.url} until Ctrl-C")
+                _wait_for_interrupt()
+        finally:
+            if viewer is not None:
+                viewer.close()
+        s = result.summary
+        if getattr(args, "still", None) or getattr(args, "video", None):
+            from pneumarm.render import render_still, render_video
 
-        rec = result.recording
-        if args.still:
-            render_still(model.model, rec.qpos[rec.size - 1], out / args.still)
-        if args.video:
-            render_video(model.model, rec.times, rec.qpos[: rec.size], out / args.video)
+            rec = result.recording
+            if args.still and rec.size:
+                folder.write_with(args.still, lambda p: render_still(model.model, rec.qpos[-1], p))
+            if args.video and rec.size:
+                folder.write_with(args.video, lambda p: render_video(model.model, rec.times, rec.qpos, p))
+            write_summary(folder, s)
     print(_accuracy_table(s))
     print(_worst_errors(s))
+    flag = {"ok": "", "interrupted": "  [INTERRUPTED: partial results]",
+            "diverged": "  [DIVERGED: partial results]"}[s["status"]]
     print(f"air consumed {s['air_consumed_total_kg'] * 1e3:.2f} g, valve switches "
           f"{sum(s['valve_switches'].values())}, simulated {s['simulated_time_s']:.2f} s in "
-          f"{s['wall_time_s']:.2f} s ({s['real_time_factor']:.1f}x real time)"
-          + ("  [INTERRUPTED: partial results]" if s["interrupted"] else ""))
+          f"{s['wall_time_s']:.2f} s ({s['real_time_factor'] or 0.0:.1f}x real time)" + flag)
     print(f"results in {out}/")
-    return 130 if s["interrupted"] else 0
+    if failure is not None:
+        print(f"pneumarm: diverged: {failure}", file=sys.stderr)
+        return 3
+    return 130 if s["status"] == "interrupted" else 0
 
 
 def _wait_for_interrupt() -> None:
@@ -205,6 +225,12 @@ def build_parser() -> argparse.ArgumentParser:
                        help="override a parameter (SI units), e.g. extend.supply_pressure=4e5")
         p.add_argument("--video", metavar="FILE.mp4", help="also render an MP4 into the output folder")
         p.add_argument("--still", metavar="FILE.png", help="also render a still of the final pose")
+        p.add_argument("--overwrite", action="store_true",
+                       help="replace an earlier run in the output folder (its files only)")
+        p.add_argument("--csv", action="store_true", help="also write timeseries.csv (large for long runs)")
+        p.add_argument("--record-period", type=float, metavar="SECONDS",
+                       help="time between recorded samples, a multiple of the control period (default: every "
+                            "control period)")
 
     demo = sub.add_parser("demo", help="run the default pick-and-place headless and print its accuracy")
     run_options(demo, "runs/demo")
@@ -244,6 +270,9 @@ def main(argv: list[str] | None = None) -> int:
     except ParameterError as error:
         print(f"pneumarm: error: {error}", file=sys.stderr)
         return 2
+    except (SimulationError, ControllerError) as error:
+        print(f"pneumarm: run failed: {error}", file=sys.stderr)
+        return 3
     except KeyboardInterrupt:
         print("pneumarm: interrupted", file=sys.stderr)
         return 130

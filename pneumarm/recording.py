@@ -1,16 +1,30 @@
-"""Preallocated time series of a run, written as NPZ and CSV.
+"""Time series of a run: one sample per record period, kept in memory or streamed to Parquet.
 
-One row per control period; arrays are allocated once for the whole run (no growing lists),
-so a 60 s run at 1 kHz with five joints holds a few tens of MB.
+A :class:`Recording` either holds its samples in arrays allocated once for the whole run (the
+Python API's default) or streams them, a chunk of :data:`CHUNK_ROWS` samples at a time, into a
+Parquet file through a :class:`TimeseriesWriter`, so that memory stays flat however long the
+run. A streamed (or loaded) recording reads the columns it is asked for back from the file.
+The file format is defined in ``docs/run-format.md``; :func:`column_names` and
+:func:`timeseries_metadata` are its one implementation.
 """
 
 from __future__ import annotations
 
+import contextlib
+import json
+import math
+import signal as signals
+import threading
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-__all__ = ["Recording", "SIGNALS"]
+from pneumarm.errors import ParameterError
+
+__all__ = ["CHUNK_ROWS", "FORMAT", "MAX_IN_MEMORY_BYTES", "SIGNALS", "STATUSES", "UNITS", "VERSION", "Recording",
+           "TimeseriesWriter", "column_names", "timeseries_metadata"]
 
 SIGNALS = ("command", "position", "velocity", "pressure", "duty", "valve", "air_mass")
 """Per-joint columns: command x_d [m|rad] (NaN while not position-controlled), position [m|rad],
@@ -20,53 +34,411 @@ velocity [m/s|rad/s], chamber-1 pressure [Pa], PWM duty [-], valve state at the 
 UNITS = {"command": "m|rad", "position": "m|rad", "velocity": "m/s|rad/s", "pressure": "Pa",
          "duty": "1", "valve": "1", "air_mass": "kg"}
 
+STATUSES = ("ok", "interrupted", "diverged")
+"""How a run ended: it ran its whole duration, was stopped by Ctrl-C, or became invalid."""
 
-class Recording:
-    """Time series of ``joints`` with room for ``capacity`` control samples.
+FORMAT = "pneumarm-timeseries"
+VERSION = 1
+METADATA_KEY = b"pneumarm"
+"""Key of the Parquet schema metadata entry that describes the file (a JSON object)."""
 
-    Attributes:
-        time: Sample times in [s], shape (n,).
-        data: Per-joint signals, shape (n, len(SIGNALS), n_joints).
-        qpos: Full MuJoCo qpos per sample (for replays), shape (n, nq).
-        switches: Valve switch count per joint over the run.
+CHUNK_ROWS = 16384
+"""Samples per Parquet row group: one chunk is buffered in memory while a run streams
+(16384 samples of the five-joint arm are 6.4 MB)."""
+
+
+MAX_IN_MEMORY_BYTES = 2**31
+"""Largest in-memory recording (2 GiB); longer runs record to a file or thin out their samples."""
+
+
+def column_names(joints: Sequence[str], nq: int) -> list[str]:
+    """Columns of a time series: ``time``, ``<joint>.<signal>`` (signal-major), ``qpos[i]``."""
+    return (["time"] + [f"{joint}.{name}" for name in SIGNALS for joint in joints]
+            + [f"qpos[{i}]" for i in range(nq)])
+
+
+def timeseries_metadata(joints: Sequence[str], nq: int, **extra: Any) -> dict[str, Any]:
+    """The JSON object stored under :data:`METADATA_KEY` in a time series file's schema."""
+    return {"format": FORMAT, "version": VERSION, "joints": list(joints), "signals": list(SIGNALS),
+            "units": UNITS, "nq": nq, **extra}
+
+
+@contextlib.contextmanager
+def _sigint_held(received: list[int] | None = None) -> Iterator[None]:
+    """Hold Ctrl-C while a chunk is written (main thread only): a chunk is written whole or not.
+
+    A Ctrl-C that arrived meanwhile is raised as KeyboardInterrupt at the end of the block, or
+    appended to ``received`` if given.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = [] if received is None else received
+    previous = signals.signal(signals.SIGINT, lambda number, frame: held.append(number))
+    try:
+        yield
+    finally:
+        signals.signal(signals.SIGINT, previous)
+    if held and received is None:
+        raise KeyboardInterrupt
+
+
+class TimeseriesWriter:
+    """Appends chunks of samples to a Parquet file, one row group per chunk.
+
+    Floats are stored as float64 with byte-stream-split encoding and zstd compression: on the
+    arm's pick-and-place about 190 bytes per sample of 49 columns, written at about a million
+    samples per second (far faster than the simulation produces them).
     """
 
-    def __init__(self, joints: tuple[str, ...], capacity: int, nq: int) -> None:
-        self.joints = joints
-        self.capacity = capacity
-        self.time = np.zeros(capacity)
-        self.data = np.zeros((capacity, len(SIGNALS), len(joints)))
-        self.qpos = np.zeros((capacity, nq))
-        self.switches = np.zeros(len(joints), dtype=np.int64)
-        self.size = 0
-        self.interrupted = False
-        self.start_switches = np.zeros(len(joints), dtype=np.int64)
+    def __init__(self, path: str | Path, joints: Sequence[str], nq: int, **metadata: Any) -> None:
+        """Create (truncate) ``path`` and write the schema.
 
-    def signal(self, name: str, joint: str | None = None) -> np.ndarray:
-        """One column (view) of the recorded samples, all joints if ``joint`` is None."""
-        column = self.data[: self.size, SIGNALS.index(name)]
-        return column if joint is None else column[:, self.joints.index(joint)]
+        Args:
+            path: The Parquet file.
+            joints: Pneumatic joints, in recording order.
+            nq: Length of MuJoCo's qpos.
+            **metadata: Further entries of the file's metadata (``model``, ``control_period_s``,
+                ``record_period_s``).
+        """
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        self.path = Path(path)
+        self.joints = tuple(joints)
+        self.nq = nq
+        self.rows = 0
+        self._names = column_names(self.joints, nq)
+        meta = json.dumps(timeseries_metadata(self.joints, nq, **metadata), allow_nan=False)
+        self._schema = pa.schema([(name, pa.float64()) for name in self._names], metadata={METADATA_KEY: meta})
+        self._writer: Any = pq.ParquetWriter(self.path, self._schema, compression="zstd", compression_level=1,
+                                             use_dictionary=False, use_byte_stream_split=True,
+                                             write_statistics=["time"])
+
+    def write(self, time: np.ndarray, data: np.ndarray, qpos: np.ndarray) -> None:
+        """Append samples: ``time`` (n,) [s], ``data`` (n, len(SIGNALS), joints), ``qpos`` (n, nq)."""
+        import pyarrow as pa
+
+        n = len(time)
+        if n == 0:
+            return
+        signals_first = np.ascontiguousarray(np.moveaxis(data, 0, -1))  # (signal, joint, n): contiguous columns
+        qpos_first = np.ascontiguousarray(qpos.T)
+        arrays = [pa.array(np.ascontiguousarray(time))]
+        arrays += [pa.array(signals_first[s, j]) for s in range(len(SIGNALS)) for j in range(len(self.joints))]
+        arrays += [pa.array(qpos_first[i]) for i in range(self.nq)]
+        self._writer.write_batch(pa.RecordBatch.from_arrays(arrays, schema=self._schema), row_group_size=n)
+        self.rows += n
+
+    def close(self) -> None:
+        """Write the footer and close the file (idempotent)."""
+        if self._writer is not None:
+            writer, self._writer = self._writer, None
+            writer.close()
+
+
+class Recording:
+    """Samples of ``joints``, one per record period, in memory or in a Parquet file.
+
+    Attributes:
+        joints: Pneumatic joints, in column order.
+        size: Number of samples.
+        path: The Parquet file holding the samples, or None for an in-memory recording.
+        status: One of :data:`STATUSES`.
+        failure: Why a diverged run stopped (None otherwise).
+        switches: Valve switch count per joint over the run.
+        start_time, end_time: Simulated time at the start and end of the run in [s].
+        record_period: Time between samples in [s] (None: unknown).
+    """
+
+    def __init__(self, joints: tuple[str, ...], capacity: int, nq: int, *,
+                 writer: TimeseriesWriter | None = None) -> None:
+        """An empty recording with room for ``capacity`` samples (a chunk of them with ``writer``).
+
+        Raises:
+            ParameterError: if an in-memory recording of ``capacity`` samples would need more
+                than :data:`MAX_IN_MEMORY_BYTES`.
+        """
+        self.joints = tuple(joints)
+        self.capacity = capacity
+        self.nq = nq
+        rows = min(capacity, CHUNK_ROWS) if writer is not None else capacity
+        needed = rows * (1 + len(SIGNALS) * len(self.joints) + nq) * 8
+        if needed > MAX_IN_MEMORY_BYTES:
+            raise ParameterError(f"Recording.capacity = {capacity} samples: an in-memory recording of them needs "
+                                 f"{needed / 2**30:.1f} GiB, more than {MAX_IN_MEMORY_BYTES / 2**30:.0f} GiB; record "
+                                 "to a file (run_motion(out=...), Simulator.run(record_to=...)) or thin it out "
+                                 "with record_period")
+        self._time = np.zeros(rows)
+        self._data = np.zeros((rows, len(SIGNALS), len(self.joints)))
+        self._qpos = np.zeros((rows, nq))
+        self._fill = 0
+        self._writer = writer
+        self.size = 0
+        self.path: Path | None = None
+        self.status = "ok"
+        self.failure: str | None = None
+        self.switches = np.zeros(len(self.joints), dtype=np.int64)
+        self.start_switches = np.zeros(len(self.joints), dtype=np.int64)
+        self.start_time = 0.0
+        self.end_time = 0.0
+        self.record_period: float | None = None
+        self._file: Any = None
+        self._cache: dict[str, np.ndarray] = {}
+
+    # --- filling (the simulator) ---------------------------------------------------------------
+    def claim(self) -> int:
+        """Index of the buffer row for the next sample (a full chunk is written out first)."""
+        if self._fill == len(self._time):
+            if self._writer is None:
+                raise ParameterError(f"Recording.capacity = {self.capacity}: the recording is full")
+            self._flush()
+        return self._fill
+
+    def commit(self) -> None:
+        """Count the claimed row as a sample."""
+        self._fill += 1
+        self.size += 1
+
+    def _flush(self) -> None:
+        assert self._writer is not None
+        with _sigint_held():
+            n = self._fill
+            self._writer.write(self._time[:n], self._data[:n], self._qpos[:n])
+            self._fill = 0
+
+    def finish(self) -> None:
+        """Write the last chunk and close the file of a streamed recording (no-op in memory)."""
+        if self._writer is None:
+            return
+        received: list[int] = []
+        with _sigint_held(received):
+            n = self._fill
+            self._writer.write(self._time[:n], self._data[:n], self._qpos[:n])
+            self._writer.close()
+            self.path = self._writer.path
+            self._writer = None
+            self._release_buffers()
+        if received and self.status == "ok":
+            # The samples are complete, but the user asked to stop: the caller treats it so.
+            self.status = "interrupted"
+
+    def abandon(self) -> None:
+        """Close the file of a streamed recording after a failure, ignoring further errors."""
+        if self._writer is not None:
+            writer, self._writer = self._writer, None
+            with contextlib.suppress(Exception):
+                writer.close()
+            self._release_buffers()
+
+    def _release_buffers(self) -> None:
+        self._time = np.zeros(0)
+        self._data = np.zeros((0, len(SIGNALS), len(self.joints)))
+        self._qpos = np.zeros((0, self.nq))
+
+    def moved_to(self, path: str | Path) -> None:
+        """Tell a file-backed recording that its file was renamed to ``path``."""
+        self.path = Path(path)
+        self._file = None
+
+    # --- reading -------------------------------------------------------------------------------
+    @classmethod
+    def open(cls, path: str | Path) -> Recording:
+        """A recording backed by an existing time series file (columns are read on demand).
+
+        Raises:
+            ParameterError: naming the file if it is not a readable pneumarm time series.
+        """
+        path = Path(path)
+        parquet = _open_parquet(path)
+        raw = (parquet.schema_arrow.metadata or {}).get(METADATA_KEY)
+        try:
+            meta = json.loads(raw) if raw is not None else None
+        except ValueError:
+            meta = None
+        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+            raise ParameterError(f"{path}: not a pneumarm time series (no {METADATA_KEY.decode()!r} metadata "
+                                 f"with format {FORMAT!r})")
+        if meta.get("version") != VERSION:
+            raise ParameterError(f"{path}: time series version {meta.get('version')!r}: this pneumarm reads "
+                                 f"version {VERSION}")
+        joints, nq = meta.get("joints"), meta.get("nq")
+        if (not isinstance(joints, list) or not all(isinstance(j, str) for j in joints)
+                or not isinstance(nq, int) or nq < 0):
+            raise ParameterError(f"{path}: metadata joints = {joints!r}, nq = {nq!r}: must be a list of joint "
+                                 "names and an integer >= 0")
+        names = column_names(joints, nq)
+        missing = [name for name in names if name not in parquet.schema_arrow.names]
+        if missing:
+            raise ParameterError(f"{path}: missing columns {missing[:5]}{' ...' if len(missing) > 5 else ''}")
+        rec = cls(tuple(joints), 0, nq)
+        rec.size = int(parquet.metadata.num_rows)
+        rec.capacity = rec.size
+        rec.path = path
+        rec._file = parquet
+        period = meta.get("record_period_s")
+        rec.record_period = float(period) if isinstance(period, (int, float)) else None
+        return rec
+
+    def _parquet(self) -> Any:
+        if self._file is None:
+            assert self.path is not None
+            self._file = _open_parquet(self.path)
+        return self._file
+
+    def _read(self, names: list[str], rows: slice | None = None) -> np.ndarray:
+        """Columns ``names`` as a (samples, len(names)) array, read row group by row group."""
+        parquet = self._parquet()
+        meta = parquet.metadata
+        start, stop = (0, self.size) if rows is None else (rows.start, rows.stop)
+        out = np.empty((stop - start, len(names)))
+        offset = 0
+        for group in range(meta.num_row_groups):
+            count = meta.row_group(group).num_rows
+            lo, hi = max(start, offset), min(stop, offset + count)
+            if lo < hi:
+                try:
+                    table = parquet.read_row_group(group, columns=names)
+                except Exception as error:  # pyarrow raises several types for a damaged file
+                    raise ParameterError(f"{self.path}: row group {group} is unreadable: {error}") from None
+                for c, name in enumerate(names):
+                    out[lo - start:hi - start, c] = table.column(name).to_numpy()[lo - offset:hi - offset]
+            offset += count
+        return out
+
+    def _column(self, name: str) -> np.ndarray:
+        if name not in self._cache:
+            self._cache[name] = self._read([name])[:, 0]
+        return self._cache[name]
+
+    def clear_cache(self) -> None:
+        """Forget the columns a file-backed recording has read (they are read again when asked for)."""
+        self._cache.clear()
+
+    @property
+    def interrupted(self) -> bool:
+        """Whether Ctrl-C stopped the run (kept for compatibility; see :attr:`status`)."""
+        return self.status == "interrupted"
 
     @property
     def times(self) -> np.ndarray:
-        return self.time[: self.size]
+        """Sample times in [s], shape (size,)."""
+        return self._time[: self.size] if self.path is None else self._column("time")
+
+    @property
+    def qpos(self) -> np.ndarray:
+        """MuJoCo's full qpos per sample, shape (size, nq) (read whole from a file)."""
+        if self.path is None:
+            return self._qpos[: self.size]
+        return self._read([f"qpos[{i}]" for i in range(self.nq)])
+
+    @property
+    def data(self) -> np.ndarray:
+        """Per-joint signals, shape (size, len(SIGNALS), joints) (read whole from a file)."""
+        if self.path is None:
+            return self._data[: self.size]
+        names = column_names(self.joints, 0)[1:]
+        return self._read(names).reshape(self.size, len(SIGNALS), len(self.joints))
+
+    def signal(self, name: str, joint: str | None = None) -> np.ndarray:
+        """One signal of every sample: of ``joint``, shape (size,), or of all joints, (size, joints)."""
+        if name not in SIGNALS:
+            raise ParameterError(f"signal = {name!r}: must be one of {list(SIGNALS)}")
+        if joint is not None and joint not in self.joints:
+            raise ParameterError(f"joint = {joint!r}: must be one of {list(self.joints)}")
+        if self.path is None:
+            column = self._data[: self.size, SIGNALS.index(name)]
+            return column if joint is None else column[:, self.joints.index(joint)]
+        if joint is not None:
+            return self._column(f"{joint}.{name}")
+        return np.column_stack([self._column(f"{j}.{name}") for j in self.joints])
+
+    def signal_at(self, name: str, index: int) -> np.ndarray:
+        """One signal of all joints at sample ``index`` (negative counts from the end), shape (joints,)."""
+        if not -self.size <= index < self.size:
+            raise IndexError(f"sample {index} of a recording of {self.size}")
+        index %= self.size
+        if self.path is None:
+            return self._data[index, SIGNALS.index(name)].copy()
+        return self._read([f"{j}.{name}" for j in self.joints], slice(index, index + 1))[0]
 
     def columns(self) -> dict[str, np.ndarray]:
-        """Named columns ``time`` and ``<joint>.<signal>`` of the recorded samples."""
+        """Named columns ``time`` and ``<joint>.<signal>`` of the samples (read whole from a file)."""
+        data = self.data
         out = {"time": self.times}
         for s, name in enumerate(SIGNALS):
             for j, joint in enumerate(self.joints):
-                out[f"{joint}.{name}"] = self.data[: self.size, s, j]
+                out[f"{joint}.{name}"] = data[:, s, j]
         return out
 
-    def save_npz(self, path: str | Path, **extra: np.ndarray | str) -> None:
-        """Write all columns, ``qpos`` and ``extra`` arrays to a compressed NPZ file."""
-        np.savez_compressed(path, **self.columns(), qpos=self.qpos[: self.size],
-                            **{k: np.asarray(val) for k, val in extra.items()})
+    def thinned(self, max_samples: int, *, qpos: bool = False) -> Recording:
+        """An in-memory recording of every k-th sample, k the smallest keeping <= ``max_samples``.
 
-    def save_csv(self, path: str | Path) -> None:
-        """Write all columns to CSV, one header line of column names (units: :data:`UNITS`)."""
-        columns = self.columns()
-        header = ",".join(columns)
-        table = np.column_stack(list(columns.values())) if self.size else np.zeros((0, len(columns)))
-        np.savetxt(path, table, delimiter=",", header=header, comments="", fmt="%.9g")
+        A file-backed recording is read row group by row group, so memory stays that of the
+        result. Without ``qpos``, the result's qpos has no columns.
+        """
+        if max_samples < 1:
+            raise ParameterError(f"max_samples = {max_samples!r}: must be >= 1")
+        every = max(1, math.ceil(self.size / max_samples))
+        nq = self.nq if qpos else 0
+        out = Recording(self.joints, 0, nq)
+        out.size = out.capacity = len(range(0, self.size, every))
+        out.status, out.failure = self.status, self.failure
+        out.switches, out.start_switches = self.switches.copy(), self.start_switches.copy()
+        out.start_time, out.end_time = self.start_time, self.end_time
+        out.record_period = None if self.record_period is None else self.record_period * every
+        if self.path is None:
+            out._time, out._data = self._time[: self.size: every], self._data[: self.size: every]
+            out._qpos = self._qpos[: self.size: every, :nq]
+            return out
+        names = column_names(self.joints, nq)
+        table = np.empty((out.size, len(names)))
+        parquet = self._parquet()
+        offset = row = 0
+        for group in range(parquet.metadata.num_row_groups):
+            count = parquet.metadata.row_group(group).num_rows
+            first = (-offset) % every  # the first multiple of ``every`` at or after ``offset``
+            if first < count:
+                try:
+                    chunk = parquet.read_row_group(group, columns=names)
+                except Exception as error:  # pyarrow raises several types for a damaged file
+                    raise ParameterError(f"{self.path}: row group {group} is unreadable: {error}") from None
+                picked = range(first, count, every)
+                for c, name in enumerate(names):
+                    table[row:row + len(picked), c] = chunk.column(name).to_numpy()[first::every]
+                row += len(picked)
+            offset += count
+        signal_columns = len(SIGNALS) * len(self.joints)
+        out._time = table[:, 0]
+        out._data = table[:, 1:1 + signal_columns].reshape(out.size, len(SIGNALS), len(self.joints))
+        out._qpos = table[:, 1 + signal_columns:]
+        return out
+
+    def write(self, path: str | Path, **metadata: Any) -> None:
+        """Write the samples of an in-memory recording to a time series file ``path``."""
+        writer = TimeseriesWriter(path, self.joints, self.nq, **metadata)
+        try:
+            for start in range(0, self.size, CHUNK_ROWS):
+                stop = min(start + CHUNK_ROWS, self.size)
+                if self.path is None:
+                    writer.write(self._time[start:stop], self._data[start:stop], self._qpos[start:stop])
+                else:
+                    part = self._read(column_names(self.joints, self.nq), slice(start, stop))
+                    k = len(SIGNALS) * len(self.joints)
+                    writer.write(part[:, 0], part[:, 1:1 + k].reshape(-1, len(SIGNALS), len(self.joints)),
+                                 part[:, 1 + k:])
+        finally:
+            writer.close()
+
+
+def _open_parquet(path: Path) -> Any:
+    import pyarrow.parquet as pq
+
+    try:
+        return pq.ParquetFile(path)
+    except FileNotFoundError:
+        raise ParameterError(f"{path}: no such time series file") from None
+    except Exception as error:  # pyarrow's errors for a truncated or foreign file vary by version
+        raise ParameterError(f"{path}: not a readable Parquet time series (truncated or damaged?): "
+                             f"{error}") from None
+

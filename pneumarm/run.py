@@ -1,18 +1,19 @@
-"""Headless runs of scripted motions: simulate, then write time series, summary and plots.
+"""Headless runs of scripted motions: simulate while streaming the time series, then summarise.
 
-``run_motion("pick_and_place", out="runs/demo")`` (or ``pneumarm run pick_and_place``) writes:
+``run_motion("pick_and_place", out="runs/demo")`` (or ``pneumarm run pick_and_place``) writes
+(format: ``docs/run-format.md``; read back with :func:`pneumarm.load_run`):
 
-- ``timeseries.npz`` and ``timeseries.csv``: per control sample, ``time`` [s] and for every
+- ``timeseries.parquet``, streamed while the run goes: per sample, ``time`` [s], for every
   pneumatic joint ``<joint>.command``, ``.position``, ``.velocity``, ``.pressure``, ``.duty``,
-  ``.valve`` and ``.air_mass`` (units: :data:`pneumarm.recording.UNITS`); the NPZ also holds
-  ``qpos`` (full MuJoCo state per sample, for replays), ``model`` and ``joints``;
-- ``summary.json``: per move and joint the target, the position reached, the error, the settling
-  time after the move and the overshoot; per joint the air consumed [kg] and valve switches; the
-  simulated and wall time and the real-time factor;
+  ``.valve`` and ``.air_mass`` (units: :data:`pneumarm.recording.UNITS`) and MuJoCo's full
+  ``qpos[i]`` (for replays); ``timeseries.csv`` (the same without qpos) only if asked for;
+- ``summary.json``: how the run ended (``status``, ``failure``); per move and joint the target,
+  the position reached, the error, the settling time after the move and the overshoot; per joint
+  the air consumed [kg] and valve switches; the simulated and wall time and the real-time factor;
 - ``positions.png``, ``pressures.png``, ``duties.png``.
 
-An interrupted run (Ctrl-C) writes the same files for the part simulated, flagged
-``"interrupted": true``.
+An interrupted run (Ctrl-C) or one that diverged writes the same files for the part simulated,
+with ``"status": "interrupted"`` or ``"diverged"`` (and the reason in ``"failure"``).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import contextlib
 import dataclasses
 import json
 import math
+import shutil
 import signal
 import sys
 import threading
@@ -35,17 +37,18 @@ import numpy as np
 
 from pneumarm import _validate as v
 from pneumarm.control import MODE_FORCE, MODE_VENT, Controller, Reference
-from pneumarm.errors import ParameterError
+from pneumarm.errors import ParameterError, SimulationError
 from pneumarm.metrics import step_metrics
 from pneumarm.models import PneumaticModel, available_models, load_model, models_root
 from pneumarm.motion import Motion, MotionError, load_motion
-from pneumarm.recording import UNITS, Recording
+from pneumarm.recording import SIGNALS, UNITS, Recording, column_names
+from pneumarm.runfolder import RUN_FORMAT, RUN_VERSION, SUMMARY, TIMESERIES, RunFolder
 from pneumarm.sensors import SensorSettings
-from pneumarm.simulator import Observer, Simulator
+from pneumarm.simulator import Observer, Simulator, control_periods
 from pneumarm.trajectory import Trajectory
 
-__all__ = ["MotionReference", "RunResult", "RunSettings", "available_motions", "find_motion", "run_motion",
-           "write_results"]
+__all__ = ["MotionReference", "RunResult", "RunSettings", "available_motions", "expected_output_bytes",
+           "find_motion", "run_motion", "write_results"]
 
 SETTLE_BAND = {"slide": 0.5e-3, "hinge": math.radians(0.2)}
 """Accuracy bands of the arm's positioning spec: 0.5 mm (prismatic), 0.2 deg (revolute)."""
@@ -84,6 +87,8 @@ class RunSettings:
         settle_time: Extra simulated time after the motion's last step in [s].
         sensors: A/D and noise settings.
         native: Compiled actuator callbacks.
+        record_period: Time between recorded samples in [s], an integer multiple of the control
+            period (None: every control period).
     """
 
     control_period: float = 1e-3
@@ -92,9 +97,15 @@ class RunSettings:
     settle_time: float = 0.0
     sensors: SensorSettings = dataclasses.field(default_factory=SensorSettings)
     native: bool = True
+    record_period: float | None = None
 
     def __post_init__(self) -> None:
         v.non_negative("RunSettings", "settle_time", self.settle_time)
+        if self.record_period is not None:
+            v.positive("RunSettings", "control_period", self.control_period)
+            v.integer_multiple("RunSettings", "record_period", v.positive("RunSettings", "record_period",
+                                                                          self.record_period),
+                               "control_period", self.control_period)
 
 
 @dataclass
@@ -114,6 +125,9 @@ def read_motion_model(path: Path) -> str:
     try:
         with path.open("rb") as stream:
             model = tomllib.load(stream).get("model")
+    except UnicodeDecodeError as error:
+        raise MotionError(f"{path}: not a UTF-8 text file (byte {error.start}: {error.reason}); TOML files "
+                          "must be UTF-8") from None
     except (OSError, tomllib.TOMLDecodeError) as error:
         raise MotionError(f"{path}: {error}") from None
     if not isinstance(model, str):
@@ -179,24 +193,23 @@ def _move_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel) 
 
 def _summary(result: RunResult, wall: float) -> dict[str, Any]:
     rec, model = result.recording, result.model
-    simulated = float(rec.times[-1] - rec.times[0] + _sample_period(rec)) if rec.size else 0.0
-    air = {j: float(rec.signal("air_mass", j)[-1] - rec.signal("air_mass", j)[0]) if rec.size else 0.0
-           for j in model.joints}
+    simulated = rec.end_time - rec.start_time
+    first = rec.signal_at("air_mass", 0) if rec.size else np.zeros(len(model.joints))
+    last = rec.signal_at("air_mass", -1) if rec.size else first
+    air = {j: float(last[i] - first[i]) for i, j in enumerate(model.joints)}
     return {
-        "format": "pneumarm-run", "version": 1,
+        "format": RUN_FORMAT, "version": RUN_VERSION,
         "model": model.name, "motion": Path(result.motion.source).stem, "description": result.motion.description,
         "joints": list(model.joints), "units": UNITS,
-        "interrupted": rec.interrupted,
+        "status": rec.status, "failure": rec.failure,
+        "interrupted": rec.status == "interrupted",  # kept for readers of version 1
+        "timeseries": TIMESERIES, "samples": rec.size, "record_period_s": rec.record_period,
         "simulated_time_s": simulated, "wall_time_s": wall,  # the simulation loop, not start-up
         "real_time_factor": simulated / wall if wall > 0 else None,
         "air_consumed_kg": air, "air_consumed_total_kg": sum(air.values()),
         "valve_switches": {j: int(n) for j, n in zip(model.joints, rec.switches)},
         "moves": _move_report(rec, result.trajectory, model),
     }
-
-
-def _sample_period(rec: Recording) -> float:
-    return float(rec.times[1] - rec.times[0]) if rec.size > 1 else 0.0
 
 
 def _progress(simulated: float, total: float) -> None:
@@ -206,21 +219,40 @@ def _progress(simulated: float, total: float) -> None:
     sys.stderr.flush()
 
 
-def run_motion(motion: str | Path, out: str | Path | None = None, *, controller: Controller | None = None,
-               model: PneumaticModel | None = None, settings: RunSettings | None = None,
+def run_motion(motion: str | Path, out: str | Path | RunFolder | None = None, *,
+               controller: Controller | None = None, model: PneumaticModel | None = None,
+               settings: RunSettings | None = None,
                progress: Callable[[float, float], None] | None = _progress, observer: Observer | None = None,
-               plots: bool = True) -> RunResult:
+               plots: bool = True, csv: bool = False, overwrite: bool = False) -> RunResult:
     """Simulate a scripted motion headless and (if ``out``) write its results.
+
+    With ``out``, the folder is prepared before the simulation starts (see
+    :class:`~pneumarm.runfolder.RunFolder`) and the time series streams into it as the run
+    goes, so memory stays flat; without, the samples are kept in memory.
 
     Args:
         motion: Motion file or shipped motion name.
-        out: Output folder (created), or None to keep results in memory only.
+        out: Output folder (created; or a :class:`RunFolder` the caller has opened), or None
+            to keep results in memory only.
         controller: Controller instance (default: the PWM cascade with the model's settings).
         model: A loaded model (default: the one the motion names).
         settings: Simulation settings.
-        progress: Called with (simulated, total) [s] about once a second; None for silence.
+        progress: Called with (simulated, total) [s] about once a second; None for silence
+            (also of the messages about the files written).
         observer: Called with the simulator every ~1/30 s of simulated time (live views).
         plots: Write PNG plots.
+        csv: Also write ``timeseries.csv``.
+        overwrite: Replace an earlier run in ``out`` (otherwise such a folder is refused).
+
+    Returns:
+        The run; ``recording.status`` is "ok" or "interrupted" (Ctrl-C).
+
+    Raises:
+        ParameterError: for bad input, or an output folder that cannot be used; before any
+            simulation.
+        SimulationError: if the run became physically invalid; the partial results are
+            written first (``"status": "diverged"``) and the error carries the
+            :class:`RunResult` as ``result``.
     """
     from controllers import PwmCascadeController
 
@@ -228,31 +260,108 @@ def run_motion(motion: str | Path, out: str | Path | None = None, *, controller:
     settings = settings or RunSettings()
     model = model or load_model(read_motion_model(path))
     parsed = load_motion(path, model.joint_specs(), model.gripper, model_name=model.name)
+    _check_step_durations(parsed, settings.control_period)
+    ticks = control_periods(parsed.duration + settings.settle_time, settings.control_period)
     controller = controller or PwmCascadeController()
-    with Simulator(model, controller, control_period=settings.control_period, timestep=settings.timestep,
-                   integrator=settings.integrator, sensors=settings.sensors, native=settings.native) as sim:
-        # One control period first, so that compiling (or loading) the loop's kernels is not
-        # counted in the timed run; the reset below starts the real run from the keyframe.
-        sim.run(settings.control_period)
-        sim.reset()
-        start = dict(zip(model.joints, (float(x) for x in sim.joint_positions())))
-        trajectory = Trajectory(parsed, start)
-        source = MotionReference(trajectory, model.joints, model.gripper)
-        source(0.0, sim.reference)
-        sim.reset(hold_preset=True, reference=dict(zip(model.joints, sim.reference.position)))
-        duration = trajectory.duration + settings.settle_time
-        started = wallclock.perf_counter()
-        recording = sim.run(duration, source, progress=progress, observer=observer)
-        wall = wallclock.perf_counter() - started
-    if progress is not None:
-        sys.stderr.write("\n")
-    result = RunResult(motion=parsed, model=model, trajectory=trajectory, recording=recording, summary={},
-                       out=Path(out) if out is not None else None)
-    result.summary = _summary(result, wall)
-    if out is not None:
-        with _deferred_interrupts():  # a second Ctrl-C must not leave half-written files
-            write_results(result, plots=plots)
+    folder = out if isinstance(out, RunFolder) else None
+    if out is not None and folder is None:
+        folder = RunFolder.open(Path(out), overwrite=overwrite)  # type: ignore[arg-type]
+    try:
+        if folder is not None and progress is not None:
+            _announce_output(folder, ticks, settings, model, csv)
+        with Simulator(model, controller, control_period=settings.control_period, timestep=settings.timestep,
+                       integrator=settings.integrator, sensors=settings.sensors, native=settings.native) as sim:
+            # One control period first, so that compiling (or loading) the loop's kernels is not
+            # counted in the timed run; the reset below starts the real run from the keyframe.
+            sim.run(settings.control_period)
+            sim.reset()
+            start = dict(zip(model.joints, (float(x) for x in sim.joint_positions())))
+            trajectory = Trajectory(parsed, start)
+            source = MotionReference(trajectory, model.joints, model.gripper)
+            source(0.0, sim.reference)
+            sim.reset(hold_preset=True, reference=dict(zip(model.joints, sim.reference.position)))
+            duration = trajectory.duration + settings.settle_time
+            record_to = folder.temporary(TIMESERIES) if folder is not None else None
+            started = wallclock.perf_counter()
+            try:
+                recording = sim.run(duration, source, progress=progress, observer=observer,
+                                    record_period=settings.record_period, record_to=record_to)
+            except OSError as error:
+                raise ParameterError(f"{record_to}: cannot be written: {error.strerror or error}") from None
+            wall = wallclock.perf_counter() - started
+        if progress is not None:
+            sys.stderr.write("\n")
+        result = RunResult(motion=parsed, model=model, trajectory=trajectory, recording=recording, summary={},
+                           out=folder.path if folder is not None else None)
+        if folder is not None:
+            with _deferred_interrupts():  # a second Ctrl-C must not leave half-written files
+                recording.moved_to(folder.commit(TIMESERIES))
+                result.summary = _summary(result, wall)
+                recording.clear_cache()
+                write_results(result, plots=plots, csv=csv, folder=folder,
+                              say=_say if progress is not None else None)
+        else:
+            result.summary = _summary(result, wall)
+    finally:
+        if folder is not None and not isinstance(out, RunFolder):
+            folder.close()
+    if recording.status == "diverged":
+        where = f"; partial results in {folder.path}" if folder is not None else ""
+        error = SimulationError(f"{recording.failure}{where}")
+        error.result = result  # type: ignore[attr-defined]
+        raise error
     return result
+
+
+def _check_step_durations(motion: Motion, control_period: float) -> None:
+    """Refuse a step shorter than the control period: the controller would never see it."""
+    for number, step in enumerate(motion.steps, start=1):
+        if step.duration < control_period * (1.0 - 1e-9):
+            kind = type(step).__name__.removesuffix("Step").lower()
+            raise MotionError(f"{motion.source}: step {number} ({kind}): duration = {step.duration:g} s: must be "
+                              f">= the control period ({control_period:g} s)")
+
+
+PARQUET_BYTES_PER_VALUE = 4.0
+"""Stored size of one recorded value in ``timeseries.parquet``: 3.8 bytes measured on the arm's
+pick_and_place (187 bytes per sample of 49 values); long holds compress better."""
+CSV_BYTES_PER_VALUE = 18.0
+"""Size of one value in ``timeseries.csv`` (shortest round-trip decimals and a separator)."""
+
+
+def expected_output_bytes(samples: int, joints: int, nq: int, csv: bool = False) -> dict[str, int]:
+    """About how many bytes the time series files of a run of ``samples`` samples take, by file."""
+    signal_values = 1 + len(SIGNALS) * joints
+    sizes = {TIMESERIES: int(samples * (signal_values + nq) * PARQUET_BYTES_PER_VALUE)}
+    if csv:
+        sizes["timeseries.csv"] = int(samples * signal_values * CSV_BYTES_PER_VALUE)
+    return sizes
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "kB", "MB", "GB"):
+        if n < 1000 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    raise AssertionError
+
+
+def _announce_output(folder: RunFolder, ticks: int, settings: RunSettings, model: PneumaticModel,
+                     csv: bool) -> None:
+    every = 1 if settings.record_period is None else round(settings.record_period / settings.control_period)
+    samples = -(-ticks // every)
+    sizes = expected_output_bytes(samples, len(model.joints), model.model.nq, csv)
+    parts = ", ".join(f"{name} ~{_size(n)}" for name, n in sizes.items())
+    _say(f"expected output: {samples:,} samples, {parts}")
+    free = shutil.disk_usage(folder.path).free
+    if sum(sizes.values()) > free:
+        _say(f"warning: only {_size(free)} free in {folder.path}; the run may fail when the disk is full "
+             "(--record-period thins the samples out)")
+
+
+def _say(message: str) -> None:
+    sys.stderr.write(f"  {message}\n")
+    sys.stderr.flush()
 
 
 @contextlib.contextmanager
@@ -271,18 +380,85 @@ def _deferred_interrupts() -> Iterator[None]:
         raise KeyboardInterrupt
 
 
-def write_results(result: RunResult, plots: bool = True) -> None:
-    """Write the time series, ``summary.json`` and the plots of ``result`` into ``result.out``."""
-    assert result.out is not None
-    out = result.out
-    out.mkdir(parents=True, exist_ok=True)
-    rec = result.recording
-    rec.save_npz(out / "timeseries.npz", model=result.model.name, joints=np.array(result.model.joints))
-    rec.save_csv(out / "timeseries.csv")
-    (out / "summary.json").write_text(json.dumps(result.summary, indent=2, allow_nan=False) + "\n")
+def write_results(result: RunResult, plots: bool = True, *, csv: bool = False, folder: RunFolder | None = None,
+                  overwrite: bool = False, say: Callable[[str], None] | None = None) -> None:
+    """Write the time series (if not already there), plots, CSV and ``summary.json`` of ``result``.
+
+    ``summary.json`` is written last and lists every file of the run. Each file is written
+    under a temporary name and renamed into place.
+
+    Args:
+        result: The run; its files go to ``folder``, or ``result.out`` if no folder is given.
+        plots: Write the PNG plots.
+        csv: Write ``timeseries.csv``.
+        folder: The open output folder (default: open ``result.out``, refusing an earlier run
+            unless ``overwrite``).
+        overwrite: See :meth:`RunFolder.open`.
+        say: Called with a line of text as each file is written (progress).
+    """
+    if folder is None:
+        if result.out is None:
+            raise ParameterError("write_results: result.out is None: give an output folder")
+        with RunFolder.open(result.out, overwrite=overwrite) as opened:
+            write_results(result, plots, csv=csv, folder=opened, say=say)
+        return
+    rec, model = result.recording, result.model
+    final = folder.path / TIMESERIES
+    if rec.path is None or rec.path.resolve() != final.resolve():
+        if say:
+            say(f"writing {TIMESERIES} ({rec.size:,} samples)")
+        folder.write_with(TIMESERIES, lambda path: rec.write(path, model=model.name,
+                                                             record_period_s=rec.record_period))
+        if rec.path is None:
+            result.summary.setdefault("samples", rec.size)
+    elif TIMESERIES not in folder.written:
+        folder.written.append(TIMESERIES)
+    if csv:
+        folder.write_with("timeseries.csv", lambda path: _write_csv(final, path, rec.joints, say))
     if plots and rec.size:
         from pneumarm.plots import plot_run
 
-        plot_run(rec, result.model.joint_kinds, out, title=f"{result.model.name}: {Path(result.motion.source).stem}")
+        if say:
+            say("writing plots")
+        scratch = folder.temporary("plots")
+        scratch.mkdir(exist_ok=True)
+        try:
+            title = f"{model.name}: {Path(result.motion.source).stem}"
+            for png in plot_run(rec, model.joint_kinds, scratch, title=title):
+                png.replace(folder.temporary(png.name))
+                folder.commit(png.name)
+        except OSError as error:
+            raise ParameterError(f"{folder.path}: cannot write the plots: {error.strerror or error}") from None
+        finally:
+            shutil.rmtree(scratch, ignore_errors=True)
+    write_summary(folder, result.summary)
+    if say:
+        say(f"wrote {', '.join(folder.written)}")
 
 
+def write_summary(folder: RunFolder, summary: dict[str, Any]) -> None:
+    """Write ``summary.json`` into ``folder``, listing the files written so far (itself included)."""
+    if SUMMARY not in folder.written:
+        folder.written.append(SUMMARY)
+    summary["files"] = list(folder.written)
+    folder.write_text(SUMMARY, json.dumps(summary, indent=2, allow_nan=False) + "\n")
+
+
+def _write_csv(series: Path, path: Path, joints: tuple[str, ...], say: Callable[[str], None] | None) -> None:
+    """Copy the signal columns of the time series file ``series`` to CSV, a row group at a time."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    names = column_names(joints, 0)
+    source = pq.ParquetFile(series)
+    total, done, shown = source.metadata.num_rows, 0, -1
+    schema = pa.schema([source.schema_arrow.field(name) for name in names])
+    with pacsv.CSVWriter(path, schema, write_options=pacsv.WriteOptions(quoting_header="none")) as writer:
+        for batch in source.iter_batches(columns=names):
+            writer.write_batch(batch)
+            done += batch.num_rows
+            percent = 100 * done // max(total, 1)
+            if say and percent // 10 != shown:
+                shown = percent // 10
+                say(f"writing timeseries.csv: {percent}% of {total:,} rows")

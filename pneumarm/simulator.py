@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import time as wallclock
 from collections.abc import Callable
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -19,13 +20,13 @@ from numba import njit
 from pneumarm import _validate as v
 from pneumarm.bridge import CallbackDispatcher
 from pneumarm.control import MODE_POSITION, Controller, Measurement, Plant, Reference
-from pneumarm.errors import ParameterError
+from pneumarm.errors import ParameterError, SimulationError
 from pneumarm.models import PneumaticModel, load_model
 from pneumarm.pwm import count_valve_switches, valve_states
-from pneumarm.recording import SIGNALS, Recording
+from pneumarm.recording import SIGNALS, Recording, TimeseriesWriter
 from pneumarm.sensors import SensorFrontEnd, SensorSettings, gather
 
-__all__ = ["INTEGRATORS", "Simulator"]
+__all__ = ["INTEGRATORS", "MAX_CONTROL_PERIODS", "Simulator", "control_periods"]
 
 INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "rk4": mujoco.mjtIntegrator.mjINT_RK4,
                "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
@@ -234,56 +235,116 @@ class Simulator:
         mujoco.mj_step(self.model, d, nstep=self.substeps)
         self._tick += 1
         if d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:
-            raise RuntimeError(f"MuJoCo diverged (bad qacc) at t = {d.time:.4f} s")
+            raise SimulationError(f"MuJoCo diverged (bad qacc) at t = {d.time:.4f} s")
 
     def run(self, duration: float, reference: ReferenceSource | None = None, *,
-            record: bool = True, progress: Callable[[float, float], None] | None = None,
+            record: bool = True, record_period: float | None = None, record_to: str | Path | None = None,
+            progress: Callable[[float, float], None] | None = None,
             observer: Observer | None = None, observer_period: float = 1.0 / 30.0) -> Recording:
-        """Simulate ``duration`` [s] and return the recorded samples (one per control period).
+        """Simulate ``duration`` [s] and return the recorded samples.
 
         Args:
-            duration: Simulated time in [s].
+            duration: Simulated time in [s]; at least one control period, at most
+                :data:`MAX_CONTROL_PERIODS` of them.
             reference: Called each period to fill ``self.reference`` for the current time;
                 default: hold the reference set at reset.
             record: Keep time series (False: only an empty recording is returned).
+            record_period: Time between samples in [s], an integer multiple of the control
+                period (default: every control period).
+            record_to: Stream the samples to this Parquet file as the run goes (memory stays
+                flat; see ``docs/run-format.md``) instead of keeping them in memory.
             progress: Called about once a second of wall time with (simulated, total) [s].
             observer: Called every ``observer_period`` [s] of simulated time (e.g. a live view).
 
-        A KeyboardInterrupt stops the run early and returns the samples so far.
+        A KeyboardInterrupt stops the run early (``status`` "interrupted"), a
+        :class:`SimulationError` too (``status`` "diverged", ``failure`` its message); either
+        way the samples so far are returned (and written to ``record_to``).
+
+        Raises:
+            ParameterError: for a duration outside its range, a record period that is not a
+                multiple of the control period, or an in-memory recording too large to hold.
         """
-        v.positive("Simulator.run", "duration", duration)
-        ticks = int(math.floor(duration / self.control_period + 1e-9))
-        rec = Recording(self.joints, ticks if record else 0, self.model.nq)
+        ticks = control_periods(duration, self.control_period)
+        every = 1 if record_period is None else v.integer_multiple(
+            "Simulator.run", "record_period", record_period, "control_period", self.control_period)
+        samples = -(-ticks // every) if record else 0
+        writer = None
+        if record and record_to is not None:
+            writer = TimeseriesWriter(record_to, self.joints, self.model.nq, model=self.pneumatic.name,
+                                      control_period_s=self.control_period,
+                                      record_period_s=every * self.control_period)
+        rec = Recording(self.joints, samples, self.model.nq, writer=writer)
+        rec.record_period = every * self.control_period
         rec.start_switches = self._switches.copy()
         d, p = self.data, self.pneumatic
         next_report = wallclock.monotonic() + 1.0
         observe_every = max(1, round(observer_period / self.control_period))
         ref = self.reference
-        t_start = d.time
+        t_start = rec.start_time = rec.end_time = d.time
         try:
-            for k in range(ticks):
-                if reference is not None:
-                    reference(d.time, ref)
-                if record:
-                    rec.time[k] = d.time
-                    rec.qpos[k] = d.qpos
-                    row = rec.data[k]
-                    _record_state(row, d.qpos, d.qvel, d.act, ref.position, ref.mode, p.qpos_addresses,
-                                  p.dof_addresses, p.pressure_addresses, p.mass_addresses)
-                self.step(ref)
-                if record:
-                    row[_DUTY] = self.duty
-                    valve_states(rec.time[k], self.duty, self._periods, row[_VALVE])
-                    rec.size = k + 1
-                if observer is not None and k % observe_every == 0:
-                    observer(self)
-                if progress is not None and wallclock.monotonic() >= next_report:
-                    progress(d.time - t_start, duration)
-                    next_report = wallclock.monotonic() + 1.0
-        except KeyboardInterrupt:
-            rec.interrupted = True
+            try:
+                for k in range(ticks):
+                    if reference is not None:
+                        reference(d.time, ref)
+                    sample = record and k % every == 0
+                    if sample:
+                        i = rec.claim()
+                        rec._time[i] = d.time
+                        rec._qpos[i] = d.qpos
+                        row = rec._data[i]
+                        _record_state(row, d.qpos, d.qvel, d.act, ref.position, ref.mode, p.qpos_addresses,
+                                      p.dof_addresses, p.pressure_addresses, p.mass_addresses)
+                    self.step(ref)
+                    rec.end_time = d.time
+                    if sample:
+                        row[_DUTY] = self.duty
+                        valve_states(rec._time[i], self.duty, self._periods, row[_VALVE])
+                        rec.commit()
+                    if observer is not None and k % observe_every == 0:
+                        observer(self)
+                    if progress is not None and wallclock.monotonic() >= next_report:
+                        progress(d.time - t_start, duration)
+                        next_report = wallclock.monotonic() + 1.0
+            except KeyboardInterrupt:
+                rec.status = "interrupted"
+            except SimulationError as error:
+                rec.status = "diverged"
+                rec.failure = str(error)
+        except BaseException:
+            rec.abandon()
+            raise
         rec.switches = self._switches - rec.start_switches
+        try:
+            rec.finish()
+        except BaseException:
+            rec.abandon()
+            raise
         return rec
+
+
+MAX_CONTROL_PERIODS = 10**9
+"""Most control periods one run may take (11.6 simulated days at 1 kHz; at the arm's real-time
+factor of about 15 that is most of a wall-clock day)."""
+
+
+def control_periods(duration: float, control_period: float) -> int:
+    """Number of control periods in ``duration`` [s] (rounded down).
+
+    Raises:
+        ParameterError: if ``duration`` is shorter than one control period or longer than
+            :data:`MAX_CONTROL_PERIODS` of them.
+    """
+    v.positive("Simulator.run", "duration", duration)
+    ratio = duration / control_period
+    if ratio > MAX_CONTROL_PERIODS:
+        raise ParameterError(f"Simulator.run.duration = {duration!r} s: must be <= "
+                             f"{MAX_CONTROL_PERIODS * control_period:g} s ({MAX_CONTROL_PERIODS:.0e} control "
+                             f"periods of {control_period:g} s)")
+    ticks = int(math.floor(ratio + 1e-9))
+    if ticks < 1:
+        raise ParameterError(f"Simulator.run.duration = {duration!r} s: must be >= control_period "
+                             f"({control_period:g} s)")
+    return ticks
 
 
 @njit(cache=True)

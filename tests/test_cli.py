@@ -12,45 +12,59 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
+from pneumarm import load_run
 from pneumarm.cli import main
 from pneumarm.recording import SIGNALS
 from pneumarm.run import run_motion
 
-SUMMARY_KEYS = {"format", "version", "model", "motion", "joints", "units", "interrupted", "simulated_time_s",
-                "wall_time_s", "real_time_factor", "air_consumed_kg", "air_consumed_total_kg",
-                "valve_switches", "moves"}
+SUMMARY_KEYS = {"format", "version", "model", "motion", "joints", "units", "status", "failure", "interrupted",
+                "samples", "record_period_s", "files", "simulated_time_s", "wall_time_s", "real_time_factor",
+                "air_consumed_kg", "air_consumed_total_kg", "valve_switches", "moves"}
 MOVE_KEYS = {"target", "reached", "error", "unit", "settle_after_move_s", "rest_after_move_s",
              "overshoot_pct", "judged_at_s"}
-FILES = ("timeseries.npz", "timeseries.csv", "summary.json", "positions.png", "pressures.png", "duties.png")
+FILES = ("timeseries.parquet", "summary.json", "positions.png", "pressures.png", "duties.png")
 
 
-def check_run_folder(out: Path, joints: tuple[str, ...]) -> dict:
-    for name in FILES:
+def check_run_folder(out: Path, joints: tuple[str, ...], csv_file: bool = False) -> dict:
+    for name in FILES + (("timeseries.csv",) if csv_file else ()):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    assert not list(out.glob(".pneumarm*")), "temporary or lock files left behind"
     summary = json.loads((out / "summary.json").read_text())
     assert SUMMARY_KEYS <= set(summary)
     assert tuple(summary["joints"]) == joints
+    assert sorted(summary["files"]) == sorted(p.name for p in out.iterdir())
     for move in summary["moves"]:
         for result in move["joints"].values():
             assert MOVE_KEYS <= set(result)
     columns = ["time"] + [f"{j}.{s}" for s in SIGNALS for j in joints]
-    with (out / "timeseries.csv").open() as stream:
-        header = next(csv.reader(stream))
-    assert header == columns
-    npz = np.load(out / "timeseries.npz")
-    assert set(columns) | {"qpos", "model", "joints"} <= set(npz.files)
-    assert npz["qpos"].shape[0] == npz["time"].shape[0] > 0
+    table = pd.read_parquet(out / "timeseries.parquet")  # an ordinary Parquet file for any tool
+    qpos = [c for c in table.columns if c.startswith("qpos[")]
+    assert list(table.columns) == columns + qpos and len(qpos) > 0
+    assert len(table) == summary["samples"] > 0
+    if csv_file:
+        with (out / "timeseries.csv").open() as stream:
+            header = next(csv.reader(stream))
+        assert header == columns
+        np.testing.assert_array_equal(pd.read_csv(out / "timeseries.csv").to_numpy(), table[columns].to_numpy())
+    else:
+        assert not (out / "timeseries.csv").exists()
     return summary
 
 
 def test_run_writes_every_promised_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["run", "step_25mm", "--out", str(tmp_path)]) == 0
-    summary = check_run_folder(tmp_path, ("extend",))
-    assert not summary["interrupted"]
+    assert main(["run", "step_25mm", "--out", str(tmp_path), "--csv"]) == 0
+    summary = check_run_folder(tmp_path, ("extend",), csv_file=True)
+    assert summary["status"] == "ok" and summary["failure"] is None and not summary["interrupted"]
     assert summary["simulated_time_s"] == pytest.approx(10.5, abs=2e-3)
-    assert "worst |error|" in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert "worst |error|" in captured.out
+    assert "expected output: 10,500 samples" in captured.err and "timeseries.csv: 100%" in captured.err
+    run = load_run(tmp_path)
+    assert run.status == "ok" and run.recording.size == 10500
+    assert run.summary == summary
 
 
 def test_run_on_the_arm_writes_every_promised_file(tmp_path: Path) -> None:
@@ -70,6 +84,7 @@ def test_list_names_models_motions_controllers(capsys: pytest.CaptureFixture[str
 def test_set_applies_and_bad_set_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["run", "step_25mm", "--out", str(tmp_path), "--set", "extend.supply_pressure=4.5e5",
                  "--set", "controller.extend.natural_frequency=10"]) == 0
+    # Bad input is reported before the output folder (which holds a run now) is looked at.
     assert main(["run", "step_25mm", "--out", str(tmp_path), "--set", "extend.supply_pressure=9e4"]) == 2
     assert "supply_pressure = 90000.0" in capsys.readouterr().err
     assert main(["run", "step_25mm", "--out", str(tmp_path), "--set", "nonsense=1"]) == 2
@@ -87,8 +102,9 @@ def test_interrupted_run_leaves_a_valid_partial_result(tmp_path: Path) -> None:
 
     result = run_motion("step_25mm", tmp_path, observer=interrupt_soon, progress=None)
     summary = check_run_folder(tmp_path, ("extend",))
-    assert summary["interrupted"] and result.recording.interrupted
+    assert summary["status"] == "interrupted" and summary["interrupted"] and result.recording.interrupted
     assert 1.0 < summary["simulated_time_s"] < 2.0
+    assert summary["samples"] == round(summary["simulated_time_s"] / 1e-3)
 
 
 def test_sigint_to_the_cli_leaves_a_valid_partial_result(tmp_path: Path) -> None:
@@ -103,7 +119,7 @@ def test_sigint_to_the_cli_leaves_a_valid_partial_result(tmp_path: Path) -> None
     process.communicate(timeout=60)
     assert process.returncode == 130
     summary = check_run_folder(tmp_path, ("extend",))
-    assert summary["interrupted"] and summary["simulated_time_s"] < 130.5
+    assert summary["status"] == "interrupted" and summary["simulated_time_s"] < 130.5
 
 
 def test_installed_package_runs_from_another_directory(tmp_path: Path) -> None:
