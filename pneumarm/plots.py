@@ -7,7 +7,11 @@ from pathlib import Path
 
 from pneumarm.recording import Recording
 
-__all__ = ["plot_run"]
+__all__ = ["PLOT_SAMPLES", "plot_run"]
+
+PLOT_SAMPLES = 20000
+"""Most samples drawn per line: a longer recording is thinned out (every k-th sample), which
+keeps memory and drawing time flat; a figure 1200 pixels wide shows no more anyway."""
 
 
 def _scale(kind: str) -> tuple[float, str]:
@@ -15,12 +19,17 @@ def _scale(kind: str) -> tuple[float, str]:
 
 
 def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "") -> list[Path]:
-    """Write positions.png (position and error per joint), pressures.png and duties.png."""
+    """Write positions.png (position and error per joint), pressures.png and duties.png.
+
+    ``rec`` may be in memory or file-backed (:func:`pneumarm.load_run`); at most
+    :data:`PLOT_SAMPLES` of its samples are read and drawn.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    rec = rec.thinned(PLOT_SAMPLES)
     t = rec.times
     n = len(rec.joints)
     paths = []

@@ -19,6 +19,7 @@ import pytest
 import yourdfpy
 
 from pneumarm.errors import ParameterError
+from pneumarm.recording import SIGNALS, Recording, TimeseriesWriter
 from pneumarm.viewer import (
     ArmScene,
     FramePacer,
@@ -156,11 +157,23 @@ def write_synthetic_run(folder: Path, model_name: str = MODEL, duration: float =
     for j in free:  # the object slides a little along x
         qpos[:, model.jnt_qposadr[j]] += 0.05 * time_s / duration
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / "summary.json").write_text(json.dumps({"model": model_name, "motion": "synthetic"}))
-    # Like pneumarm's recorder, the file also carries non-numeric arrays.
-    np.savez_compressed(folder / "timeseries.npz", time=time_s, qpos=qpos, model=np.array(model_name),
-                        joints=np.array(joints), **columns)
+    (folder / "summary.json").write_text(json.dumps({"format": "pneumarm-run", "version": 2, "model": model_name,
+                                                     "motion": "synthetic", "joints": list(joints),
+                                                     "status": "ok"}))
+    write_timeseries(folder / "timeseries.parquet", joints, time_s, columns, qpos, model=model_name)
     return folder
+
+
+def write_timeseries(path: Path, joints: tuple[str, ...], time_s: np.ndarray, columns: dict[str, np.ndarray],
+                     qpos: np.ndarray, **metadata: object) -> None:
+    """A time series file in pneumarm's format from named columns (missing signals are zero)."""
+    data = np.zeros((len(time_s), len(SIGNALS), len(joints)))
+    for s, name in enumerate(SIGNALS):
+        for j, joint in enumerate(joints):
+            data[:, s, j] = columns.get(f"{joint}.{name}", 0.0)
+    writer = TimeseriesWriter(path, joints, qpos.shape[1], **metadata)
+    writer.write(time_s, data, qpos)
+    writer.close()
 
 
 def listening_sockets(pid: int) -> list[tuple[str, int]]:
@@ -674,8 +687,8 @@ def test_bad_run_folders_are_reported(tmp_path):
     with pytest.raises(ParameterError, match="summary.json"):
         load_run(tmp_path)
     run_dir = write_synthetic_run(tmp_path / "run", duration=0.2)
-    series = dict(np.load(run_dir / "timeseries.npz"))
-    series["qpos"] = series["qpos"][:, :5]
-    np.savez(run_dir / "timeseries.npz", **series)
+    recorded = Recording.open(run_dir / "timeseries.parquet")
+    columns = recorded.columns()
+    write_timeseries(run_dir / "timeseries.parquet", recorded.joints, recorded.times, columns, recorded.qpos[:, :5])
     with pytest.raises(ParameterError, match="nq"):
         replay(run_dir)

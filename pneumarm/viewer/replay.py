@@ -1,14 +1,13 @@
 """Replays of recorded runs as meshcat animations (play, pause, scrub), live or as one HTML file.
 
-A recorded run is a folder with ``summary.json`` (its ``"model"`` names the model folder under
-``models/``) and ``timeseries.npz`` holding ``time`` (N,) [s], ``qpos`` (N, nq) (the full qpos of
-the model's MJCF scene) and, per pneumatic joint ``j``, ``j.command`` [m|rad], ``j.pressure`` [Pa]
-and ``j.valve`` (1 supply, 0 exhaust).
+A recorded run is a run folder (``docs/run-format.md``), read by :func:`pneumarm.load_run`: its
+summary names the model (a folder under ``models/``), its time series holds ``time`` (N,) [s],
+``qpos`` (N, nq) (the full qpos of the model's MJCF scene) and, per pneumatic joint ``j``,
+``j.command`` [m|rad], ``j.pressure`` [Pa] and ``j.valve`` (1 supply, 0 exhaust).
 """
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -18,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from pneumarm.errors import ParameterError
+from pneumarm.runfolder import load_run as load_saved_run
 from pneumarm.viewer._models import model_files, pressure_ranges
 from pneumarm.viewer.scene import ArmScene
 from pneumarm.viewer.server import MeshcatSession, meshcat_animation
@@ -52,42 +52,19 @@ class RecordedRun:
 
 
 def load_run(run_dir: str | Path) -> RecordedRun:
-    """Read ``summary.json`` and ``timeseries.npz`` of a run folder.
+    """Read the parts of a run folder a replay shows (through :func:`pneumarm.load_run`).
 
     Raises:
-        ParameterError: if a file or a column is missing, or the columns disagree in length.
+        ParameterError: if the folder is not a complete recorded run or holds no samples.
     """
-    folder = Path(run_dir)
-    summary_path, series_path = folder / "summary.json", folder / "timeseries.npz"
-    for path in (summary_path, series_path):
-        if not path.is_file():
-            raise ParameterError(f"run_dir = {str(run_dir)!r}: no {path.name} (not a recorded run)")
-    summary = json.loads(summary_path.read_text(encoding="utf-8"))
-    if "model" not in summary:
-        raise ParameterError(f"{summary_path}: no 'model' entry")
-    with np.load(series_path) as series:
-        # Only numeric arrays are signals (a recording may also carry e.g. the model name).
-        columns = {name: np.asarray(series[name], dtype=np.float64) for name in series.files
-                   if np.issubdtype(series[name].dtype, np.number)}
-    for name in ("time", "qpos"):
-        if name not in columns:
-            raise ParameterError(f"{series_path}: no '{name}' array")
-    time, qpos = columns["time"], columns["qpos"]
-    if time.ndim != 1 or len(time) == 0 or qpos.ndim != 2 or len(qpos) != len(time):
-        raise ParameterError(f"{series_path}: time {time.shape} and qpos {qpos.shape} "
-                             "must be (N,) and (N, nq)")
-    joints = tuple(name.removesuffix(".pressure") for name in columns if name.endswith(".pressure"))
-
-    def column(joint: str, signal: str) -> np.ndarray:
-        name = f"{joint}.{signal}"
-        if name not in columns or columns[name].shape != time.shape:
-            raise ParameterError(f"{series_path}: '{name}' must be an array of shape {time.shape}")
-        return columns[name]
-
-    return RecordedRun(folder=folder, model=str(summary["model"]), time=time, qpos=qpos, joints=joints,
-                       pressure={j: column(j, "pressure") for j in joints},
-                       command={j: column(j, "command") for j in joints},
-                       valve={j: column(j, "valve") for j in joints})
+    saved = load_saved_run(run_dir)
+    rec = saved.recording
+    if rec.size == 0:
+        raise ParameterError(f"{rec.path}: holds no samples: nothing to replay")
+    return RecordedRun(folder=saved.folder, model=saved.model, time=rec.times, qpos=rec.qpos, joints=rec.joints,
+                       pressure={j: rec.signal("pressure", j) for j in rec.joints},
+                       command={j: rec.signal("command", j) for j in rec.joints},
+                       valve={j: rec.signal("valve", j) for j in rec.joints})
 
 
 def animation_frame_indices(time: np.ndarray, fps: float = DEFAULT_FPS) -> np.ndarray:
@@ -200,7 +177,7 @@ def replay(run_dir: str | Path, *, session: MeshcatSession | None = None, model:
     """Load a recorded run into a meshcat server as an animation.
 
     Args:
-        run_dir: The run folder (``summary.json``, ``timeseries.npz``).
+        run_dir: The run folder (``summary.json``, ``timeseries.parquet``).
         session: Server to use (default: start one; the returned replay then owns it).
         model: Model name or folder (default: the run's ``summary.json`` entry).
         fps: Animation frame rate in [1/s]; the time series is subsampled to it.
@@ -249,10 +226,27 @@ def export_html(run_dir: str | Path, html_path: str | Path, *, model: str | Path
     Returns:
         The replay that was exported (its session is already closed); ``frames`` is the number
         of animation frames in the file.
+
+    Raises:
+        ParameterError: if ``html_path`` cannot be written (checked before the replay is
+            built) or ``run_dir`` is not a recorded run.
     """
-    with replay(run_dir, model=model, fps=fps, play=True) as loaded:
-        html = loaded.session.static_html()
     path = Path(html_path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(html, encoding="utf-8")
+    temporary = path.with_name(f".{path.name}.pneumarm-tmp")
+    try:  # before the replay is built, so that a bad path fails at once
+        if path.is_dir():
+            raise IsADirectoryError(21, "is a folder")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        temporary.write_bytes(b"")
+    except OSError as error:
+        raise ParameterError(f"html_path = {str(path)!r}: cannot be written: {error.strerror or error}") from None
+    try:
+        with replay(run_dir, model=model, fps=fps, play=True) as loaded:
+            html = loaded.session.static_html()
+        temporary.write_text(html, encoding="utf-8")
+        temporary.replace(path)
+    except OSError as error:
+        raise ParameterError(f"html_path = {str(path)!r}: cannot be written: {error.strerror or error}") from None
+    finally:
+        temporary.unlink(missing_ok=True)
     return loaded
