@@ -124,9 +124,12 @@ class TimeseriesWriter:
             return
         signals_first = np.ascontiguousarray(np.moveaxis(data, 0, -1))  # (signal, joint, n): contiguous columns
         qpos_first = np.ascontiguousarray(qpos.T)
-        arrays = [pa.array(np.ascontiguousarray(time))]
-        arrays += [pa.array(signals_first[s, j]) for s in range(len(SIGNALS)) for j in range(len(self.joints))]
-        arrays += [pa.array(qpos_first[i]) for i in range(self.nq)]
+        columns = [np.ascontiguousarray(time, dtype=np.float64)]
+        columns += [signals_first[s, j] for s in range(len(SIGNALS)) for j in range(len(self.joints))]
+        columns += [qpos_first[i] for i in range(self.nq)]
+        # Arrays wrap the numpy buffers as they are: pa.array() would also cost a one-time 50 MB
+        # of conversion machinery.
+        arrays = [pa.Array.from_buffers(pa.float64(), n, [None, pa.py_buffer(column)]) for column in columns]
         self._writer.write_batch(pa.RecordBatch.from_arrays(arrays, schema=self._schema), row_group_size=n)
         self.rows += n
 
@@ -297,14 +300,28 @@ class Recording:
             count = meta.row_group(group).num_rows
             lo, hi = max(start, offset), min(stop, offset + count)
             if lo < hi:
-                try:
-                    table = parquet.read_row_group(group, columns=names)
-                except Exception as error:  # pyarrow raises several types for a damaged file
-                    raise ParameterError(f"{self.path}: row group {group} is unreadable: {error}") from None
+                table = self._row_group(group, names)
                 for c, name in enumerate(names):
-                    out[lo - start:hi - start, c] = table.column(name).to_numpy()[lo - offset:hi - offset]
+                    out[lo - start:hi - start, c] = table[name][lo - offset:hi - offset]
             offset += count
         return out
+
+    def _row_group(self, group: int, names: list[str]) -> dict[str, np.ndarray]:
+        """Columns ``names`` of one row group, as numpy arrays over Arrow's buffers."""
+        try:
+            table = self._parquet().read_row_group(group, columns=names, use_threads=False)
+            out = {}
+            for name in names:
+                column = table.column(name)
+                if column.null_count or str(column.type) != "double":
+                    raise ValueError(f"column {name!r} must be float64 without nulls")
+                # Read from the buffers directly: to_numpy() would cost a one-time 45 MB.
+                parts = [np.frombuffer(chunk.buffers()[1], dtype=np.float64, count=len(chunk), offset=8 * chunk.offset)
+                         for chunk in column.chunks]
+                out[name] = parts[0] if len(parts) == 1 else np.concatenate(parts)
+            return out
+        except Exception as error:  # pyarrow raises several types for a damaged file
+            raise ParameterError(f"{self.path}: row group {group} is unreadable: {error}") from None
 
     def _column(self, name: str) -> np.ndarray:
         if name not in self._cache:
@@ -399,13 +416,10 @@ class Recording:
             count = parquet.metadata.row_group(group).num_rows
             first = (-offset) % every  # the first multiple of ``every`` at or after ``offset``
             if first < count:
-                try:
-                    chunk = parquet.read_row_group(group, columns=names)
-                except Exception as error:  # pyarrow raises several types for a damaged file
-                    raise ParameterError(f"{self.path}: row group {group} is unreadable: {error}") from None
+                chunk = self._row_group(group, names)
                 picked = range(first, count, every)
                 for c, name in enumerate(names):
-                    table[row:row + len(picked), c] = chunk.column(name).to_numpy()[first::every]
+                    table[row:row + len(picked), c] = chunk[name][first::every]
                 row += len(picked)
             offset += count
         signal_columns = len(SIGNALS) * len(self.joints)
@@ -413,6 +427,16 @@ class Recording:
         out._data = table[:, 1:1 + signal_columns].reshape(out.size, len(SIGNALS), len(self.joints))
         out._qpos = table[:, 1 + signal_columns:]
         return out
+
+    def windowed(self) -> Recording | _WindowedView:
+        """A view for code that reads windows of signals: ``signal()`` reads only the rows asked for.
+
+        Its ``signal(name, joint)`` is an array-like whose boolean-mask, slice and integer
+        indexing read just the rows between the first and last selected sample from the file,
+        so per-move metrics of a long run need not hold whole columns (any other use reads the
+        whole column). An in-memory recording is returned as it is.
+        """
+        return self if self.path is None else _WindowedView(self)
 
     def write(self, path: str | Path, **metadata: Any) -> None:
         """Write the samples of an in-memory recording to a time series file ``path``."""
@@ -442,3 +466,63 @@ def _open_parquet(path: Path) -> Any:
         raise ParameterError(f"{path}: not a readable Parquet time series (truncated or damaged?): "
                              f"{error}") from None
 
+
+
+class _WindowedView:
+    """A file-backed recording whose signals are read window by window (see Recording.windowed)."""
+
+    def __init__(self, recording: Recording) -> None:
+        self.recording = recording
+        self.joints = recording.joints
+        self.size = recording.size
+
+    @property
+    def times(self) -> np.ndarray:
+        return self.recording.times
+
+    def signal(self, name: str, joint: str | None = None) -> Any:
+        if joint is None:
+            return self.recording.signal(name)
+        if name not in SIGNALS or joint not in self.joints:
+            return self.recording.signal(name, joint)  # raises the usual error
+        return _LazyColumn(self.recording, f"{joint}.{name}")
+
+    def __getattr__(self, attribute: str) -> Any:
+        return getattr(self.recording, attribute)
+
+
+class _LazyColumn:
+    """One column of a file-backed recording that reads only the rows an index selects."""
+
+    def __init__(self, recording: Recording, name: str) -> None:
+        self._recording, self._name = recording, name
+        self.shape = (recording.size,)
+        self.dtype = np.dtype(np.float64)
+
+    def __len__(self) -> int:
+        return self._recording.size
+
+    def _rows(self, start: int, stop: int) -> np.ndarray:
+        return self._recording._read([self._name], slice(start, stop))[:, 0]
+
+    def __getitem__(self, key: Any) -> Any:
+        size = self._recording.size
+        if isinstance(key, np.ndarray) and key.dtype == np.bool_ and key.shape == self.shape:
+            hits = np.flatnonzero(key)
+            if hits.size == 0:
+                return np.empty(0)
+            start, stop = int(hits[0]), int(hits[-1]) + 1
+            return self._rows(start, stop)[key[start:stop]]
+        if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
+            if not -size <= key < size:
+                raise IndexError(f"index {key} out of range for {size} samples")
+            index = int(key) % size
+            return self._rows(index, index + 1)[0]
+        if isinstance(key, slice) and (key.step is None or key.step > 0):
+            start, stop, step = key.indices(size)
+            return self._rows(start, max(start, stop))[::step]
+        return np.asarray(self)[key]
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        column = self._rows(0, self._recording.size)
+        return column if dtype is None else column.astype(dtype)

@@ -208,7 +208,8 @@ def _summary(result: RunResult, wall: float) -> dict[str, Any]:
         "real_time_factor": simulated / wall if wall > 0 else None,
         "air_consumed_kg": air, "air_consumed_total_kg": sum(air.values()),
         "valve_switches": {j: int(n) for j, n in zip(model.joints, rec.switches)},
-        "moves": _move_report(rec, result.trajectory, model),
+        # Windowed: a streamed recording is read a move's window at a time, not held whole.
+        "moves": _move_report(rec.windowed(), result.trajectory, model),  # type: ignore[arg-type]
     }
 
 
