@@ -109,7 +109,7 @@ def _worst_errors(summary: dict[str, Any]) -> str:
 def _run(args: argparse.Namespace, motion: str) -> int:
     from controllers import make_controller
     from pneumarm.models import load_model
-    from pneumarm.run import RunSettings, find_motion, read_motion_model, run_motion, write_summary
+    from pneumarm.run import RunSettings, find_motion, prepare_motion, read_motion_model, run_motion, write_summary
     from pneumarm.runfolder import RunFolder
 
     path = find_motion(motion)
@@ -121,6 +121,7 @@ def _run(args: argparse.Namespace, motion: str) -> int:
     if args.record_period is not None:
         run_changes["record_period"] = args.record_period
     settings = RunSettings(**run_changes)
+    prepare_motion(path, model, settings)  # refuse a bad motion before the output folder is made
     for option in ("still", "video"):
         name = getattr(args, option, None)
         if name is not None and Path(name).name != name:

@@ -504,6 +504,9 @@ def load_motion(path: str | Path, joints: Sequence[JointSpec], gripper: str | No
             document = tomllib.load(stream)
     except OSError as error:
         raise MotionError(f"{source}: cannot read motion file: {error.strerror or error}") from None
+    except UnicodeDecodeError as error:
+        raise MotionError(f"{source}: not a UTF-8 text file (byte {error.start}: {error.reason}); TOML files "
+                          "must be UTF-8") from None
     except tomllib.TOMLDecodeError as error:
         raise MotionError(f"{source}: not valid TOML: {error}") from None
     return parse_motion(document, source, joints, gripper, model_name)

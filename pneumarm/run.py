@@ -260,8 +260,7 @@ def run_motion(motion: str | Path, out: str | Path | RunFolder | None = None, *,
     path = find_motion(motion)
     settings = settings or RunSettings()
     model = model or load_model(read_motion_model(path))
-    parsed = load_motion(path, model.joint_specs(), model.gripper, model_name=model.name)
-    _check_step_durations(parsed, settings.control_period)
+    parsed = prepare_motion(path, model, settings)
     ticks = control_periods(parsed.duration + settings.settle_time, settings.control_period)
     controller = controller or PwmCascadeController()
     folder = out if isinstance(out, RunFolder) else None
@@ -312,6 +311,23 @@ def run_motion(motion: str | Path, out: str | Path | RunFolder | None = None, *,
         error.result = result  # type: ignore[attr-defined]
         raise error
     return result
+
+
+def prepare_motion(path: Path, model: PneumaticModel, settings: RunSettings) -> Motion:
+    """Load and validate a motion file for a run of ``model`` with ``settings``.
+
+    Beyond the file's own validation: every step lasts at least one control period (a shorter
+    one would never be seen by the controller) and the run's length is within
+    :data:`pneumarm.simulator.MAX_CONTROL_PERIODS`.
+
+    Raises:
+        MotionError: naming the file, the step and the minimum, for a step that is too short.
+        ParameterError: for a run too long to simulate, naming the maximum.
+    """
+    motion = load_motion(path, model.joint_specs(), model.gripper, model_name=model.name)
+    _check_step_durations(motion, settings.control_period)
+    control_periods(motion.duration + settings.settle_time, settings.control_period)
+    return motion
 
 
 def _check_step_durations(motion: Motion, control_period: float) -> None:
