@@ -9,16 +9,21 @@ Prints, for each model (single_axis, mm2_arm):
   >= 0.8);
 - the closed-loop real-time factor with the controllers at 1 kHz: the single-axis 25 mm step
   response (target >= 20x) and the arm's default motion (target >= 10x);
-- the peak resident memory of a 60 s simulated run in a fresh process (target < 300 MB).
+- the peak resident memory of a 60 s simulated run in a fresh process (target < 300 MB);
+- the peak resident memory of ``pneumarm run`` on a 20-minute arm motion (two moves, then a
+  hold) writing its run folder, in a fresh process (target < 400 MB; ``--quick``: 2 minutes,
+  no target).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -152,6 +157,52 @@ def peak_memory(model_name: str) -> dict[str, float]:
             "simulated_s": 60.0}
 
 
+LONG_MOTION = """format = "pneumarm-motion"
+version = 1
+model = "mm2_arm"
+description = "Memory check: two moves, then a long hold."
+
+[[step]]
+kind = "move"
+duration_s = 2.0
+targets = {{ lift_mm = 100.0 }}
+
+[[step]]
+kind = "move"
+duration_s = 2.0
+targets = {{ extend_mm = 120.0, base_yaw_deg = 30.0 }}
+
+[[step]]
+kind = "hold"
+duration_s = {hold}
+"""
+
+
+def long_run_memory(simulated: float) -> dict[str, float]:
+    """Peak RSS of ``pneumarm run`` on an arm motion of ``simulated`` [s], in a fresh process.
+
+    The child's peak comes from the kernel (``wait4``'s rusage of that child alone).
+    """
+    with tempfile.TemporaryDirectory() as scratch:
+        motion = Path(scratch) / "long.toml"
+        motion.write_text(LONG_MOTION.format(hold=simulated - 4.0))
+        out = Path(scratch) / "run"
+        started = time.perf_counter()
+        child = subprocess.Popen([sys.executable, "-m", "pneumarm.cli", "run", str(motion), "--out", str(out)],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        assert child.stderr is not None
+        error = child.stderr.read()  # read to the end first, so that the child never blocks on a full pipe
+        _, status, usage = os.wait4(child.pid, 0)
+        child.returncode = os.waitstatus_to_exitcode(status)
+        wall = time.perf_counter() - started
+        if child.returncode != 0:
+            raise RuntimeError(f"pneumarm run exited {child.returncode}: {error.decode()[-2000:]}")
+        summary = json.loads((out / "summary.json").read_text())
+        size = sum(p.stat().st_size for p in out.iterdir())
+    return {"peak_rss_MB": usage.ru_maxrss / 1024.0, "simulated_s": summary["simulated_time_s"],
+            "samples": summary["samples"], "output_MB": size / 1e6, "wall_s": wall}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
@@ -160,7 +211,7 @@ def main() -> int:
     rounds, steps, repeats = (3, 20000, 2) if args.quick else (9, 100000, 5)
     report: dict[str, object] = {"mujoco_version": mujoco.__version__}
     targets = {"physics_ratio_min_target": 0.8, "single_axis_rtf_target": 20.0, "arm_rtf_target": 10.0,
-               "peak_memory_MB_target": 300.0}
+               "peak_memory_MB_target": 300.0, "long_run_peak_memory_MB_target": 400.0}
     report["targets"] = targets
     for name in ("single_axis", "mm2_arm"):
         if name not in available_models():
@@ -185,6 +236,13 @@ def main() -> int:
         print(f"memory: 60 s simulated ({memory['samples']} samples recorded): peak RSS "
               f"{memory['peak_rss_MB']:.0f} MB (after imports {memory['import_rss_MB']:.0f} MB; target < 300 MB)")
         entry["memory"] = memory
+        if name == "mm2_arm":
+            long = long_run_memory(120.0 if args.quick else 1200.0)
+            target = "" if args.quick else "; target < 400 MB"
+            print(f"memory: pneumarm run, {long['simulated_s'] / 60:.0f} min arm motion ({long['samples']:,} samples, "
+                  f"{long['output_MB']:.0f} MB written, {long['wall_s']:.0f} s): peak RSS {long['peak_rss_MB']:.0f} MB"
+                  f"{target}")
+            entry["long_run_memory"] = long
         report[name] = entry
     if args.json:
         args.json.write_text(json.dumps(report, indent=2) + "\n")
