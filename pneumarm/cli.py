@@ -113,6 +113,8 @@ def _run(args: argparse.Namespace, motion: str) -> int:
     from pneumarm.runfolder import RunFolder
 
     path = find_motion(motion)
+    out = Path(args.out)
+    RunFolder.check(out, overwrite=args.overwrite)  # at once: loading the model takes a while
     model = load_model(read_motion_model(path))
     model, run_changes, cascades, options = parse_assignments(args.set or [], model)
     if args.controller == "pwm_cascade":
@@ -126,7 +128,6 @@ def _run(args: argparse.Namespace, motion: str) -> int:
         name = getattr(args, option, None)
         if name is not None and Path(name).name != name:
             raise ParameterError(f"--{option} {name!r}: must be a file name (it is written into the --out folder)")
-    out = Path(args.out)
     with RunFolder.open(out, overwrite=args.overwrite) as folder:
         observer = None
         viewer = None

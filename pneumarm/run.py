@@ -342,8 +342,9 @@ def _check_step_durations(motion: Motion, control_period: float) -> None:
 PARQUET_BYTES_PER_VALUE = 4.0
 """Stored size of one recorded value in ``timeseries.parquet``: 3.8 bytes measured on the arm's
 pick_and_place (187 bytes per sample of 49 values); long holds compress better."""
-CSV_BYTES_PER_VALUE = 18.0
-"""Size of one value in ``timeseries.csv`` (shortest round-trip decimals and a separator)."""
+CSV_BYTES_PER_VALUE = 16.0
+"""Size of one value in ``timeseries.csv`` (shortest round-trip decimals and a separator):
+15.6 bytes measured on the arm's pick_and_place."""
 
 
 def expected_output_bytes(samples: int, joints: int, nq: int, csv: bool = False) -> dict[str, int]:

@@ -59,8 +59,24 @@ class RunFolder:
         self._temporaries: set[Path] = set()
 
     @classmethod
-    def open(cls, path: str | Path, *, overwrite: bool = False) -> RunFolder:
+    def check(cls, path: str | Path, *, overwrite: bool = False) -> None:
+        """Everything :meth:`open` checks, without keeping the lock or removing an earlier run.
+
+        For a quick refusal before slow preparations (the CLI calls it before loading the model).
+
+        Raises:
+            ParameterError: as :meth:`open`.
+        """
+        cls.open(path, overwrite=overwrite, remove_earlier=False).close()
+
+    @classmethod
+    def open(cls, path: str | Path, *, overwrite: bool = False, remove_earlier: bool = True) -> RunFolder:
         """Create (if need be), lock and check the output folder ``path``.
+
+        Args:
+            path: The folder.
+            overwrite: Accept a folder that holds an earlier run (removing its files).
+            remove_earlier: With ``overwrite``, remove the earlier run's files now.
 
         Raises:
             ParameterError: naming the folder if it cannot be created or written, another run
@@ -82,7 +98,7 @@ class RunFolder:
                 shown = ", ".join(earlier[:4]) + (", ..." if len(earlier) > 4 else "")
                 raise ParameterError(f"output folder {str(folder)!r}: holds an earlier run ({shown}); pass "
                                      "--overwrite (overwrite=True) to replace it, or choose another folder")
-            for name in earlier:
+            for name in earlier if remove_earlier else ():
                 try:
                     (folder / name).unlink(missing_ok=True)
                 except OSError as error:

@@ -82,12 +82,11 @@ def test_list_names_models_motions_controllers(capsys: pytest.CaptureFixture[str
 
 
 def test_set_applies_and_bad_set_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["run", "step_25mm", "--out", str(tmp_path), "--set", "extend.supply_pressure=4.5e5",
+    assert main(["run", "step_25mm", "--out", str(tmp_path / "a"), "--set", "extend.supply_pressure=4.5e5",
                  "--set", "controller.extend.natural_frequency=10"]) == 0
-    # Bad input is reported before the output folder (which holds a run now) is looked at.
-    assert main(["run", "step_25mm", "--out", str(tmp_path), "--set", "extend.supply_pressure=9e4"]) == 2
+    assert main(["run", "step_25mm", "--out", str(tmp_path / "b"), "--set", "extend.supply_pressure=9e4"]) == 2
     assert "supply_pressure = 90000.0" in capsys.readouterr().err
-    assert main(["run", "step_25mm", "--out", str(tmp_path), "--set", "nonsense=1"]) == 2
+    assert main(["run", "step_25mm", "--out", str(tmp_path / "b"), "--set", "nonsense=1"]) == 2
     assert "--set 'nonsense'" in capsys.readouterr().err
 
 

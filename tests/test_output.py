@@ -48,9 +48,18 @@ def no_simulation(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(Simulator, "__init__", refuse)
 
 
+@pytest.fixture
+def no_model_load(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Fail the test if the model is loaded (the output folder is checked before, being quicker)."""
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the model was loaded")
+
+    monkeypatch.setattr("pneumarm.models.load_model", refuse)
+
+
 # --- the output folder is checked before the simulation -----------------------------------------
-def test_output_under_a_file_fails_before_simulating(tmp_path: Path, no_simulation: None,
-                                                     capsys: pytest.CaptureFixture[str]) -> None:
+def test_output_under_a_file_fails_before_loading_the_model(tmp_path: Path, no_model_load: None,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")
     assert main(["run", "step_25mm", "--out", str(blocker / "run")]) == 2
@@ -72,6 +81,11 @@ def test_used_folder_is_refused_and_overwrite_removes_only_run_files(tmp_path: P
     err = capsys.readouterr().err
     assert str(out) in err and "holds an earlier run" in err and "--overwrite" in err
     assert (out / "positions.png").exists()
+    # Bad input with --overwrite is refused before the earlier run is removed.
+    assert main(["run", "step_25mm", "--out", str(out), "--overwrite", "--set", "nonsense=1"]) == 2
+    assert "--set 'nonsense'" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["end.png", "my_notes.txt", "positions.png", "summary.json",
+                                                     "timeseries.npz"]
     folder = RunFolder.open(out, overwrite=True)
     try:
         # The earlier run's files (fixed names, the old NPZ, what its summary lists) are gone;
@@ -107,7 +121,7 @@ folder.close()
 
 
 def test_a_second_run_into_a_locked_folder_is_refused_naming_the_other_process(
-        tmp_path: Path, no_simulation: None, capsys: pytest.CaptureFixture[str]) -> None:
+        tmp_path: Path, no_model_load: None, capsys: pytest.CaptureFixture[str]) -> None:
     holder = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(tmp_path)], stdin=subprocess.PIPE,
                               stdout=subprocess.PIPE, text=True)
     try:
@@ -269,7 +283,7 @@ def test_absurd_durations_are_refused_with_the_maximum(tmp_path: Path, duration:
     assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
     assert f"duration = {float(duration)!r} s: must be <= 1e+06 s (1e+09 control periods of 0.001 s)" in \
         capsys.readouterr().err
-    assert not (tmp_path / "out").exists()  # refused before the output folder is made
+    assert list((tmp_path / "out").iterdir()) == []  # refused before anything is written
     assert main(["run", "step_25mm", "--out", str(tmp_path / "out"), "--set", f"settle_time={duration}"]) == 2
     assert "must be <= 1e+06 s" in capsys.readouterr().err
 
