@@ -379,3 +379,13 @@ def test_chunk_size_is_the_row_group_size(tmp_path: Path) -> None:
     assert rec.path == tmp_path / "x.parquet" and rec.size == CHUNK_ROWS + 10
     meta = pq.ParquetFile(rec.path).metadata
     assert [meta.row_group(i).num_rows for i in range(meta.num_row_groups)] == [CHUNK_ROWS, 10]
+
+
+def test_expected_output_size_is_close_to_the_size_written(tmp_path: Path) -> None:
+    from pneumarm.run import expected_output_bytes
+
+    result = run_motion("step_25mm", tmp_path, progress=None, plots=False, csv=True)
+    expected = expected_output_bytes(result.summary["samples"], 1, result.model.model.nq, csv=True)
+    for name, size in expected.items():
+        written = (tmp_path / name).stat().st_size
+        assert 0.5 < size / written < 2.0, (name, size, written)
