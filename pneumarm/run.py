@@ -110,7 +110,7 @@ class RunSettings:
 
 @dataclass
 class RunResult:
-    """A finished (or interrupted) run."""
+    """A finished, interrupted or diverged run (see ``recording.status``)."""
 
     motion: Motion
     model: PneumaticModel
