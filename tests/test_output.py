@@ -389,3 +389,27 @@ def test_expected_output_size_is_close_to_the_size_written(tmp_path: Path) -> No
     for name, size in expected.items():
         written = (tmp_path / name).stat().st_size
         assert 0.5 < size / written < 2.0, (name, size, written)
+
+
+def test_two_cli_runs_into_one_folder_the_second_refuses(tmp_path: Path) -> None:
+    import signal
+    import time
+
+    command = [sys.executable, "-m", "pneumarm.cli", "run", "step_25mm", "--out", str(tmp_path)]
+    first = subprocess.Popen(command + ["--set", "settle_time=120"], stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT)
+    try:
+        deadline, output = time.monotonic() + 120, b""
+        while b"running" not in output and time.monotonic() < deadline:
+            output += first.stdout.readline()
+        second = subprocess.run(command, capture_output=True, text=True, timeout=300)
+        assert second.returncode == 2, second.stderr
+        assert f"output folder {str(tmp_path)!r}: in use by another pneumarm run (pid {first.pid})" in second.stderr
+        first.send_signal(signal.SIGINT)
+        first.communicate(timeout=120)
+    finally:
+        first.kill()
+        first.wait()
+    assert first.returncode == 130
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and load_run(tmp_path).recording.size == summary["samples"] > 0
