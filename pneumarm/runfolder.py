@@ -19,6 +19,7 @@ import errno
 import fcntl
 import json
 import os
+import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -100,7 +101,10 @@ class RunFolder:
                                      "--overwrite (overwrite=True) to replace it, or choose another folder")
             for name in earlier if remove_earlier else ():
                 try:
-                    (folder / name).unlink(missing_ok=True)
+                    if (folder / name).is_dir():  # a killed run's scratch folder of plots
+                        shutil.rmtree(folder / name)
+                    else:
+                        (folder / name).unlink(missing_ok=True)
                 except OSError as error:
                     raise ParameterError(f"output folder {str(folder)!r}: cannot remove the earlier run's "
                                          f"{name}: {error.strerror or error}") from None
@@ -129,7 +133,7 @@ class RunFolder:
             listed = json.loads((self.path / SUMMARY).read_text(encoding="utf-8")).get("files", [])
             names.update(name for name in listed if isinstance(name, str) and _plain_name(name)
                          and (self.path / name).is_file())
-        names.update(p.name for p in self.path.glob(TEMP_PREFIX + "*") if p.is_file())
+        names.update(p.name for p in self.path.glob(TEMP_PREFIX + "*"))  # left by a killed run
         return sorted(names)
 
     # --- writing -------------------------------------------------------------------------------

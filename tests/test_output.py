@@ -413,3 +413,15 @@ def test_two_cli_runs_into_one_folder_the_second_refuses(tmp_path: Path) -> None
     assert first.returncode == 130
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["status"] == "interrupted" and load_run(tmp_path).recording.size == summary["samples"] > 0
+
+
+def test_a_killed_runs_leftovers_count_as_an_earlier_run(tmp_path: Path) -> None:
+    (tmp_path / ".pneumarm-tmp.plots").mkdir()
+    (tmp_path / ".pneumarm-tmp.plots" / "positions.png").write_text("x")
+    (tmp_path / ".pneumarm-tmp.timeseries.parquet").write_text("half a file")
+    (tmp_path / ".pneumarm.lock").write_text("12345\n")  # the kernel released its lock when it died
+    with pytest.raises(ParameterError, match=r"holds an earlier run \(\.pneumarm-tmp\.plots, \.pneumarm-tmp\.time"):
+        RunFolder.open(tmp_path)
+    with RunFolder.open(tmp_path, overwrite=True):
+        assert (tmp_path / ".pneumarm.lock").read_text() == f"{__import__('os').getpid()}\n"
+    assert list(tmp_path.iterdir()) == []
