@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import errno
 import json
+import os
 import re
 import subprocess
 import sys
@@ -423,5 +424,5 @@ def test_a_killed_runs_leftovers_count_as_an_earlier_run(tmp_path: Path) -> None
     with pytest.raises(ParameterError, match=r"holds an earlier run \(\.pneumarm-tmp\.plots, \.pneumarm-tmp\.time"):
         RunFolder.open(tmp_path)
     with RunFolder.open(tmp_path, overwrite=True):
-        assert (tmp_path / ".pneumarm.lock").read_text() == f"{__import__('os').getpid()}\n"
+        assert (tmp_path / ".pneumarm.lock").read_text() == f"{os.getpid()}\n"
     assert list(tmp_path.iterdir()) == []
