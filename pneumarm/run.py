@@ -427,8 +427,6 @@ def write_results(result: RunResult, plots: bool = True, *, csv: bool = False, f
             say(f"writing {TIMESERIES} ({rec.size:,} samples)")
         folder.write_with(TIMESERIES, lambda path: rec.write(path, model=model.name,
                                                              record_period_s=rec.record_period))
-        if rec.path is None:
-            result.summary.setdefault("samples", rec.size)
     elif TIMESERIES not in folder.written:
         folder.written.append(TIMESERIES)
     if csv:
