@@ -216,8 +216,9 @@ def test_in_memory_recordings_too_large_are_refused(single_axis: object) -> None
 
 
 # --- divergence -----------------------------------------------------------------------------------
-def poison_after(monkeypatch: pytest.MonkeyPatch, t_poison: float) -> None:
+def poison_after(monkeypatch: pytest.MonkeyPatch, t_poison: float, cwd: Path) -> None:
     """Make MuJoCo diverge for real: a NaN applied force once ``t_poison`` [s] is reached."""
+    monkeypatch.chdir(cwd)  # MuJoCo writes its warning to MUJOCO_LOG.TXT in the current folder
     original = Simulator.step
 
     def step(self: Simulator, reference: object = None) -> None:
@@ -228,8 +229,9 @@ def poison_after(monkeypatch: pytest.MonkeyPatch, t_poison: float) -> None:
     monkeypatch.setattr(Simulator, "step", step)
 
 
-def test_diverged_run_writes_partial_results_then_raises(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    poison_after(monkeypatch, 2.0005)
+def test_diverged_run_writes_partial_results_then_raises(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                         tmp_path_factory: pytest.TempPathFactory) -> None:
+    poison_after(monkeypatch, 2.0005, tmp_path_factory.mktemp("cwd"))
     with pytest.raises(SimulationError, match=rf"MuJoCo diverged \(bad qacc\).*; partial results in {tmp_path}$"):
         run_motion("step_25mm", tmp_path, progress=None)
     saved = load_run(tmp_path)
@@ -241,8 +243,8 @@ def test_diverged_run_writes_partial_results_then_raises(tmp_path: Path, monkeyp
     assert sorted(saved.summary["files"]) == sorted(p.name for p in tmp_path.iterdir())
 
 
-def test_diverged_run_in_memory_carries_its_result(monkeypatch: pytest.MonkeyPatch) -> None:
-    poison_after(monkeypatch, 1.0005)
+def test_diverged_run_in_memory_carries_its_result(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    poison_after(monkeypatch, 1.0005, tmp_path)
     with pytest.raises(SimulationError) as caught:
         run_motion("step_25mm", None, progress=None)
     result = caught.value.result  # type: ignore[attr-defined]
@@ -251,8 +253,9 @@ def test_diverged_run_in_memory_carries_its_result(monkeypatch: pytest.MonkeyPat
 
 
 def test_cli_exits_3_on_divergence(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                   tmp_path_factory: pytest.TempPathFactory,
                                    capsys: pytest.CaptureFixture[str]) -> None:
-    poison_after(monkeypatch, 1.5)
+    poison_after(monkeypatch, 1.5, tmp_path_factory.mktemp("cwd"))
     assert main(["run", "step_25mm", "--out", str(tmp_path)]) == 3
     captured = capsys.readouterr()
     assert "[DIVERGED: partial results]" in captured.out
