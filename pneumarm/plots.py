@@ -9,9 +9,10 @@ from pneumarm.recording import Recording
 
 __all__ = ["PLOT_SAMPLES", "plot_run"]
 
-PLOT_SAMPLES = 20000
+PLOT_SAMPLES = 10000
 """Most samples drawn per line: a longer recording is thinned out (every k-th sample), which
-keeps memory and drawing time flat; a figure 1200 pixels wide shows no more anyway."""
+keeps memory and drawing time flat (drawing 20,000 samples per line took 20 MB more); a figure
+1200 pixels wide shows no more anyway."""
 
 
 def _scale(kind: str) -> tuple[float, str]:
