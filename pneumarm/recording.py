@@ -397,30 +397,43 @@ class Recording:
         if max_samples < 1:
             raise ParameterError(f"max_samples = {max_samples!r}: must be >= 1")
         every = max(1, math.ceil(self.size / max_samples))
+        out = self.take(np.arange(0, self.size, every), qpos=qpos)
+        out.record_period = None if self.record_period is None else self.record_period * every
+        return out
+
+    def take(self, indices: np.ndarray, *, qpos: bool = True) -> Recording:
+        """An in-memory recording of the samples at ``indices`` (sorted, unique, in range).
+
+        A file-backed recording is read row group by row group, so memory stays that of the
+        result. Without ``qpos``, the result's qpos has no columns.
+        """
+        indices = np.asarray(indices, dtype=np.int64)
+        if indices.ndim != 1 or (indices.size and (indices[0] < 0 or indices[-1] >= self.size
+                                                   or np.any(np.diff(indices) <= 0))):
+            raise ParameterError(f"indices: must be sorted, unique sample numbers in [0, {self.size})")
         nq = self.nq if qpos else 0
         out = Recording(self.joints, 0, nq)
-        out.size = out.capacity = len(range(0, self.size, every))
+        out.size = out.capacity = len(indices)
         out.status, out.failure = self.status, self.failure
         out.switches, out.start_switches = self.switches.copy(), self.start_switches.copy()
         out.start_time, out.end_time = self.start_time, self.end_time
-        out.record_period = None if self.record_period is None else self.record_period * every
+        out.record_period = None
         if self.path is None:
-            out._time, out._data = self._time[: self.size: every], self._data[: self.size: every]
-            out._qpos = self._qpos[: self.size: every, :nq]
+            out._time, out._data = self._time[indices], self._data[indices]
+            out._qpos = self._qpos[indices, :nq]
             return out
         names = column_names(self.joints, nq)
         table = np.empty((out.size, len(names)))
         parquet = self._parquet()
-        offset = row = 0
+        offset = 0
         for group in range(parquet.metadata.num_row_groups):
             count = parquet.metadata.row_group(group).num_rows
-            first = (-offset) % every  # the first multiple of ``every`` at or after ``offset``
-            if first < count:
+            lo, hi = np.searchsorted(indices, [offset, offset + count])
+            if lo < hi:
                 chunk = self._row_group(group, names)
-                picked = range(first, count, every)
+                local = indices[lo:hi] - offset
                 for c, name in enumerate(names):
-                    table[row:row + len(picked), c] = chunk[name][first::every]
-                row += len(picked)
+                    table[lo:hi, c] = chunk[name][local]
             offset += count
         signal_columns = len(SIGNALS) * len(self.joints)
         out._time = table[:, 0]

@@ -429,3 +429,20 @@ def test_a_killed_runs_leftovers_count_as_an_earlier_run(tmp_path: Path) -> None
     with RunFolder.open(tmp_path, overwrite=True):
         assert (tmp_path / ".pneumarm.lock").read_text() == f"{os.getpid()}\n"
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("fps", [30.0, 7.3, 2000.0])
+def test_replay_reads_only_the_shown_samples_and_shows_the_same_frames(recorded_run: Path, fps: float) -> None:
+    from pneumarm.viewer import animation_frame_indices
+    from pneumarm.viewer import load_run as load_replay
+
+    full, shown = load_replay(recorded_run), load_replay(recorded_run, fps=fps)
+    frames_full, frames_shown = animation_frame_indices(full.time, fps), animation_frame_indices(shown.time, fps)
+    assert len(shown.time) <= len(frames_full) + 1
+    if fps < 1000.0:  # below the recording's rate: fewer samples are read
+        assert len(shown.time) < len(full.time)
+    np.testing.assert_array_equal(shown.time[frames_shown], full.time[frames_full])
+    np.testing.assert_array_equal(shown.qpos[frames_shown], full.qpos[frames_full])
+    for joint in full.joints:
+        np.testing.assert_array_equal(shown.pressure[joint][frames_shown], full.pressure[joint][frames_full])
+        np.testing.assert_array_equal(shown.command[joint][frames_shown], full.command[joint][frames_full])

@@ -51,8 +51,14 @@ class RecordedRun:
     valve: dict[str, np.ndarray]
 
 
-def load_run(run_dir: str | Path) -> RecordedRun:
+def load_run(run_dir: str | Path, fps: float | None = None) -> RecordedRun:
     """Read the parts of a run folder a replay shows (through :func:`pneumarm.load_run`).
+
+    Args:
+        run_dir: The run folder.
+        fps: If given, keep only the samples an animation at this frame rate shows (and the
+            last), read row group by row group: a replay of a long run then holds its frames,
+            not the whole run. The animation built from them is the same.
 
     Raises:
         ParameterError: if the folder is not a complete recorded run or holds no samples.
@@ -61,6 +67,10 @@ def load_run(run_dir: str | Path) -> RecordedRun:
     rec = saved.recording
     if rec.size == 0:
         raise ParameterError(f"{rec.path}: holds no samples: nothing to replay")
+    if fps is not None:
+        shown = np.unique(np.append(animation_frame_indices(rec.times, fps), rec.size - 1))
+        rec.clear_cache()
+        rec = rec.take(shown)
     return RecordedRun(folder=saved.folder, model=saved.model, time=rec.times, qpos=rec.qpos, joints=rec.joints,
                        pressure={j: rec.signal("pressure", j) for j in rec.joints},
                        command={j: rec.signal("command", j) for j in rec.joints},
@@ -194,7 +204,7 @@ def replay(run_dir: str | Path, *, session: MeshcatSession | None = None, model:
     Raises:
         ViewerError: with ``wait``, if the server dies while serving.
     """
-    run = load_run(run_dir)
+    run = load_run(run_dir, fps=fps)
     owns = session is None
     session = MeshcatSession() if session is None else session
     try:
