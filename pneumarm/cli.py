@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from pneumarm.errors import ParameterError
+from pneumarm.errors import ControllerError, ParameterError, SimulationError
 
 __all__ = ["controller_options", "main", "parse_assignments"]
 
@@ -231,9 +231,12 @@ def _worst_errors(summary: dict[str, Any]) -> str:
 def _run(args: argparse.Namespace, motion: str) -> int:
     from pneumarm.controller_registry import make_configured_controller
     from pneumarm.models import load_model
-    from pneumarm.run import RunSettings, find_motion, read_motion_model, run_motion
+    from pneumarm.run import RunSettings, find_motion, prepare_motion, read_motion_model, run_motion, write_summary
+    from pneumarm.runfolder import RunFolder
 
     path = find_motion(motion)
+    out = Path(args.out)
+    RunFolder.check(out, overwrite=args.overwrite)  # at once: loading the model takes a while
     model = load_model(read_motion_model(path))
     model, run_changes, cascades, options = parse_assignments(args.set or [], model, args.controller)
     options.update(parse_options(getattr(args, "controller_option", None) or []))
@@ -242,59 +245,80 @@ def _run(args: argparse.Namespace, motion: str) -> int:
 
         options = {**cascade_options(model), **options}
     controller = make_configured_controller(args.controller, options, cascades, model.cascades)
+    if args.record_period is not None:
+        run_changes["record_period"] = args.record_period
     settings = RunSettings(**run_changes)
+    prepare_motion(path, model, settings)  # refuse a bad motion before the output folder is made
+    for option in ("still", "video"):
+        name = getattr(args, option, None)
+        if name is not None and Path(name).name != name:
+            raise ParameterError(f"--{option} {name!r}: must be a file name (it is written into the --out folder)")
     if getattr(args, "still", None) or getattr(args, "video", None):
         _picture_options(args, model)  # bad picture options fail before the simulation runs
-    out = Path(args.out)
-    observer = None
-    viewer = None
-    if getattr(args, "view", False):
-        from pneumarm.viewer import open_live_viewer
+    with RunFolder.open(out, overwrite=args.overwrite) as folder:
+        observer = None
+        viewer = None
+        if getattr(args, "view", False):
+            from pneumarm.viewer import open_live_viewer
 
-        viewer = open_live_viewer(model.name, speed=args.speed, open_browser=args.open_browser, motion=path.stem)
-        print(f"meshcat viewer: {viewer.url}")
-        observer = viewer  # an observer that is also told the trajectory (its ghost shows each move's target)
-    print(f"running {path.stem} on {model.name} with {controller.name} -> {out}")
-    try:
-        result = run_motion(path, out, controller=controller, model=model, settings=settings, observer=observer,
-                            time_scale=True if getattr(args, "time_scale", False) else None)
-        if viewer is not None and getattr(args, "keep_open", False) and not result.recording.interrupted:
-            print(f"motion done; the viewer stays at {viewer.url} until Ctrl-C")
-            _wait_for_interrupt()
-    finally:
-        if viewer is not None:
-            viewer.close()
-    s = result.summary
-    if getattr(args, "still", None) or getattr(args, "video", None):
-        _pictures(args, model, result.recording, out)
+            viewer = open_live_viewer(model.name, speed=args.speed, open_browser=args.open_browser,
+                                      motion=path.stem)
+            print(f"meshcat viewer: {viewer.url}")
+            observer = viewer  # an observer that is also told the trajectory (its ghost shows each move's target)
+        print(f"running {path.stem} on {model.name} with {controller.name} -> {out}", flush=True)
+        failure = None
+        try:
+            try:
+                result = run_motion(path, folder, controller=controller, model=model, settings=settings,
+                                    observer=observer, csv=args.csv,
+                                    time_scale=True if getattr(args, "time_scale", False) else None)
+            except SimulationError as error:
+                if not hasattr(error, "result"):  # no partial results to show
+                    raise
+                result, failure = error.result, error
+            if viewer is not None and getattr(args, "keep_open", False) and result.recording.status == "ok":
+                print(f"motion done; the viewer stays at {viewer.url} until Ctrl-C")
+                _wait_for_interrupt()
+        finally:
+            if viewer is not None:
+                viewer.close()
+        s = result.summary
+        if getattr(args, "still", None) or getattr(args, "video", None):
+            _pictures(args, model, result.recording, folder)
+            write_summary(folder, s)
     print(_accuracy_table(s))
     print(_worst_errors(s))
+    flag = {"ok": "", "interrupted": "  [INTERRUPTED: partial results]",
+            "diverged": "  [DIVERGED: partial results]"}[s["status"]]
     print(f"air consumed {s['air_consumed_total_kg'] * 1e3:.2f} g, valve switches "
           f"{sum(s['valve_switches'].values())}, simulated {s['simulated_time_s']:.2f} s in "
-          f"{s['wall_time_s']:.2f} s ({s['real_time_factor']:.1f}x real time)"
-          + ("  [INTERRUPTED: partial results]" if s["interrupted"] else ""))
+          f"{s['wall_time_s']:.2f} s ({s['real_time_factor'] or 0.0:.1f}x real time)" + flag)
     print(f"results in {out}/")
-    if s["interrupted"]:
+    if failure is not None:
+        print(f"pneumarm: diverged: {failure}", file=sys.stderr)
+        return 3
+    if s["status"] == "interrupted":
         return 130
     if getattr(args, "check", False):
         check = s["check"]
         print("check: " + ("passed" if check["passed"] else "FAILED"))
-        for failure in check["failures"]:
-            print(f"  {failure}")
+        for item in check["failures"]:
+            print(f"  {item}")
         return 0 if check["passed"] else 1
     return 0
 
 
-def _pictures(args: argparse.Namespace, model: Any, rec: Any, out: Path) -> None:
-    """The ``--still`` and ``--video`` of a run, with the ``--camera``/``--size`` options."""
+def _pictures(args: argparse.Namespace, model: Any, rec: Any, folder: Any) -> None:
+    """The ``--still`` and ``--video`` of a run, with the ``--camera``/``--size`` options, written atomically."""
     from pneumarm.render import render_still, render_video
 
     (width, height), camera = _picture_options(args, model)
-    if args.still:
-        render_still(model.model, rec.qpos[rec.size - 1], out / args.still, width, height, camera)
-    if args.video:
-        render_video(model.model, rec.times, rec.qpos[: rec.size], out / args.video, width=width, height=height,
-                     camera=camera)
+    if args.still and rec.size:
+        folder.write_with(args.still, lambda p: render_still(model.model, rec.qpos[rec.size - 1], p, width, height,
+                                                             camera))
+    if args.video and rec.size:
+        folder.write_with(args.video, lambda p: render_video(model.model, rec.times, rec.qpos[: rec.size], p,
+                                                             width=width, height=height, camera=camera))
 
 
 def _picture_options(args: argparse.Namespace, model: Any) -> tuple[tuple[int, int], Any]:
@@ -441,6 +465,12 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--time-scale", action="store_true",
                        help="stretch moves beyond the arm's capability to their shortest feasible duration "
                             "(default: refuse them)")
+        p.add_argument("--overwrite", action="store_true",
+                       help="replace an earlier run in the output folder (its files only)")
+        p.add_argument("--csv", action="store_true", help="also write timeseries.csv (large for long runs)")
+        p.add_argument("--record-period", type=float, metavar="SECONDS",
+                       help="time between recorded samples, a multiple of the control period (default: every "
+                            "control period)")
 
     demo = sub.add_parser("demo", help="run the default pick-and-place headless and print its accuracy")
     run_options(demo, "runs/demo")
@@ -500,6 +530,9 @@ def main(argv: list[str] | None = None) -> int:
     except ParameterError as error:
         print(f"pneumarm: error: {error}", file=sys.stderr)
         return 2
+    except (SimulationError, ControllerError) as error:
+        print(f"pneumarm: run failed: {error}", file=sys.stderr)
+        return 3
     except KeyboardInterrupt:
         print("pneumarm: interrupted", file=sys.stderr)
         return 130

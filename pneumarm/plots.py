@@ -30,7 +30,13 @@ import numpy as np
 from pneumarm.errors import ParameterError
 from pneumarm.recording import Recording
 
-__all__ = ["DEFAULT_TOLERANCE", "MoveMark", "move_marks", "period_average", "plot_run", "sampled_switches"]
+__all__ = ["DEFAULT_TOLERANCE", "PLOT_SAMPLES", "MoveMark", "move_marks", "period_average", "plot_run",
+           "sampled_switches"]
+
+PLOT_SAMPLES = 10000
+"""Most samples drawn per line: a longer recording is thinned out (every k-th sample), which
+keeps memory and drawing time flat (drawing 20,000 samples per line took 20 MB more); a figure
+1200 pixels wide shows no more anyway."""
 
 DEFAULT_TOLERANCE = {"slide": 0.5e-3, "hinge": math.radians(0.2)}
 """Error-panel tolerance band per joint kind: 0.5 mm [m] (prismatic), 0.2 deg [rad] (revolute)."""
@@ -241,6 +247,10 @@ def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "",
             ``tolerance`` entries if any, else :data:`DEFAULT_TOLERANCE` by kind.
         raw_pwm: Also draw the per-sample pressure, duty and valve state (thin, faint).
 
+    ``rec`` may be in memory or file-backed (:func:`pneumarm.load_run`); at most
+    :data:`PLOT_SAMPLES` of its samples are read and drawn (a longer run is thinned, so its
+    PWM period averages may be missing where the samples are sparser than a period).
+
     Returns:
         The paths written.
     """
@@ -255,6 +265,7 @@ def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "",
         raise ParameterError(f"kinds = {kinds!r}: must give 'slide' or 'hinge' for each of {rec.joints}")
     marks = move_marks(moves or ())
     bands = _tolerances(rec.joints, kinds, moves, tolerances)
+    rec = rec.thinned(PLOT_SAMPLES)
     t = rec.times
     n = len(rec.joints)
     span = (float(t[0]), float(t[-1])) if len(t) else (0.0, 1.0)
