@@ -43,7 +43,7 @@ from pneumarm.control import MODE_FORCE, MODE_VENT, Controller, Reference
 from pneumarm.errors import ParameterError, SimulationError
 from pneumarm.health import PRESSURE_TOLERANCE
 from pneumarm.models import PneumaticModel, available_models, load_model, models_root
-from pneumarm.motion import HoldStep, Motion, MotionError, check_motion, load_motion
+from pneumarm.motion import FaultStep, HoldStep, Motion, MotionError, check_motion, load_motion
 from pneumarm.recording import SIGNALS, UNITS, Recording, column_names
 from pneumarm.runfolder import RUN_FORMAT, RUN_VERSION, SUMMARY, TIMESERIES, RunFolder
 from pneumarm.sensors import SensorSettings
@@ -552,6 +552,8 @@ def prepare_motion(path: Path | Motion, model: PneumaticModel, settings: RunSett
 def _check_step_durations(motion: Motion, control_period: float) -> None:
     """Refuse a step shorter than the control period: the controller would never see it."""
     for number, step in enumerate(motion.steps, start=1):
+        if isinstance(step, FaultStep) and step.duration == 0.0:
+            continue  # a fault without a duration takes effect at once (docs/motion-format.md)
         if step.duration < control_period * (1.0 - 1e-9):
             kind = type(step).__name__.removesuffix("Step").lower()
             raise MotionError(f"{motion.source}: step {number} ({kind}): duration = {step.duration:g} s: must be "

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import dataclasses
 import math
 import shutil
@@ -227,6 +229,7 @@ def test_monitor_stops_the_runs_the_preflight_refuses(single_axis: PneumaticMode
                                                                    dead_volume=dead_volume))
     with Simulator(stiff, PwmCascadeController(), integrator=integrator) as sim:
         sim.reset(positions={"extend": 0.0}, reference={"extend": 0.025})
-        with pytest.raises(SimulationError, match=rf"health check '{check}[^']*' failed at t = 0.00\d+ s") as caught:
-            sim.run(1.0)
-    assert sim.time < 0.01, str(caught.value)
+        rec = sim.run(1.0)  # the run stops at the failed check and returns what it has
+    assert rec.status == "diverged"
+    assert re.search(rf"health check '{check}[^']*' failed at t = 0.00\d+ s", rec.failure or ""), rec.failure
+    assert sim.time < 0.01, rec.failure

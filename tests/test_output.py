@@ -35,7 +35,7 @@ def write_motion(folder: Path, steps: str, name: str = "motion.toml") -> Path:
 SHORT_MOTION = """
 [[step]]
 kind = "move"
-duration_s = 0.3
+duration_s = 0.6
 targets = { extend_mm = 110 }
 """
 
@@ -108,7 +108,7 @@ def test_rerun_with_overwrite_replaces_the_earlier_run(tmp_path: Path) -> None:
     # No PNG of the earlier run is left beside the new summary.
     assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.json", "timeseries.parquet"]
     assert result.summary["files"] == ["timeseries.parquet", "summary.json"]
-    assert load_run(tmp_path).recording.size == 300
+    assert load_run(tmp_path).recording.size == 600  # the 0.6 s motion at 1 ms
 
 
 HOLD_LOCK = """
@@ -232,10 +232,10 @@ def poison_after(monkeypatch: pytest.MonkeyPatch, t_poison: float, cwd: Path) ->
 def test_diverged_run_writes_partial_results_then_raises(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                          tmp_path_factory: pytest.TempPathFactory) -> None:
     poison_after(monkeypatch, 2.0005, tmp_path_factory.mktemp("cwd"))
-    with pytest.raises(SimulationError, match=rf"MuJoCo diverged \(bad qacc\).*; partial results in {tmp_path}$"):
+    with pytest.raises(SimulationError, match=rf"health check 'MuJoCo warning' failed .*BADQACC.*; partial results in {tmp_path}$"):
         run_motion("step_25mm", tmp_path, progress=None)
     saved = load_run(tmp_path)
-    assert saved.status == "diverged" and "bad qacc" in saved.summary["failure"]
+    assert saved.status == "diverged" and "BADQACC" in saved.summary["failure"]
     assert saved.recording.status == "diverged" and saved.recording.failure == saved.summary["failure"]
     assert saved.summary["samples"] == saved.recording.size == 2001  # the samples before the failed step
     assert np.isfinite(saved.recording.data).all()
@@ -259,7 +259,7 @@ def test_cli_exits_3_on_divergence(tmp_path: Path, monkeypatch: pytest.MonkeyPat
     assert main(["run", "step_25mm", "--out", str(tmp_path)]) == 3
     captured = capsys.readouterr()
     assert "[DIVERGED: partial results]" in captured.out
-    assert "pneumarm: diverged: MuJoCo diverged (bad qacc)" in captured.err
+    assert "pneumarm: diverged: health check 'MuJoCo warning' failed" in captured.err
     assert json.loads((tmp_path / "summary.json").read_text())["status"] == "diverged"
 
 

@@ -74,8 +74,9 @@ def synthetic_recording(duration: float = 2.0) -> Recording:
     n = round(duration / SAMPLE)
     rec = Recording(joints, n, nq=2)
     t = np.arange(n) * SAMPLE
-    rec.time[:] = t
-    rec.size = n
+    for k in range(n):  # fill it as the simulator does
+        rec._time[rec.claim()] = t[k]
+        rec.commit()
     for j, target in enumerate((0.05, math.radians(30.0))):
         x = target * np.clip((t - 0.5) / 0.8, 0.0, 1.0)
         duty = 0.5 + 0.2 * np.sin(2 * np.pi * t)
@@ -84,7 +85,7 @@ def synthetic_recording(duration: float = 2.0) -> Recording:
         columns = {"command": x + 1e-4, "position": x, "velocity": np.gradient(x, t),
                    "pressure": 2e5 + 1e5 * valve, "duty": duty, "valve": valve, "air_mass": 1e-3 * t}
         for name, values in columns.items():
-            rec.data[:n, SIGNALS.index(name), j] = values
+            rec._data[:n, SIGNALS.index(name), j] = values
     rec.switches[:] = [sampled_switches(rec.signal("valve", j))[-1] for j in joints]
     return rec
 

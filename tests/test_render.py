@@ -220,9 +220,10 @@ def test_cli_picture_options(tmp_path, capsys):
     assert main(["run", "step_wrist_roll", "--out", str(out), "--still", "end.png", "--camera", "top",
                  "--elevation", "-80", "--size", "320x240"]) == 0
     assert iio.imread(out / "end.png").shape == (240, 320, 3)
-    # Bad picture options are reported before the simulation runs (no results written).
+    # Bad picture options are reported before the simulation runs (no results written; the
+    # output folder itself is made and proven writable first, so it may exist, empty).
     for options in (["--camera", "overhead"], ["--size", "320"], ["--elevation", "95"]):
         bad = tmp_path / "bad"
         assert main(["run", "step_wrist_roll", "--out", str(bad), "--still", "x.png", *options]) == 2
-        assert not bad.exists()
+        assert not bad.exists() or not any(bad.iterdir())
     assert "must be a preset" in capsys.readouterr().err
