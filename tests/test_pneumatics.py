@@ -164,3 +164,17 @@ def test_piston_force_over_the_whole_pressure_range() -> None:
         expected = d1 * (p1 - P4) - d2 * (ps2 - P4)
         assert phys.piston_force(p1, ps2, P4, d1, d2) == pytest.approx(expected, rel=1e-14)
     assert phys.piston_force(PS, 4.5e5, P4, d1, d2) == pytest.approx(d1 * (PS - P4) - d2 * (4.5e5 - P4), rel=1e-14)
+
+
+@pytest.mark.parametrize("flow", ["orifice", "iso"])
+def test_no_gas_no_flow_and_a_trace_of_gas_flows_by_the_closed_form(flow: str) -> None:
+    def mdot(pa: float, pb: float) -> float:
+        if flow == "orifice":
+            return phys.orifice_mass_flow(pa, TS, pb, TS, 2e-6, 0.5, 0.1, GAMMA, R)
+        return phys.iso6358_mass_flow(pa, TS, pb, TS, 1e-8, 0.3)
+
+    assert mdot(0.0, 0.0) == 0.0  # vacuum on both sides
+    # 0.5 Pa into vacuum: choked, in proportion to the upstream pressure, both directions.
+    trace = mdot(0.5, 0.0)
+    assert trace == pytest.approx(mdot(PS, 0.0) * 0.5 / PS, rel=1e-12) and trace > 0.0
+    assert mdot(0.0, 0.5) == pytest.approx(-trace, rel=1e-14)
