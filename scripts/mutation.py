@@ -159,6 +159,9 @@ def cosmic_ray(folder: Path, limit: int | None = None, shard: tuple[int, int] = 
     sys.path.insert(0, str(folder))
     with use_db(str(session), WorkDB.Mode.open) as db:
         items = [item for item in db.work_items if _in_scope(item.mutations[0])]
+        # Job ids are random per init: order by the mutation itself so that shards partition it.
+        items.sort(key=lambda i: (str(i.mutations[0].module_path), i.mutations[0].operator_name,
+                                  i.mutations[0].occurrence))
         items = items[shard[0]::shard[1]]
         if limit is not None:
             items = items[:limit]
