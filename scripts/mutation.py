@@ -295,7 +295,8 @@ def recheck(folder: Path, paths: list[str]) -> list[dict[str, object]]:
 
     os.chdir(folder)
     sys.path.insert(0, str(folder))
-    survivors = [s for p in paths for s in json.loads(Path(p).read_text())["cosmic_ray"]["survivors"]]
+    reports = [json.loads(Path(p).read_text()) for p in paths]  # a run's --json or a recheck's
+    survivors = [s for r in reports for s in r.get("cosmic_ray", r)["survivors"]]
     still = []
     for s in survivors:
         path = folder / str(s["module"])

@@ -107,6 +107,9 @@ def variants() -> list[tuple[str, ActuatorParameters]]:
             ("n=1.2, gamma=1.3", dataclasses.replace(PARAMS, polytropic_exponent=1.2, heat_capacity_ratio=1.3,
                                                      gas_constant=296.8, supply_temperature=280.0)),
             ("energy", dataclasses.replace(PARAMS, thermal_model="energy", wall_heat_conductance=0.4)),
+            # A name built at run time, as a parameter file gives it (not the interned literal).
+            ("energy (read)", dataclasses.replace(PARAMS, thermal_model="".join(["ener", "gy"]),
+                                                  wall_heat_conductance=0.4)),
             ("iso6358", dataclasses.replace(PARAMS, valve=iso))]
 
 
@@ -171,7 +174,7 @@ def test_fill_discharge_coefficient_falls_with_chamber_pressure() -> None:
     assert flows[0] > flows[1] > flows[2]
 
 
-@pytest.mark.parametrize("excess", [0.0, 4.0])
+@pytest.mark.parametrize("excess", [0.0, 0.5, 4.0, 30.0])
 def test_bias_force_is_eq5_offset_plus_the_stiction_excess(excess: float) -> None:
     params = dataclasses.replace(PARAMS, stiction_friction=PARAMS.coulomb_friction + excess, stiction_velocity=2e-4)
     dyn, _, bias = pack_parameters(params, 1.0, 101.3e3, 293.15)
