@@ -15,9 +15,11 @@ fast physics selection (``tests/test_pneumatics.py``, ``tests/test_actuator_kern
 Usage::
 
     pip install ".[dev]"                   # cosmic-ray
-    python scripts/mutation.py             # both parts
+    python scripts/mutation.py             # both parts (1501 mutants: about 1 s of CPU each)
     python scripts/mutation.py --ocr-only  # part 1 only (under a minute)
-    python scripts/mutation.py --json mutation.json
+    python scripts/mutation.py --shard 0/3 --json m0.json   # ... 1/3, 2/3 side by side, then
+    python scripts/mutation.py --combine m0.json m1.json m2.json
+    python scripts/mutation.py --recheck m0.json m1.json m2.json  # survivors against newer tests
 """
 
 from __future__ import annotations
