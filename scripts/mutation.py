@@ -15,9 +15,11 @@ fast physics selection (``tests/test_pneumatics.py``, ``tests/test_actuator_kern
 Usage::
 
     pip install ".[dev]"                   # cosmic-ray
-    python scripts/mutation.py             # both parts
+    python scripts/mutation.py             # both parts (1501 mutants: about 1 s of CPU each)
     python scripts/mutation.py --ocr-only  # part 1 only (under a minute)
-    python scripts/mutation.py --json mutation.json
+    python scripts/mutation.py --shard 0/3 --json m0.json   # ... 1/3, 2/3 side by side, then
+    python scripts/mutation.py --combine m0.json m1.json m2.json
+    python scripts/mutation.py --recheck m0.json m1.json m2.json  # survivors against newer tests
 """
 
 from __future__ import annotations
@@ -159,6 +161,9 @@ def cosmic_ray(folder: Path, limit: int | None = None, shard: tuple[int, int] = 
     sys.path.insert(0, str(folder))
     with use_db(str(session), WorkDB.Mode.open) as db:
         items = [item for item in db.work_items if _in_scope(item.mutations[0])]
+        # Job ids are random per init: order by the mutation itself so that shards partition it.
+        items.sort(key=lambda i: (str(i.mutations[0].module_path), i.mutations[0].operator_name,
+                                  i.mutations[0].occurrence))
         items = items[shard[0]::shard[1]]
         if limit is not None:
             items = items[:limit]
@@ -292,7 +297,8 @@ def recheck(folder: Path, paths: list[str]) -> list[dict[str, object]]:
 
     os.chdir(folder)
     sys.path.insert(0, str(folder))
-    survivors = [s for p in paths for s in json.loads(Path(p).read_text())["cosmic_ray"]["survivors"]]
+    reports = [json.loads(Path(p).read_text()) for p in paths]  # a run's --json or a recheck's
+    survivors = [s for r in reports for s in r.get("cosmic_ray", r)["survivors"]]
     still = []
     for s in survivors:
         path = folder / str(s["module"])
