@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import re
-
 import dataclasses
 import math
+import re
 import shutil
 from pathlib import Path
 

@@ -232,7 +232,8 @@ def poison_after(monkeypatch: pytest.MonkeyPatch, t_poison: float, cwd: Path) ->
 def test_diverged_run_writes_partial_results_then_raises(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                          tmp_path_factory: pytest.TempPathFactory) -> None:
     poison_after(monkeypatch, 2.0005, tmp_path_factory.mktemp("cwd"))
-    with pytest.raises(SimulationError, match=rf"health check 'MuJoCo warning' failed .*BADQACC.*; partial results in {tmp_path}$"):
+    expected = rf"health check 'MuJoCo warning' failed .*BADQACC.*; partial results in {tmp_path}$"
+    with pytest.raises(SimulationError, match=expected):
         run_motion("step_25mm", tmp_path, progress=None)
     saved = load_run(tmp_path)
     assert saved.status == "diverged" and "BADQACC" in saved.summary["failure"]
