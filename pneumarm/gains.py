@@ -20,7 +20,8 @@ from pneumarm.errors import ParameterError
 from pneumarm.parameters import ActuatorParameters, Iso6358Valve
 
 __all__ = ["SimplifiedModel", "hold_duty", "operating_pressure", "outer_loop_gains",
-           "pressure_loop_gain", "simplified_model", "suggested_integral_gain", "valve_flows"]
+           "pressure_loop_gain", "simplified_model", "suggested_carrier_period", "suggested_integral_gain",
+           "valve_flows"]
 
 
 def outer_loop_gains(natural_frequency: float, damping_ratio: float) -> tuple[float, float]:
@@ -69,6 +70,38 @@ def pressure_loop_gain(params: ActuatorParameters, position: float, pwm_band: fl
 def suggested_integral_gain(loop_gain: float) -> float:
     """k_i [1/s]: the PI zero at a quarter of the inner-loop gain (the paper's 6 1/s on extend)."""
     return 0.25 * loop_gain
+
+
+CARRIER_PHASE_BUDGET = 0.12
+"""Phase [rad] the latched modulator's mean delay may cost at the inner-loop crossover (7 deg)."""
+
+CARRIER_SERIES = (1e-3, 2e-3, 5e-3, 10e-3, 20e-3, 50e-3, 100e-3)
+"""Carrier periods a design picks from [s] (1-2-5 series, whole milliseconds)."""
+
+
+def suggested_carrier_period(loop_gain: float) -> float:
+    """T_c [s] for a latched PWM whose sample-and-hold delay the pressure loop tolerates.
+
+    A latched modulator reads the duty once per carrier period, so the valve acts on it T_c / 2
+    late on average: a phase lag of g T_c / 2 [rad] at the inner-loop crossover g [1/s]
+    (:func:`pressure_loop_gain`). T_c is the longest period of :data:`CARRIER_SERIES` keeping
+    that lag within :data:`CARRIER_PHASE_BUDGET`: T_c <= 0.24 / g. The budget is the one
+    measured on the five-DOF arm (docs/physics.md, "Carrier period of the arm").
+
+    Args:
+        loop_gain: Inner-loop gain g in [1/s].
+
+    Raises:
+        ParameterError: if no period of the series is short enough.
+    """
+    v.positive("suggested_carrier_period", "loop_gain", loop_gain)
+    bound = 2.0 * CARRIER_PHASE_BUDGET / loop_gain
+    fitting = [t for t in CARRIER_SERIES if t <= bound * (1.0 + 1e-9)]
+    if not fitting:
+        raise ParameterError(f"suggested_carrier_period.loop_gain = {loop_gain!r} 1/s: needs a carrier shorter "
+                             f"than {CARRIER_SERIES[0]:g} s; allowed: loop_gain <= "
+                             f"{2.0 * CARRIER_PHASE_BUDGET / CARRIER_SERIES[0]:g} 1/s")
+    return fitting[-1]
 
 
 def valve_flows(params: ActuatorParameters, pressure: float, temperature: float | None = None

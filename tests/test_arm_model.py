@@ -6,6 +6,8 @@ each user actuator, which these tests use to apply known forces (or zero force).
 
 from __future__ import annotations
 
+import dataclasses
+
 import importlib.util
 import math
 import sys
@@ -16,7 +18,7 @@ import numpy as np
 import pytest
 import yourdfpy
 
-from pneumarm.gains import pressure_loop_gain, suggested_integral_gain
+from pneumarm.gains import pressure_loop_gain, suggested_carrier_period, suggested_integral_gain
 from pneumarm.models import load_model
 from pneumarm.parameters import load_parameter_file
 
@@ -332,7 +334,10 @@ def test_the_loader_accepts_the_model():
 
 def test_extend_is_the_papers_actuator(pneumatics):
     paper = load_parameter_file(ROOT / "models" / "single_axis" / "pneumatics.toml")
-    assert pneumatics.actuators["extend"] == paper.actuators["extend"]
+    # The same hardware; only the carrier differs: the arm's comes from its own design rule
+    # (pneumarm.gains.suggested_carrier_period), the paper's claims are measured at 20 ms.
+    arm = pneumatics.actuators["extend"]
+    assert arm == dataclasses.replace(paper.actuators["extend"], pwm_period=arm.pwm_period)
     assert pneumatics.cascades["extend"] == paper.cascades["extend"]
 
 
@@ -357,6 +362,8 @@ def test_actuator_sizing(robot, pneumatics, build_script):
         # Designed with the gain helper: the PI zero at a quarter of the loop gain, rounded.
         assert pneumatics.cascades[name].integral_gain == pytest.approx(suggested_integral_gain(gains[name]),
                                                                           abs=0.6), name
+        # The latched PWM's carrier from the same loop gain (its T_c / 2 delay within the budget).
+        assert params.pwm_period == pytest.approx(suggested_carrier_period(gains[name])), name
     for name, gain in gains.items():
         assert 0.5 * gains["extend"] < gain < 2.0 * gains["extend"], (name, gain)
     gripper = pneumatics.actuators["gripper"]
