@@ -16,7 +16,7 @@ the gain choices are this package's)::
     e = x_d - x,  s = (v_d - v) + lambda e                          (sliding surface)
     F = m' (a_d + lambda (v_d - v) + lambda s) + F_bias + K sat(s / phi),  K = 1.25 Fs
     p_d = clip((gear F + F0) / D1, p4, ps1)                          (attainable pressures only)
-    mdot = [V1 (dp_d/dt - k_p (p1 - p_d)) / n + p1 D1 gear v] / (R T1)   (eq 3 inverted)
+    mdot = [V1 (w dp_d/dt - k_p (p1 - p_d)) / n + p1 D1 gear v] / (R T1)   (eq 3 inverted; w below)
     duty = clip((mdot - mdot_exh(p1)) / (mdot_fill(p1) - mdot_exh(p1)), 0, 1)  (eq 4 inverted)
 
 The last line is the model-based PWM: the duty whose mean valve flow over a carrier period is
@@ -32,6 +32,11 @@ the commanded flow. Gains come from the model and the spec, not from tuning:
 - phi = lambda tol / 2 with tol the positioning spec (0.5 mm / 0.2 deg): at rest the
   switching term exceeds Fs beyond an error of 0.4 tol;
 - k_p = 1 / (2 T_c): the fastest pressure tracking a PWM carrier of period T_c supports;
+- with a latched PWM (the default) the duty read at a carrier start acts for the whole period,
+  so it aims at the pressure at the end of that period, p1 + T_c (dp/dt): the pressure error
+  k_p (p_d - p1) already contains every past change of p_d, and the term dp_d/dt (which would
+  count the same change a second time, held for T_c) is left out; with natural sampling it
+  is kept (the running modulator follows it within the control period);
 - m' and F_bias from MuJoCo's mass matrix and bias forces (as the cascade's model feedforward).
 
 Force mode (gripper) holds p_d = (gear F_cmd + F0) / D1 through the same pressure law; vent mode
@@ -69,7 +74,7 @@ __all__ = ["SlidingModeController"]
 SPEC = {"slide": 0.5e-3, "hinge": math.radians(0.2)}
 """Positioning spec by joint kind [m] or [rad] that sets the boundary layer."""
 
-LAMBDA, PHI, K_P, FS, GEAR, F0, RATE_FILTER = range(7)
+LAMBDA, PHI, K_P, FS, GEAR, F0, RATE_FILTER, RATE_WEIGHT = range(8)
 
 
 @njit(cache=True)
@@ -102,7 +107,7 @@ def _sliding(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray
         n, r, ts, gamma = dyn[j, DYN_N], dyn[j, DYN_R], gain[j, GAIN_TS], dyn[j, DYN_GAMMA]
         t1 = phys.polytropic_temperature(p1, p4, ts, n)
         volume = max(phys.chamber_volume(gear * x[j], dyn[j, DYN_LREF], d1, dyn[j, DYN_V0]), 1e-3 * dyn[j, DYN_V0])
-        mdot = (volume * (rate[j] - c[K_P, j] * (p1 - p_d)) / n + p1 * d1 * gear * v[j]) / (r * t1)
+        mdot = (volume * (c[RATE_WEIGHT, j] * rate[j] - c[K_P, j] * (p1 - p_d)) / n + p1 * d1 * gear * v[j]) / (r * t1)
         fill = _port_flow(gain[j], bias_rows[j], GAIN_FILL_A, ps1, ts, p1, t1, gamma)
         exhaust = -_port_flow(gain[j], bias_rows[j], GAIN_EXH_A, p1, t1, p4, ts, gamma)
         span = fill - exhaust
@@ -137,7 +142,7 @@ class SlidingModeController:
         self.dyn = np.array([r[0] for r in rows])
         self.gain = np.array([r[1] for r in rows])
         self.bias_rows = np.array([r[2] for r in rows])
-        c = np.zeros((7, n))
+        c = np.zeros((8, n))
         for j, joint in enumerate(plant.joints):
             prm = plant.parameters[joint]
             omega = plant.cascades[joint].natural_frequency if joint in plant.cascades else 15.0
@@ -151,6 +156,12 @@ class SlidingModeController:
             cutoff = plant.cascades[joint].filter_cutoff if joint in plant.cascades else 40.0
             # First-order filter of the pressure-demand rate at the sensors' cut-off.
             c[RATE_FILTER, j] = 1.0 - math.exp(-2.0 * math.pi * cutoff * plant.control_period)
+            # A latched PWM reads the duty once per carrier period and holds it for T_c: the
+            # demand-rate term would then add a change of p_d that the pressure error p1 - p_d
+            # already carries once more (a 2K switching flip held for a whole period: a full fill
+            # or exhaust pulse, stick-slip and 9.9 % overshoot measured). Only the running
+            # (natural) modulator, which follows the duty within the control period, uses it.
+            c[RATE_WEIGHT, j] = 0.0 if prm.pwm_sampling == "latched" else 1.0
         self.constants = c
         self.period = plant.control_period
         self.previous = np.full(n, math.nan)
