@@ -19,9 +19,9 @@ from pneumarm import pneumatics as phys
 from pneumarm.errors import ParameterError
 from pneumarm.parameters import ActuatorParameters, Iso6358Valve
 
-__all__ = ["SimplifiedModel", "hold_duty", "operating_pressure", "outer_loop_gains",
-           "pressure_loop_gain", "simplified_model", "suggested_carrier_period", "suggested_integral_gain",
-           "valve_flows"]
+__all__ = ["CARRIER_PHASE_BUDGET", "CARRIER_SERIES", "SimplifiedModel", "hold_duty", "operating_pressure",
+           "outer_loop_gains", "pressure_loop_gain", "simplified_model", "suggested_carrier_period",
+           "suggested_integral_gain", "valve_flows"]
 
 
 def outer_loop_gains(natural_frequency: float, damping_ratio: float) -> tuple[float, float]:

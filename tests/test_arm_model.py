@@ -7,7 +7,6 @@ each user actuator, which these tests use to apply known forces (or zero force).
 from __future__ import annotations
 
 import dataclasses
-
 import importlib.util
 import math
 import sys

@@ -6,12 +6,15 @@ import numpy as np
 import pytest
 from test_bridge import ConstantDuty
 
+from pneumarm.errors import ParameterError
 from pneumarm.gains import (
+    CARRIER_PHASE_BUDGET,
     hold_duty,
     operating_pressure,
     outer_loop_gains,
     pressure_loop_gain,
     simplified_model,
+    suggested_carrier_period,
     suggested_integral_gain,
     valve_flows,
 )
@@ -78,3 +81,16 @@ def test_pressure_loop_gain_designs_the_papers_integral_gain(single_axis: Pneuma
     assert 1 / gain == pytest.approx(0.042, abs=0.002)  # ~42 ms inner-loop time constant at mid-stroke
     assert suggested_integral_gain(gain) == pytest.approx(settings.integral_gain, abs=0.1)  # 6 1/s
     assert settings.natural_frequency < gain  # outer loop slower than the inner loop
+
+
+def test_suggested_carrier_period_keeps_the_latched_delay_within_the_phase_budget() -> None:
+    # T_c <= 0.24 / g, rounded down to the 1-2-5 series.
+    assert suggested_carrier_period(23.9) == pytest.approx(0.010)
+    assert suggested_carrier_period(24.1) == pytest.approx(0.005)
+    assert suggested_carrier_period(5.0) == pytest.approx(0.020)
+    for gain in (1.0, 12.0, 24.0, 47.0, 200.0):
+        assert gain * suggested_carrier_period(gain) / 2.0 <= CARRIER_PHASE_BUDGET + 1e-12
+    with pytest.raises(ParameterError, match="loop_gain"):
+        suggested_carrier_period(0.0)
+    with pytest.raises(ParameterError, match="loop_gain"):
+        suggested_carrier_period(1000.0)
