@@ -161,6 +161,15 @@ class PwmCascadeController:
         self.load_compensation: bool | tuple[str, ...] = (
             load_compensation if isinstance(load_compensation, bool) else tuple(load_compensation))
 
+    def filter_cutoffs(self, plant: Plant) -> dict[str, float]:
+        """Cut-off f_s in [Hz] of the paper's first-order velocity and pressure filters, by joint.
+
+        They are part of this controller (the paper's Fig 3), so ``settings`` (and ``--set
+        controller.<joint>.filter_cutoff``) set them; the simulator's sensor front end applies them.
+        """
+        settings = self.settings if self.settings is not None else plant.cascades
+        return {j: settings[j].filter_cutoff for j in plant.joints if j in settings}
+
     def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
         settings = self.settings if self.settings is not None else plant.cascades
         missing = [j for j in plant.joints if j not in settings]

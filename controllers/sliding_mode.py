@@ -129,6 +129,10 @@ class SlidingModeController:
                 raise ParameterError(f"SlidingModeController.spec[{kind!r}] = {value!r}: must be a finite "
                                      "number > 0")
 
+    def filter_cutoffs(self, plant: Plant) -> dict[str, float]:
+        """Velocity and pressure filter cut-offs in [Hz]: the model's shipped ones (its rate filter uses them too)."""
+        return {j: c.filter_cutoff for j, c in plant.cascades.items()}
+
     def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
         n = len(plant.joints)
         rows = [pack_parameters(plant.parameters[j], float(g), plant.parameters[j].atmospheric_pressure,

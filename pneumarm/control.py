@@ -13,9 +13,12 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from pneumarm import _validate as v
+from pneumarm.errors import ParameterError
 from pneumarm.parameters import ActuatorParameters, CascadeSettings
 
-__all__ = ["Controller", "Measurement", "Plant", "Reference", "MODE_POSITION", "MODE_FORCE", "MODE_VENT"]
+__all__ = ["Controller", "Measurement", "NO_FILTER", "Plant", "Reference", "MODE_POSITION", "MODE_FORCE", "MODE_VENT",
+           "filter_cutoffs"]
 
 MODE_POSITION = 0
 """Track ``Reference.position`` (and its derivatives)."""
@@ -98,7 +101,13 @@ class Reference:
 
 @runtime_checkable
 class Controller(Protocol):
-    """A per-joint valve controller."""
+    """A per-joint valve controller.
+
+    A controller may also declare the cut-offs of the first-order velocity and pressure filters
+    it wants in front of it (the paper's filters are part of its controller, Fig 3) with a
+    method ``filter_cutoffs(plant) -> dict[str, float]`` (f_s in [Hz] by joint); the
+    simulator's sensor front end applies them (:func:`filter_cutoffs`).
+    """
 
     name: str
 
@@ -113,3 +122,32 @@ class Controller(Protocol):
     def compute(self, time: float, reference: Reference, measurement: Measurement,
                 duty: np.ndarray) -> None:
         """Write the PWM duty in [0, 1] of each joint's valve into ``duty``."""
+
+
+NO_FILTER = 1e9
+"""Cut-off in [Hz] that makes the sensor front end's first-order filter pass the sample through."""
+
+
+def filter_cutoffs(controller: object, plant: Plant) -> np.ndarray:
+    """The velocity/pressure filter cut-off f_s in [Hz] per joint (ordered like ``plant.joints``).
+
+    A controller with a ``filter_cutoffs(plant)`` method gets what it declares; a joint it does
+    not name is unfiltered. A controller without that method keeps the model's shipped
+    ``[controllers.<joint>] filter_cutoff`` (unfiltered where a joint has none), so third-party
+    controllers see the sensors they saw before the method existed.
+
+    Raises:
+        ParameterError: for a declared cut-off that is not a finite number > 0, or an unknown joint.
+    """
+    declare = getattr(controller, "filter_cutoffs", None)
+    if callable(declare):
+        declared = dict(declare(plant))
+        unknown = sorted(set(declared) - set(plant.joints))
+        if unknown:
+            raise ParameterError(f"{type(controller).__name__}.filter_cutoffs: unknown joints {unknown}; "
+                                 f"allowed: {list(plant.joints)}")
+    else:
+        declared = {j: c.filter_cutoff for j, c in plant.cascades.items()}
+    owner = f"{type(controller).__name__}.filter_cutoffs"
+    return np.array([v.positive(owner, j, float(declared[j])) if j in declared else NO_FILTER
+                     for j in plant.joints])

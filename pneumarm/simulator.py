@@ -23,7 +23,7 @@ from numba import njit
 from pneumarm import _validate as v
 from pneumarm import health
 from pneumarm.bridge import GAIN_PS1, CallbackDispatcher
-from pneumarm.control import MODE_POSITION, Controller, Measurement, Plant, Reference
+from pneumarm.control import MODE_POSITION, Controller, Measurement, Plant, Reference, filter_cutoffs
 from pneumarm.errors import ControllerError, ParameterError, SimulationError
 from pneumarm.models import PneumaticModel, load_model
 from pneumarm.motion import FaultStep
@@ -112,8 +112,9 @@ class Simulator:
         self.plant = Plant(joints=p.joints, parameters=p.parameters, cascades=p.cascades,
                            gears=p.gears, control_period=control_period, joint_kinds=p.joint_kinds)
         n = len(p.joints)
-        cutoffs = np.array([p.cascades[j].filter_cutoff if j in p.cascades else 1e9 for j in p.joints])
-        self.sensors = SensorFrontEnd(sensors or SensorSettings(), cutoffs, control_period)
+        # The filters belong to the controller (the paper's Fig 3): it declares their cut-offs.
+        self.sensors = SensorFrontEnd(sensors or SensorSettings(), filter_cutoffs(controller, self.plant),
+                                      control_period)
         self.measurement = Measurement(*(np.zeros(n) for _ in range(7)))
         self.reference = Reference.hold(np.zeros(n))
         self.duty = np.zeros(n)
@@ -332,15 +333,15 @@ class Simulator:
 
     def joint_positions(self) -> np.ndarray:
         """True positions of the pneumatic joints in [m] or [rad]."""
-        return self.data.qpos[self.pneumatic.qpos_addresses].copy()
+        return np.array(self.data.qpos[self.pneumatic.qpos_addresses])
 
     def chamber_pressures(self) -> np.ndarray:
         """True chamber-1 pressures in [Pa]."""
-        return self.data.act[self.pneumatic.pressure_addresses].copy()
+        return np.array(self.data.act[self.pneumatic.pressure_addresses])
 
     def air_consumed(self) -> np.ndarray:
         """Mass drawn from the supplies since reset, per joint, in [kg]."""
-        return self.data.act[self.pneumatic.mass_addresses].copy()
+        return np.array(self.data.act[self.pneumatic.mass_addresses])
 
     @property
     def switches(self) -> np.ndarray:
