@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import inspect
+import logging
 import math
 import sys
 import time
@@ -14,6 +15,21 @@ from typing import Any
 from pneumarm.errors import ControllerError, ParameterError, SimulationError
 
 __all__ = ["controller_options", "main", "parse_assignments"]
+
+_LOG = logging.getLogger("pneumarm.cli")
+
+EXIT_CODES = """exit codes: 0 success, 1 --check failed, 2 bad input, 3 run diverged (or the controller
+failed), 130 interrupted"""
+
+
+def _version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("pneumarm")
+    except metadata.PackageNotFoundError:  # a source checkout that was never installed
+        return "unknown (not installed)"
+
 
 CONTROLLER_OPTIONS = ("friction_feedforward", "model_feedforward", "inertia_feedforward", "bias_feedforward",
                       "velocity_lead", "dead_band", "saturation_handling", "load_compensation")
@@ -256,7 +272,7 @@ def _run(args: argparse.Namespace, motion: str) -> int:
     if getattr(args, "still", None) or getattr(args, "video", None):
         _picture_options(args, model)  # bad picture options fail before the simulation runs
     with RunFolder.open(out, overwrite=args.overwrite) as folder:
-        observer = None
+        observer: Any = None  # the live viewer: an observer that is also told the trajectory
         viewer = None
         if getattr(args, "view", False):
             from pneumarm.viewer import open_live_viewer
@@ -265,7 +281,7 @@ def _run(args: argparse.Namespace, motion: str) -> int:
                                       motion=path.stem)
             print(f"meshcat viewer: {viewer.url}")
             observer = viewer  # an observer that is also told the trajectory (its ghost shows each move's target)
-        print(f"running {path.stem} on {model.name} with {controller.name} -> {out}", flush=True)
+        _LOG.info("running %s on %s with %s -> %s", path.stem, model.name, controller.name, out)
         failure = None
         try:
             try:
@@ -439,7 +455,15 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="pneumarm", description=__doc__)
+    parser = argparse.ArgumentParser(prog="pneumarm", description=__doc__, epilog=EXIT_CODES,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}",
+                        help="print the installed version and exit")
+    loudness = parser.add_mutually_exclusive_group()
+    loudness.add_argument("-q", "--quiet", action="store_const", const=-1, dest="verbosity", default=0,
+                          help="only warnings and errors on stderr (no progress)")
+    loudness.add_argument("-v", "--verbose", action="store_const", const=1, dest="verbosity",
+                          help="also debug messages on stderr")
     sub = parser.add_subparsers(dest="command", required=True)
 
     def run_options(p: argparse.ArgumentParser, out: str) -> None:
@@ -480,19 +504,19 @@ def build_parser() -> argparse.ArgumentParser:
     run_options(run, "runs/latest")
     run.add_argument("--view", action="store_true", help="also show it live in meshcat")
     run.add_argument("--speed", type=float, default=1.0, help="live view speed factor")
-    run.add_argument("--open-browser", action="store_true")
+    run.add_argument("--open-browser", action="store_true", help="open the viewer's page in the web browser")
     run.set_defaults(func=lambda a: _run(a, a.motion))
     view = sub.add_parser("view", help="simulate a motion and watch it live in meshcat")
-    view.add_argument("motion")
+    view.add_argument("motion", help="motion file or shipped motion name (pneumarm list)")
     run_options(view, "runs/view")
     view.add_argument("--speed", type=float, default=1.0, help="speed factor against the wall clock")
-    view.add_argument("--open-browser", action="store_true")
+    view.add_argument("--open-browser", action="store_true", help="open the viewer's page in the web browser")
     view.add_argument("--close", dest="keep_open", action="store_false",
                       help="close the viewer when the motion ends (default: keep it until Ctrl-C)")
     view.set_defaults(func=lambda a: _run(argparse.Namespace(**{**vars(a), "view": True}), a.motion))
     sub.add_parser("list", help="list models, motions and controllers").set_defaults(func=_list)
     rep = sub.add_parser("reproduce", help="reproduce the paper's Figs 4, 6, 7, 8 (single axis)")
-    rep.add_argument("--out", default="runs/reproduce")
+    rep.add_argument("--out", default="runs/paper", help="output folder (default: %(default)s)")
     rep.set_defaults(func=_reproduce)
     sweep = sub.add_parser("sweep", help="run a study: sweeps and Monte Carlo over parameters and controllers")
     sweep.add_argument("targets", nargs="+", metavar="TARGET",
@@ -508,16 +532,17 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--set", action="append", metavar="KEY=VALUE", help="fixed for every case (as for run)")
     sweep.add_argument("--out", required=True, help="study folder (results.parquet, plots/)")
     sweep.add_argument("--workers", type=int, help="parallel cases (default: every core)")
-    sweep.add_argument("--backend", default="local", choices=("local", "ray"))
+    sweep.add_argument("--backend", default="local", choices=("local", "ray"),
+                       help="where cases run: local processes or a Ray cluster (default: %(default)s)")
     sweep.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
     sweep.add_argument("--overwrite", action="store_true", help="discard earlier results in --out")
     sweep.add_argument("--keep-runs", action="store_true", help="keep each case's run folder in --out/runs/")
     sweep.add_argument("--no-plots", action="store_true", help="write no plots")
     sweep.set_defaults(func=_sweep)
     replay_p = sub.add_parser("replay", help="replay a recorded run in meshcat")
-    replay_p.add_argument("run_dir")
+    replay_p.add_argument("run_dir", help="folder of a recorded run (the --out of pneumarm run)")
     replay_p.add_argument("--html", help="write a self-contained HTML animation instead")
-    replay_p.add_argument("--open-browser", action="store_true")
+    replay_p.add_argument("--open-browser", action="store_true", help="open the viewer's page in the web browser")
     replay_p.set_defaults(func=_replay)
     return parser
 
@@ -525,6 +550,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pneumarm`` command."""
     args = build_parser().parse_args(argv)
+    from pneumarm.progress import configure_logging
+
+    configure_logging(args.verbosity)
     try:
         return int(args.func(args))
     except ParameterError as error:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -104,7 +105,8 @@ class PneumaticModel:
     @property
     def gripper(self) -> str | None:
         """The joint commanded by grip/release steps (``gripper = "..."`` in pneumatics.toml)."""
-        return self.extra.get("gripper")
+        gripper = self.extra.get("gripper")
+        return gripper if isinstance(gripper, str) else None
 
     def joint_specs(self) -> list[JointSpec]:
         """Name, kind and limits of every slide and hinge joint, for validating motions."""
@@ -199,7 +201,7 @@ def load_model(name: str | Path, **overrides: ActuatorParameters) -> PneumaticMo
     return _configure(folder.name, folder, parameters, dict(file.cascades), dict(file.extra))
 
 
-def replace_parameter(model: PneumaticModel, joint: str, **changes: object) -> PneumaticModel:
+def replace_parameter(model: PneumaticModel, joint: str, **changes: Any) -> PneumaticModel:
     """Recompile ``model`` with ``dataclasses.replace`` applied to one joint's parameters."""
     if joint not in model.parameters:
         raise ParameterError(f"joint = {joint!r}: must be one of {list(model.joints)}")

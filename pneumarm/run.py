@@ -23,10 +23,10 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import logging
 import math
 import shutil
 import signal
-import sys
 import threading
 import time as wallclock
 import tomllib
@@ -44,6 +44,7 @@ from pneumarm.errors import ParameterError, SimulationError
 from pneumarm.health import PRESSURE_TOLERANCE
 from pneumarm.models import PneumaticModel, available_models, load_model, models_root
 from pneumarm.motion import FaultStep, HoldStep, Motion, MotionError, check_motion, load_motion
+from pneumarm.progress import ProgressReport
 from pneumarm.recording import SIGNALS, UNITS, Recording, column_names
 from pneumarm.runfolder import RUN_FORMAT, RUN_VERSION, SUMMARY, TIMESERIES, RunFolder
 from pneumarm.sensors import SensorSettings
@@ -391,11 +392,8 @@ def _sample_period(rec: Recording) -> float:
     return float(rec.times[1] - rec.times[0]) if rec.size > 1 else 0.0
 
 
-def _progress(simulated: float, total: float) -> None:
-    width = 30
-    done = int(width * simulated / total)
-    sys.stderr.write(f"\r  [{'#' * done}{'.' * (width - done)}] {simulated:6.2f} / {total:.2f} s simulated")
-    sys.stderr.flush()
+_LOG = logging.getLogger("pneumarm.run")
+_progress = ProgressReport(_LOG)  # a bar on a terminal, else a log line every 10 %
 
 
 def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None = None, *,
@@ -498,8 +496,9 @@ def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None =
             except OSError as error:
                 raise ParameterError(f"{record_to}: cannot be written: {error.strerror or error}") from None
             wall = wallclock.perf_counter() - started
-        if progress is not None:
-            sys.stderr.write("\n")
+            ended = float(sim.data.time)
+        if isinstance(progress, ProgressReport):
+            progress.finish(ended, duration)
         result = RunResult(motion=parsed, model=model, trajectory=trajectory, recording=recording, summary={},
                            out=folder.path if folder is not None else None, faults=list(sim.fault_events),
                            warnings=list(sim.warnings))
@@ -599,8 +598,7 @@ def _announce_output(folder: RunFolder, ticks: int, settings: RunSettings, model
 
 
 def _say(message: str) -> None:
-    sys.stderr.write(f"  {message}\n")
-    sys.stderr.flush()
+    _LOG.info("  %s", message)
 
 
 @contextlib.contextmanager
