@@ -35,7 +35,6 @@ import mujoco
 import numpy as np
 
 from pneumarm import _validate as v
-from pneumarm import pneumatics as phys
 from pneumarm.errors import ParameterError
 from pneumarm.gains import valve_flows
 from pneumarm.models import PneumaticModel
@@ -223,7 +222,7 @@ def _utilisation(model: PneumaticModel, dynamics: _Dynamics, start: np.ndarray, 
                          prm.supply_pressure * 0.999)
         p_path = np.clip(pressure, prm.atmospheric_pressure * 1.001, prm.supply_pressure * 0.999)
         rate = np.gradient(smooth, t)
-        volume = phys.chamber_volume(gear * x[:, j], gear * prm.reference_position, area, prm.dead_volume)
+        volume = prm.chamber_volume(x[:, j], gear)
         rt = prm.gas_constant * prm.supply_temperature
         mdot = (volume * rate / prm.polytropic_exponent + p_path * area * gear * velocity[:, j]) / rt
         fill, exhaust = np.array([valve_flows(prm, float(p)) for p in p_path]).T

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import inspect
-import logging
 import math
 import sys
 import time
@@ -15,8 +14,6 @@ from typing import Any
 from pneumarm.errors import ControllerError, ParameterError, SimulationError
 
 __all__ = ["controller_options", "main", "parse_assignments"]
-
-_LOG = logging.getLogger("pneumarm.cli")
 
 EXIT_CODES = """exit codes: 0 success, 1 --check failed, 2 bad input, 3 run diverged (or the controller
 failed), 130 interrupted"""
@@ -281,7 +278,8 @@ def _run(args: argparse.Namespace, motion: str) -> int:
                                       motion=path.stem)
             print(f"meshcat viewer: {viewer.url}")
             observer = viewer  # an observer that is also told the trajectory (its ghost shows each move's target)
-        _LOG.info("running %s on %s with %s -> %s", path.stem, model.name, controller.name, out)
+        # The header of the command's output (stdout), not a log message.
+        print(f"running {path.stem} on {model.name} with {controller.name} -> {out}", flush=True)
         failure = None
         try:
             try:

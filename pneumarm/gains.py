@@ -61,7 +61,7 @@ def pressure_loop_gain(params: ActuatorParameters, position: float, pwm_band: fl
     p1 = operating_pressure(params, external_force=external_force)
     t1 = phys.polytropic_temperature(p1, params.atmospheric_pressure, params.supply_temperature,
                                      params.polytropic_exponent)
-    volume = params.dead_volume + params.controlled_displacement * gear * (position - params.reference_position)
+    volume = params.chamber_volume(position, gear)
     fill, exhaust = valve_flows(params, p1, t1)
     return params.polytropic_exponent * params.gas_constant * t1 / volume * (fill - exhaust) / (2.0 * pwm_band)
 
@@ -158,16 +158,17 @@ class SimplifiedModel:
         return self.k4 / self.k1_exhaust
 
 
-def simplified_model(params: ActuatorParameters, position: float, pressure: float | None = None
-                     ) -> SimplifiedModel:
+def simplified_model(params: ActuatorParameters, position: float, pressure: float | None = None, *,
+                     gear: float = 1.0) -> SimplifiedModel:
     """Linearise eqs 3-4 at ``position`` [m or rad] and ``pressure`` [Pa] (default: eq 14).
+
+    ``gear`` is the actuator's gear (+1 or -1, the gripper's): V1 = V0 + D1 gear (q - q_ref).
 
     k1 comes from a central difference of the valve flow (relative step 1e-6), k2 from the flow
     being proportional to the valve size (orifice area, or sonic conductance for ISO 6358 valves).
     """
     p = operating_pressure(params) if pressure is None else float(pressure)
-    volume = phys.chamber_volume(position, params.reference_position, params.controlled_displacement,
-                                 params.dead_volume)
+    volume = float(params.chamber_volume(position, gear))
     if volume <= 0.0:
         raise ParameterError(f"simplified_model.position = {position!r}: chamber-1 volume must be > 0")
     step = 1e-6 * p

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from pneumarm import _validate as v
+from pneumarm import pneumatics as phys
 from pneumarm.errors import ParameterError
 
 __all__ = [
@@ -191,6 +192,19 @@ class ActuatorParameters:
     def activation_size(self) -> int:
         """Number of MuJoCo activation elements (actdim) this actuator needs."""
         return 4 if self.thermal_model == "energy" else 3
+
+    def chamber_volume(self, position: Any, gear: float = 1.0) -> Any:
+        """Chamber-1 volume V1 = V0 + D1 gear (q - q_ref) in [m^3] (the one definition of the gear convention).
+
+        Args:
+            position: Joint position q in [m] or [rad]; scalar or array.
+            gear: The actuator's gear (+1 or -1; -1: chamber 1 grows as q falls, the gripper).
+
+        The native kernel evaluates the same law as ``chamber_volume(gear q, gear q_ref, ...)``
+        with gear q_ref packed at load time (``bridge.DYN_LREF``).
+        """
+        return phys.chamber_volume(gear * position, gear * self.reference_position, self.controlled_displacement,
+                                   self.dead_volume)
 
     def holding_force_offset(self) -> float:
         """F0 = D1 p4 + D2 (ps2 - p4): the chamber-1 force that balances chamber 2, in [N]."""

@@ -65,8 +65,7 @@ def stroke_volume_range(model: mujoco.MjModel, joint_id: int, params: ActuatorPa
         raise ParameterError(f"{owner}: joint {params.joint!r} must be limited (range in the MJCF): chamber 1 "
                              "holds V0 + D1 (q - reference_position), which must stay positive over the stroke")
     low, high = float(model.jnt_range[joint_id, 0]), float(model.jnt_range[joint_id, 1])
-    ends = [phys.chamber_volume(gear * q, gear * params.reference_position, params.controlled_displacement,
-                                params.dead_volume) for q in (low, high)]
+    ends = [float(params.chamber_volume(q, gear)) for q in (low, high)]
     return min(ends), max(ends)
 
 

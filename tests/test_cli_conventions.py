@@ -54,7 +54,9 @@ def test_quiet_silences_progress_and_verbose_enables_debug(tmp_path: Path,
         assert main(["-q", "run", "step_25mm", "--out", str(tmp_path / "q"), "--set", "settle_time=0"]) == 0
         captured = capsys.readouterr()
         assert "worst |error|" in captured.out  # results still on stdout
-        assert "simulated" not in captured.err and "running" not in captured.err
+        assert captured.err == ""  # no progress, no file list
+        assert main(["run", "step_25mm", "--out", str(tmp_path / "n"), "--set", "settle_time=0"]) == 0
+        assert "expected output:" in capsys.readouterr().err
         configure_logging(1)
         assert LOGGER.isEnabledFor(logging.DEBUG)
         configure_logging(0)

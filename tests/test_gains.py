@@ -78,3 +78,26 @@ def test_pressure_loop_gain_designs_the_papers_integral_gain(single_axis: Pneuma
     assert 1 / gain == pytest.approx(0.042, abs=0.002)  # ~42 ms inner-loop time constant at mid-stroke
     assert suggested_integral_gain(gain) == pytest.approx(settings.integral_gain, abs=0.1)  # 6 1/s
     assert settings.natural_frequency < gain  # outer loop slower than the inner loop
+
+
+def test_simplified_model_takes_the_gear_into_the_chamber_volume() -> None:
+    from pneumarm.models import load_model
+
+    arm = load_model("mm2_arm")
+    gripper = arm.gripper
+    assert gripper is not None
+    index = arm.joints.index(gripper)
+    gear = float(arm.gears[index])
+    assert gear == -1.0  # chamber 1 closes the fingers: it grows as the opening q falls
+    params = arm.parameters[gripper]
+    low, high = arm.joint_limits(gripper)
+    volumes = [simplified_model(params, q, gear=gear).volume for q in np.linspace(low, high, 5)]
+    assert volumes == sorted(volumes, reverse=True) and volumes[-1] > 0.0
+    q = 0.5 * (low + high)
+    expected = params.dead_volume + params.controlled_displacement * (params.reference_position - q)
+    model = simplified_model(params, q, gear=gear)
+    assert model.volume == pytest.approx(expected, rel=1e-12)
+    assert model.k3 == pytest.approx(expected / (params.polytropic_exponent * params.gas_constant
+                                                 * params.supply_temperature), rel=1e-12)
+    # Without the gear the same position gives another (here smaller) volume: the bug this guards.
+    assert simplified_model(params, q).volume < 0.9 * expected
