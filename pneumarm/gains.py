@@ -63,7 +63,7 @@ def pressure_loop_gain(params: ActuatorParameters, position: float, pwm_band: fl
                                      params.polytropic_exponent)
     volume = params.chamber_volume(position, gear)
     fill, exhaust = valve_flows(params, p1, t1)
-    return params.polytropic_exponent * params.gas_constant * t1 / volume * (fill - exhaust) / (2.0 * pwm_band)
+    return float(params.polytropic_exponent * params.gas_constant * t1 / volume * (fill - exhaust) / (2.0 * pwm_band))
 
 
 def suggested_integral_gain(loop_gain: float) -> float:
