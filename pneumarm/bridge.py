@@ -4,7 +4,7 @@ A pneumatic actuator is a MuJoCo ``<general>`` actuator with ``dyntype``, ``gain
 ``biastype`` set to ``user``. Its chamber state lives in the actuator's activation and is
 integrated by MuJoCo's own integrator (Euler, RK4, implicitfast)::
 
-    act = [net mass into chamber 1 (kg), mass drawn from the supplies (kg), (T1 (K),) p1 (Pa)]
+    act = [m_net, m_supply, (T1,) p1]       (slots defined in pneumarm.activation)
 
 ``ctrl`` is the PWM duty of the valve. The ``mjcb_act_dyn`` callback evaluates the valve state
 (PWM carrier against the duty at ``d.time``), the valve mass flow and the chamber ODE and writes
@@ -37,6 +37,7 @@ from numba.extending import intrinsic
 
 from pneumarm import _layout
 from pneumarm import pneumatics as phys
+from pneumarm.activation import NET_MASS, SUPPLY_MASS, TEMPERATURE
 from pneumarm.errors import ParameterError
 from pneumarm.parameters import ActuatorParameters, Iso6358Valve
 from pneumarm.pwm import valve_is_open
@@ -124,7 +125,7 @@ def actuator_derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, ac
 
     Args:
         dyn, gain, bias: The actuator's parameter rows (see :func:`pack_parameters`).
-        act: Its activation [m_net (kg), m_supply (kg), (T1 (K),) p1 (Pa)].
+        act: Its activation (layout: :mod:`pneumarm.activation`).
         length: Actuator length gear*q in [m] or [rad].
         velocity: Actuator velocity in [m/s] or [rad/s].
         duty: PWM duty command in [0, 1].
@@ -139,7 +140,7 @@ def actuator_derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, ac
     gas_constant = dyn[DYN_R]
     ts = gain[GAIN_TS]
     if energy:
-        t1 = max(act[2], 1.0)
+        t1 = max(act[TEMPERATURE], 1.0)
     else:
         t1 = phys.polytropic_temperature(p1, dyn[DYN_P_REF], dyn[DYN_T_REF], dyn[DYN_N])
     d1 = dyn[DYN_D1]
@@ -154,14 +155,14 @@ def actuator_derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, ac
         supply_flow = 0.0
     # Chamber 2 is held at ps2 by an accumulator at Ts: it takes ps2 dV2/(R Ts) as it grows.
     regulated_flow = -bias[BIAS_PS2] * bias[BIAS_D2] * velocity / (gas_constant * ts)
-    act_dot[0] = mdot
-    act_dot[1] = supply_flow + regulated_flow
+    act_dot[NET_MASS] = mdot
+    act_dot[SUPPLY_MASS] = supply_flow + regulated_flow
     if energy:
         t_flow = ts if mdot > 0.0 else t1
         heat = bias[BIAS_HA] * (ts - t1)
         p_dot = phys.chamber_pressure_rate_energy(p1, volume, volume_rate, t_flow, mdot, heat,
                                                   gamma, gas_constant)
-        act_dot[2] = phys.chamber_temperature_rate_energy(p1, t1, volume, volume_rate, p_dot, mdot,
+        act_dot[TEMPERATURE] = phys.chamber_temperature_rate_energy(p1, t1, volume, volume_rate, p_dot, mdot,
                                                           gas_constant)
         act_dot[last] = p_dot
     else:
@@ -172,7 +173,8 @@ def actuator_derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, ac
 @njit(cache=True)
 def actuator_bias(dyn: np.ndarray, bias: np.ndarray, velocity: float) -> float:
     """Force offset -D1 p4 - D2 (ps2 - p4) + (Fs - Fc) tanh(v/v_s) [N] or [N m]."""
-    offset = -dyn[DYN_D1] * bias[BIAS_P4] - bias[BIAS_D2] * (bias[BIAS_PS2] - bias[BIAS_P4])
+    # Eq 5 at p1 = 0: MuJoCo adds gain * p1 = D1 p1 (pneumatics.piston_force, defined once).
+    offset = phys.piston_force(0.0, bias[BIAS_PS2], bias[BIAS_P4], dyn[DYN_D1], bias[BIAS_D2])
     excess = bias[BIAS_STICTION_EXCESS]
     if excess > 0.0:
         offset += excess * math.tanh(velocity / bias[BIAS_STICTION_VELOCITY])

@@ -17,6 +17,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from pneumarm import activation
 from pneumarm.bridge import DYN_P_REF, DYN_T_REF, pack_parameters
 from pneumarm.errors import ParameterError
 from pneumarm.motion import JointSpec
@@ -168,7 +169,8 @@ def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters
     aids = np.array([r[0] for r in rows], dtype=np.int64)
     jids = np.array([r[1] for r in rows], dtype=np.int64)
     act_start = model.actuator_actadr[aids].astype(np.int64)
-    act_end = act_start + model.actuator_actnum[aids] - 1
+    act_end = act_start + np.array([activation.pressure_slot(parameters[j].thermal_model) for j in joints],
+                                   dtype=np.int64)
     kinds = tuple("slide" if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE else "hinge" for j in jids)
     return PneumaticModel(
         name=name, folder=folder, model=model, joints=joints,
@@ -176,7 +178,7 @@ def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters
         actuator_ids=aids, joint_ids=jids,
         qpos_addresses=model.jnt_qposadr[jids].astype(np.int64),
         dof_addresses=model.jnt_dofadr[jids].astype(np.int64),
-        pressure_addresses=act_end, mass_addresses=act_start + 1,
+        pressure_addresses=act_end, mass_addresses=act_start + activation.SUPPLY_MASS,
         gears=model.actuator_gear[aids, 0].copy(), joint_kinds=kinds, extra=extra)
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from pneumarm import _validate as v
+from pneumarm import activation
 from pneumarm import pneumatics as phys
 from pneumarm.errors import ParameterError
 
@@ -190,8 +191,8 @@ class ActuatorParameters:
 
     @property
     def activation_size(self) -> int:
-        """Number of MuJoCo activation elements (actdim) this actuator needs."""
-        return 4 if self.thermal_model == "energy" else 3
+        """Number of MuJoCo activation elements (actdim) this actuator needs (:mod:`pneumarm.activation`)."""
+        return activation.activation_size(self.thermal_model)
 
     def chamber_volume(self, position: Any, gear: float = 1.0) -> Any:
         """Chamber-1 volume V1 = V0 + D1 gear (q - q_ref) in [m^3] (the one definition of the gear convention).
@@ -208,8 +209,15 @@ class ActuatorParameters:
 
     def holding_force_offset(self) -> float:
         """F0 = D1 p4 + D2 (ps2 - p4): the chamber-1 force that balances chamber 2, in [N]."""
-        return (self.controlled_displacement * self.atmospheric_pressure
-                + self.regulated_displacement * (self.regulated_pressure - self.atmospheric_pressure))
+        return -self.piston_force(0.0)
+
+    def piston_force(self, pressure: float) -> float:
+        """Net force (torque) along the actuator, eq 5, at chamber-1 pressure ``pressure`` [Pa], in [N] or [N m].
+
+        Chamber 2 holds the regulated pressure; friction is not included.
+        """
+        return float(phys.piston_force(pressure, self.regulated_pressure, self.atmospheric_pressure,
+                                       self.controlled_displacement, self.regulated_displacement))
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -272,7 +272,7 @@ def _grip_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel) 
             continue
         k = min(int(np.searchsorted(t, seg.t_end - 1e-12)), rec.size - 1)
         pressure = float(rec.signal("pressure", joint)[k])
-        force = prm.controlled_displacement * pressure - prm.holding_force_offset()
+        force = prm.piston_force(pressure)
         out.append({"step": seg.number, "label": seg.label, "commanded_N": seg.grip_force,
                     "achieved_N": force, "opening_m": float(rec.signal("position", joint)[k])})
     return out

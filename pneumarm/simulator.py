@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 
 from pneumarm import _validate as v
-from pneumarm import health
+from pneumarm import activation, health
 from pneumarm.bridge import GAIN_PS1, CallbackDispatcher
 from pneumarm.control import MODE_POSITION, Controller, Measurement, Plant, Reference, filter_cutoffs
 from pneumarm.errors import ControllerError, ParameterError, SimulationError
@@ -218,9 +218,10 @@ class Simulator:
         for j, joint in enumerate(p.joints):
             params = p.parameters[joint]
             adr = p.pressure_addresses[j]
-            d.act[adr - 2 - (params.thermal_model == "energy"): adr] = 0.0
+            start = adr - activation.pressure_slot(params.thermal_model)
+            d.act[start + activation.NET_MASS] = d.act[start + activation.SUPPLY_MASS] = 0.0
             if params.thermal_model == "energy":
-                d.act[adr - 1] = params.supply_temperature
+                d.act[start + activation.TEMPERATURE] = params.supply_temperature
             p.set_reference_state(joint, float(d.act[adr]), params.supply_temperature)
         d.ctrl[:] = 0.0
         self.valve_duty[:] = 0.0
