@@ -39,6 +39,7 @@ from pneumarm.errors import ParameterError
 from pneumarm.gains import valve_flows
 from pneumarm.models import PneumaticModel
 from pneumarm.motion import GripStep, Motion, MoveStep, ReleaseStep
+from pneumarm.trajectory import minimum_jerk
 
 __all__ = ["CapabilitySettings", "MoveCapability", "assess_motion", "move_utilisation", "shortest_duration",
            "time_scaled"]
@@ -182,12 +183,9 @@ class _Dynamics:
 
 def _profiles(start: np.ndarray, target: np.ndarray, duration: float, samples: int
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    s = np.linspace(0.0, 1.0, samples)[:, None]
-    dx = (target - start)[None, :]
-    x = start + dx * s**3 * (10.0 + s * (-15.0 + 6.0 * s))
-    velocity = dx * s**2 * (30.0 + s * (-60.0 + 30.0 * s)) / duration
-    acceleration = dx * s * (60.0 + s * (-180.0 + 120.0 * s)) / duration**2
-    return s[:, 0] * duration, x, velocity, acceleration
+    t = np.linspace(0.0, 1.0, samples) * duration
+    x, velocity, acceleration = minimum_jerk(t[:, None], duration, start[None, :], target[None, :])
+    return t, x, velocity, acceleration
 
 
 def _utilisation(model: PneumaticModel, dynamics: _Dynamics, start: np.ndarray, target: np.ndarray,

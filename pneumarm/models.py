@@ -24,7 +24,8 @@ from pneumarm.motion import JointSpec
 from pneumarm.parameters import ActuatorParameters, CascadeSettings, ParameterFile, load_parameter_file
 from pneumarm.preflight import check_stroke_volumes
 
-__all__ = ["PneumaticModel", "available_models", "load_model", "model_folder", "models_root", "replace_parameter",
+__all__ = ["PneumaticModel", "available_models", "load_model", "mjcf_path", "model_folder", "models_root",
+           "replace_parameter",
            "with_body_masses"]
 
 
@@ -57,7 +58,8 @@ def model_folder(name: str | Path) -> Path:
     return folder
 
 
-def _mjcf_path(folder: Path) -> Path:
+def mjcf_path(folder: Path) -> Path:
+    """A model folder's MJCF: ``scene.xml`` if present, else ``<folder name>.xml`` (it may not exist)."""
     scene = folder / "scene.xml"
     return scene if scene.is_file() else folder / f"{folder.name}.xml"
 
@@ -137,7 +139,7 @@ class PneumaticModel:
 
 def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters],
                cascades: dict[str, CascadeSettings], extra: dict[str, object]) -> PneumaticModel:
-    mjcf = _mjcf_path(folder)
+    mjcf = mjcf_path(folder)
     model = mujoco.MjModel.from_xml_path(str(mjcf))
     user = mujoco.mjtDyn.mjDYN_USER
     rows = []

@@ -433,7 +433,8 @@ class _Reader:
         model = self.string("model", document["model"])
         if not model:
             raise self.fail("model = '': must name a model")
-        if model_name is not None and model != model_name:
+        # A model outside the shipped ones is named by its folder path; the folder name is the model's.
+        if model_name is not None and model != model_name and Path(model).name != model_name:
             raise self.fail(f"model = {model!r}: this motion is written for model {model!r}, "
                             f"not for {model_name!r}")
         description = self.string("description", document.get("description", ""))

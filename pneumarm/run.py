@@ -61,8 +61,24 @@ REST_BAND = {"slide": 0.05e-3, "hinge": math.radians(0.02)}
 
 
 def available_motions() -> dict[str, Path]:
-    """Shipped motions by name (``models/<model>/motions/<name>.toml``); names are unique."""
-    return {p.stem: p for p in sorted(models_root().glob("*/motions/*.toml"))}
+    """Shipped motions by name (``models/<model>/motions/<name>.toml``).
+
+    Raises:
+        ParameterError: if two models ship a motion of the same name (a name must say which).
+    """
+    motions: dict[str, Path] = {}
+    for path in sorted(models_root().glob("*/motions/*.toml")):
+        if path.stem in motions:
+            raise ParameterError(f"motion {path.stem!r} is shipped twice: {motions[path.stem]} and {path}; "
+                                 "motion names must be unique across models")
+        motions[path.stem] = path
+    return motions
+
+
+def _model_reference(model: PneumaticModel) -> str:
+    """How a run names its model: a shipped model by name, any other by its folder (so replay finds it)."""
+    shipped = model.folder.resolve().parent == models_root().resolve()
+    return model.name if shipped else str(model.folder.resolve())
 
 
 def find_motion(motion: str | Path) -> Path:
@@ -348,7 +364,7 @@ def _summary(result: RunResult, wall: float) -> dict[str, Any]:
     air = {j: float(last[i] - first[i]) for i, j in enumerate(model.joints)}
     return {
         "format": RUN_FORMAT, "version": RUN_VERSION,
-        "model": model.name, "motion": Path(result.motion.source).stem if result.motion.source else "",
+        "model": _model_reference(model), "motion": Path(result.motion.source).stem if result.motion.source else "",
         "description": result.motion.description,
         "joints": list(model.joints), "units": UNITS,
         "status": rec.status, "failure": rec.failure,

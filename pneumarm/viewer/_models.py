@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pneumarm.errors import ParameterError
-from pneumarm.models import models_root
+from pneumarm.models import mjcf_path, models_root
 from pneumarm.parameters import load_parameter_file
 
 __all__ = ["ModelFiles", "model_files", "pressure_ranges"]
@@ -55,7 +55,7 @@ def model_files(model: str | Path) -> ModelFiles:
                                      "folder holding one URDF, or a URDF path")
             urdf = found[0]
     mjcf = None
-    for candidate in (folder / "scene.xml", folder / f"{folder.name}.xml", urdf.with_suffix(".xml")):
+    for candidate in (mjcf_path(folder), urdf.with_suffix(".xml")):
         if candidate.is_file():
             mjcf = candidate
             break
