@@ -5,13 +5,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import inspect
-import math
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 from pneumarm.errors import ControllerError, ParameterError, SimulationError
+from pneumarm.joint_kind import display_unit
 
 __all__ = ["controller_options", "main", "parse_assignments"]
 
@@ -200,15 +200,15 @@ def _accuracy_table(summary: dict[str, Any]) -> str:
             f"{'settle':>8} {'oversh.':>8} {'pass':>4}"]
     for move in summary["moves"]:
         for joint, r in move["joints"].items():
-            scale, unit = (1e3, "mm") if r["unit"] == "m" else (180 / math.pi, "deg")
+            scale, unit = display_unit(r["unit"])
             settle = r["settle_s"]
             overshoot = "n/a" if r["overshoot_pct"] is None else f"{r['overshoot_pct']:.1f}%"
             rows.append(f"{move['step']:>4} {joint:<11} {r['target'] * scale:10.3f} {r['reached'] * scale:10.3f} "
                         f"{r['error'] * scale:9.3f} {r['tolerance'] * scale:6.3f} {unit:<4} "
                         f"{'never' if settle is None else f'{settle:.2f} s':>8} {overshoot:>8} "
                         f"{'ok' if r['passed'] else 'FAIL':>4}")
-        knocked = [f"{j} {r['peak_deviation'] * (1e3 if r['unit'] == 'm' else 180 / math.pi):.3f}"
-                   f"{' mm' if r['unit'] == 'm' else ' deg'}" for j, r in move.get("disturbance", {}).items()
+        knocked = [f"{j} {r['peak_deviation'] * display_unit(r['unit'])[0]:.3f} {display_unit(r['unit'])[1]}"
+                   for j, r in move.get("disturbance", {}).items()
                    if r["peak_deviation"] > 0.1 * r["tolerance"]]
         if knocked:
             rows.append(f"{'':>4} holding joints knocked by this move (peak): {', '.join(knocked)}")
@@ -236,8 +236,7 @@ def _worst_errors(summary: dict[str, Any]) -> str:
         for joint, r in move["joints"].items():
             worst[joint] = max(worst.get(joint, 0.0), abs(r["error"]))
             units[joint] = r["unit"]
-    parts = [f"{j} {e * 1e3:.3f} mm" if units[j] == "m" else f"{j} {math.degrees(e):.3f} deg"
-             for j, e in worst.items()]
+    parts = [f"{j} {e * display_unit(units[j])[0]:.3f} {display_unit(units[j])[1]}" for j, e in worst.items()]
     return "worst |error| per joint: " + ", ".join(parts)
 
 

@@ -20,6 +20,7 @@ import numpy as np
 from pneumarm import activation
 from pneumarm.bridge import DYN_P_REF, DYN_T_REF, pack_parameters
 from pneumarm.errors import ParameterError
+from pneumarm.joint_kind import JointKind
 from pneumarm.motion import JointSpec
 from pneumarm.parameters import ActuatorParameters, CascadeSettings, ParameterFile, load_parameter_file
 from pneumarm.preflight import check_stroke_volumes
@@ -96,7 +97,7 @@ class PneumaticModel:
     pressure_addresses: np.ndarray
     mass_addresses: np.ndarray
     gears: np.ndarray
-    joint_kinds: tuple[str, ...]
+    joint_kinds: tuple[JointKind, ...]
     extra: dict[str, object]
 
     def joint_limits(self, joint: str) -> tuple[float, float]:
@@ -119,7 +120,7 @@ class PneumaticModel:
             jtype = int(m.jnt_type[jid])
             if jtype not in (int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE)):
                 continue
-            kind = "slide" if jtype == int(mujoco.mjtJoint.mjJNT_SLIDE) else "hinge"
+            kind = JointKind.of_mujoco(jtype)
             low, high = (m.jnt_range[jid] if m.jnt_limited[jid] else (-np.inf, np.inf))
             specs.append(JointSpec(name=mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, jid), kind=kind,
                                    lower=float(low), upper=float(high)))
@@ -173,7 +174,7 @@ def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters
     act_start = model.actuator_actadr[aids].astype(np.int64)
     act_end = act_start + np.array([activation.pressure_slot(parameters[j].thermal_model) for j in joints],
                                    dtype=np.int64)
-    kinds = tuple("slide" if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE else "hinge" for j in jids)
+    kinds = tuple(JointKind.of_mujoco(int(model.jnt_type[j]), f"{mjcf.name}: joint of actuator") for j in jids)
     return PneumaticModel(
         name=name, folder=folder, model=model, joints=joints,
         parameters={j: parameters[j] for j in joints}, cascades=cascades,

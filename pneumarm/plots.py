@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from pneumarm.errors import ParameterError
+from pneumarm.joint_kind import display_unit
 from pneumarm.recording import Recording
 
 __all__ = ["DEFAULT_TOLERANCE", "PLOT_SAMPLES", "MoveMark", "move_marks", "period_average", "plot_run",
@@ -169,7 +170,7 @@ def sampled_switches(valve: np.ndarray) -> np.ndarray:
 
 
 def _scale(kind: str) -> tuple[float, str]:
-    return (1e3, "mm") if kind == "slide" else (180.0 / math.pi, "deg")
+    return display_unit(kind)
 
 
 def _mark_moves(axes: Any, marks: Sequence[MoveMark], label_axes: Any) -> None:

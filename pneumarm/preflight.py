@@ -35,6 +35,7 @@ import mujoco
 from pneumarm import pneumatics as phys
 from pneumarm.errors import ParameterError
 from pneumarm.health import PRESSURE_TOLERANCE
+from pneumarm.joint_kind import JointKind
 from pneumarm.parameters import ActuatorParameters, Iso6358Valve
 
 if TYPE_CHECKING:  # models imports this module
@@ -79,7 +80,7 @@ def check_stroke_volumes(model: mujoco.MjModel, joint_id: int, params: ActuatorP
     v_min, _ = stroke_volume_range(model, joint_id, params, gear)
     if v_min > 0.0:
         return
-    kind = "slide" if model.jnt_type[joint_id] == mujoco.mjtJoint.mjJNT_SLIDE else "hinge"
+    unit = JointKind.of_mujoco(int(model.jnt_type[joint_id]), f"joint {params.joint!r}").si_unit
     low, high = model.jnt_range[joint_id]
     d1, v0 = params.controlled_displacement, params.dead_volume
     # V0 + D1 gear (q - q_ref) > 0 at the end chamber 1 is smallest.
@@ -87,7 +88,6 @@ def check_stroke_volumes(model: mujoco.MjModel, joint_id: int, params: ActuatorP
         allowed = f"reference_position < {low + v0 / d1:g}"
     else:
         allowed = f"reference_position > {high - v0 / d1:g}"
-    unit = "m" if kind == "slide" else "rad"
     raise ParameterError(
         f"ActuatorParameters[{params.joint}].reference_position = {params.reference_position!r} {unit}: chamber 1 "
         f"volume V0 + D1 (q - reference_position) reaches {v_min:.3g} m^3 on the joint range [{low:g}, {high:g}] "

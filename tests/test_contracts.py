@@ -94,3 +94,20 @@ def test_every_model_is_stable_under_noisy_valve_commands(name: str) -> None:
         pressure = recording.signal("pressure", joint)
         assert np.isfinite(pressure).all()
         assert pressure.min() > 0.9 * params.atmospheric_pressure and pressure.max() < 1.1 * params.supply_pressure
+
+
+def test_joint_kinds_are_an_enum_that_reads_as_the_text() -> None:
+    from pneumarm.errors import ParameterError
+    from pneumarm.joint_kind import JointKind, display_unit
+
+    arm = load_model("mm2_arm")
+    kinds = dict(zip(arm.joints, arm.joint_kinds))
+    assert kinds["extend"] is JointKind.SLIDE and kinds["base_yaw"] is JointKind.HINGE
+    assert kinds["extend"] == "slide" and JointKind("hinge") is JointKind.HINGE  # the MJCF/run-file words
+    assert (JointKind.SLIDE.si_unit, JointKind.HINGE.si_unit) == ("m", "rad")
+    assert display_unit(JointKind.SLIDE) == display_unit("m") == (1e3, "mm")
+    assert display_unit("hinge") == display_unit("rad") == pytest.approx((57.29577951308232, "deg"))
+    with pytest.raises(ParameterError, match="must be a slide or hinge joint"):
+        JointKind.of_mujoco(int(mujoco.mjtJoint.mjJNT_FREE))
+    with pytest.raises(ParameterError, match="joint kind = 'ball'"):
+        display_unit("ball")

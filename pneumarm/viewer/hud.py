@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from pneumarm.joint_kind import display_unit
 from pneumarm.viewer.scene import PRESSURE_STOPS
 
 __all__ = ["HUD_COMMAND", "HudCommand", "display_scale", "joint_rows", "send_layout", "send_state",
@@ -59,7 +60,7 @@ def _finite(value: Any) -> Any:
 
 def display_scale(kind: str) -> tuple[float, str]:
     """Factor from SI to the display unit and its name: ``slide``/``prismatic`` mm, else deg."""
-    return (1e3, "mm") if kind in ("slide", "prismatic") else (180.0 / math.pi, "deg")
+    return display_unit(kind if kind in ("slide", "prismatic") else "hinge")
 
 
 def send_layout(visualizer: Any, *, title: str, subtitle: str, joints: Sequence[tuple[str, str]],
