@@ -100,6 +100,9 @@
     <general name="gripper" class="pneumatic" joint="gripper" gear="-1"/>
   </actuator>
 
+  <!-- For users of this MJCF outside pneumarm (MuJoCo's viewer, tools that read sensordata).
+       pneumarm's sensor front end reads qpos, qvel and act by address, with its own A/D,
+       noise and the controller's filters on top, and does not read these. -->
   <sensor>
     <jointpos name="base_yaw_position" joint="base_yaw"/>
     <jointvel name="base_yaw_velocity" joint="base_yaw"/>

@@ -47,6 +47,8 @@
     <general name="extend" class="pneumatic" joint="extend"/>
   </actuator>
 
+  <!-- For users of this MJCF outside pneumarm; pneumarm's sensor front end reads qpos, qvel
+       and act by address (with its own A/D, noise and filters) and does not read these. -->
   <sensor>
     <jointpos name="extend_position" joint="extend"/>
     <jointvel name="extend_velocity" joint="extend"/>
