@@ -417,7 +417,11 @@ def mjcf_text(pneumatics: dict[str, ActuatorParameters]) -> str:
     lines += ["  </equality>", "", "  <actuator>"]
     lines += [f'    <general name="{name}" class="pneumatic" joint="{name}" gear="{GEARS[name]}"/>'
               for name in ACTUATED]
-    lines += ["  </actuator>", "", "  <sensor>"]
+    lines += ["  </actuator>", "",
+              "  <!-- For users of this MJCF outside pneumarm (MuJoCo's viewer, tools that read sensordata).",
+              "       pneumarm's sensor front end reads qpos, qvel and act by address, with its own A/D,",
+              "       noise and the controller's filters on top, and does not read these. -->",
+              "  <sensor>"]
     for joint in JOINTS:
         if joint.kind != "fixed":
             lines.append(f'    <jointpos name="{joint.name}_position" joint="{joint.name}"/>')
