@@ -121,6 +121,8 @@ class PwmCascadeController:
     """The paper's cascade: outer position/velocity loop, inner PI pressure loop, PWM duty."""
 
     name = "pwm_cascade"
+    SETTINGS = CascadeSettings
+    """Per-joint settings: the model's ``[controllers.<joint>]`` tables (pneumarm.controller_registry)."""
 
     def __init__(self, settings: dict[str, CascadeSettings] | None = None, *,
                  friction_feedforward: bool = True, model_feedforward: bool = True,

@@ -112,21 +112,27 @@ def parse_assignments(assignments: list[str], model: Any, controller: str = "pwm
     Raises:
         ParameterError: naming the assignment and what it must be.
     """
+    from pneumarm.controller_registry import controller_settings, resolve_controller, settings_class
     from pneumarm.parameters import ActuatorParameters, CascadeSettings
     from pneumarm.run import RunSettings
     from pneumarm.sensors import SensorSettings
 
+    # controller.<joint>.<setting> sets a field of the controller's per-joint settings dataclass
+    # (its SETTINGS; the PWM cascade's CascadeSettings, also the default for controllers without).
+    controller_class = resolve_controller(controller)
+    declared = settings_class(controller_class) or CascadeSettings
     actuator_fields = {f.name for f in dataclasses.fields(ActuatorParameters)} - {"joint", "valve"}
-    cascade_fields = {f.name for f in dataclasses.fields(CascadeSettings)}
+    cascade_fields = {f.name for f in dataclasses.fields(declared)}
     run_fields = {f.name for f in dataclasses.fields(RunSettings)} - {"sensors", "native"}
     sensor_fields = {f.name for f in dataclasses.fields(SensorSettings)}
     types = {**_field_types(RunSettings), **{f"sensors.{k}": t for k, t in _field_types(SensorSettings).items()},
-             **{f"cascade.{k}": t for k, t in _field_types(CascadeSettings).items()},
+             **{f"cascade.{k}": t for k, t in _field_types(declared).items()},
              **{f"actuator.{k}": t for k, t in _field_types(ActuatorParameters).items()}}
     option_types = controller_options(controller)
     run: dict[str, Any] = {}
     sensors: dict[str, Any] = {}
-    cascades = dict(model.cascades)
+    cascades = dict(model.cascades) if declared is CascadeSettings else controller_settings(controller_class, model)
+    settable = tuple(cascades) if declared is CascadeSettings else tuple(model.joints)
     changes: dict[str, dict[str, Any]] = {}
     options: dict[str, Any] = {}
     masses: dict[str, Any] = {}
@@ -144,17 +150,18 @@ def parse_assignments(assignments: list[str], model: Any, controller: str = "pwm
             sensors[parts[1]] = _typed(text, types[key], key)
         elif len(parts) == 2 and parts[0] == "controller" and parts[1] in option_types:
             options[parts[1]] = _typed(text, option_types[parts[1]], key)
-        elif len(parts) == 2 and parts[0] == "controller" and parts[1] in CONTROLLER_OPTIONS + tuple(cascades):
+        elif len(parts) == 2 and parts[0] == "controller" and parts[1] in CONTROLLER_OPTIONS + settable:
             listed = ", ".join(sorted(option_types)) or "(none)"
-            if parts[1] in cascades:
+            if parts[1] in settable:
                 raise ParameterError(f"--set {key!r}: a joint's setting is controller.{parts[1]}.<"
                                      f"{'|'.join(sorted(cascade_fields))}>; options of controller {controller!r}: "
                                      f"{listed}")
             raise ParameterError(f"--set {key!r}: {parts[1]!r} is not an option of controller {controller!r}; its "
                                  f"options: {listed}")
-        elif len(parts) == 3 and parts[0] == "controller" and parts[1] in cascades and parts[2] in cascade_fields:
+        elif len(parts) == 3 and parts[0] == "controller" and parts[1] in settable and parts[2] in cascade_fields:
             value = _typed(text, types[f"cascade.{parts[2]}"], key)
-            cascades[parts[1]] = dataclasses.replace(cascades[parts[1]], **{parts[2]: value})
+            current = cascades[parts[1]] if parts[1] in cascades else declared()
+            cascades[parts[1]] = dataclasses.replace(current, **{parts[2]: value})
         elif len(parts) == 2 and parts[0] in model.parameters and parts[1] in actuator_fields:
             changes.setdefault(parts[0], {})[parts[1]] = _typed(text, types[f"actuator.{parts[1]}"], key)
         elif len(parts) == 3 and parts[0] == "scene" and parts[2] == "mass":

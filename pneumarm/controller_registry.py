@@ -21,6 +21,7 @@ is refused with the list of the options the class accepts.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import inspect
 from importlib import metadata
@@ -28,8 +29,12 @@ from typing import Any
 
 from pneumarm.errors import ParameterError
 
-__all__ = ["ENTRY_POINT_GROUP", "available_controllers", "check_options", "controller_options",
-           "make_controller", "resolve_controller"]
+__all__ = ["ENTRY_POINT_GROUP", "SETTINGS_TABLE", "available_controllers", "check_options", "controller_options",
+           "controller_settings", "make_controller", "resolve_controller", "settings_class"]
+
+SETTINGS_TABLE = "controller_settings"
+"""Top-level table of a model's ``pneumatics.toml`` holding per-joint settings of any controller:
+``[controller_settings.<controller name>.<joint>]``. (The PWM cascade's are ``[controllers.<joint>]``.)"""
 
 ENTRY_POINT_GROUP = "pneumarm.controllers"
 """Entry-point group through which installed packages register controllers."""
@@ -179,3 +184,51 @@ def make_configured_controller(spec: str, options: dict[str, Any], cascades: dic
         raise ParameterError(f"controller {spec!r}: takes no per-joint settings, so controller.<joint>.<setting> "
                              f"(changed for {changed}) cannot apply; its options: {list(controller_options(cls))}")
     return make_controller(spec, **options)
+
+
+def settings_class(cls: Any) -> Any:
+    """The frozen dataclass of per-joint settings a controller class declares (``SETTINGS``), or None.
+
+    A controller that declares one takes ``settings: dict[str, SETTINGS]`` (by joint) in its
+    constructor; the model's parameter file and ``--set controller.<joint>.<setting>`` fill it.
+    """
+    declared = getattr(cls, "SETTINGS", None)
+    return declared if declared is not None and dataclasses.is_dataclass(declared) else None
+
+
+def controller_settings(cls: Any, model: Any) -> dict[str, Any]:
+    """Per-joint settings of controller class ``cls`` from ``model``'s parameter file, by joint.
+
+    The PWM cascade's (``SETTINGS`` is :class:`~pneumarm.parameters.CascadeSettings`) are the
+    model's ``[controllers.<joint>]`` tables; any other controller's are its
+    ``[controller_settings.<cls.name>.<joint>]`` tables, built into ``cls.SETTINGS``. Joints
+    without a table get none (the controller's defaults apply).
+
+    Raises:
+        ParameterError: for a table naming a joint without an actuator, or a setting the
+            dataclass does not have or rejects (the message names the table).
+    """
+    from pneumarm.parameters import CascadeSettings
+
+    declared = settings_class(cls)
+    if declared is None:
+        return {}
+    if declared is CascadeSettings:
+        return dict(model.cascades)
+    name = getattr(cls, "name", cls.__name__)
+    tables = model.extra.get(SETTINGS_TABLE, {}).get(name, {})
+    where = f"{model.folder / 'pneumatics.toml'}: [{SETTINGS_TABLE}.{name}]"
+    unknown = sorted(set(tables) - set(model.joints))
+    if unknown:
+        raise ParameterError(f"{where}: names joints without actuators: {unknown}; allowed: {list(model.joints)}")
+    fields = {f.name for f in dataclasses.fields(declared)}
+    settings = {}
+    for joint, table in tables.items():
+        for key in table:
+            if key not in fields:
+                raise ParameterError(f"{where}.{joint}: {key!r}: must be one of {sorted(fields)}")
+        try:
+            settings[joint] = declared(**table)
+        except (TypeError, ValueError) as error:
+            raise ParameterError(f"{where}.{joint}: {error}") from None
+    return settings
