@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from pneumarm import motion
 from pneumarm.errors import ParameterError
 from pneumarm.joint_kind import display_unit
 from pneumarm.recording import Recording
@@ -39,8 +40,9 @@ PLOT_SAMPLES = 10000
 keeps memory and drawing time flat (drawing 20,000 samples per line took 20 MB more); a figure
 1200 pixels wide shows no more anyway."""
 
-DEFAULT_TOLERANCE = {"slide": 0.5e-3, "hinge": math.radians(0.2)}
-"""Error-panel tolerance band per joint kind: 0.5 mm [m] (prismatic), 0.2 deg [rad] (revolute)."""
+DEFAULT_TOLERANCE = motion.DEFAULT_TOLERANCE
+"""Error-panel tolerance band per joint kind: the motion format's default, 0.5 mm [m] (prismatic), 0.2 deg [rad]
+(revolute)."""
 
 _MOVE_COLOR = "0.55"
 _BAND_COLOR = "tab:green"

@@ -54,8 +54,6 @@ from pneumarm.trajectory import Trajectory
 __all__ = ["MotionReference", "RunResult", "RunSettings", "available_motions", "cascade_options",
            "expected_output_bytes", "find_motion", "run_motion", "write_results"]
 
-SETTLE_BAND = {"slide": 0.5e-3, "hinge": math.radians(0.2)}
-"""Accuracy bands of the arm's positioning spec: 0.5 mm (prismatic), 0.2 deg (revolute)."""
 REST_BAND = {"slide": 0.05e-3, "hinge": math.radians(0.02)}
 """The load counts as at rest once it stays within this band of its final position."""
 
@@ -402,10 +400,6 @@ def _fault_report(rec: Recording, faults: list[dict[str, Any]], model: Pneumatic
                 errors[joint] = {"max_abs_error": float(np.max(np.abs(error))), "final_error": float(error[-1])}
         report.append({**event, "until_s": end, "position_errors": errors})
     return report
-
-
-def _sample_period(rec: Recording) -> float:
-    return float(rec.times[1] - rec.times[0]) if rec.size > 1 else 0.0
 
 
 _LOG = logging.getLogger("pneumarm.run")
