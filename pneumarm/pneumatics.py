@@ -45,7 +45,7 @@ STANDARD_DENSITY = 1.185
 @njit(cache=True)
 def critical_pressure_ratio(gamma: float) -> float:
     """Critical pressure ratio r_c = (2/(gamma+1))^(gamma/(gamma-1)) [-] (0.528 for air)."""
-    return (2.0 / (gamma + 1.0)) ** (gamma / (gamma - 1.0))
+    return float((2.0 / (gamma + 1.0)) ** (gamma / (gamma - 1.0)))
 
 
 @njit(cache=True)
@@ -174,7 +174,7 @@ def polytropic_temperature(pressure: float, reference_pressure: float,
 
     T = T0 (p/p0)^((n-1)/n); n = 1 is isothermal.
     """
-    return reference_temperature * (pressure / reference_pressure) ** ((exponent - 1.0) / exponent)
+    return float(reference_temperature * (pressure / reference_pressure) ** ((exponent - 1.0) / exponent))
 
 
 @njit(cache=True)
