@@ -390,9 +390,11 @@ def _list(_: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
+    import logging
+
     from pneumarm.reproduce import reproduce
 
-    reproduce(args.out)
+    reproduce(args.out, progress=logging.getLogger("pneumarm.reproduce").info)  # -q silences it
     return 0
 
 

@@ -93,3 +93,20 @@ def test_progress_on_a_terminal_is_a_bar_ending_full(monkeypatch: pytest.MonkeyP
     report.finish(10.0, 10.0)
     text = stream.getvalue()
     assert text.startswith("\r  [#######......") and text.endswith(f"[{'#' * 30}]  10.00 / 10.00 s simulated\n")
+
+
+def test_reproduce_progress_is_logged(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+                                      tmp_path: Path) -> None:
+    def fake(out: str, progress: object = print) -> list[object]:
+        progress(f"case 1 of 1 -> {out}")  # type: ignore[operator]
+        return []
+
+    monkeypatch.setattr("pneumarm.reproduce.reproduce", fake)
+    try:
+        assert main(["reproduce", "--out", str(tmp_path)]) == 0
+        captured = capsys.readouterr()
+        assert captured.err == f"case 1 of 1 -> {tmp_path}\n" and captured.out == ""
+        assert main(["-q", "reproduce", "--out", str(tmp_path)]) == 0
+        assert capsys.readouterr() == ("", "")
+    finally:
+        configure_logging(0)
