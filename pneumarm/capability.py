@@ -35,11 +35,11 @@ import mujoco
 import numpy as np
 
 from pneumarm import _validate as v
-from pneumarm import pneumatics as phys
 from pneumarm.errors import ParameterError
 from pneumarm.gains import valve_flows
 from pneumarm.models import PneumaticModel
 from pneumarm.motion import GripStep, Motion, MoveStep, ReleaseStep
+from pneumarm.trajectory import minimum_jerk
 
 __all__ = ["CapabilitySettings", "MoveCapability", "assess_motion", "move_utilisation", "shortest_duration",
            "time_scaled"]
@@ -183,12 +183,9 @@ class _Dynamics:
 
 def _profiles(start: np.ndarray, target: np.ndarray, duration: float, samples: int
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    s = np.linspace(0.0, 1.0, samples)[:, None]
-    dx = (target - start)[None, :]
-    x = start + dx * s**3 * (10.0 + s * (-15.0 + 6.0 * s))
-    velocity = dx * s**2 * (30.0 + s * (-60.0 + 30.0 * s)) / duration
-    acceleration = dx * s * (60.0 + s * (-180.0 + 120.0 * s)) / duration**2
-    return s[:, 0] * duration, x, velocity, acceleration
+    t = np.linspace(0.0, 1.0, samples) * duration
+    x, velocity, acceleration = minimum_jerk(t[:, None], duration, start[None, :], target[None, :])
+    return t, x, velocity, acceleration
 
 
 def _utilisation(model: PneumaticModel, dynamics: _Dynamics, start: np.ndarray, target: np.ndarray,
@@ -223,7 +220,7 @@ def _utilisation(model: PneumaticModel, dynamics: _Dynamics, start: np.ndarray, 
                          prm.supply_pressure * 0.999)
         p_path = np.clip(pressure, prm.atmospheric_pressure * 1.001, prm.supply_pressure * 0.999)
         rate = np.gradient(smooth, t)
-        volume = phys.chamber_volume(gear * x[:, j], gear * prm.reference_position, area, prm.dead_volume)
+        volume = prm.chamber_volume(x[:, j], gear)
         rt = prm.gas_constant * prm.supply_temperature
         mdot = (volume * rate / prm.polytropic_exponent + p_path * area * gear * velocity[:, j]) / rt
         fill, exhaust = np.array([valve_flows(prm, float(p)) for p in p_path]).T

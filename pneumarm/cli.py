@@ -5,15 +5,28 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import inspect
-import math
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 from pneumarm.errors import ControllerError, ParameterError, SimulationError
+from pneumarm.joint_kind import display_unit
 
 __all__ = ["controller_options", "main", "parse_assignments"]
+
+EXIT_CODES = """exit codes: 0 success, 1 --check failed, 2 bad input, 3 run diverged (or the controller
+failed), 130 interrupted"""
+
+
+def _version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("pneumarm")
+    except metadata.PackageNotFoundError:  # a source checkout that was never installed
+        return "unknown (not installed)"
+
 
 CONTROLLER_OPTIONS = ("friction_feedforward", "model_feedforward", "inertia_feedforward", "bias_feedforward",
                       "velocity_lead", "dead_band", "saturation_handling", "load_compensation")
@@ -99,21 +112,27 @@ def parse_assignments(assignments: list[str], model: Any, controller: str = "pwm
     Raises:
         ParameterError: naming the assignment and what it must be.
     """
+    from pneumarm.controller_registry import controller_settings, resolve_controller, settings_class
     from pneumarm.parameters import ActuatorParameters, CascadeSettings
     from pneumarm.run import RunSettings
     from pneumarm.sensors import SensorSettings
 
+    # controller.<joint>.<setting> sets a field of the controller's per-joint settings dataclass
+    # (its SETTINGS; the PWM cascade's CascadeSettings, also the default for controllers without).
+    controller_class = resolve_controller(controller)
+    declared = settings_class(controller_class) or CascadeSettings
     actuator_fields = {f.name for f in dataclasses.fields(ActuatorParameters)} - {"joint", "valve"}
-    cascade_fields = {f.name for f in dataclasses.fields(CascadeSettings)}
+    cascade_fields = {f.name for f in dataclasses.fields(declared)}
     run_fields = {f.name for f in dataclasses.fields(RunSettings)} - {"sensors", "native"}
     sensor_fields = {f.name for f in dataclasses.fields(SensorSettings)}
     types = {**_field_types(RunSettings), **{f"sensors.{k}": t for k, t in _field_types(SensorSettings).items()},
-             **{f"cascade.{k}": t for k, t in _field_types(CascadeSettings).items()},
+             **{f"cascade.{k}": t for k, t in _field_types(declared).items()},
              **{f"actuator.{k}": t for k, t in _field_types(ActuatorParameters).items()}}
     option_types = controller_options(controller)
     run: dict[str, Any] = {}
     sensors: dict[str, Any] = {}
-    cascades = dict(model.cascades)
+    cascades = dict(model.cascades) if declared is CascadeSettings else controller_settings(controller_class, model)
+    settable = tuple(cascades) if declared is CascadeSettings else tuple(model.joints)
     changes: dict[str, dict[str, Any]] = {}
     options: dict[str, Any] = {}
     masses: dict[str, Any] = {}
@@ -131,17 +150,18 @@ def parse_assignments(assignments: list[str], model: Any, controller: str = "pwm
             sensors[parts[1]] = _typed(text, types[key], key)
         elif len(parts) == 2 and parts[0] == "controller" and parts[1] in option_types:
             options[parts[1]] = _typed(text, option_types[parts[1]], key)
-        elif len(parts) == 2 and parts[0] == "controller" and parts[1] in CONTROLLER_OPTIONS + tuple(cascades):
+        elif len(parts) == 2 and parts[0] == "controller" and parts[1] in CONTROLLER_OPTIONS + settable:
             listed = ", ".join(sorted(option_types)) or "(none)"
-            if parts[1] in cascades:
+            if parts[1] in settable:
                 raise ParameterError(f"--set {key!r}: a joint's setting is controller.{parts[1]}.<"
                                      f"{'|'.join(sorted(cascade_fields))}>; options of controller {controller!r}: "
                                      f"{listed}")
             raise ParameterError(f"--set {key!r}: {parts[1]!r} is not an option of controller {controller!r}; its "
                                  f"options: {listed}")
-        elif len(parts) == 3 and parts[0] == "controller" and parts[1] in cascades and parts[2] in cascade_fields:
+        elif len(parts) == 3 and parts[0] == "controller" and parts[1] in settable and parts[2] in cascade_fields:
             value = _typed(text, types[f"cascade.{parts[2]}"], key)
-            cascades[parts[1]] = dataclasses.replace(cascades[parts[1]], **{parts[2]: value})
+            current = cascades[parts[1]] if parts[1] in cascades else declared()
+            cascades[parts[1]] = dataclasses.replace(current, **{parts[2]: value})
         elif len(parts) == 2 and parts[0] in model.parameters and parts[1] in actuator_fields:
             changes.setdefault(parts[0], {})[parts[1]] = _typed(text, types[f"actuator.{parts[1]}"], key)
         elif len(parts) == 3 and parts[0] == "scene" and parts[2] == "mass":
@@ -187,15 +207,15 @@ def _accuracy_table(summary: dict[str, Any]) -> str:
             f"{'settle':>8} {'oversh.':>8} {'pass':>4}"]
     for move in summary["moves"]:
         for joint, r in move["joints"].items():
-            scale, unit = (1e3, "mm") if r["unit"] == "m" else (180 / math.pi, "deg")
+            scale, unit = display_unit(r["unit"])
             settle = r["settle_s"]
             overshoot = "n/a" if r["overshoot_pct"] is None else f"{r['overshoot_pct']:.1f}%"
             rows.append(f"{move['step']:>4} {joint:<11} {r['target'] * scale:10.3f} {r['reached'] * scale:10.3f} "
                         f"{r['error'] * scale:9.3f} {r['tolerance'] * scale:6.3f} {unit:<4} "
                         f"{'never' if settle is None else f'{settle:.2f} s':>8} {overshoot:>8} "
                         f"{'ok' if r['passed'] else 'FAIL':>4}")
-        knocked = [f"{j} {r['peak_deviation'] * (1e3 if r['unit'] == 'm' else 180 / math.pi):.3f}"
-                   f"{' mm' if r['unit'] == 'm' else ' deg'}" for j, r in move.get("disturbance", {}).items()
+        knocked = [f"{j} {r['peak_deviation'] * display_unit(r['unit'])[0]:.3f} {display_unit(r['unit'])[1]}"
+                   for j, r in move.get("disturbance", {}).items()
                    if r["peak_deviation"] > 0.1 * r["tolerance"]]
         if knocked:
             rows.append(f"{'':>4} holding joints knocked by this move (peak): {', '.join(knocked)}")
@@ -223,8 +243,7 @@ def _worst_errors(summary: dict[str, Any]) -> str:
         for joint, r in move["joints"].items():
             worst[joint] = max(worst.get(joint, 0.0), abs(r["error"]))
             units[joint] = r["unit"]
-    parts = [f"{j} {e * 1e3:.3f} mm" if units[j] == "m" else f"{j} {math.degrees(e):.3f} deg"
-             for j, e in worst.items()]
+    parts = [f"{j} {e * display_unit(units[j])[0]:.3f} {display_unit(units[j])[1]}" for j, e in worst.items()]
     return "worst |error| per joint: " + ", ".join(parts)
 
 
@@ -256,7 +275,7 @@ def _run(args: argparse.Namespace, motion: str) -> int:
     if getattr(args, "still", None) or getattr(args, "video", None):
         _picture_options(args, model)  # bad picture options fail before the simulation runs
     with RunFolder.open(out, overwrite=args.overwrite) as folder:
-        observer = None
+        observer: Any = None  # the live viewer: an observer that is also told the trajectory
         viewer = None
         if getattr(args, "view", False):
             from pneumarm.viewer import open_live_viewer
@@ -265,6 +284,7 @@ def _run(args: argparse.Namespace, motion: str) -> int:
                                       motion=path.stem)
             print(f"meshcat viewer: {viewer.url}")
             observer = viewer  # an observer that is also told the trajectory (its ghost shows each move's target)
+        # The header of the command's output (stdout), not a log message.
         print(f"running {path.stem} on {model.name} with {controller.name} -> {out}", flush=True)
         failure = None
         try:
@@ -370,9 +390,11 @@ def _list(_: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
+    import logging
+
     from pneumarm.reproduce import reproduce
 
-    reproduce(args.out)
+    reproduce(args.out, progress=logging.getLogger("pneumarm.reproduce").info)  # -q silences it
     return 0
 
 
@@ -439,7 +461,15 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="pneumarm", description=__doc__)
+    parser = argparse.ArgumentParser(prog="pneumarm", description=__doc__, epilog=EXIT_CODES,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}",
+                        help="print the installed version and exit")
+    loudness = parser.add_mutually_exclusive_group()
+    loudness.add_argument("-q", "--quiet", action="store_const", const=-1, dest="verbosity", default=0,
+                          help="only warnings and errors on stderr (no progress)")
+    loudness.add_argument("-v", "--verbose", action="store_const", const=1, dest="verbosity",
+                          help="also debug messages on stderr")
     sub = parser.add_subparsers(dest="command", required=True)
 
     def run_options(p: argparse.ArgumentParser, out: str) -> None:
@@ -480,19 +510,19 @@ def build_parser() -> argparse.ArgumentParser:
     run_options(run, "runs/latest")
     run.add_argument("--view", action="store_true", help="also show it live in meshcat")
     run.add_argument("--speed", type=float, default=1.0, help="live view speed factor")
-    run.add_argument("--open-browser", action="store_true")
+    run.add_argument("--open-browser", action="store_true", help="open the viewer's page in the web browser")
     run.set_defaults(func=lambda a: _run(a, a.motion))
     view = sub.add_parser("view", help="simulate a motion and watch it live in meshcat")
-    view.add_argument("motion")
+    view.add_argument("motion", help="motion file or shipped motion name (pneumarm list)")
     run_options(view, "runs/view")
     view.add_argument("--speed", type=float, default=1.0, help="speed factor against the wall clock")
-    view.add_argument("--open-browser", action="store_true")
+    view.add_argument("--open-browser", action="store_true", help="open the viewer's page in the web browser")
     view.add_argument("--close", dest="keep_open", action="store_false",
                       help="close the viewer when the motion ends (default: keep it until Ctrl-C)")
     view.set_defaults(func=lambda a: _run(argparse.Namespace(**{**vars(a), "view": True}), a.motion))
     sub.add_parser("list", help="list models, motions and controllers").set_defaults(func=_list)
     rep = sub.add_parser("reproduce", help="reproduce the paper's Figs 4, 6, 7, 8 (single axis)")
-    rep.add_argument("--out", default="runs/reproduce")
+    rep.add_argument("--out", default="runs/paper", help="output folder (default: %(default)s)")
     rep.set_defaults(func=_reproduce)
     sweep = sub.add_parser("sweep", help="run a study: sweeps and Monte Carlo over parameters and controllers")
     sweep.add_argument("targets", nargs="+", metavar="TARGET",
@@ -508,16 +538,17 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--set", action="append", metavar="KEY=VALUE", help="fixed for every case (as for run)")
     sweep.add_argument("--out", required=True, help="study folder (results.parquet, plots/)")
     sweep.add_argument("--workers", type=int, help="parallel cases (default: every core)")
-    sweep.add_argument("--backend", default="local", choices=("local", "ray"))
+    sweep.add_argument("--backend", default="local", choices=("local", "ray"),
+                       help="where cases run: local processes or a Ray cluster (default: %(default)s)")
     sweep.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
     sweep.add_argument("--overwrite", action="store_true", help="discard earlier results in --out")
     sweep.add_argument("--keep-runs", action="store_true", help="keep each case's run folder in --out/runs/")
     sweep.add_argument("--no-plots", action="store_true", help="write no plots")
     sweep.set_defaults(func=_sweep)
     replay_p = sub.add_parser("replay", help="replay a recorded run in meshcat")
-    replay_p.add_argument("run_dir")
+    replay_p.add_argument("run_dir", help="folder of a recorded run (the --out of pneumarm run)")
     replay_p.add_argument("--html", help="write a self-contained HTML animation instead")
-    replay_p.add_argument("--open-browser", action="store_true")
+    replay_p.add_argument("--open-browser", action="store_true", help="open the viewer's page in the web browser")
     replay_p.set_defaults(func=_replay)
     return parser
 
@@ -525,6 +556,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pneumarm`` command."""
     args = build_parser().parse_args(argv)
+    from pneumarm.progress import configure_logging
+
+    configure_logging(args.verbosity)
     try:
         return int(args.func(args))
     except ParameterError as error:

@@ -12,17 +12,21 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
 
+from pneumarm import activation
 from pneumarm.bridge import DYN_P_REF, DYN_T_REF, pack_parameters
 from pneumarm.errors import ParameterError
+from pneumarm.joint_kind import JointKind
 from pneumarm.motion import JointSpec
 from pneumarm.parameters import ActuatorParameters, CascadeSettings, ParameterFile, load_parameter_file
 from pneumarm.preflight import check_stroke_volumes
 
-__all__ = ["PneumaticModel", "available_models", "load_model", "model_folder", "models_root", "replace_parameter",
+__all__ = ["PneumaticModel", "available_models", "load_model", "mjcf_path", "model_folder", "models_root",
+           "replace_parameter",
            "with_body_masses"]
 
 
@@ -55,7 +59,8 @@ def model_folder(name: str | Path) -> Path:
     return folder
 
 
-def _mjcf_path(folder: Path) -> Path:
+def mjcf_path(folder: Path) -> Path:
+    """A model folder's MJCF: ``scene.xml`` if present, else ``<folder name>.xml`` (it may not exist)."""
     scene = folder / "scene.xml"
     return scene if scene.is_file() else folder / f"{folder.name}.xml"
 
@@ -92,7 +97,7 @@ class PneumaticModel:
     pressure_addresses: np.ndarray
     mass_addresses: np.ndarray
     gears: np.ndarray
-    joint_kinds: tuple[str, ...]
+    joint_kinds: tuple[JointKind, ...]
     extra: dict[str, object]
 
     def joint_limits(self, joint: str) -> tuple[float, float]:
@@ -104,7 +109,8 @@ class PneumaticModel:
     @property
     def gripper(self) -> str | None:
         """The joint commanded by grip/release steps (``gripper = "..."`` in pneumatics.toml)."""
-        return self.extra.get("gripper")
+        gripper = self.extra.get("gripper")
+        return gripper if isinstance(gripper, str) else None
 
     def joint_specs(self) -> list[JointSpec]:
         """Name, kind and limits of every slide and hinge joint, for validating motions."""
@@ -114,7 +120,7 @@ class PneumaticModel:
             jtype = int(m.jnt_type[jid])
             if jtype not in (int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE)):
                 continue
-            kind = "slide" if jtype == int(mujoco.mjtJoint.mjJNT_SLIDE) else "hinge"
+            kind = JointKind.of_mujoco(jtype)
             low, high = (m.jnt_range[jid] if m.jnt_limited[jid] else (-np.inf, np.inf))
             specs.append(JointSpec(name=mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, jid), kind=kind,
                                    lower=float(low), upper=float(high)))
@@ -134,7 +140,7 @@ class PneumaticModel:
 
 def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters],
                cascades: dict[str, CascadeSettings], extra: dict[str, object]) -> PneumaticModel:
-    mjcf = _mjcf_path(folder)
+    mjcf = mjcf_path(folder)
     model = mujoco.MjModel.from_xml_path(str(mjcf))
     user = mujoco.mjtDyn.mjDYN_USER
     rows = []
@@ -166,15 +172,16 @@ def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters
     aids = np.array([r[0] for r in rows], dtype=np.int64)
     jids = np.array([r[1] for r in rows], dtype=np.int64)
     act_start = model.actuator_actadr[aids].astype(np.int64)
-    act_end = act_start + model.actuator_actnum[aids] - 1
-    kinds = tuple("slide" if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE else "hinge" for j in jids)
+    act_end = act_start + np.array([activation.pressure_slot(parameters[j].thermal_model) for j in joints],
+                                   dtype=np.int64)
+    kinds = tuple(JointKind.of_mujoco(int(model.jnt_type[j]), f"{mjcf.name}: joint of actuator") for j in jids)
     return PneumaticModel(
         name=name, folder=folder, model=model, joints=joints,
         parameters={j: parameters[j] for j in joints}, cascades=cascades,
         actuator_ids=aids, joint_ids=jids,
         qpos_addresses=model.jnt_qposadr[jids].astype(np.int64),
         dof_addresses=model.jnt_dofadr[jids].astype(np.int64),
-        pressure_addresses=act_end, mass_addresses=act_start + 1,
+        pressure_addresses=act_end, mass_addresses=act_start + activation.SUPPLY_MASS,
         gears=model.actuator_gear[aids, 0].copy(), joint_kinds=kinds, extra=extra)
 
 
@@ -199,7 +206,7 @@ def load_model(name: str | Path, **overrides: ActuatorParameters) -> PneumaticMo
     return _configure(folder.name, folder, parameters, dict(file.cascades), dict(file.extra))
 
 
-def replace_parameter(model: PneumaticModel, joint: str, **changes: object) -> PneumaticModel:
+def replace_parameter(model: PneumaticModel, joint: str, **changes: Any) -> PneumaticModel:
     """Recompile ``model`` with ``dataclasses.replace`` applied to one joint's parameters."""
     if joint not in model.parameters:
         raise ParameterError(f"joint = {joint!r}: must be one of {list(model.joints)}")

@@ -23,10 +23,10 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import logging
 import math
 import shutil
 import signal
-import sys
 import threading
 import time as wallclock
 import tomllib
@@ -44,6 +44,7 @@ from pneumarm.errors import ParameterError, SimulationError
 from pneumarm.health import PRESSURE_TOLERANCE
 from pneumarm.models import PneumaticModel, available_models, load_model, models_root
 from pneumarm.motion import FaultStep, HoldStep, Motion, MotionError, check_motion, load_motion
+from pneumarm.progress import ProgressReport
 from pneumarm.recording import SIGNALS, UNITS, Recording, column_names
 from pneumarm.runfolder import RUN_FORMAT, RUN_VERSION, SUMMARY, TIMESERIES, RunFolder
 from pneumarm.sensors import SensorSettings
@@ -53,15 +54,29 @@ from pneumarm.trajectory import Trajectory
 __all__ = ["MotionReference", "RunResult", "RunSettings", "available_motions", "cascade_options",
            "expected_output_bytes", "find_motion", "run_motion", "write_results"]
 
-SETTLE_BAND = {"slide": 0.5e-3, "hinge": math.radians(0.2)}
-"""Accuracy bands of the arm's positioning spec: 0.5 mm (prismatic), 0.2 deg (revolute)."""
 REST_BAND = {"slide": 0.05e-3, "hinge": math.radians(0.02)}
 """The load counts as at rest once it stays within this band of its final position."""
 
 
 def available_motions() -> dict[str, Path]:
-    """Shipped motions by name (``models/<model>/motions/<name>.toml``); names are unique."""
-    return {p.stem: p for p in sorted(models_root().glob("*/motions/*.toml"))}
+    """Shipped motions by name (``models/<model>/motions/<name>.toml``).
+
+    Raises:
+        ParameterError: if two models ship a motion of the same name (a name must say which).
+    """
+    motions: dict[str, Path] = {}
+    for path in sorted(models_root().glob("*/motions/*.toml")):
+        if path.stem in motions:
+            raise ParameterError(f"motion {path.stem!r} is shipped twice: {motions[path.stem]} and {path}; "
+                                 "motion names must be unique across models")
+        motions[path.stem] = path
+    return motions
+
+
+def _model_reference(model: PneumaticModel) -> str:
+    """How a run names its model: a shipped model by name, any other by its folder (so replay finds it)."""
+    shipped = model.folder.resolve().parent == models_root().resolve()
+    return model.name if shipped else str(model.folder.resolve())
 
 
 def find_motion(motion: str | Path) -> Path:
@@ -271,7 +286,7 @@ def _grip_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel) 
             continue
         k = min(int(np.searchsorted(t, seg.t_end - 1e-12)), rec.size - 1)
         pressure = float(rec.signal("pressure", joint)[k])
-        force = prm.controlled_displacement * pressure - prm.holding_force_offset()
+        force = prm.piston_force(pressure)
         out.append({"step": seg.number, "label": seg.label, "commanded_N": seg.grip_force,
                     "achieved_N": force, "opening_m": float(rec.signal("position", joint)[k])})
     return out
@@ -347,7 +362,7 @@ def _summary(result: RunResult, wall: float) -> dict[str, Any]:
     air = {j: float(last[i] - first[i]) for i, j in enumerate(model.joints)}
     return {
         "format": RUN_FORMAT, "version": RUN_VERSION,
-        "model": model.name, "motion": Path(result.motion.source).stem if result.motion.source else "",
+        "model": _model_reference(model), "motion": Path(result.motion.source).stem if result.motion.source else "",
         "description": result.motion.description,
         "joints": list(model.joints), "units": UNITS,
         "status": rec.status, "failure": rec.failure,
@@ -387,15 +402,8 @@ def _fault_report(rec: Recording, faults: list[dict[str, Any]], model: Pneumatic
     return report
 
 
-def _sample_period(rec: Recording) -> float:
-    return float(rec.times[1] - rec.times[0]) if rec.size > 1 else 0.0
-
-
-def _progress(simulated: float, total: float) -> None:
-    width = 30
-    done = int(width * simulated / total)
-    sys.stderr.write(f"\r  [{'#' * done}{'.' * (width - done)}] {simulated:6.2f} / {total:.2f} s simulated")
-    sys.stderr.flush()
+_LOG = logging.getLogger("pneumarm.run")
+_progress = ProgressReport(_LOG)  # a bar on a terminal, else a log line every 10 %
 
 
 def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None = None, *,
@@ -498,8 +506,9 @@ def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None =
             except OSError as error:
                 raise ParameterError(f"{record_to}: cannot be written: {error.strerror or error}") from None
             wall = wallclock.perf_counter() - started
-        if progress is not None:
-            sys.stderr.write("\n")
+            ended = float(sim.data.time)
+        if isinstance(progress, ProgressReport):
+            progress.finish(ended, duration)
         result = RunResult(motion=parsed, model=model, trajectory=trajectory, recording=recording, summary={},
                            out=folder.path if folder is not None else None, faults=list(sim.fault_events),
                            warnings=list(sim.warnings))
@@ -599,8 +608,7 @@ def _announce_output(folder: RunFolder, ticks: int, settings: RunSettings, model
 
 
 def _say(message: str) -> None:
-    sys.stderr.write(f"  {message}\n")
-    sys.stderr.flush()
+    _LOG.info("  %s", message)
 
 
 @contextlib.contextmanager

@@ -94,3 +94,26 @@ def test_suggested_carrier_period_keeps_the_latched_delay_within_the_phase_budge
         suggested_carrier_period(0.0)
     with pytest.raises(ParameterError, match="loop_gain"):
         suggested_carrier_period(1000.0)
+
+
+def test_simplified_model_takes_the_gear_into_the_chamber_volume() -> None:
+    from pneumarm.models import load_model
+
+    arm = load_model("mm2_arm")
+    gripper = arm.gripper
+    assert gripper is not None
+    index = arm.joints.index(gripper)
+    gear = float(arm.gears[index])
+    assert gear == -1.0  # chamber 1 closes the fingers: it grows as the opening q falls
+    params = arm.parameters[gripper]
+    low, high = arm.joint_limits(gripper)
+    volumes = [simplified_model(params, q, gear=gear).volume for q in np.linspace(low, high, 5)]
+    assert volumes == sorted(volumes, reverse=True) and volumes[-1] > 0.0
+    q = 0.5 * (low + high)
+    expected = params.dead_volume + params.controlled_displacement * (params.reference_position - q)
+    model = simplified_model(params, q, gear=gear)
+    assert model.volume == pytest.approx(expected, rel=1e-12)
+    assert model.k3 == pytest.approx(expected / (params.polytropic_exponent * params.gas_constant
+                                                 * params.supply_temperature), rel=1e-12)
+    # Without the gear the same position gives another (here smaller) volume: the bug this guards.
+    assert simplified_model(params, q).volume < 0.9 * expected
