@@ -11,11 +11,14 @@ decision until the next carrier start.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit
 
 from pneumarm import _validate as v
 from pneumarm.control import MODE_FORCE, MODE_VENT, Measurement, Plant, Reference
+from pneumarm.native_loop import NativeKernel
 
 __all__ = ["OnOffController"]
 
@@ -59,3 +62,17 @@ class OnOffController:
     def compute(self, time: float, reference: Reference, measurement: Measurement, duty: np.ndarray) -> None:
         _relay(reference.position, reference.mode, measurement.position, measurement.velocity,
                self.gear, self.velocity_lead, self.dead_band, self.state, duty)
+
+    def native_kernel(self) -> NativeKernel:
+        """The compiled form of :meth:`compute` for the native loop (``docs/native-loop.md``)."""
+        return NativeKernel(_relay_native, (self.gear, float(self.velocity_lead), float(self.dead_band), self.state))
+
+
+@njit(cache=True)
+def _relay_native(time: float, x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray,
+                  force: np.ndarray, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray,
+                  velocity_raw: np.ndarray, pressure_raw: np.ndarray, inertia: np.ndarray, bias_force: np.ndarray,
+                  duty: np.ndarray, state: Any) -> None:
+    """:meth:`OnOffController.compute` over arrays (the native loop's kernel)."""
+    gear, lead, band, relay = state
+    _relay(x_d, mode, position, velocity, gear, lead, band, relay, duty)

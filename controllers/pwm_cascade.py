@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -52,6 +53,7 @@ from numba import njit
 from pneumarm.control import MODE_FORCE, MODE_VENT, Measurement, Plant, Reference
 from pneumarm.errors import ParameterError
 from pneumarm.gains import hold_duty, outer_loop_gains
+from pneumarm.native_loop import NativeKernel
 from pneumarm.parameters import CascadeSettings
 
 __all__ = ["PwmCascadeController"]
@@ -238,3 +240,51 @@ class PwmCascadeController:
         _cascade(reference.position, reference.velocity, reference.acceleration, reference.mode,
                  reference.force, measurement.position, measurement.velocity, measurement.pressure,
                  inertia, bias, self.constants, self.period, self.integral, duty, self.load)
+
+    def native_kernel(self) -> NativeKernel:
+        """The compiled form of :meth:`compute` for the native loop (``docs/native-loop.md``).
+
+        The state tuple holds this controller's own arrays (updated in place); the grip flag
+        lives in an array while the chunk runs and is copied back by ``finish``.
+        """
+        flags = np.array([1.0 if self.load_compensation else 0.0, 1.0 if self._gripping else 0.0,
+                          1.0 if self.bias_feedforward else 0.0, 1.0 if self.inertia_feedforward else 0.0,
+                          1.0 if self._any_override else 0.0])
+
+        def finish() -> None:
+            self._gripping = bool(flags[1])
+
+        state = (self.constants, self.period, self.integral, self.load, self._load_before_grip, self._inertia,
+                 self._bias, self._override, flags)
+        return NativeKernel(_cascade_native, state, finish)
+
+
+@njit(cache=True)
+def _cascade_native(time: float, x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray,
+                    force: np.ndarray, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray,
+                    velocity_raw: np.ndarray, pressure_raw: np.ndarray, inertia_measured: np.ndarray,
+                    bias_measured: np.ndarray, duty: np.ndarray, state: Any) -> None:
+    """:meth:`PwmCascadeController.compute` over arrays (the native loop's kernel)."""
+    constants, period, integral, load, load_before, inertia, bias, override, flags = state
+    if flags[0] > 0.0:
+        gripping = 0.0
+        for j in range(mode.shape[0]):
+            if mode[j] == MODE_FORCE:
+                gripping = 1.0
+        if gripping != flags[1]:
+            if gripping > 0.0:
+                load_before[:] = load
+            else:
+                load[:] = load_before
+            flags[1] = gripping
+    bias_used = bias_measured if flags[2] > 0.0 else bias
+    inertia_used = inertia
+    if flags[3] > 0.0:
+        if flags[4] > 0.0:
+            for j in range(inertia.shape[0]):
+                if math.isnan(override[j]):
+                    inertia[j] = inertia_measured[j]
+        else:
+            inertia_used = inertia_measured
+    _cascade(x_d, v_d, a_d, mode, force, position, velocity, pressure, inertia_used, bias_used, constants, period,
+             integral, duty, load)

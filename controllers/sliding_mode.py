@@ -41,6 +41,7 @@ exhausts.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -63,6 +64,7 @@ from pneumarm.bridge import (
 )
 from pneumarm.control import MODE_FORCE, MODE_VENT, Measurement, Plant, Reference
 from pneumarm.errors import ParameterError
+from pneumarm.native_loop import NativeKernel
 
 __all__ = ["SlidingModeController"]
 
@@ -161,3 +163,19 @@ class SlidingModeController:
                  measurement.position, measurement.velocity, measurement.pressure, measurement.inertia,
                  measurement.bias_force, self.constants, self.dyn, self.gain, self.bias_rows, self.period,
                  self.previous, self.rate, duty)
+
+    def native_kernel(self) -> NativeKernel:
+        """The compiled form of :meth:`compute` for the native loop (``docs/native-loop.md``)."""
+        return NativeKernel(_sliding_native, (self.constants, self.dyn, self.gain, self.bias_rows, self.period,
+                                              self.previous, self.rate))
+
+
+@njit(cache=True)
+def _sliding_native(time: float, x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray,
+                    force: np.ndarray, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray,
+                    velocity_raw: np.ndarray, pressure_raw: np.ndarray, inertia: np.ndarray, bias_force: np.ndarray,
+                    duty: np.ndarray, state: Any) -> None:
+    """:meth:`SlidingModeController.compute` over arrays (the native loop's kernel)."""
+    constants, dyn, gain, bias_rows, period, previous, rate = state
+    _sliding(x_d, v_d, a_d, mode, force, position, velocity, pressure, inertia, bias_force, constants, dyn, gain,
+             bias_rows, period, previous, rate, duty)

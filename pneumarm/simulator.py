@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 
 from pneumarm import _validate as v
-from pneumarm import health
+from pneumarm import health, native_loop
 from pneumarm.bridge import GAIN_PS1, CallbackDispatcher
 from pneumarm.control import MODE_POSITION, Controller, Measurement, Plant, Reference
 from pneumarm.errors import ControllerError, ParameterError, SimulationError
@@ -29,7 +29,7 @@ from pneumarm.models import PneumaticModel, load_model
 from pneumarm.motion import FaultStep
 from pneumarm.preflight import check_timestep
 from pneumarm.pwm import count_valve_switches, latch_duties, valve_states
-from pneumarm.recording import SIGNALS, Recording, TimeseriesWriter
+from pneumarm.recording import SIGNALS, Recording, TimeseriesWriter, _sigint_held
 from pneumarm.sensors import SensorFrontEnd, SensorSettings, gather
 
 __all__ = ["INTEGRATORS", "MAX_CONTROL_PERIODS", "Simulator", "control_periods"]
@@ -138,6 +138,8 @@ class Simulator:
         self._min_advance = health.TIME_ADVANCE * self.substeps * self.timestep
         self.warnings: list[str] = []
         """MuJoCo's warning messages raised while stepping this simulator, in order."""
+        self.native_periods = 0
+        """Control periods of the last :meth:`run` that ran as compiled code."""
         self.fault_events: list[dict[str, object]] = []
         """Faults applied since reset: time [s], joint, fault and its settings, in order."""
         self._fault_queue: list[tuple[float, int, FaultStep]] = []
@@ -422,7 +424,8 @@ class Simulator:
     def run(self, duration: float, reference: ReferenceSource | None = None, *,
             record: bool = True, record_period: float | None = None, record_to: str | Path | None = None,
             progress: Callable[[float, float], None] | None = None,
-            observer: Observer | None = None, observer_period: float = 1.0 / 30.0) -> Recording:
+            observer: Observer | None = None, observer_period: float = 1.0 / 30.0,
+            compiled: bool = True) -> Recording:
         """Simulate ``duration`` [s] and return the recorded samples.
 
         Args:
@@ -437,6 +440,11 @@ class Simulator:
                 flat; see ``docs/run-format.md``) instead of keeping them in memory.
             progress: Called about once a second of wall time with (simulated, total) [s].
             observer: Called every ``observer_period`` [s] of simulated time (e.g. a live view).
+            compiled: Run chunks of control periods as compiled code (:mod:`pneumarm.native_loop`)
+                when the controller has a ``native_kernel`` and the reference is None, a
+                :class:`~pneumarm.run.MotionReference` or a
+                :class:`~pneumarm.native_loop.TimeReference`, and there is no observer; the
+                results are the same bit for bit. False: always the Python loop.
 
         A KeyboardInterrupt stops the run early (``status`` "interrupted"), a
         :class:`SimulationError` too (``status`` "diverged", ``failure`` its message); either
@@ -463,9 +471,29 @@ class Simulator:
         observe_every = max(1, round(observer_period / self.control_period))
         ref = self.reference
         t_start = rec.start_time = rec.end_time = d.time
+        fast = native_loop.plan(self, reference, observer) if compiled else None
+        self.native_periods = 0
+        k = 0
         try:
             try:
-                for k in range(ticks):
+                while k < ticks:
+                    if fast is not None:
+                        if self._closed or mujoco.get_mjcb_act_dyn() is None:
+                            self.step()  # raises the same error as the Python loop
+                        if d.time >= self._next_fault:
+                            self._apply_due_faults()
+                        # Ctrl-C is held while a chunk runs and raised after its bookkeeping.
+                        with _sigint_held():
+                            done, _, how = fast.chunk(k, min(ticks - k, native_loop.CHUNK_PERIODS), every,
+                                                      rec, record)
+                            k += done
+                            self.native_periods += done
+                        if how == "drift":
+                            fast = None
+                        if progress is not None and wallclock.monotonic() >= next_report:
+                            progress(d.time - t_start, duration)
+                            next_report = wallclock.monotonic() + 1.0
+                        continue
                     if reference is not None:
                         reference(d.time, ref)
                     sample = record and k % every == 0
@@ -487,6 +515,7 @@ class Simulator:
                     if progress is not None and wallclock.monotonic() >= next_report:
                         progress(d.time - t_start, duration)
                         next_report = wallclock.monotonic() + 1.0
+                    k += 1
             except KeyboardInterrupt:
                 rec.status = "interrupted"
             except SimulationError as error:
