@@ -134,7 +134,8 @@ def mj_step_address() -> int:
         for _ in range(50):
             function(model._address, ours._address)
         mujoco.mj_step(model, theirs, nstep=50)
-        if ours.time == theirs.time and np.array_equal(ours.qpos, theirs.qpos) and np.array_equal(ours.qvel, theirs.qvel):
+        same = np.array_equal(ours.qpos, theirs.qpos) and np.array_equal(ours.qvel, theirs.qvel)
+        if same and ours.time == theirs.time:
             return int(ctypes.cast(function, ctypes.c_void_p).value or 0)
     return 0
 
@@ -477,6 +478,7 @@ class NativeRun:
                 target[:] = r[min(last, periods - 1)]
         rec.size += rows
         rec._fill += rows
+        sim.native_periods += done
         rec.end_time = float(self.failure[1])
         if status == BAD_DUTY:
             j = int(self.result[3])

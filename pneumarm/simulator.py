@@ -487,7 +487,6 @@ class Simulator:
                             done, _, how = fast.chunk(k, min(ticks - k, native_loop.CHUNK_PERIODS), every,
                                                       rec, record)
                             k += done
-                            self.native_periods += done
                         if how == "drift":
                             fast = None
                         if progress is not None and wallclock.monotonic() >= next_report:
