@@ -8,7 +8,12 @@ Prints, for each model (single_axis, mm2_arm):
   timed in alternating rounds (median of the rounds; the machine is noisy) -> ratio (target
   >= 0.8);
 - the closed-loop real-time factor with the controllers at 1 kHz: the single-axis 25 mm step
-  response (target >= 20x) and the arm's default motion (target >= 10x);
+  response (target >= 20x) and the arm's default motion (target >= 10x), through ``run_step`` /
+  ``run_motion`` (keys ``closed_loop.real_time_factor_*``);
+- the closed loop run as compiled chunks (``pneumarm.native_loop``) and through the Python loop,
+  each against the physics alone (same model, valves at fixed duties), timed in alternating
+  rounds over the same simulated time: ``closed_loop.native_to_physics_ratio_median`` (target
+  >= 0.9), ``closed_loop.python_real_time_factor_median`` and the ratios' medians;
 - the peak resident memory of a 60 s simulated run in a fresh process (target < 300 MB);
 - the study speed-up of the local backend (key ``study``): the issue's 16-case single-axis
   sweep as whole ``pneumarm sweep`` commands with ``--workers 1`` and with every core, timed
@@ -37,10 +42,14 @@ import numpy as np
 
 from controllers import PwmCascadeController
 from pneumarm.bridge import CallbackDispatcher
-from pneumarm.gains import hold_duty
+from pneumarm.control import Reference
+from pneumarm.gains import hold_duty, operating_pressure
 from pneumarm.models import available_models, load_model
-from pneumarm.run import run_motion
-from pneumarm.scenarios import run_step
+from pneumarm.native_loop import TimeReference
+from pneumarm.run import MotionReference, RunSettings, cascade_options, find_motion, prepare_motion, run_motion
+from pneumarm.scenarios import MID_HOLD, MID_POSITION, run_step
+from pneumarm.simulator import Simulator
+from pneumarm.trajectory import Trajectory
 
 
 def motor_twin(model_name: str) -> mujoco.MjModel:
@@ -137,6 +146,65 @@ def closed_loop_motion(motion: str, repeats: int) -> dict[str, float]:
     factors = [run_motion(motion, None, progress=None).summary["real_time_factor"] for _ in range(repeats)]
     return {"motion": motion, "real_time_factor_median": statistics.median(factors),
             "real_time_factor_min": min(factors), "control_period_s": 1e-3}
+
+
+def _timed_closed_loop(model_name: str, compiled: bool, simulated: float) -> float:
+    """Real-time factor of ``Simulator.run`` alone (set-up untimed) on the model's benchmark motion.
+
+    single_axis: the 25 mm step from mid-stroke (as ``run_step``); mm2_arm: the start of
+    ``pick_and_place`` with its cascade options (as ``run_motion``, without the contact monitor,
+    which samples the simulator's state each period and so keeps ``run_motion`` on the Python loop).
+    """
+    model = load_model(model_name)
+    if model_name == "single_axis":
+        params = model.parameters["extend"]
+        with Simulator(model, PwmCascadeController()) as sim:
+            sim.reset({"extend": MID_POSITION}, {"extend": operating_pressure(params)}, hold_preset=True)
+            step_time = sim.time + MID_HOLD
+
+            def step(t: float, ref: Reference) -> None:
+                ref.position[0] = MID_POSITION + 0.025 if t >= step_time - 1e-12 else MID_POSITION
+
+            started = time.perf_counter()
+            sim.run(simulated, TimeReference(step), compiled=compiled)
+            return simulated / (time.perf_counter() - started)
+    motion = prepare_motion(find_motion("pick_and_place"), model, RunSettings())
+    with Simulator(model, PwmCascadeController(**cascade_options(model))) as sim:
+        start = dict(zip(model.joints, (float(x) for x in sim.joint_positions())))
+        reference = MotionReference(Trajectory(motion, start), model.joints, model.gripper)
+        reference(0.0, sim.reference)
+        sim.reset(hold_preset=True, reference=dict(zip(model.joints, sim.reference.position)))
+        started = time.perf_counter()
+        sim.run(simulated, reference, compiled=compiled)
+        return simulated / (time.perf_counter() - started)
+
+
+def closed_loop_against_physics(model_name: str, rounds: int, simulated: float) -> dict[str, float]:
+    """Native and Python closed loops against the physics alone, timed in alternating rounds."""
+    pneumatic = load_model(model_name).model
+    duties, _ = holding_controls(model_name, motor_twin(model_name))
+    steps = round(simulated / pneumatic.opt.timestep)
+    for compiled in (True, False):
+        _timed_closed_loop(model_name, compiled, 0.05)  # compile / load the kernels
+    physics, native, python = [], [], []
+    CallbackDispatcher.acquire()
+    try:
+        for _ in range(rounds):
+            physics.append(steps_per_second(pneumatic, duties, steps) * pneumatic.opt.timestep)
+            native.append(_timed_closed_loop(model_name, True, simulated))
+            python.append(_timed_closed_loop(model_name, False, simulated))
+    finally:
+        CallbackDispatcher.release()
+    native_ratio = [n / p for n, p in zip(native, physics)]
+    python_ratio = [n / p for n, p in zip(python, physics)]
+    return {"physics_real_time_factor_median": statistics.median(physics),
+            "native_real_time_factor_median": statistics.median(native),
+            "python_real_time_factor_median": statistics.median(python),
+            "native_to_physics_ratio_median": statistics.median(native_ratio),
+            "native_to_physics_ratio_min": min(native_ratio), "native_to_physics_ratio_max": max(native_ratio),
+            "python_to_physics_ratio_median": statistics.median(python_ratio),
+            "native_speedup_median": statistics.median(n / p for n, p in zip(native, python)),
+            "ratio_rounds": rounds, "ratio_simulated_s": simulated}
 
 
 PEAK_MEMORY_CHILD = """
@@ -246,7 +314,9 @@ def main() -> int:
     rounds, steps, repeats = (3, 20000, 2) if args.quick else (9, 100000, 5)
     report: dict[str, object] = {"mujoco_version": mujoco.__version__}
     targets = {"physics_ratio_min_target": 0.8, "single_axis_rtf_target": 20.0, "arm_rtf_target": 10.0,
-               "peak_memory_MB_target": 300.0, "study_speedup_target": 1.8, "long_run_peak_memory_MB_target": 400.0}
+               "peak_memory_MB_target": 300.0,
+               "closed_loop_to_physics_ratio_target": 0.9, "study_speedup_target": 1.8,
+               "long_run_peak_memory_MB_target": 400.0}
     report["targets"] = targets
     for name in ("single_axis", "mm2_arm"):
         if name not in available_models():
@@ -266,6 +336,15 @@ def main() -> int:
             loop = closed_loop_motion("pick_and_place", repeats)
             print(f"closed loop, pick_and_place, 5 controllers at 1 kHz: {loop['real_time_factor_median']:.1f}x "
                   f"real time (min {loop['real_time_factor_min']:.1f}x; target >= 10x)")
+        ratios = closed_loop_against_physics(name, rounds, 1.0 if args.quick else 3.0)
+        print(f"closed loop vs physics alone ({ratios['ratio_simulated_s']:g} s simulated, alternating rounds): "
+              f"native {ratios['native_real_time_factor_median']:.1f}x, Python loop "
+              f"{ratios['python_real_time_factor_median']:.1f}x, physics "
+              f"{ratios['physics_real_time_factor_median']:.1f}x "
+              f"-> native/physics {ratios['native_to_physics_ratio_median']:.2f} (min "
+              f"{ratios['native_to_physics_ratio_min']:.2f}; target >= 0.9), Python/physics "
+              f"{ratios['python_to_physics_ratio_median']:.2f}")
+        loop.update(ratios)
         entry["closed_loop"] = loop
         memory = peak_memory(name)
         print(f"memory: 60 s simulated ({memory['samples']} samples recorded): peak RSS "
