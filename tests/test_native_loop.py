@@ -251,3 +251,41 @@ def test_progress_is_reported_between_chunks() -> None:
         sim.run(30.0, progress=lambda done, total: calls.append((done, total)), record=False)
         assert sim.native_periods == 30_000
     assert calls and all(total == 30.0 and 0 < done < 30.0 for done, total in calls)
+
+
+@native_loop.njit(cache=True)
+def _user_law(time: float, x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray, force: np.ndarray,
+              position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray, velocity_raw: np.ndarray,
+              pressure_raw: np.ndarray, inertia: np.ndarray, bias_force: np.ndarray, duty: np.ndarray,
+              state: Any) -> None:
+    gain, integral = state
+    for j in range(duty.shape[0]):
+        integral[j] += x_d[j] - position[j]
+        duty[j] = min(max(0.5 + gain * (x_d[j] - position[j]) + 1e-3 * integral[j], 0.0), 1.0)
+
+
+class _UserController(_PythonOnly):
+    """The example of docs/native-loop.md: a stateful compiled user controller."""
+
+    name = "mine"
+
+    def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
+        self.integral = np.zeros(len(plant.joints))
+
+    def compute(self, time: float, reference: Reference, measurement: Measurement, duty: np.ndarray) -> None:
+        _user_law(time, reference.position, reference.velocity, reference.acceleration, reference.mode,
+                  reference.force, measurement.position, measurement.velocity, measurement.pressure,
+                  measurement.velocity_raw, measurement.pressure_raw, measurement.inertia,
+                  measurement.bias_force, duty, self.native_kernel().state)
+
+    def native_kernel(self) -> NativeKernel:
+        return NativeKernel(_user_law, (20.0, self.integral))
+
+
+def test_user_compiled_controller_opts_in() -> None:
+    python, python_state, _ = _single_axis(_UserController(), False, duration=0.4)
+    native, native_state, sim = _single_axis(_UserController(), True, duration=0.4)
+    assert sim.native_periods == 400
+    _assert_same(python, native)
+    np.testing.assert_array_equal(sim.controller.integral, _single_axis(_UserController(), False,
+                                                                        duration=0.4)[2].controller.integral)
