@@ -257,7 +257,7 @@ def _run_chunk(step_function: int, model: int, data: int, kernel: Any, state: An
                     ctrl[actuators[j]] = valve_duty[j]
             count_valve_switches(clock[0], timestep, chunk, valve_duty, carrier, valve_state, switches)
             for _ in range(chunk):
-                _call_step(step_function, model, data)
+                _call_step(step_function, model, data)  # type: ignore[call-arg]  # an intrinsic
             counters[1] += chunk
             remaining -= chunk
         counters[0] += 1
