@@ -35,10 +35,12 @@ import mujoco
 import numpy as np
 from llvmlite import ir
 from numba import njit, types
+from numba.core.dispatcher import Dispatcher
 from numba.extending import intrinsic
 
 from pneumarm import _layout, health
 from pneumarm.control import MODE_FORCE, MODE_POSITION, MODE_VENT, Reference
+from pneumarm.errors import ControllerError, ParameterError, SimulationError
 from pneumarm.pwm import count_valve_switches, latch_duties, valve_states
 from pneumarm.sensors import _quantise_and_filter, _sensor_faults, gather
 
@@ -485,8 +487,6 @@ class NativeRun:
             raise _controller_error(sim, j, float(self.failure[0]))
         if status == UNHEALTHY:
             sim.warnings.extend(health.WarningLog.drain())
-            from pneumarm.errors import SimulationError
-
             raise SimulationError(health.failure_message(int(self.failure[2]), int(self.result[3]),
                                                          float(self.failure[0]), float(self.clock[0]),
                                                          sim.health_limits, sim.model, sim.timestep, sim.warnings))
@@ -494,8 +494,6 @@ class NativeRun:
 
 
 def _controller_error(sim: Simulator, joint: int, value: float) -> Exception:
-    from pneumarm.errors import ControllerError
-
     name = getattr(sim.controller, "name", type(sim.controller).__name__)
     return ControllerError(f"controller {name!r} returned duty = {value!r} for joint {sim.joints[joint]!r} at "
                            f"t = {sim.data.time:.6f} s: must be a finite number in [0, 1]")
@@ -507,8 +505,13 @@ def plan(sim: Simulator, reference: Any, observer: Any) -> NativeRun | None:
         return None
     if not callable(getattr(sim.controller, "native_kernel", None)):
         return None
-    if sim.controller.native_kernel() is None:  # type: ignore[attr-defined]
+    kernel = sim.controller.native_kernel()  # type: ignore[attr-defined]
+    if kernel is None:
         return None
+    if not isinstance(kernel, NativeKernel) or not isinstance(kernel.kernel, Dispatcher):
+        raise ParameterError(f"controller {getattr(sim.controller, 'name', type(sim.controller).__name__)!r}: "
+                             f"native_kernel() = {kernel!r}: must return a NativeKernel whose kernel is a numba "
+                             "@njit function (docs/native-loop.md), or None")
     sampler = _sampler(reference)
     if reference is not None and sampler is None:
         return None

@@ -14,7 +14,7 @@ import pytest
 from controllers import OnOffController, PwmCascadeController, SlidingModeController
 from pneumarm import native_loop
 from pneumarm.control import Measurement, Plant, Reference
-from pneumarm.errors import ControllerError
+from pneumarm.errors import ControllerError, ParameterError
 from pneumarm.models import PneumaticModel, load_model, replace_parameter
 from pneumarm.motion import FaultStep
 from pneumarm.native_loop import NativeKernel, TimeReference
@@ -65,8 +65,8 @@ def _final_state(sim: Simulator) -> tuple[Any, ...]:
 
 def _single_axis(controller: Any, compiled: bool, sampling: str = "latched", sensors: SensorSettings | None = None,
                  duration: float = 0.8, faults: list[tuple[float, int, FaultStep]] | None = None,
-                 **run: Any) -> tuple[Recording, tuple[Any, ...], Simulator]:
-    with Simulator(_model("single_axis", sampling), controller, sensors=sensors) as sim:
+                 integrator: str | None = None, **run: Any) -> tuple[Recording, tuple[Any, ...], Simulator]:
+    with Simulator(_model("single_axis", sampling), controller, sensors=sensors, integrator=integrator) as sim:
         sim.reset({"extend": 0.1}, hold_preset=True)
         if faults:
             sim.schedule_faults(faults)
@@ -86,6 +86,16 @@ def test_single_axis_step_is_bit_identical(sampling: str, sensors: SensorSetting
     # The noise generator is left where the Python loop leaves it (a further run continues alike).
     assert sim.sensors._rng.standard_normal() == _single_axis(PwmCascadeController(), False, sampling,
                                                              sensors)[2].sensors._rng.standard_normal()
+
+
+@pytest.mark.parametrize("integrator", ["rk4", "implicitfast"])
+def test_other_integrators_are_bit_identical(integrator: str) -> None:
+    python, python_state, _ = _single_axis(PwmCascadeController(), False, duration=0.3, integrator=integrator)
+    native, native_state, sim = _single_axis(PwmCascadeController(), True, duration=0.3, integrator=integrator)
+    assert sim.native_periods == 300
+    _assert_same(python, native)
+    for x, y in zip(python_state, native_state):
+        np.testing.assert_array_equal(x, y)
 
 
 @pytest.mark.parametrize("controller", [lambda: OnOffController(velocity_lead=0.02, dead_band=2e-4),
@@ -196,6 +206,16 @@ class _Overdrive(_PythonOnly):
 
     def native_kernel(self) -> NativeKernel:
         return NativeKernel(_overdrive, (0.123,))
+
+
+class _NotCompiled(_PythonOnly):
+    def native_kernel(self) -> NativeKernel:
+        return NativeKernel(lambda *args: None, ())
+
+
+def test_a_kernel_that_is_not_compiled_is_refused() -> None:
+    with Simulator("single_axis", _NotCompiled()) as sim, pytest.raises(ParameterError, match="njit"):
+        sim.run(0.01)
 
 
 def test_bad_duty_raises_the_same_error() -> None:
