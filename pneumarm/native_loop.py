@@ -442,21 +442,22 @@ class NativeRun:
                sim._periods, sim._valve_state, sim._switches, np.asarray(sim.pneumatic.actuator_ids, dtype=np.int64))
         settings = (sim.substeps, sim.timestep, sim._min_advance, sim._contiguous,
                     bool(sensors._faulty and sensors._fault_noisy))
-        if record:
+        offset = (-first) % every  # the chunk's first sampled period
+        if record and offset < periods:
             row = rec.claim()
             recording = (rec._time, rec._data, rec._qpos)
             room = len(rec._time) - row
             # Samples at global periods first + k with (first + k) % every == 0 must fit the buffer.
-            offset = (-first) % every
             periods = min(periods, offset + (room - 1) * every + 1)
             refs = tuple(r[:periods] for r in refs)
         else:
             row = 0
             recording = (self.times[:0], np.zeros((0, 7, n)), np.zeros((0, sim.model.nq)))
         self.counters[:] = (tick, sim._physics_step, 0, 0)
+        sampling = int(record and offset < periods)
         _run_chunk(self.step_function, sim.model._address, sim.data._address, kernel.kernel, kernel.state, periods,
                    times, refs, self.mujoco_arrays, self.clock, self.index, self.meas, sensing, draws, fault_draws,
-                   pwm, self.counters, settings, self.limits, recording, (int(record), every, first, row),
+                   pwm, self.counters, settings, self.limits, recording, (sampling, every, first, row),
                    self.result, self.failure)
         if kernel.finish is not None:
             kernel.finish()

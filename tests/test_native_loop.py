@@ -309,3 +309,22 @@ def test_user_compiled_controller_opts_in() -> None:
     _assert_same(python, native)
     np.testing.assert_array_equal(sim.controller.integral, _single_axis(_UserController(), False,
                                                                         duration=0.4)[2].controller.integral)
+
+
+@pytest.mark.parametrize("duration", [0.01, 0.61])
+@pytest.mark.parametrize("stream", [False, True])
+def test_record_period_with_periods_after_the_last_sample(duration: float, stream: bool, tmp_path: Any,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("pneumarm.recording.CHUNK_ROWS", 13)
+    monkeypatch.setattr(native_loop, "CHUNK_PERIODS", 50)
+    runs = []
+    for compiled in (False, True):
+        where = {"record_to": tmp_path / f"{compiled}.parquet"} if stream else {}
+        rec, state, sim = _single_axis(PwmCascadeController(), compiled, duration=duration, record_period=4e-3,
+                                       **where)
+        runs.append((rec, state, sim.native_periods))
+    (python, python_state, _), (native, native_state, periods) = runs
+    assert periods == round(duration * 1e3) and native.size == -(-periods // 4)
+    _assert_same(python, native)
+    for x, y in zip(python_state, native_state):
+        np.testing.assert_array_equal(x, y)
