@@ -328,3 +328,16 @@ def test_record_period_with_periods_after_the_last_sample(duration: float, strea
     _assert_same(python, native)
     for x, y in zip(python_state, native_state):
         np.testing.assert_array_equal(x, y)
+
+
+def test_mujoco_warnings_inside_a_chunk_are_collected() -> None:
+    runs = []
+    for compiled in (False, True):
+        with Simulator("single_axis", PwmCascadeController()) as sim:
+            sim.reset({"extend": 0.1}, hold_preset=True)
+            sim.run(0.05, compiled=compiled)
+            sim.data.qvel[0] = 1e30  # MuJoCo warns (bad qvel) and resets the data inside the next chunk
+            rec = sim.run(0.1, compiled=compiled)
+            runs.append((rec.status, rec.failure, list(sim.warnings), rec.size, sim.time))
+    assert runs[0] == runs[1]
+    assert runs[1][0] == "diverged" and "mjWARN_BADQVEL" in (runs[1][1] or "") and runs[1][2]
