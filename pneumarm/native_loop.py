@@ -26,6 +26,7 @@ from __future__ import annotations
 import ctypes
 import glob
 import os
+import types as pytypes
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
@@ -182,104 +183,129 @@ def _sense(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, mass: np.ndarray
     gather(qfrc_bias, dof_index, bias_force)
 
 
-@njit(cache=True)
-def _run_chunk(step_function: int, model: int, data: int, kernel: Any, state: Any, periods: int,
-               times: np.ndarray, refs: tuple[np.ndarray, ...], mujoco_arrays: tuple[np.ndarray, ...],
-               clock: np.ndarray, index: tuple[np.ndarray, ...], meas: tuple[np.ndarray, ...],
-               sensing: tuple[Any, ...], draws: np.ndarray, fault_draws: np.ndarray, pwm: tuple[np.ndarray, ...],
-               counters: np.ndarray, settings: tuple[Any, ...], limits: tuple[np.ndarray, ...],
-               recording: tuple[np.ndarray, np.ndarray, np.ndarray], record: tuple[int, int, int, int],
-               result: np.ndarray, failure: np.ndarray) -> None:
-    """Run up to ``periods`` control periods; see :meth:`pneumarm.simulator.Simulator.step`.
+_KERNEL: Any = None
+"""Placeholder: each compiled chunk loop sees its own controller kernel under this name."""
 
-    ``counters`` = [tick, physics step, noise draws used, fault draws used]; ``result`` =
-    [status, periods done, samples written, index]; ``failure`` = [value, end time, health code].
+
+@cache
+def chunk_function(kernel: Any) -> Any:
+    """The compiled chunk loop for one controller kernel, cached on disk.
+
+    The kernel is a global of the loop (``_KERNEL``), not an argument nor a closure variable:
+    numba's on-disk cache key of a function that takes or closes over a dispatcher differs in
+    every process (it would compile again each time, several seconds). The key includes the
+    closure variable ``key``, the kernel's qualified name, so that two kernels never share a
+    cache entry.
     """
-    ref_x, ref_v, ref_a, ref_mode, ref_force = refs
-    qpos, qvel, act, ctrl, mass, qfrc_bias, warnings, warnings_before = mujoco_arrays
-    duty, valve_duty, applied, carrier_steps, latched, stuck, carrier, valve_state, switches, actuators = pwm
-    substeps, timestep, min_advance, contiguous, fault_noisy = settings
-    pressure_index, pressure_low, pressure_high, limit_index, limit_low, limit_high = limits
-    rec_time, rec_data, rec_qpos = recording
-    recording_on, every, k_first, row_first = record
-    qpos_index, dof_index, pressure_addr, mass_index, madr = index
-    sense_index = (qpos_index, dof_index, pressure_addr, madr)
-    position, velocity, pressure, velocity_raw, pressure_raw, inertia, bias_force = meas
-    n = duty.shape[0]
-    rows = 0
-    result[0] = DONE
-    result[1] = 0
-    result[2] = 0
-    failure[1] = clock[0]
-    for k in range(periods):
-        if clock[0] != times[k]:
-            result[0] = TIME_DRIFT
-            return
-        row = -1
-        if recording_on and (k_first + k) % every == 0:
-            row = row_first + rows
-            rec_time[row] = clock[0]
-            for i in range(qpos.shape[0]):
-                rec_qpos[row, i] = qpos[i]
-            for j in range(n):
-                rec_data[row, _COMMAND, j] = ref_x[k, j] if ref_mode[k, j] == MODE_POSITION else np.nan
-                rec_data[row, _POSITION, j] = qpos[qpos_index[j]]
-                rec_data[row, _VELOCITY, j] = qvel[dof_index[j]]
-                rec_data[row, _PRESSURE, j] = act[pressure_addr[j]]
-                rec_data[row, _AIR, j] = act[mass_index[j]]
-        if counters[0]:
-            _sense(qpos, qvel, act, mass, qfrc_bias, sense_index, meas, sensing, draws[counters[2]],
-                   fault_draws[counters[3]])
-            counters[2] += 1
-            if fault_noisy:
-                counters[3] += 1
-        kernel(clock[0], ref_x[k], ref_v[k], ref_a[k], ref_mode[k], ref_force[k], position, velocity, pressure,
-               velocity_raw, pressure_raw, inertia, bias_force, duty, state)
-        bad = health.check_duties(duty)
-        if bad >= 0:
-            result[0] = BAD_DUTY
-            result[3] = bad
-            failure[0] = duty[bad]
-            return
-        time_before = clock[0]
-        remaining = substeps
-        while remaining:
-            chunk = min(remaining, latch_duties(counters[1], carrier_steps, latched, duty, valve_duty))
-            for j in range(n):
-                if stuck[j] >= 0.0:
-                    valve_duty[j] = stuck[j]
-            if remaining == substeps:
-                for j in range(n):
-                    applied[j] = valve_duty[j]
-            if contiguous:
-                for j in range(n):
-                    ctrl[j] = valve_duty[j]
-            else:
-                for j in range(n):
-                    ctrl[actuators[j]] = valve_duty[j]
-            count_valve_switches(clock[0], timestep, chunk, valve_duty, carrier, valve_state, switches)
-            for _ in range(chunk):
-                _call_step(step_function, model, data)  # type: ignore[call-arg]  # an intrinsic
-            counters[1] += chunk
-            remaining -= chunk
-        counters[0] += 1
-        code, where, value = health.check_state(
-            time_before, clock[0], min_advance, qpos, qvel, act, warnings, warnings_before, pressure_index,
-            pressure_low, pressure_high, limit_index, limit_low, limit_high)
-        if code != health.OK:
-            result[0] = UNHEALTHY
-            result[3] = where
-            failure[0] = value
-            failure[2] = code
-            return
+    key = f"{kernel.py_func.__module__}.{kernel.py_func.__qualname__}"
+    template = _chunk_template(key)
+    function = pytypes.FunctionType(template.__code__, {**template.__globals__, "_KERNEL": kernel},
+                                    template.__name__, template.__defaults__, template.__closure__)
+    function.__qualname__ = template.__qualname__
+    return njit(cache=True)(function)
+
+
+def _chunk_template(key: str) -> Any:
+    """The chunk loop's Python source (compiled by :func:`chunk_function`)."""
+    def _run_chunk(step_function: int, model: int, data: int, state: Any, periods: int,
+                   times: np.ndarray, refs: tuple[np.ndarray, ...], mujoco_arrays: tuple[np.ndarray, ...],
+                   clock: np.ndarray, index: tuple[np.ndarray, ...], meas: tuple[np.ndarray, ...],
+                   sensing: tuple[Any, ...], draws: np.ndarray, fault_draws: np.ndarray, pwm: tuple[np.ndarray, ...],
+                   counters: np.ndarray, settings: tuple[Any, ...], limits: tuple[np.ndarray, ...],
+                   recording: tuple[np.ndarray, np.ndarray, np.ndarray], record: tuple[int, int, int, int],
+                   result: np.ndarray, failure: np.ndarray) -> None:
+        """Run up to ``periods`` control periods; see :meth:`pneumarm.simulator.Simulator.step`.
+
+        ``counters`` = [tick, physics step, noise draws used, fault draws used]; ``result`` =
+        [status, periods done, samples written, index]; ``failure`` = [value, end time, health code].
+        """
+        ref_x, ref_v, ref_a, ref_mode, ref_force = refs
+        qpos, qvel, act, ctrl, mass, qfrc_bias, warnings, warnings_before = mujoco_arrays
+        duty, valve_duty, applied, carrier_steps, latched, stuck, carrier, valve_state, switches, actuators = pwm
+        substeps, timestep, min_advance, contiguous, fault_noisy = settings
+        pressure_index, pressure_low, pressure_high, limit_index, limit_low, limit_high = limits
+        rec_time, rec_data, rec_qpos = recording
+        recording_on, every, k_first, row_first = record
+        qpos_index, dof_index, pressure_addr, mass_index, madr = index
+        sense_index = (qpos_index, dof_index, pressure_addr, madr)
+        position, velocity, pressure, velocity_raw, pressure_raw, inertia, bias_force = meas
+        n = duty.shape[0] + 0 * len(key)  # key: the kernel's name, part of numba's cache key
+        rows = 0
+        result[0] = DONE
+        result[1] = 0
+        result[2] = 0
         failure[1] = clock[0]
-        if row >= 0:
-            for j in range(n):
-                rec_data[row, _DUTY, j] = applied[j]
-            valve_states(rec_time[row], applied, carrier, rec_data[row, _VALVE])
-            rows += 1
-        result[1] = k + 1
-        result[2] = rows
+        for k in range(periods):
+            if clock[0] != times[k]:
+                result[0] = TIME_DRIFT
+                return
+            row = -1
+            if recording_on and (k_first + k) % every == 0:
+                row = row_first + rows
+                rec_time[row] = clock[0]
+                for i in range(qpos.shape[0]):
+                    rec_qpos[row, i] = qpos[i]
+                for j in range(n):
+                    rec_data[row, _COMMAND, j] = ref_x[k, j] if ref_mode[k, j] == MODE_POSITION else np.nan
+                    rec_data[row, _POSITION, j] = qpos[qpos_index[j]]
+                    rec_data[row, _VELOCITY, j] = qvel[dof_index[j]]
+                    rec_data[row, _PRESSURE, j] = act[pressure_addr[j]]
+                    rec_data[row, _AIR, j] = act[mass_index[j]]
+            if counters[0]:
+                _sense(qpos, qvel, act, mass, qfrc_bias, sense_index, meas, sensing, draws[counters[2]],
+                       fault_draws[counters[3]])
+                counters[2] += 1
+                if fault_noisy:
+                    counters[3] += 1
+            _KERNEL(clock[0], ref_x[k], ref_v[k], ref_a[k], ref_mode[k], ref_force[k], position, velocity, pressure,
+                   velocity_raw, pressure_raw, inertia, bias_force, duty, state)
+            bad = health.check_duties(duty)
+            if bad >= 0:
+                result[0] = BAD_DUTY
+                result[3] = bad
+                failure[0] = duty[bad]
+                return
+            time_before = clock[0]
+            remaining = substeps
+            while remaining:
+                chunk = min(remaining, latch_duties(counters[1], carrier_steps, latched, duty, valve_duty))
+                for j in range(n):
+                    if stuck[j] >= 0.0:
+                        valve_duty[j] = stuck[j]
+                if remaining == substeps:
+                    for j in range(n):
+                        applied[j] = valve_duty[j]
+                if contiguous:
+                    for j in range(n):
+                        ctrl[j] = valve_duty[j]
+                else:
+                    for j in range(n):
+                        ctrl[actuators[j]] = valve_duty[j]
+                count_valve_switches(clock[0], timestep, chunk, valve_duty, carrier, valve_state, switches)
+                for _ in range(chunk):
+                    _call_step(step_function, model, data)  # type: ignore[call-arg]  # an intrinsic
+                counters[1] += chunk
+                remaining -= chunk
+            counters[0] += 1
+            code, where, value = health.check_state(
+                time_before, clock[0], min_advance, qpos, qvel, act, warnings, warnings_before, pressure_index,
+                pressure_low, pressure_high, limit_index, limit_low, limit_high)
+            if code != health.OK:
+                result[0] = UNHEALTHY
+                result[3] = where
+                failure[0] = value
+                failure[2] = code
+                return
+            failure[1] = clock[0]
+            if row >= 0:
+                for j in range(n):
+                    rec_data[row, _DUTY, j] = applied[j]
+                valve_states(rec_time[row], applied, carrier, rec_data[row, _VALVE])
+                rows += 1
+            result[1] = k + 1
+            result[2] = rows
+
+    return _run_chunk
 
 
 @njit(cache=True)
@@ -455,7 +481,7 @@ class NativeRun:
             recording = (self.times[:0], np.zeros((0, 7, n)), np.zeros((0, sim.model.nq)))
         self.counters[:] = (tick, sim._physics_step, 0, 0)
         sampling = int(record and offset < periods)
-        _run_chunk(self.step_function, sim.model._address, sim.data._address, kernel.kernel, kernel.state, periods,
+        chunk_function(kernel.kernel)(self.step_function, sim.model._address, sim.data._address, kernel.state, periods,
                    times, refs, self.mujoco_arrays, self.clock, self.index, self.meas, sensing, draws, fault_draws,
                    pwm, self.counters, settings, self.limits, recording, (sampling, every, first, row),
                    self.result, self.failure)
