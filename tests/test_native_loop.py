@@ -6,6 +6,7 @@ import dataclasses
 import os
 import signal
 import threading
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -263,14 +264,17 @@ def test_ctrl_c_leaves_a_valid_partial_recording(tmp_path: Any) -> None:
     np.testing.assert_allclose(np.diff(loaded.times), 1e-3, rtol=1e-6)
 
 
-def test_progress_is_reported_between_chunks() -> None:
+def test_progress_is_reported_between_chunks(monkeypatch: pytest.MonkeyPatch) -> None:
+    import pneumarm.simulator as simulator
+
+    clock = iter(np.arange(0.0, 1e6, 0.6))  # a wall clock that moves 0.6 s per reading
+    monkeypatch.setattr(simulator, "wallclock", SimpleNamespace(monotonic=lambda: float(next(clock))))
     calls: list[tuple[float, float]] = []
     with Simulator("single_axis", PwmCascadeController()) as sim:
-        sim.run(0.01)
-        sim.reset()
-        sim.run(30.0, progress=lambda done, total: calls.append((done, total)), record=False)
-        assert sim.native_periods == 30_000
-    assert calls and all(total == 30.0 and 0 < done < 30.0 for done, total in calls)
+        sim.run(5.0, progress=lambda done, total: calls.append((done, total)), record=False)
+        assert sim.native_periods == 5000
+    # Ten chunks of 500 periods: a report after every other chunk, at the simulated time reached.
+    assert [round(done, 6) for done, _ in calls] == [1.0, 2.0, 3.0, 4.0, 5.0] and {t for _, t in calls} == {5.0}
 
 
 @native_loop.njit(cache=True)
