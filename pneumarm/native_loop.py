@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import ctypes
 import glob
+import hashlib
 import os
 import types as pytypes
 from collections.abc import Callable
@@ -194,15 +195,22 @@ def chunk_function(kernel: Any) -> Any:
     The kernel is a global of the loop (``_KERNEL``), not an argument nor a closure variable:
     numba's on-disk cache key of a function that takes or closes over a dispatcher differs in
     every process (it would compile again each time, several seconds). The key includes the
-    closure variable ``key``, the kernel's qualified name, so that two kernels never share a
+    closure variable ``key`` (the kernel's qualified name, its file's time stamp and its
+    bytecode), so that two kernels, or an edited kernel and its earlier version, never share a
     cache entry.
     """
-    key = f"{kernel.py_func.__module__}.{kernel.py_func.__qualname__}"
+    function = kernel.py_func
+    # numba does not notice a change in a function called from another file: name the kernel's
+    # file state and bytecode in the key, so an edited kernel gets a fresh loop.
+    source = function.__code__.co_filename
+    stamp = os.stat(source).st_mtime_ns if os.path.exists(source) else 0
+    digest = hashlib.sha256(function.__code__.co_code + repr(function.__code__.co_consts).encode()).hexdigest()[:16]
+    key = f"{function.__module__}.{function.__qualname__}:{stamp}:{digest}"
     template = _chunk_template(key)
-    function = pytypes.FunctionType(template.__code__, {**template.__globals__, "_KERNEL": kernel},
+    loop = pytypes.FunctionType(template.__code__, {**template.__globals__, "_KERNEL": kernel},
                                     template.__name__, template.__defaults__, template.__closure__)
-    function.__qualname__ = template.__qualname__
-    return njit(cache=True)(function)
+    loop.__qualname__ = template.__qualname__
+    return njit(cache=True)(loop)
 
 
 def _chunk_template(key: str) -> Any:
