@@ -487,7 +487,7 @@ class Simulator:
                             done, _, how = fast.chunk(k, min(ticks - k, native_loop.CHUNK_PERIODS), every,
                                                       rec, record)
                             k += done
-                        if how == "drift":
+                        if how == "drift" or not done:  # continue in the Python loop
                             fast = None
                         if progress is not None and wallclock.monotonic() >= next_report:
                             progress(d.time - t_start, duration)
