@@ -345,3 +345,23 @@ def test_mujoco_warnings_inside_a_chunk_are_collected() -> None:
             runs.append((rec.status, rec.failure, list(sim.warnings), rec.size, sim.time))
     assert runs[0] == runs[1]
     assert runs[1][0] == "diverged" and "mjWARN_BADQVEL" in (runs[1][1] or "") and runs[1][2]
+
+
+def test_a_time_drift_hands_the_rest_of_the_run_to_the_python_loop(monkeypatch: pytest.MonkeyPatch) -> None:
+    original = native_loop.NativeRun.period_times
+    calls = []
+
+    def drifting(self: native_loop.NativeRun, periods: int) -> np.ndarray:
+        out = original(self, periods)
+        calls.append(periods)
+        if len(calls) == 2:
+            out[10] = np.nextafter(out[10], np.inf)  # as if MuJoCo had advanced time differently
+        return out
+
+    monkeypatch.setattr(native_loop.NativeRun, "period_times", drifting)
+    python, python_state, _ = _single_axis(PwmCascadeController(), False, sensors=NOISY)
+    native, native_state, sim = _single_axis(PwmCascadeController(), True, sensors=NOISY)
+    assert sim.native_periods == native_loop.CHUNK_PERIODS + 10  # then the Python loop took over
+    _assert_same(python, native)
+    for x, y in zip(python_state, native_state):
+        np.testing.assert_array_equal(x, y)
