@@ -16,6 +16,7 @@ from pneumarm.control import Controller, Reference
 from pneumarm.gains import operating_pressure
 from pneumarm.metrics import StepMetrics, step_metrics
 from pneumarm.models import PneumaticModel, load_model
+from pneumarm.native_loop import TimeReference
 from pneumarm.recording import Recording
 from pneumarm.simulator import Simulator
 
@@ -68,7 +69,8 @@ def run_step(controller: Controller, start: str, step: float, *, duration: float
         def reference(t: float, ref: Reference) -> None:
             ref.position[index] = target if t >= step_time - 1e-12 else x0
 
-        recording = sim.run(hold + duration, reference)
+        # The reference reads only t: the compiled closed loop may sample it ahead (native_loop).
+        recording = sim.run(hold + duration, TimeReference(reference))
     metrics = step_metrics(recording.times, recording.signal("position", joint), step_time, x0, target,
                            recording.signal("pressure", joint))
     return StepResult(start=start, step=step, step_time=step_time, recording=recording, metrics=metrics)
