@@ -261,7 +261,7 @@ def test_a_python_motion_is_a_target() -> None:
 def _sweep_process(out: Path) -> subprocess.Popen[str]:
     command = [sys.executable, "-c", "import sys; from pneumarm.cli import main; sys.exit(main())", "sweep",
                "step:end:0.01", "--grid", "extend.supply_pressure=3e5,3.5e5,4e5,4.5e5,5e5,5.5e5",
-               "--set", "settle_time=2", "--workers", "2", "--out", str(out), "--no-plots"]
+               "--set", "settle_time=20", "--workers", "2", "--out", str(out), "--no-plots"]
     return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
 
