@@ -23,8 +23,8 @@ import numpy as np
 
 from pneumarm.errors import ParameterError
 
-__all__ = ["CHUNK_ROWS", "FORMAT", "MAX_IN_MEMORY_BYTES", "SIGNALS", "STATUSES", "UNITS", "VERSION", "Recording",
-           "TimeseriesWriter", "column_names", "timeseries_metadata"]
+__all__ = ["CHUNK_ROWS", "FORMAT", "MAX_IN_MEMORY_BYTES", "READ_ROWS", "SIGNALS", "STATUSES", "UNITS", "VERSION",
+           "Recording", "TimeseriesWriter", "column_names", "timeseries_metadata"]
 
 SIGNALS = ("command", "position", "velocity", "pressure", "duty", "valve", "air_mass")
 """Per-joint columns: command x_d [m|rad] (NaN while not position-controlled), position [m|rad],
@@ -45,6 +45,11 @@ METADATA_KEY = b"pneumarm"
 CHUNK_ROWS = 16384
 """Samples per Parquet row group: one chunk is buffered in memory while a run streams
 (16384 samples of the five-joint arm are 6.4 MB)."""
+
+
+READ_ROWS = 16384
+"""Most samples :meth:`Recording.blocks` yields at a time (a file is read a row group at a time
+and each row group is cut into blocks of at most this many samples)."""
 
 
 MAX_IN_MEMORY_BYTES = 2**31
@@ -378,6 +383,53 @@ class Recording:
         if self.path is None:
             return self._data[index, SIGNALS.index(name)].copy()
         return self._read([f"{j}.{name}" for j in self.joints], slice(index, index + 1))[0]
+
+    def blocks(self, names: Sequence[str], start: int = 0, stop: int | None = None
+               ) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
+        """Columns ``names`` of samples ``start:stop``, a block of at most :data:`READ_ROWS` at a time.
+
+        Yields ``(first sample, {name: values})`` in sample order; the blocks cover the rows
+        exactly once. A file-backed recording reads one row group at a time, so memory stays
+        that of a block however long the run. Names are those of :func:`column_names`
+        (``time``, ``<joint>.<signal>``, ``qpos[i]``); the arrays are read-only views.
+
+        Raises:
+            ParameterError: for an unknown column name.
+        """
+        known = column_names(self.joints, self.nq)
+        unknown = [name for name in names if name not in known]
+        if unknown:
+            raise ParameterError(f"names = {unknown!r}: must be columns of the recording ({known[:3]} ...)")
+        stop = self.size if stop is None else min(stop, self.size)
+        start = max(0, start)
+        step = max(1, READ_ROWS)
+        if self.path is None:
+            for lo in range(start, stop, step):
+                hi = min(lo + step, stop)
+                yield lo, {name: self._memory_column(name)[lo:hi] for name in names}
+            return
+        meta = self._parquet().metadata
+        offset = 0
+        for group in range(meta.num_row_groups):
+            count = meta.row_group(group).num_rows
+            lo, hi = max(start, offset), min(stop, offset + count)
+            if lo < hi:
+                table = self._row_group(group, list(names))
+                for first in range(lo, hi, step):
+                    last = min(first + step, hi)
+                    yield first, {name: table[name][first - offset:last - offset] for name in names}
+            offset += count
+            if offset >= stop:
+                break
+
+    def _memory_column(self, name: str) -> np.ndarray:
+        """Column ``name`` of an in-memory recording (a view)."""
+        if name == "time":
+            return self._time[: self.size]
+        if name.startswith("qpos["):
+            return self._qpos[: self.size, int(name[5:-1])]
+        joint, signal = name.rsplit(".", 1)
+        return self._data[: self.size, SIGNALS.index(signal), self.joints.index(joint)]
 
     def columns(self) -> dict[str, np.ndarray]:
         """Named columns ``time`` and ``<joint>.<signal>`` of the samples (read whole from a file)."""

@@ -192,67 +192,152 @@ def _move_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel,
     """Per-move results (flat scalars, SI units).
 
     Each moved joint is judged at the end of the move's own settling window; every holding
-    joint reports its peak deviation while the move runs.
+    joint reports its peak deviation while the move runs. A window is reduced a block of
+    samples at a time (:meth:`Recording.blocks`) and only its bounded tail (the last 0.3 s)
+    is held whole, so memory does not grow with the window; the figures are those of the
+    whole-array computation, bit for bit.
     """
     t = rec.times
     moves = []
     motion = motion or Motion(model=model.name, steps=(HoldStep(duration=1.0),))
     positioned = [j for j in model.joints if j != model.gripper]
+    names = [f"{joint}.position" for joint in positioned]
     for seg, until in _judging_windows(trajectory):
-        window = (t >= seg.t_start - 1e-12) & (t <= until + 1e-12)
-        if window.sum() < 2:
+        lo, hi = _rows_between(t, seg.t_start - 1e-12, until + 1e-12)
+        if hi - lo < 2:
             continue
-        tw = t[window]
+        end = float(t[hi - 1])  # the window's last sample: the move is judged there
+        after = _first_row(t, seg.t_end - 1e-12, lo, hi)  # first sample at or after the move's end
+        # The two tails over which a final position and the ripple are taken (bounded in time).
+        final_from = _first_row(t, end - min(0.1, 0.5 * (until - seg.t_end) + 1e-9), lo, hi)
+        ripple_from = _first_row(t, end - min(0.3, max(until - seg.t_end, 0.0)) - 1e-12, lo, hi)
+        tail_from = min(final_from, ripple_from)
+        tail = _read_rows(rec, names, tail_from, hi)
         step = motion.steps[seg.index] if seg.index < len(motion.steps) else None
-        joints: dict[str, dict[str, Any]] = {}
-        held: dict[str, dict[str, Any]] = {}
+        judges: dict[str, _JointJudge] = {}
         for joint in positioned:
             kind = model.joint_kinds[model.joints.index(joint)]
-            tolerance = motion.tolerance(joint, kind, step)
-            x = rec.signal("position", joint)[window]
-            target = seg.targets[joint]
-            error = target - float(x[-1])
+            x_tail = tail[f"{joint}.position"]
+            final = float(np.mean(np.ascontiguousarray(x_tail[final_from - tail_from:])))
+            judges[joint] = _JointJudge(moved=joint in seg.moved, target=seg.targets[joint],
+                                        start=seg.start[joint], tolerance=motion.tolerance(joint, kind, step),
+                                        floor=REST_BAND[kind], final=final, after=after)
+        for first, block in rec.blocks(names, lo, hi):
+            for joint, judge in judges.items():
+                judge.update(first, block[f"{joint}.position"])
+        joints: dict[str, dict[str, Any]] = {}
+        held: dict[str, dict[str, Any]] = {}
+        for joint, judge in judges.items():
+            kind = model.joint_kinds[model.joints.index(joint)]
+            tolerance, target = judge.tolerance, judge.target
+            error = target - judge.last
             unit = "m" if kind == "slide" else "rad"
-            if joint not in seg.moved:
-                deviation = np.abs(x - x[0])
-                held[joint] = {"peak_deviation": float(np.max(deviation)),
-                               "peak_at_s": float(tw[int(np.argmax(deviation))]),
+            if not judge.moved:
+                peak, peak_row = judge.peak()
+                held[joint] = {"peak_deviation": peak,
+                               "peak_at_s": float(t[peak_row]),
                                "error": error, "tolerance": tolerance, "unit": unit,
                                "passed": bool(abs(error) <= tolerance)}
                 continue
             size = abs(target - seg.start[joint])
             floor = REST_BAND[kind]
-            direction = 1.0 if target >= seg.start[joint] else -1.0
-            beyond = max(0.0, float(np.max(direction * (x - target))))
+            beyond = max(0.0, float(np.max(judge.beyond)))
             beyond = beyond if beyond > floor else 0.0
-            outside = np.abs(x - target) > tolerance
-            after = tw >= seg.t_end - 1e-12
-            settled = not bool(outside[-1])
+            settled = not judge.outside_last
             settle_s: float | None = None
             if settled:
-                late = np.flatnonzero(outside & after)
-                settle_s = float(max(0.0, tw[late[-1] + 1] - seg.t_end)) if late.size else 0.0
-            final = float(np.mean(x[tw >= tw[-1] - min(0.1, 0.5 * (until - seg.t_end) + 1e-9)]))
-            moving = np.abs(x - final) > floor
-            rest_idx = np.flatnonzero(moving & after)
-            rest_s = (None if moving[-1] else
-                      float(max(0.0, tw[rest_idx[-1] + 1] - seg.t_end)) if rest_idx.size else 0.0)
+                settle_s = (float(max(0.0, t[judge.late + 1] - seg.t_end)) if judge.late is not None else 0.0)
+            rest_s = (None if judge.moving_last else
+                      float(max(0.0, t[judge.rest + 1] - seg.t_end)) if judge.rest is not None else 0.0)
             # Peak-to-peak over the last 0.3 s of the window: a sustained limit cycle shows here.
-            tail = tw >= tw[-1] - min(0.3, max(until - seg.t_end, 0.0)) - 1e-12
+            ripple = float(np.ptp(tail[f"{joint}.position"][ripple_from - tail_from:]))
             joints[joint] = {
-                "target": target, "reached": float(x[-1]), "error": error, "unit": unit,
-                "ripple": float(np.ptp(x[tail])),
+                "target": target, "reached": judge.last, "error": error, "unit": unit,
+                "ripple": ripple,
                 "tolerance": tolerance, "settled": settled, "settle_s": settle_s, "rest_s": rest_s,
                 "overshoot": beyond,
                 # A percentage only for moves well above the noise floor: a sub-resolution move
                 # has no meaningful relative overshoot.
                 "overshoot_pct": beyond / size * 100.0 if size >= 10.0 * floor else None,
                 "passed": bool(settled and abs(error) <= tolerance),
-                "judged_at_s": float(tw[-1]), "window_s": float(until - seg.t_end),
+                "judged_at_s": end, "window_s": float(until - seg.t_end),
             }
         moves.append({"step": seg.number, "label": seg.label, "t_start_s": seg.t_start,
                       "t_end_s": seg.t_end, "joints": joints, "disturbance": held})
     return moves
+
+
+def _rows_between(t: np.ndarray, low: float, high: float) -> tuple[int, int]:
+    """Samples ``lo:hi`` with ``low <= t <= high`` (``t`` non-decreasing): the mask as a range."""
+    lo = int(np.searchsorted(t, low, side="left"))
+    return lo, max(lo, int(np.searchsorted(t, high, side="right")))
+
+
+def _first_row(t: np.ndarray, low: float, lo: int, hi: int) -> int:
+    """First sample of ``lo:hi`` with ``t >= low`` (``hi`` if none; ``t`` non-decreasing)."""
+    return min(max(int(np.searchsorted(t, low, side="left")), lo), hi)
+
+
+def _read_rows(rec: Recording, names: list[str], start: int, stop: int) -> dict[str, np.ndarray]:
+    """Columns ``names`` of samples ``start:stop`` as whole arrays (for bounded ranges only)."""
+    parts: dict[str, list[np.ndarray]] = {name: [] for name in names}
+    for _, block in rec.blocks(names, start, stop):
+        for name in names:
+            parts[name].append(block[name])
+    return {name: np.concatenate(chunks) if chunks else np.empty(0) for name, chunks in parts.items()}
+
+
+class _JointJudge:
+    """Streaming reductions of one joint's position over a move's window, block by block.
+
+    Each reduction gives what the whole-array expression gives (maxima are exact, the last
+    index of a condition is found block by block), so the results do not depend on the blocks.
+    """
+
+    def __init__(self, *, moved: bool, target: float, start: float, tolerance: float, floor: float,
+                 final: float, after: int) -> None:
+        self.moved, self.target, self.tolerance = moved, target, tolerance
+        self.floor, self.final, self.after = floor, final, after
+        self.direction = 1.0 if target >= start else -1.0
+        self.first: float | None = None  # position at the window's first sample
+        self.last = math.nan
+        self.beyond: list[float] = []  # per block: max of direction * (x - target)
+        self.deviations: list[float] = []  # per block: max |x - x[0]| (holding joints)
+        self.deviation_rows: list[int] = []  # ... and the sample where it first occurs
+        self.late: int | None = None  # last sample at or after the move's end outside the band
+        self.rest: int | None = None  # last sample at or after the move's end still moving
+        self.outside_last = False
+        self.moving_last = False
+
+    def update(self, first: int, x: np.ndarray) -> None:
+        """Take the block of positions ``x`` [m|rad] of samples ``first:first + len(x)``."""
+        if not len(x):
+            return
+        if self.first is None:
+            self.first = float(x[0])
+        self.last = float(x[-1])
+        if not self.moved:
+            deviation = np.abs(x - self.first)
+            k = int(np.argmax(deviation))
+            self.deviations.append(float(deviation[k]))
+            self.deviation_rows.append(first + k)
+            return
+        self.beyond.append(float(np.max(self.direction * (x - self.target))))
+        outside = np.abs(x - self.target) > self.tolerance
+        moving = np.abs(x - self.final) > self.floor
+        skip = min(max(self.after - first, 0), len(x))
+        late = np.flatnonzero(outside[skip:])
+        if late.size:
+            self.late = first + skip + int(late[-1])
+        rest = np.flatnonzero(moving[skip:])
+        if rest.size:
+            self.rest = first + skip + int(rest[-1])
+        self.outside_last, self.moving_last = bool(outside[-1]), bool(moving[-1])
+
+    def peak(self) -> tuple[float, int]:
+        """Largest |x - x[0]| over the window and its first sample (np.max / np.argmax semantics)."""
+        k = int(np.argmax(np.asarray(self.deviations)))
+        return self.deviations[k], self.deviation_rows[k]
 
 
 def _grip_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel) -> list[dict[str, Any]]:
@@ -270,10 +355,12 @@ def _grip_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel) 
         if seg.kind != "grip":
             continue
         k = min(int(np.searchsorted(t, seg.t_end - 1e-12)), rec.size - 1)
-        pressure = float(rec.signal("pressure", joint)[k])
+        # One sample read, not whole columns (the recording may be a long streamed run).
+        column = rec.joints.index(joint)
+        pressure = float(rec.signal_at("pressure", k)[column])
         force = prm.controlled_displacement * pressure - prm.holding_force_offset()
         out.append({"step": seg.number, "label": seg.label, "commanded_N": seg.grip_force,
-                    "achieved_N": force, "opening_m": float(rec.signal("position", joint)[k])})
+                    "achieved_N": force, "opening_m": float(rec.signal_at("position", k)[column])})
     return out
 
 
@@ -376,13 +463,21 @@ def _fault_report(rec: Recording, faults: list[dict[str, Any]], model: Pneumatic
         start = float(event["t_s"])  # type: ignore[arg-type]
         end = next((float(later["t_s"]) for later in faults[i + 1:] if later["joint"] == event["joint"]),
                    float(t[-1]) if rec.size else start)
-        window = (t >= start - 1e-12) & (t <= end + 1e-12)
-        errors = {}
-        for joint in model.joints:
-            error = (rec.signal("command", joint) - rec.signal("position", joint))[window]
-            error = error[np.isfinite(error)]  # no command while a joint is not position-controlled
-            if error.size:
-                errors[joint] = {"max_abs_error": float(np.max(np.abs(error))), "final_error": float(error[-1])}
+        lo, hi = _rows_between(t, start - 1e-12, end + 1e-12)
+        largest: dict[str, list[float]] = {joint: [] for joint in model.joints}  # per block
+        final: dict[str, float] = {}
+        # Block by block (a fault may be followed by an hour of hold): the same maxima and
+        # last values as over the whole window.
+        names = [f"{joint}.{name}" for joint in model.joints for name in ("command", "position")]
+        for _, block in rec.blocks(names, lo, hi):
+            for joint in model.joints:
+                error = block[f"{joint}.command"] - block[f"{joint}.position"]
+                error = error[np.isfinite(error)]  # no command while a joint is not position-controlled
+                if error.size:
+                    largest[joint].append(float(np.max(np.abs(error))))
+                    final[joint] = float(error[-1])
+        errors = {joint: {"max_abs_error": float(np.max(largest[joint])), "final_error": final[joint]}
+                  for joint in model.joints if largest[joint]}
         report.append({**event, "until_s": end, "position_errors": errors})
     return report
 
