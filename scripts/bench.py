@@ -16,7 +16,8 @@ Prints, for each model (single_axis, mm2_arm):
   the cores takes from the parallel run first).
 - the peak resident memory of ``pneumarm run`` on a 20-minute arm motion (two moves, then a
   hold) writing its run folder, in a fresh process (target < 400 MB; ``--quick``: 2 minutes,
-  no target).
+  no target), and on the same motion lasting an hour (key ``long_run_memory_1h``, target
+  < 450 MB; not with ``--quick``).
 """
 
 from __future__ import annotations
@@ -246,7 +247,8 @@ def main() -> int:
     rounds, steps, repeats = (3, 20000, 2) if args.quick else (9, 100000, 5)
     report: dict[str, object] = {"mujoco_version": mujoco.__version__}
     targets = {"physics_ratio_min_target": 0.8, "single_axis_rtf_target": 20.0, "arm_rtf_target": 10.0,
-               "peak_memory_MB_target": 300.0, "study_speedup_target": 1.8, "long_run_peak_memory_MB_target": 400.0}
+               "peak_memory_MB_target": 300.0, "study_speedup_target": 1.8, "long_run_peak_memory_MB_target": 400.0,
+               "long_run_1h_peak_memory_MB_target": 450.0}
     report["targets"] = targets
     for name in ("single_axis", "mm2_arm"):
         if name not in available_models():
@@ -278,6 +280,12 @@ def main() -> int:
                   f"{long['output_MB']:.0f} MB written, {long['wall_s']:.0f} s): peak RSS {long['peak_rss_MB']:.0f} MB"
                   f"{target}")
             entry["long_run_memory"] = long
+            if not args.quick:
+                hour = long_run_memory(3600.0)
+                print(f"memory: pneumarm run, {hour['simulated_s'] / 60:.0f} min arm motion ({hour['samples']:,} "
+                      f"samples, {hour['output_MB']:.0f} MB written, {hour['wall_s']:.0f} s): peak RSS "
+                      f"{hour['peak_rss_MB']:.0f} MB; target < 450 MB")
+                entry["long_run_memory_1h"] = hour
         report[name] = entry
     print("== study (16-case single-axis sweep, whole commands)")
     study = study_speedup(2 if args.quick else 3)
