@@ -24,7 +24,7 @@ import numpy as np
 from pneumarm.errors import ParameterError
 
 __all__ = ["CHUNK_ROWS", "FORMAT", "MAX_IN_MEMORY_BYTES", "READ_ROWS", "SIGNALS", "STATUSES", "UNITS", "VERSION",
-           "Recording", "TimeseriesWriter", "column_names", "timeseries_metadata"]
+           "Recording", "SampleTimes", "TimeseriesWriter", "column_names", "timeseries_metadata"]
 
 SIGNALS = ("command", "position", "velocity", "pressure", "duty", "valve", "air_mass")
 """Per-joint columns: command x_d [m|rad] (NaN while not position-controlled), position [m|rad],
@@ -422,6 +422,15 @@ class Recording:
             if offset >= stop:
                 break
 
+    def time_index(self) -> SampleTimes:
+        """Sample times for lookups (``searchsorted``, single samples) without the whole column.
+
+        A file-backed recording keeps two numbers per row group (its first and last time) and
+        reads the time column of one row group when asked, so memory does not grow with the
+        run; an in-memory recording answers from its array.
+        """
+        return SampleTimes(self)
+
     def _memory_column(self, name: str) -> np.ndarray:
         """Column ``name`` of an in-memory recording (a view)."""
         if name == "time":
@@ -531,6 +540,61 @@ def _open_parquet(path: Path) -> Any:
         raise ParameterError(f"{path}: not a readable Parquet time series (truncated or damaged?): "
                              f"{error}") from None
 
+
+
+class SampleTimes:
+    """The sample times of a recording [s] (non-decreasing), looked up a row group at a time.
+
+    ``searchsorted`` gives :func:`numpy.searchsorted` of the whole time column and ``t[i]``
+    its sample ``i`` (negative counts from the end), reading at most one row group.
+    """
+
+    def __init__(self, recording: Recording) -> None:
+        self._recording = recording
+        self._array: np.ndarray | None = None
+        self._cached: tuple[int, np.ndarray] | None = None
+        if recording.path is None:
+            self._array = recording.times
+            return
+        meta = recording._parquet().metadata
+        counts = [meta.row_group(g).num_rows for g in range(meta.num_row_groups)]
+        self._offsets = np.concatenate([[0], np.cumsum(counts, dtype=np.int64)])
+        last = []  # the last time of each row group: which group a time falls in
+        for group, count in enumerate(counts):
+            last.append(float(self._group(group)[-1]) if count else -math.inf)
+        self._last = np.asarray(last)
+
+    def __len__(self) -> int:
+        return self._recording.size
+
+    def _group(self, group: int) -> np.ndarray:
+        if self._cached is None or self._cached[0] != group:
+            self._cached = (group, self._recording._row_group(group, ["time"])["time"])
+        return self._cached[1]
+
+    def searchsorted(self, value: float, side: str = "left") -> int:
+        """Where ``value`` [s] would be inserted to keep the times sorted (``side`` as numpy's)."""
+        if side not in ("left", "right"):
+            raise ParameterError(f"side = {side!r}: must be 'left' or 'right'")
+        if self._array is not None:
+            return int(np.searchsorted(self._array, value, side=side))  # type: ignore[call-overload]
+        # The first group holding a time >= value ("left") or > value ("right"); every earlier
+        # group lies wholly before it, so the index within that group is the answer.
+        group = int(np.searchsorted(self._last, value, side=side))  # type: ignore[call-overload]
+        if group == len(self._last):
+            return self._recording.size
+        inside = int(np.searchsorted(self._group(group), value, side=side))  # type: ignore[call-overload]
+        return int(self._offsets[group]) + inside
+
+    def __getitem__(self, index: int) -> np.float64:
+        size = self._recording.size
+        if not -size <= index < size:
+            raise IndexError(f"sample {index} of a recording of {size}")
+        index %= size
+        if self._array is not None:
+            return np.float64(self._array[index])
+        group = int(np.searchsorted(self._offsets, index, side="right")) - 1
+        return np.float64(self._group(group)[index - int(self._offsets[group])])
 
 
 class _WindowedView:

@@ -44,7 +44,7 @@ from pneumarm.errors import ParameterError, SimulationError
 from pneumarm.health import PRESSURE_TOLERANCE
 from pneumarm.models import PneumaticModel, available_models, load_model, models_root
 from pneumarm.motion import FaultStep, HoldStep, Motion, MotionError, check_motion, load_motion
-from pneumarm.recording import SIGNALS, UNITS, Recording, column_names
+from pneumarm.recording import SIGNALS, UNITS, Recording, SampleTimes, column_names
 from pneumarm.runfolder import RUN_FORMAT, RUN_VERSION, SUMMARY, TIMESERIES, RunFolder
 from pneumarm.sensors import SensorSettings
 from pneumarm.simulator import Observer, Simulator, control_periods
@@ -197,7 +197,7 @@ def _move_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel,
     is held whole, so memory does not grow with the window; the figures are those of the
     whole-array computation, bit for bit.
     """
-    t = rec.times
+    t = rec.time_index()  # lookups a row group at a time, not the whole time column
     moves = []
     motion = motion or Motion(model=model.name, steps=(HoldStep(duration=1.0),))
     positioned = [j for j in model.joints if j != model.gripper]
@@ -267,15 +267,15 @@ def _move_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel,
     return moves
 
 
-def _rows_between(t: np.ndarray, low: float, high: float) -> tuple[int, int]:
+def _rows_between(t: SampleTimes, low: float, high: float) -> tuple[int, int]:
     """Samples ``lo:hi`` with ``low <= t <= high`` (``t`` non-decreasing): the mask as a range."""
-    lo = int(np.searchsorted(t, low, side="left"))
-    return lo, max(lo, int(np.searchsorted(t, high, side="right")))
+    lo = t.searchsorted(low, side="left")
+    return lo, max(lo, t.searchsorted(high, side="right"))
 
 
-def _first_row(t: np.ndarray, low: float, lo: int, hi: int) -> int:
+def _first_row(t: SampleTimes, low: float, lo: int, hi: int) -> int:
     """First sample of ``lo:hi`` with ``t >= low`` (``hi`` if none; ``t`` non-decreasing)."""
-    return min(max(int(np.searchsorted(t, low, side="left")), lo), hi)
+    return min(max(t.searchsorted(low, side="left"), lo), hi)
 
 
 def _read_rows(rec: Recording, names: list[str], start: int, stop: int) -> dict[str, np.ndarray]:
@@ -349,12 +349,12 @@ def _grip_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel) 
         return []
     joint = model.gripper
     prm = model.parameters[joint]
-    t = rec.times
+    t = rec.time_index()
     out = []
     for seg in trajectory.segments:
         if seg.kind != "grip":
             continue
-        k = min(int(np.searchsorted(t, seg.t_end - 1e-12)), rec.size - 1)
+        k = min(t.searchsorted(seg.t_end - 1e-12), rec.size - 1)
         # One sample read, not whole columns (the recording may be a long streamed run).
         column = rec.joints.index(joint)
         pressure = float(rec.signal_at("pressure", k)[column])
@@ -457,7 +457,7 @@ def _fault_report(rec: Recording, faults: list[dict[str, Any]], model: Pneumatic
     Per joint, from the fault until the next fault on the same joint (or the end): the largest
     |error| and the error at the end, in [m] or [rad].
     """
-    t = rec.times
+    t = rec.time_index()
     report = []
     for i, event in enumerate(faults):
         start = float(event["t_s"])  # type: ignore[arg-type]

@@ -190,7 +190,7 @@ def test_blocks_cover_the_rows_once_in_order(single_axis_runs: tuple[RunResult, 
     monkeypatch.setattr("pneumarm.recording.READ_ROWS", 300)
     names = ["time", "extend.position", f"qpos[{memory.recording.nq - 1}]"]
     for rec in (memory.recording, load_run(streamed.out).recording):  # type: ignore[arg-type]
-        for start, stop in [(0, None), (999, 1001), (1500, 1200), (2345, 4567), (rec.size - 3, rec.size + 10)]:
+        for start, stop in [(0, None), (999, 1001), (1500, 1200), (1234, 2345), (rec.size - 3, rec.size + 10)]:
             blocks = list(rec.blocks(names, start, stop))
             end = rec.size if stop is None else min(stop, rec.size)
             firsts = [first for first, _ in blocks]
@@ -210,7 +210,7 @@ def test_blocks_cover_the_rows_once_in_order(single_axis_runs: tuple[RunResult, 
 
 def test_the_summary_of_a_streamed_run_reads_no_whole_signal_column(tmp_path: Path,
                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
-    """Only the time column is read whole (8 bytes a sample); signals come a block at a time."""
+    """No column is read whole: signals come a block at a time, times a row group at a time."""
     read: list[tuple[str, ...]] = []
     original = Recording._read
 
@@ -226,7 +226,7 @@ def test_the_summary_of_a_streamed_run_reads_no_whole_signal_column(tmp_path: Pa
     motion = tmp_path / "motion.toml"
     motion.write_text(SINGLE_AXIS)
     run_motion(motion, tmp_path / "run", progress=None, plots=False)
-    assert read == [("time",)]
+    assert read == []
 
 
 def test_grip_report_in_memory_equals_streamed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -244,3 +244,22 @@ def test_grip_report_in_memory_equals_streamed(tmp_path: Path, monkeypatch: pyte
     assert streamed.summary["grips"] == grips
     assert streamed.summary["moves"] == memory.summary["moves"] == reference_moves(rec, memory)
     assert _grip_report(load_run(streamed.out).recording, memory.trajectory, memory.model) == grips  # type: ignore[arg-type]
+
+
+def test_sample_times_look_up_like_the_whole_column(single_axis_runs: tuple[RunResult, RunResult]) -> None:
+    memory, streamed = single_axis_runs
+    t = memory.recording.times
+    probes = np.concatenate([t[[0, 1, 998, 999, 1000, 1001, 2100, -2, -1]], t[[999, 1000, 2000]] + 1e-12,
+                             t[[1000, 2000]] - 1e-12, [-1.0, t[-1] + 1.0, 2.5, 3.0000001]])
+    for rec in (memory.recording, load_run(streamed.out).recording):  # type: ignore[arg-type]
+        index = rec.time_index()
+        assert len(index) == len(t) == rec.size
+        for value in probes:
+            for side in ("left", "right"):
+                assert index.searchsorted(float(value), side=side) == np.searchsorted(t, value, side=side)
+        for i in (0, 999, 1000, 1001, rec.size - 1, -1, -rec.size):
+            assert index[i] == t[i]
+        with pytest.raises(IndexError):
+            index[rec.size]
+        with pytest.raises(ValueError, match="side"):
+            index.searchsorted(1.0, side="middle")
