@@ -421,6 +421,7 @@ class Recording:
             offset += count
             if offset >= stop:
                 break
+        _release_arrow_memory()
 
     def time_index(self) -> SampleTimes:
         """Sample times for lookups (``searchsorted``, single samples) without the whole column.
@@ -496,6 +497,7 @@ class Recording:
                 for c, name in enumerate(names):
                     table[lo:hi, c] = chunk[name][local]
             offset += count
+        _release_arrow_memory()
         signal_columns = len(SIGNALS) * len(self.joints)
         out._time = table[:, 0]
         out._data = table[:, 1:1 + signal_columns].reshape(out.size, len(SIGNALS), len(self.joints))
@@ -527,6 +529,17 @@ class Recording:
                                  part[:, 1 + k:])
         finally:
             writer.close()
+
+
+def _release_arrow_memory() -> None:
+    """Return the memory Arrow's allocator keeps after reading many row groups to the system.
+
+    Its pool keeps freed blocks for reuse: after reading a long run row group by row group it
+    held about 25 MB more than it uses, which the plots that follow would add to.
+    """
+    import pyarrow as pa
+
+    pa.default_memory_pool().release_unused()
 
 
 def _open_parquet(path: Path) -> Any:
@@ -563,6 +576,7 @@ class SampleTimes:
         for group, count in enumerate(counts):
             last.append(float(self._group(group)[-1]) if count else -math.inf)
         self._last = np.asarray(last)
+        _release_arrow_memory()
 
     def __len__(self) -> int:
         return self._recording.size
