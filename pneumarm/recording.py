@@ -23,8 +23,8 @@ import numpy as np
 
 from pneumarm.errors import ParameterError
 
-__all__ = ["CHUNK_ROWS", "FORMAT", "MAX_IN_MEMORY_BYTES", "SIGNALS", "STATUSES", "UNITS", "VERSION", "Recording",
-           "TimeseriesWriter", "column_names", "timeseries_metadata"]
+__all__ = ["CHUNK_ROWS", "FORMAT", "MAX_IN_MEMORY_BYTES", "READ_ROWS", "SIGNALS", "STATUSES", "UNITS", "VERSION",
+           "Recording", "SampleTimes", "TimeseriesWriter", "column_names", "timeseries_metadata"]
 
 SIGNALS = ("command", "position", "velocity", "pressure", "duty", "valve", "air_mass")
 """Per-joint columns: command x_d [m|rad] (NaN while not position-controlled), position [m|rad],
@@ -45,6 +45,11 @@ METADATA_KEY = b"pneumarm"
 CHUNK_ROWS = 16384
 """Samples per Parquet row group: one chunk is buffered in memory while a run streams
 (16384 samples of the five-joint arm are 6.4 MB)."""
+
+
+READ_ROWS = 16384
+"""Most samples :meth:`Recording.blocks` yields at a time (a file is read a row group at a time
+and each row group is cut into blocks of at most this many samples)."""
 
 
 MAX_IN_MEMORY_BYTES = 2**31
@@ -379,6 +384,63 @@ class Recording:
             return self._data[index, SIGNALS.index(name)].copy()
         return self._read([f"{j}.{name}" for j in self.joints], slice(index, index + 1))[0]
 
+    def blocks(self, names: Sequence[str], start: int = 0, stop: int | None = None
+               ) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
+        """Columns ``names`` of samples ``start:stop``, a block of at most :data:`READ_ROWS` at a time.
+
+        Yields ``(first sample, {name: values})`` in sample order; the blocks cover the rows
+        exactly once. A file-backed recording reads one row group at a time, so memory stays
+        that of a block however long the run. Names are those of :func:`column_names`
+        (``time``, ``<joint>.<signal>``, ``qpos[i]``); the arrays are read-only views.
+
+        Raises:
+            ParameterError: for an unknown column name.
+        """
+        known = column_names(self.joints, self.nq)
+        unknown = [name for name in names if name not in known]
+        if unknown:
+            raise ParameterError(f"names = {unknown!r}: must be columns of the recording ({known[:3]} ...)")
+        stop = self.size if stop is None else min(stop, self.size)
+        start = max(0, start)
+        step = max(1, READ_ROWS)
+        if self.path is None:
+            for lo in range(start, stop, step):
+                hi = min(lo + step, stop)
+                yield lo, {name: self._memory_column(name)[lo:hi] for name in names}
+            return
+        meta = self._parquet().metadata
+        offset = 0
+        for group in range(meta.num_row_groups):
+            count = meta.row_group(group).num_rows
+            lo, hi = max(start, offset), min(stop, offset + count)
+            if lo < hi:
+                table = self._row_group(group, list(names))
+                for first in range(lo, hi, step):
+                    last = min(first + step, hi)
+                    yield first, {name: table[name][first - offset:last - offset] for name in names}
+            offset += count
+            if offset >= stop:
+                break
+        _release_arrow_memory()
+
+    def time_index(self) -> SampleTimes:
+        """Sample times for lookups (``searchsorted``, single samples) without the whole column.
+
+        A file-backed recording keeps two numbers per row group (its first and last time) and
+        reads the time column of one row group when asked, so memory does not grow with the
+        run; an in-memory recording answers from its array.
+        """
+        return SampleTimes(self)
+
+    def _memory_column(self, name: str) -> np.ndarray:
+        """Column ``name`` of an in-memory recording (a view)."""
+        if name == "time":
+            return self._time[: self.size]
+        if name.startswith("qpos["):
+            return self._qpos[: self.size, int(name[5:-1])]
+        joint, signal = name.rsplit(".", 1)
+        return self._data[: self.size, SIGNALS.index(signal), self.joints.index(joint)]
+
     def columns(self) -> dict[str, np.ndarray]:
         """Named columns ``time`` and ``<joint>.<signal>`` of the samples (read whole from a file)."""
         data = self.data
@@ -435,6 +497,7 @@ class Recording:
                 for c, name in enumerate(names):
                     table[lo:hi, c] = chunk[name][local]
             offset += count
+        _release_arrow_memory()
         signal_columns = len(SIGNALS) * len(self.joints)
         out._time = table[:, 0]
         out._data = table[:, 1:1 + signal_columns].reshape(out.size, len(SIGNALS), len(self.joints))
@@ -468,6 +531,17 @@ class Recording:
             writer.close()
 
 
+def _release_arrow_memory() -> None:
+    """Return the memory Arrow's allocator keeps after reading many row groups to the system.
+
+    Its pool keeps freed blocks for reuse: after reading a long run row group by row group it
+    held about 25 MB more than it uses, which the plots that follow would add to.
+    """
+    import pyarrow as pa
+
+    pa.default_memory_pool().release_unused()
+
+
 def _open_parquet(path: Path) -> Any:
     import pyarrow.parquet as pq
 
@@ -479,6 +553,62 @@ def _open_parquet(path: Path) -> Any:
         raise ParameterError(f"{path}: not a readable Parquet time series (truncated or damaged?): "
                              f"{error}") from None
 
+
+
+class SampleTimes:
+    """The sample times of a recording [s] (non-decreasing), looked up a row group at a time.
+
+    ``searchsorted`` gives :func:`numpy.searchsorted` of the whole time column and ``t[i]``
+    its sample ``i`` (negative counts from the end), reading at most one row group.
+    """
+
+    def __init__(self, recording: Recording) -> None:
+        self._recording = recording
+        self._array: np.ndarray | None = None
+        self._cached: tuple[int, np.ndarray] | None = None
+        if recording.path is None:
+            self._array = recording.times
+            return
+        meta = recording._parquet().metadata
+        counts = [meta.row_group(g).num_rows for g in range(meta.num_row_groups)]
+        self._offsets = np.concatenate([[0], np.cumsum(counts, dtype=np.int64)])
+        last = []  # the last time of each row group: which group a time falls in
+        for group, count in enumerate(counts):
+            last.append(float(self._group(group)[-1]) if count else -math.inf)
+        self._last = np.asarray(last)
+        _release_arrow_memory()
+
+    def __len__(self) -> int:
+        return self._recording.size
+
+    def _group(self, group: int) -> np.ndarray:
+        if self._cached is None or self._cached[0] != group:
+            self._cached = (group, self._recording._row_group(group, ["time"])["time"])
+        return self._cached[1]
+
+    def searchsorted(self, value: float, side: str = "left") -> int:
+        """Where ``value`` [s] would be inserted to keep the times sorted (``side`` as numpy's)."""
+        if side not in ("left", "right"):
+            raise ParameterError(f"side = {side!r}: must be 'left' or 'right'")
+        if self._array is not None:
+            return int(np.searchsorted(self._array, value, side=side))  # type: ignore[call-overload]
+        # The first group holding a time >= value ("left") or > value ("right"); every earlier
+        # group lies wholly before it, so the index within that group is the answer.
+        group = int(np.searchsorted(self._last, value, side=side))  # type: ignore[call-overload]
+        if group == len(self._last):
+            return self._recording.size
+        inside = int(np.searchsorted(self._group(group), value, side=side))  # type: ignore[call-overload]
+        return int(self._offsets[group]) + inside
+
+    def __getitem__(self, index: int) -> np.float64:
+        size = self._recording.size
+        if not -size <= index < size:
+            raise IndexError(f"sample {index} of a recording of {size}")
+        index %= size
+        if self._array is not None:
+            return np.float64(self._array[index])
+        group = int(np.searchsorted(self._offsets, index, side="right")) - 1
+        return np.float64(self._group(group)[index - int(self._offsets[group])])
 
 
 class _WindowedView:
