@@ -50,4 +50,4 @@ def test_reproduce_writes_figures_and_metrics(tmp_path: Path, capsys: pytest.Cap
     assert row(6, "PWM", "end", "natural")["rise_s"] != baseline["rise_s"]
     markdown = (tmp_path / "metrics.md").read_text()
     assert markdown.count("\n| ") == len(CASES) + 1
-    assert f"[{len(CASES)}/{len(CASES)}]" in capsys.readouterr().out  # progress lines
+    assert f"[{len(CASES)}/{len(CASES)}]" in capsys.readouterr().err  # progress lines (logging, on stderr)
