@@ -231,6 +231,19 @@ def _savefig(fig: Any, path: Path) -> Path:
     return path
 
 
+def _finish(fig: Any, title: str, marks: Sequence[MoveMark], path: Path, handles: Sequence[Any] = ()) -> Path:
+    """Legend (if any handles) under the panels, title, layout below the move key; save and close."""
+    import matplotlib.pyplot as plt
+
+    if handles:
+        fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.04 if handles else 0.0, 1, _top(fig, marks)))
+    _savefig(fig, path)
+    plt.close(fig)
+    return path
+
+
 def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "",
              moves: Sequence[Any] | None = None, *, parameters: Mapping[str, Any] | None = None,
              tolerances: Mapping[str, float] | None = None, raw_pwm: bool = False) -> list[Path]:
@@ -304,13 +317,9 @@ def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "",
                Patch(color=_BAND_COLOR, alpha=0.3, label="tolerance band $|e| \\leq$ tol")]
     if marks:
         handles.append(Patch(color=_MOVE_COLOR, alpha=0.25, label="move (number, label)"))
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
     axes[-1, 0].set_xlabel("time $t$ [s]")
     axes[-1, 1].set_xlabel("time $t$ [s]")
-    fig.suptitle(f"{heading}positions and errors")
-    fig.tight_layout(rect=(0, 0.04, 1, _top(fig, marks)))
-    paths.append(_savefig(fig, out / "positions.png"))
-    plt.close(fig)
+    paths.append(_finish(fig, f"{heading}positions and errors", marks, out / "positions.png", handles))
 
     # --- pressures --------------------------------------------------------------------------------
     fig, axes = plt.subplots(n, 1, figsize=(13, 1.9 * n + 1.4), sharex=True, squeeze=False)
@@ -319,12 +328,12 @@ def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "",
         ax = axes[j, 0]
         p = rec.signal("pressure", joint) / 1e3
         period = _pwm_period(parameters, joint)
-        averaged = period is not None and len(period_average(t, p, period)[0]) > 0
+        edges, mean, low, high = period_average(t, p, period) if period is not None else (np.zeros(0),) * 4
+        averaged = len(edges) > 0
         if raw_pwm or not averaged:
             ax.plot(t, p, lw=0.4 if averaged else 0.8, color="tab:orange", alpha=0.5 if averaged else 1.0)
-        if averaged and period is not None:
+        if averaged:
             any_average = True
-            edges, mean, low, high = period_average(t, p, period)
             ax.stairs(high, edges, baseline=low, fill=True, color="tab:orange", alpha=0.25, lw=0)
             ax.stairs(mean, edges, baseline=None, color="tab:orange", lw=1.1)
         if parameters is not None and joint in parameters:
@@ -346,12 +355,8 @@ def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "",
         handles += [Line2D([], [], color=_SUPPLY_COLOR, ls="--", lw=0.9, label="supply $p_{s1}$"),
                     Line2D([], [], color=_REGULATED_COLOR, ls="-.", lw=0.8, label="chamber 2 $p_{s2}$"),
                     Line2D([], [], color=_EXHAUST_COLOR, ls="--", lw=0.9, label="exhaust $p_4$")]
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
     axes[-1, 0].set_xlabel("time $t$ [s]")
-    fig.suptitle(f"{heading}chamber pressures")
-    fig.tight_layout(rect=(0, 0.04, 1, _top(fig, marks)))
-    paths.append(_savefig(fig, out / "pressures.png"))
-    plt.close(fig)
+    paths.append(_finish(fig, f"{heading}chamber pressures", marks, out / "pressures.png", handles))
 
     # --- duties and valve states -------------------------------------------------------------------
     fig, axes = plt.subplots(n, 1, figsize=(13, 1.7 * n + 1.4), sharex=True, squeeze=False)
@@ -359,10 +364,9 @@ def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "",
         ax = axes[j, 0]
         duty, valve = rec.signal("duty", joint), rec.signal("valve", joint)
         period = _pwm_period(parameters, joint)
-        edges = period_average(t, valve, period)[0] if period is not None else np.zeros(0)
+        edges, open_fraction, _, _ = period_average(t, valve, period) if period is not None else (np.zeros(0),) * 4
         if len(edges):
             assert period is not None
-            _, open_fraction, _, _ = period_average(t, valve, period)
             _, duty_mean, _, _ = period_average(t, duty, period)
             ax.stairs(open_fraction, edges, fill=True, color=_BAND_COLOR, alpha=0.30, lw=0)
             ax.stairs(duty_mean, edges, baseline=None, color="k", lw=0.9)
@@ -385,12 +389,8 @@ def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "",
                Patch(color=_BAND_COLOR, alpha=0.4,
                      label=("share of each PWM period with chamber 1 on supply" if per_period
                             else "valve: chamber 1 on supply (sampled)"))]
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
     axes[-1, 0].set_xlabel("time $t$ [s]")
-    fig.suptitle(f"{heading}PWM duty and valve state")
-    fig.tight_layout(rect=(0, 0.04, 1, _top(fig, marks)))
-    paths.append(_savefig(fig, out / "duties.png"))
-    plt.close(fig)
+    paths.append(_finish(fig, f"{heading}PWM duty and valve state", marks, out / "duties.png", handles))
 
     # --- air use and valve switching ---------------------------------------------------------------
     fig, axes = plt.subplots(2, 2, figsize=(13, 6.4), gridspec_kw={"width_ratios": (3.2, 1)}, squeeze=False)
@@ -429,8 +429,5 @@ def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "",
             ax.annotate(f"{value:.3g}" if isinstance(value, float) else f"{value}", xy=(value, k),
                         xytext=(2, 0), textcoords="offset points", va="center", fontsize=7)
         ax.set_xlim(0, max(max(values, default=0) * 1.25, 1e-9))
-    fig.suptitle(f"{heading}air use and valve switching")
-    fig.tight_layout(rect=(0, 0, 1, _top(fig, marks)))
-    paths.append(_savefig(fig, out / "air.png"))
-    plt.close(fig)
+    paths.append(_finish(fig, f"{heading}air use and valve switching", marks, out / "air.png"))
     return paths
