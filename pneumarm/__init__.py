@@ -2,29 +2,29 @@
 
 Chamber and on-off valve physics run inside MuJoCo as user actuators; the paper's PWM cascade
 controller (J.-Y. Lai, C.-H. Menq and R. Singh, ASME JDSMC 112(4), 1990) and others run per joint. The viewer
-(:mod:`pneumarm.viewer`) and plots are optional adapters the core never imports.
+(:mod:`pneumarm.adapters.viewer`) and plots are optional adapters the core never imports.
 """
 
-from pneumarm.control import MODE_FORCE, MODE_POSITION, MODE_VENT, Controller, Measurement, Plant, Reference
-from pneumarm.errors import ParameterError
-from pneumarm.gains import hold_duty, operating_pressure, outer_loop_gains, simplified_model
-from pneumarm.metrics import StepMetrics, step_metrics
-from pneumarm.models import PneumaticModel, available_models, load_model
-from pneumarm.motion import Motion, MotionError, load_motion
-from pneumarm.parameters import (
+from pneumarm.actuator.parameters import (
     ActuatorParameters,
     CascadeSettings,
     Iso6358Valve,
     OrificeValve,
     load_parameter_file,
 )
-from pneumarm.recording import Recording
-from pneumarm.run import RunSettings, run_motion
-from pneumarm.runfolder import SavedRun, load_run
-from pneumarm.scenarios import run_step
-from pneumarm.sensors import SensorSettings
-from pneumarm.simulator import Simulator
-from pneumarm.trajectory import Trajectory
+from pneumarm.control.gains import hold_duty, operating_pressure, outer_loop_gains, simplified_model
+from pneumarm.control.metrics import StepMetrics, step_metrics
+from pneumarm.control.protocol import MODE_FORCE, MODE_POSITION, MODE_VENT, Controller, Measurement, Plant, Reference
+from pneumarm.errors import ParameterError
+from pneumarm.experiment.run import RunSettings, run_motion
+from pneumarm.experiment.scenarios import run_step
+from pneumarm.model.loader import PneumaticModel, available_models, load_model
+from pneumarm.motion.script import Motion, MotionError, load_motion
+from pneumarm.motion.trajectory import Trajectory
+from pneumarm.simulation.recording import Recording
+from pneumarm.simulation.runfolder import SavedRun, load_run
+from pneumarm.simulation.sensors import SensorSettings
+from pneumarm.simulation.simulator import Simulator
 
 __version__ = "0.1.0"
 

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from pneumarm.errors import ControllerError, ParameterError, SimulationError
-from pneumarm.joint_kind import display_unit
+from pneumarm.model.joint_kind import display_unit
 
 __all__ = ["controller_options", "main", "parse_assignments"]
 
@@ -84,7 +84,7 @@ def controller_options(name: str) -> dict[str, str]:
     Raises:
         ParameterError: for an unknown controller (the message lists the registered ones).
     """
-    from pneumarm.controller_registry import resolve_controller
+    from pneumarm.control.registry import resolve_controller
 
     parameters = inspect.signature(resolve_controller(name).__init__).parameters.values()
     return {p.name: _type_name(p.annotation).replace(" | None", "") for p in parameters
@@ -112,10 +112,10 @@ def parse_assignments(assignments: list[str], model: Any, controller: str = "pwm
     Raises:
         ParameterError: naming the assignment and what it must be.
     """
-    from pneumarm.controller_registry import controller_settings, resolve_controller, settings_class
-    from pneumarm.parameters import ActuatorParameters, CascadeSettings
-    from pneumarm.run import RunSettings
-    from pneumarm.sensors import SensorSettings
+    from pneumarm.actuator.parameters import ActuatorParameters, CascadeSettings
+    from pneumarm.control.registry import controller_settings, resolve_controller, settings_class
+    from pneumarm.experiment.run import RunSettings
+    from pneumarm.simulation.sensors import SensorSettings
 
     # controller.<joint>.<setting> sets a field of the controller's per-joint settings dataclass
     # (its SETTINGS; the PWM cascade's CascadeSettings, also the default for controllers without).
@@ -178,7 +178,7 @@ def parse_assignments(assignments: list[str], model: Any, controller: str = "pwm
         model = model.with_parameters(**{j: dataclasses.replace(model.parameters[j], **c)
                                          for j, c in changes.items()})
     if masses:
-        from pneumarm.models import with_body_masses
+        from pneumarm.model.loader import with_body_masses
 
         model = with_body_masses(model, masses)
     if sensors:
@@ -190,7 +190,7 @@ def parse_options(assignments: list[str]) -> dict[str, Any]:
     """Controller constructor options from ``--controller-option NAME=VALUE`` items.
 
     The names are checked later, against the controller's constructor
-    (:mod:`pneumarm.controller_registry`).
+    (:mod:`pneumarm.control.registry`).
     """
     options: dict[str, Any] = {}
     for item in assignments:
@@ -248,10 +248,17 @@ def _worst_errors(summary: dict[str, Any]) -> str:
 
 
 def _run(args: argparse.Namespace, motion: str) -> int:
-    from pneumarm.controller_registry import make_configured_controller
-    from pneumarm.models import load_model
-    from pneumarm.run import RunSettings, find_motion, prepare_motion, read_motion_model, run_motion, write_summary
-    from pneumarm.runfolder import RunFolder
+    from pneumarm.control.registry import make_configured_controller
+    from pneumarm.experiment.run import (
+        RunSettings,
+        find_motion,
+        prepare_motion,
+        read_motion_model,
+        run_motion,
+        write_summary,
+    )
+    from pneumarm.model.loader import load_model
+    from pneumarm.simulation.runfolder import RunFolder
 
     path = find_motion(motion)
     out = Path(args.out)
@@ -260,7 +267,7 @@ def _run(args: argparse.Namespace, motion: str) -> int:
     model, run_changes, cascades, options = parse_assignments(args.set or [], model, args.controller)
     options.update(parse_options(getattr(args, "controller_option", None) or []))
     if args.controller == "pwm_cascade":
-        from pneumarm.run import cascade_options
+        from pneumarm.experiment.run import cascade_options
 
         options = {**cascade_options(model), **options}
     controller = make_configured_controller(args.controller, options, cascades, model.cascades)
@@ -278,7 +285,7 @@ def _run(args: argparse.Namespace, motion: str) -> int:
         observer: Any = None  # the live viewer: an observer that is also told the trajectory
         viewer = None
         if getattr(args, "view", False):
-            from pneumarm.viewer import open_live_viewer
+            from pneumarm.adapters.viewer import open_live_viewer
 
             viewer = open_live_viewer(model.name, speed=args.speed, open_browser=args.open_browser,
                                       motion=path.stem)
@@ -330,7 +337,7 @@ def _run(args: argparse.Namespace, motion: str) -> int:
 
 def _pictures(args: argparse.Namespace, model: Any, rec: Any, folder: Any) -> None:
     """The ``--still`` and ``--video`` of a run, with the ``--camera``/``--size`` options, written atomically."""
-    from pneumarm.render import render_still, render_video
+    from pneumarm.adapters.render import render_still, render_video
 
     (width, height), camera = _picture_options(args, model)
     if args.still and rec.size:
@@ -345,8 +352,8 @@ def _picture_options(args: argparse.Namespace, model: Any) -> tuple[tuple[int, i
     """The (width, height) and camera of ``--still``/``--video``, checked before the run starts."""
     import mujoco
 
-    from pneumarm.framing import CAMERA_PRESETS, resolve_view
-    from pneumarm.render import parse_size
+    from pneumarm.adapters.framing import CAMERA_PRESETS, resolve_view
+    from pneumarm.adapters.render import parse_size
 
     size = parse_size(args.size)
     camera: Any = args.camera
@@ -374,9 +381,9 @@ def _wait_for_interrupt() -> None:
 
 
 def _list(_: argparse.Namespace) -> int:
-    from pneumarm.controller_registry import available_controllers
-    from pneumarm.models import available_models
-    from pneumarm.run import available_motions
+    from pneumarm.control.registry import available_controllers
+    from pneumarm.experiment.run import available_motions
+    from pneumarm.model.loader import available_models
 
     print("models:      " + ", ".join(available_models()))
     print("motions:")
@@ -392,14 +399,14 @@ def _list(_: argparse.Namespace) -> int:
 def _reproduce(args: argparse.Namespace) -> int:
     import logging
 
-    from pneumarm.reproduce import reproduce
+    from pneumarm.experiment.reproduce import reproduce
 
-    reproduce(args.out, progress=logging.getLogger("pneumarm.reproduce").info)  # -q silences it
+    reproduce(args.out, progress=logging.getLogger("pneumarm.experiment.reproduce").info)  # -q silences it
     return 0
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from pneumarm.viewer import export_html, replay
+    from pneumarm.adapters.viewer import export_html, replay
 
     if args.html:
         export_html(args.run_dir, args.html)
@@ -556,7 +563,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pneumarm`` command."""
     args = build_parser().parse_args(argv)
-    from pneumarm.progress import configure_logging
+    from pneumarm.simulation.progress import configure_logging
 
     configure_logging(args.verbosity)
     try:

@@ -3,7 +3,7 @@
 Installed with pneumarm, this module is a pytest plugin (entry point ``pytest11``), so its
 fixtures are available in any test file without imports::
 
-    from pneumarm.motion import Motion, hold, move
+    from pneumarm.motion.script import Motion, hold, move
     from pneumarm.testing import assert_moves_within, assert_settled
 
     def test_my_reach(pneumarm_run):
@@ -12,9 +12,9 @@ fixtures are available in any test file without imports::
         assert_moves_within(result)              # each move's own tolerance (0.5 mm / 0.2 deg)
         assert_settled(result, within_s=1.0)
 
-``pneumarm_run`` takes a shipped motion name, a motion file or a :class:`~pneumarm.motion.Motion`
+``pneumarm_run`` takes a shipped motion name, a motion file or a :class:`~pneumarm.motion.script.Motion`
 built in Python, simulates it in memory (no files) and returns the
-:class:`~pneumarm.run.RunResult`. The helpers read ``result.summary`` and fail with a message
+:class:`~pneumarm.experiment.run.RunResult`. The helpers read ``result.summary`` and fail with a message
 that lists every offending step and joint.
 """
 
@@ -33,20 +33,20 @@ __all__ = ["assert_check_passed", "assert_moves_within", "assert_no_unexpected_c
 
 def simulate(motion: Any, *, controller: Any = None, settings: Any = None, time_scale: bool | None = None,
              out: str | Path | None = None, check_capability: bool = True) -> Any:
-    """Run ``motion`` (shipped name, file or :class:`~pneumarm.motion.Motion`) quietly in memory.
+    """Run ``motion`` (shipped name, file or :class:`~pneumarm.motion.script.Motion`) quietly in memory.
 
     Args:
         motion: The motion.
         controller: Controller instance (default: the PWM cascade with the model's settings).
-        settings: :class:`~pneumarm.run.RunSettings`.
+        settings: :class:`~pneumarm.experiment.run.RunSettings`.
         time_scale: Stretch infeasible moves (None: the motion's own ``time_scaling``).
         out: Also write the run folder here (default: nothing is written).
         check_capability: False simulates moves beyond the arm's capability instead of refusing them.
 
     Returns:
-        The :class:`~pneumarm.run.RunResult`.
+        The :class:`~pneumarm.experiment.run.RunResult`.
     """
-    from pneumarm.run import run_motion
+    from pneumarm.experiment.run import run_motion
 
     return run_motion(motion, out, controller=controller, settings=settings, progress=None, plots=False,
                       time_scale=time_scale, check_capability=check_capability)
@@ -69,7 +69,7 @@ def assert_moves_within(result: Any, tolerance: float | Mapping[str, float] | No
     """Every move's error (at the end of its own settling window) is within ``tolerance``.
 
     Args:
-        result: A :class:`~pneumarm.run.RunResult`.
+        result: A :class:`~pneumarm.experiment.run.RunResult`.
         tolerance: None (each move's tolerance from the motion), one value in SI ([m] or [rad],
             applied to every joint), or ``{"slide": m, "hinge": rad}``.
     """
@@ -149,13 +149,13 @@ def random_arm_motion(seed: int, moves: int = 4, hold_s: float = 1.5) -> Any:
         hold_s: Hold after each move in [s].
 
     Returns:
-        The :class:`~pneumarm.motion.Motion` (``source`` = ``"random-<seed>"``).
+        The :class:`~pneumarm.motion.script.Motion` (``source`` = ``"random-<seed>"``).
     """
     import mujoco
     import numpy as np
 
-    from pneumarm.models import load_model
-    from pneumarm.motion import Motion, hold, move
+    from pneumarm.model.loader import load_model
+    from pneumarm.motion.script import Motion, hold, move
 
     rng = np.random.default_rng(seed)
     model = load_model("mm2_arm").model

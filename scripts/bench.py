@@ -10,7 +10,7 @@ Prints, for each model (single_axis, mm2_arm):
 - the closed-loop real-time factor with the controllers at 1 kHz: the single-axis 25 mm step
   response (target >= 20x) and the arm's default motion (target >= 10x), through ``run_step`` /
   ``run_motion`` (keys ``closed_loop.real_time_factor_*``);
-- the closed loop run as compiled chunks (``pneumarm.native_loop``) and through the Python loop,
+- the closed loop run as compiled chunks (``pneumarm.simulation.native_loop``) and through the Python loop,
   each against the physics alone (same model, valves at fixed duties), timed in alternating
   rounds over the same simulated time: ``closed_loop.native_to_physics_ratio_median`` (target
   >= 0.9), ``closed_loop.python_real_time_factor_median`` and the ratios' medians;
@@ -40,17 +40,24 @@ from typing import Any
 
 import mujoco
 import numpy as np
+from pneumarm_controllers import PwmCascadeController
 
-from controllers import PwmCascadeController
-from pneumarm.bridge import CallbackDispatcher
-from pneumarm.control import Reference
-from pneumarm.gains import hold_duty, operating_pressure
-from pneumarm.models import available_models, load_model
-from pneumarm.native_loop import TimeReference
-from pneumarm.run import MotionReference, RunSettings, cascade_options, find_motion, prepare_motion, run_motion
-from pneumarm.scenarios import MID_HOLD, MID_POSITION, run_step
-from pneumarm.simulator import Simulator
-from pneumarm.trajectory import Trajectory
+from pneumarm.actuator.bridge import CallbackDispatcher
+from pneumarm.control.gains import hold_duty, operating_pressure
+from pneumarm.control.protocol import Reference
+from pneumarm.experiment.run import (
+    MotionReference,
+    RunSettings,
+    cascade_options,
+    find_motion,
+    prepare_motion,
+    run_motion,
+)
+from pneumarm.experiment.scenarios import MID_HOLD, MID_POSITION, run_step
+from pneumarm.model.loader import available_models, load_model
+from pneumarm.motion.trajectory import Trajectory
+from pneumarm.simulation.native_loop import TimeReference
+from pneumarm.simulation.simulator import Simulator
 
 
 def motor_twin(model_name: str) -> mujoco.MjModel:
@@ -210,9 +217,9 @@ def closed_loop_against_physics(model_name: str, rounds: int, simulated: float) 
 
 PEAK_MEMORY_CHILD = """
 import resource, sys
-from pneumarm.models import load_model
-from pneumarm.simulator import Simulator
-from controllers import PwmCascadeController
+from pneumarm.model.loader import load_model
+from pneumarm.simulation.simulator import Simulator
+from pneumarm_controllers import PwmCascadeController
 model = load_model(sys.argv[1])
 with Simulator(model, PwmCascadeController()) as sim:
     recording = sim.run(60.0)
@@ -221,7 +228,7 @@ print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, recording.siz
 
 
 def peak_memory(model_name: str) -> dict[str, float]:
-    baseline = subprocess.run([sys.executable, "-c", "import resource, pneumarm.simulator, controllers;"
+    baseline = subprocess.run([sys.executable, "-c", "import resource, pneumarm.simulation.simulator, pneumarm_controllers;"
                                "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)"],
                               capture_output=True, text=True, check=True)
     out = subprocess.run([sys.executable, "-c", PEAK_MEMORY_CHILD, model_name], capture_output=True,

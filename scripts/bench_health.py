@@ -2,7 +2,7 @@
 
 Steps each shipped model closed-loop (holding at its home pose) for a number of control periods,
 timing the whole :meth:`Simulator.step` and, in alternation on the same state, the two native
-checks it makes (:func:`pneumarm.health.check_duties` and :func:`pneumarm.health.check_state`).
+checks it makes (:func:`pneumarm.simulation.health.check_duties` and :func:`pneumarm.simulation.health.check_state`).
 Prints the median per-period times and their ratio. Run: ``python scripts/bench_health.py``.
 """
 
@@ -11,10 +11,11 @@ from __future__ import annotations
 import statistics
 import time
 
-from controllers import PwmCascadeController
-from pneumarm import health
-from pneumarm.models import available_models, load_model
-from pneumarm.simulator import Simulator
+from pneumarm_controllers import PwmCascadeController
+
+from pneumarm.model.loader import available_models, load_model
+from pneumarm.simulation import health
+from pneumarm.simulation.simulator import Simulator
 
 PERIODS = 2000
 ROUNDS = 5

@@ -15,8 +15,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from pneumarm.render import render_video
-from pneumarm.run import run_motion
+from pneumarm.adapters.render import render_video
+from pneumarm.experiment.run import run_motion
 
 VARIANTS = {
     "defaults": {},

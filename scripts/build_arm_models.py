@@ -22,8 +22,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from pneumarm.gains import operating_pressure, pressure_loop_gain
-from pneumarm.parameters import ActuatorParameters, load_parameter_file
+from pneumarm.actuator.parameters import ActuatorParameters, load_parameter_file
+from pneumarm.control.gains import operating_pressure, pressure_loop_gain
 
 MODEL_DIR = Path(__file__).resolve().parent.parent / "models" / "mm2_arm"
 URDF_PATH = MODEL_DIR / "mm2_arm.urdf"

@@ -17,9 +17,10 @@ import argparse
 import math
 from typing import Any
 
-from controllers import PwmCascadeController, SlidingModeController
-from pneumarm.models import load_model
-from pneumarm.run import cascade_options
+from pneumarm_controllers import PwmCascadeController, SlidingModeController
+
+from pneumarm.experiment.run import cascade_options
+from pneumarm.model.loader import load_model
 from pneumarm.testing import random_arm_motion, simulate
 
 MOTIONS = ["step_base_yaw", "step_lift", "step_extend", "step_wrist_roll", "coordinated", "pick_and_place"]

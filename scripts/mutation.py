@@ -4,7 +4,7 @@ Two parts, both run on a scratch copy of the repository (the working tree is nev
 
 1. The known OCR errors of the paper (docs/physics.md "Corrections"), each applied as a source
    patch: every one must make the physics tests fail.
-2. cosmic-ray over ``pneumarm/pneumatics.py`` and the kernel functions of ``pneumarm/bridge.py``
+2. cosmic-ray over ``pneumarm/physics/pneumatics.py`` and the kernel functions of ``pneumarm/actuator/bridge.py``
    (``pack_parameters``, ``_port_flow``, ``actuator_derivatives``, ``actuator_bias``): prints the
    mutation score and every surviving mutant (docs/physics.md lists why each survivor is
    equivalent).
@@ -58,27 +58,27 @@ class Patch:
 
 
 OCR_ERRORS = (
-    Patch("Cd without the Cb term", "pneumarm/pneumatics.py",
+    Patch("Cd without the Cb term", "pneumarm/physics/pneumatics.py",
           "cd = discharge_a - discharge_b * ratio", "cd = discharge_a"),
-    Patch("Cd2 = Ca2 - Cb2 p1/p4 (as printed)", "pneumarm/bridge.py", EXHAUST_CALL,
+    Patch("Cd2 = Ca2 - Cb2 p1/p4 (as printed)", "pneumarm/actuator/bridge.py", EXHAUST_CALL,
           EXHAUST_CALL + " * (gain[GAIN_EXH_B] - gain[GAIN_EXH_C] * p1 / bias[BIAS_P4]) / " + CD2_RIGHT),
-    Patch("Cd2 = Ca2 - Cb2 p1/ps1", "pneumarm/bridge.py", EXHAUST_CALL,
+    Patch("Cd2 = Ca2 - Cb2 p1/ps1", "pneumarm/actuator/bridge.py", EXHAUST_CALL,
           EXHAUST_CALL + " * (gain[GAIN_EXH_B] - gain[GAIN_EXH_C] * p1 / gain[GAIN_PS1]) / " + CD2_RIGHT),
-    Patch("Ts instead of T1 upstream on the exhaust", "pneumarm/bridge.py", EXHAUST_CALL,
+    Patch("Ts instead of T1 upstream on the exhaust", "pneumarm/actuator/bridge.py", EXHAUST_CALL,
           EXHAUST_CALL.replace("p1, t1, bias[BIAS_P4]", "p1, ts, bias[BIAS_P4]")),
-    Patch("g inside K", "pneumarm/pneumatics.py", "return math.sqrt(gamma / gas_constant",
+    Patch("g inside K", "pneumarm/physics/pneumatics.py", "return math.sqrt(gamma / gas_constant",
           "return math.sqrt(9.80665 * gamma / gas_constant"),
-    Patch("N(r) without 1/k_n", "pneumarm/pneumatics.py", "return math.sqrt(max(s, 0.0)) / normaliser",
+    Patch("N(r) without 1/k_n", "pneumarm/physics/pneumatics.py", "return math.sqrt(max(s, 0.0)) / normaliser",
           "return math.sqrt(max(s, 0.0))"),
-    Patch("N(r) times k_n (as printed)", "pneumarm/pneumatics.py", "return math.sqrt(max(s, 0.0)) / normaliser",
+    Patch("N(r) times k_n (as printed)", "pneumarm/physics/pneumatics.py", "return math.sqrt(max(s, 0.0)) / normaliser",
           "return math.sqrt(max(s, 0.0)) * normaliser"),
-    Patch("exhaust not choking", "pneumarm/bridge.py",
+    Patch("exhaust not choking", "pneumarm/actuator/bridge.py",
           "gamma, bias[BIAS_RC], bias[BIAS_KN], bias[BIAS_K])",
           "gamma, bias[BIAS_RC] if first == GAIN_FILL_A else 0.0, bias[BIAS_KN], bias[BIAS_K])"),
-    Patch("fill with 1/sqrt(T10) instead of 1/sqrt(Ts)", "pneumarm/bridge.py",
+    Patch("fill with 1/sqrt(T10) instead of 1/sqrt(Ts)", "pneumarm/actuator/bridge.py",
           "mdot = _port_flow(gain, bias, GAIN_FILL_A, gain[GAIN_PS1], ts, p1, t1, gamma)",
           "mdot = _port_flow(gain, bias, GAIN_FILL_A, gain[GAIN_PS1], dyn[DYN_T_REF], p1, t1, gamma)"),
-    Patch("fill times sqrt(T10) (as printed)", "pneumarm/bridge.py",
+    Patch("fill times sqrt(T10) (as printed)", "pneumarm/actuator/bridge.py",
           "mdot = _port_flow(gain, bias, GAIN_FILL_A, gain[GAIN_PS1], ts, p1, t1, gamma)",
           "mdot = _port_flow(gain, bias, GAIN_FILL_A, gain[GAIN_PS1], ts, p1, t1, gamma)"
           " * math.sqrt(ts) * math.sqrt(dyn[DYN_T_REF])"),
@@ -147,7 +147,7 @@ def cosmic_ray(folder: Path, limit: int | None = None, shard: tuple[int, int] = 
     config = folder / "cosmic-ray.toml"
     config.write_text(
         "[cosmic-ray]\n"
-        'module-path = ["pneumarm/pneumatics.py", "pneumarm/bridge.py"]\n'
+        'module-path = ["pneumarm/physics/pneumatics.py", "pneumarm/actuator/bridge.py"]\n'
         "timeout = 60.0\n"
         "excluded-modules = []\n"
         f"test-command = {json.dumps(' '.join(test_command()))}\n"

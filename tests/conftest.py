@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from pneumarm.models import PneumaticModel, load_model
-from pneumarm.parameters import ActuatorParameters, OrificeValve
+from pneumarm.actuator.parameters import ActuatorParameters, OrificeValve
+from pneumarm.model.loader import PneumaticModel, load_model
 
 # pneumarm's pytest tools; installed, the pytest11 entry point registers them under this same
 # name (and pytest then skips this line), from a source checkout this line does.

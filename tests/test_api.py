@@ -17,14 +17,14 @@ def test_every_public_name_exists() -> None:
 def test_core_runs_without_viewer_or_plotting() -> None:
     code = ("import sys, pneumarm; from controllers import PwmCascadeController; "
             "pneumarm.run_step(PwmCascadeController(), 'mid', 0.01, duration=0.2); "
-            "bad = [m for m in ('meshcat', 'matplotlib', 'pneumarm.viewer', 'yourdfpy') if m in sys.modules]; "
+            "bad = [m for m in ('meshcat', 'matplotlib', 'pneumarm.adapters.viewer', 'yourdfpy') if m in sys.modules]; "
             "print(bad); sys.exit(1 if bad else 0)")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stdout + done.stderr
 
 
 def test_study_and_registry_public_names_exist() -> None:
-    import pneumarm.controller_registry as registry
+    import pneumarm.control.registry as registry
     import pneumarm.study as study
 
     for module in (study, registry):

@@ -6,7 +6,7 @@ import re
 from pathlib import Path
 
 # --- README example (between the markers, verbatim) ---
-from pneumarm.motion import Motion, hold, move
+from pneumarm.motion.script import Motion, hold, move
 from pneumarm.testing import assert_check_passed, assert_moves_within, assert_settled
 
 

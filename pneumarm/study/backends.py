@@ -28,7 +28,7 @@ __all__ = ["BACKENDS", "LocalBackend", "RayBackend", "default_workers", "make_ba
 
 BACKENDS = ("local", "ray")
 OnResult = Callable[[Case, list[dict[str, Any]]], None]
-_PRELOAD = ["pneumarm.study.execute", "pneumarm.simulator", "pneumarm.run", "pneumarm.scenarios", "pneumarm.cli",
+_PRELOAD = ["pneumarm.study.execute", "pneumarm.simulation.simulator", "pneumarm.experiment.run", "pneumarm.experiment.scenarios", "pneumarm.cli",
             "pneumarm.study._preload"]
 
 

@@ -31,7 +31,7 @@ _SCALAR = (bool, int, float, str, type(None))
 
 def base_model(name: str) -> Any:
     """The model ``name`` as loaded once in this process (never handed to a simulator)."""
-    from pneumarm.models import load_model
+    from pneumarm.model.loader import load_model
 
     if name not in _MODELS:
         _MODELS[name] = load_model(name)
@@ -59,14 +59,14 @@ def prepare(case: Case) -> Prepared:
         ParameterError: for an unknown key, a bad value or controller option.
     """
     from pneumarm.cli import parse_assignments
-    from pneumarm.controller_registry import make_configured_controller
-    from pneumarm.run import RunSettings
+    from pneumarm.control.registry import make_configured_controller
+    from pneumarm.experiment.run import RunSettings
 
     model, run, cascades, options = parse_assignments(list(case.assignments), _fresh(case.target.model),
                                                       case.controller)
     options.update(dict(case.controller_options))
     if case.controller == "pwm_cascade":  # the model's shipped cascade options, as `pneumarm run` uses
-        from pneumarm.run import cascade_options
+        from pneumarm.experiment.run import cascade_options
 
         options = {**cascade_options(model), **options}
     controller = make_configured_controller(case.controller, options, cascades, model.cascades)
@@ -87,7 +87,7 @@ def validate(case: Case) -> None:
     Raises:
         ParameterError: naming the case and what is wrong.
     """
-    from pneumarm.simulator import Simulator
+    from pneumarm.simulation.simulator import Simulator
 
     try:
         p = prepare(case)
@@ -114,7 +114,7 @@ def validate_target(target: Target) -> None:
         MotionError: naming the file, step and field.
     """
     if target.kind == "motion" and target.motion is None:
-        from pneumarm.motion import load_motion
+        from pneumarm.motion.script import load_motion
 
         model = base_model(target.model)
         load_motion(Path(target.path), model.joint_specs(), model.gripper, model_name=model.name)
@@ -122,8 +122,8 @@ def validate_target(target: Target) -> None:
 
 def warm_up(model: str) -> None:
     """Load ``model`` and the loop's compiled kernels in this process (before timed cases)."""
-    from pneumarm.controller_registry import make_controller
-    from pneumarm.simulator import Simulator
+    from pneumarm.control.registry import make_controller
+    from pneumarm.simulation.simulator import Simulator
 
     with Simulator(_fresh(model), make_controller("pwm_cascade")) as sim:
         sim.run(sim.control_period * 2)
@@ -225,7 +225,7 @@ def run_case(case: Case, runs: str | None = None) -> list[dict[str, Any]]:
         seed = s.sensors.seed
         out = Path(runs) / case.key if runs is not None else None
         if case.target.kind == "step":
-            from pneumarm.scenarios import run_step
+            from pneumarm.experiment.scenarios import run_step
             from pneumarm.study.target import STEP_DURATION
 
             result = run_step(p.controller, case.target.start, case.target.size, model=p.model,
@@ -234,7 +234,7 @@ def run_case(case: Case, runs: str | None = None) -> list[dict[str, Any]]:
             if out is not None:
                 _keep_step(result, out)
         else:
-            from pneumarm.run import run_motion
+            from pneumarm.experiment.run import run_motion
 
             result = run_motion(case.target.runnable, out, controller=p.controller, model=p.model, settings=s,
                                 progress=None, plots=out is not None)

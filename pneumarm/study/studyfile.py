@@ -36,7 +36,7 @@ def _read(path: Path) -> dict[str, Any]:
 
 def shipped_studies() -> dict[str, Path]:
     """Shipped study files by name (``models/<model>/studies/<name>.toml``)."""
-    from pneumarm.models import models_root
+    from pneumarm.model.loader import models_root
 
     return {p.stem: p for p in sorted(models_root().glob("*/studies/*.toml"))}
 

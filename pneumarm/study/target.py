@@ -2,7 +2,7 @@
 
 A step protocol is written ``step:START:SIZE_M`` (``step:mid:0.025``, ``step:end:0.01``): the
 paper's single-axis step of SIZE_M [m] from the ``end`` or ``mid`` protocol
-(:func:`pneumarm.scenarios.run_step`).
+(:func:`pneumarm.experiment.scenarios.run_step`).
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ class Target:
 
     @property
     def runnable(self) -> Any:
-        """What :func:`pneumarm.run.run_motion` takes: the motion object or the file path."""
+        """What :func:`pneumarm.experiment.run.run_motion` takes: the motion object or the file path."""
         return self.motion if self.motion is not None else Path(self.path)
 
 
@@ -75,14 +75,14 @@ def parse_target(target: Any, base: Path | None = None) -> Target:
 
     Args:
         target: ``"step:START:SIZE_M"``, a shipped motion name, a motion file path, or a
-            :class:`pneumarm.motion.Motion` object.
+            :class:`pneumarm.motion.script.Motion` object.
         base: Folder against which a relative motion path is tried first (a study file's).
 
     Raises:
         ParameterError: for a malformed step protocol or an unknown motion.
     """
-    from pneumarm.motion import Motion
-    from pneumarm.run import find_motion, read_motion_model
+    from pneumarm.experiment.run import find_motion, read_motion_model
+    from pneumarm.motion.script import Motion
 
     if isinstance(target, Motion):
         source = target.source or "motion"

@@ -1,0 +1,301 @@
+"""The paper's PWM cascade controller (section 4, Figs 2-3), one instance per joint.
+
+Outer loop (displacement + velocity feedback with inertia feedforward, eq 17)::
+
+    e = x_d - x
+    F_ff = alpha Fc sgn(e) if |e| > delta else 0                          (eq 18)
+    F = m_a' (a_d + k_v (v_d - v_f) + k_x e) + F_ff + F_bias               (joint force)
+    p_c = (gear F + F0) / D1,   F0 = D1 p4 + D2 (ps2 - p4)
+
+Inner loop (PI on the filtered pressure, Fig 2b)::
+
+    e_p = p_c - p_f,  u = e_p + k_i integral(e_p),  duty = clip(1/2 + u / (2 h), 0, 1)
+
+with conditional integration (anti-windup) while the duty is saturated. ``F_bias`` is MuJoCo's
+bias force (gravity, Coriolis) and ``m_a'`` the diagonal of MuJoCo's joint-space mass matrix
+at the current configuration (``inertia_feedforward``, ``bias_feedforward``); switched off,
+each is frozen at its value at reset, as in the paper's decentralised design where a constant
+load is part of F0. A joint in force mode holds p_c = (gear F_cmd + F0)/D1 with the
+inner loop alone (a gripper closing by pressure); in vent mode its valve exhausts.
+
+Beyond the paper (``saturation_handling=True``, off by default so the single axis behaves as in
+the paper; the arm's ``pneumatics.toml`` turns it on, see ``[cascade_options]``):
+
+- the pressure command is limited to the attainable range ``[p4, ps1]`` and the inner
+  integrator is frozen while it is (outer-loop anti-windup: no integral wound up towards a
+  pressure the valve cannot reach);
+- the outer loop approaches the reference no faster than the joint can stop: with
+  ``a_fb = k_v (v_d + sgn(e) min(k_x |e| / k_v, sqrt(2 a_stop |e|)) - v)``, where
+  ``a_stop = 0.2 (force headroom against the motion) / m'`` from the attainable pressures,
+  MuJoCo's bias force and m'. For small errors this is the paper's law
+  ``k_v (v_d - v) + k_x e``; after a saturated stretch it removes the overshoot a large
+  accumulated error would cause.
+
+``load_compensation=True`` (beyond the paper; on for the arm) adds a load estimate to the joint
+force: the position error integrated outside the eq-18 dead band ``|e| > delta`` while the joint's
+reference is at rest (so a tracking lag during a move does not wind it up), scaled
+``m' k_x omega_n / 2`` (in N per m s), bounded by a quarter of chamber 1's force range, frozen
+at the pressure limits and while the valve is saturated in the direction it would push; a
+release restores the estimate held before the grip. It carries a payload (or any constant load
+the model does not know) without the integral hunting of stick-slip: inside the dead band it
+holds its value.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from pneumarm.actuator.parameters import CascadeSettings
+from pneumarm.control.gains import hold_duty, outer_loop_gains
+from pneumarm.control.protocol import MODE_FORCE, MODE_VENT, Measurement, Plant, Reference
+from pneumarm.errors import ParameterError
+from pneumarm.simulation.native_loop import NativeKernel
+
+__all__ = ["PwmCascadeController"]
+
+
+# Rows of the per-joint constant table handed to the kernel (one array: fewer call arguments).
+K_X, K_V, K_I, BAND, ALPHA_FC, DELTA, GEAR, F0, D1, P_LOW, P_HIGH, SATURATION, LOAD_RATE, LOAD_LIMIT = range(14)
+
+
+@njit(cache=True)
+def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray, force: np.ndarray,
+             x: np.ndarray, v: np.ndarray, p: np.ndarray, inertia: np.ndarray, bias: np.ndarray,
+             c: np.ndarray, period: float, integral: np.ndarray, duty: np.ndarray, load: np.ndarray) -> None:
+    for j in range(x.shape[0]):
+        if mode[j] == MODE_VENT:
+            integral[j] = 0.0
+            duty[j] = 0.0
+            continue
+        e = 0.0
+        if mode[j] == MODE_FORCE:
+            joint_force = force[j]
+        else:
+            e = x_d[j] - x[j]
+            friction = 0.0
+            if abs(e) > c[DELTA, j]:
+                friction = c[ALPHA_FC, j] * (1.0 if e > 0.0 else -1.0)
+            if c[SATURATION, j] > 0.0:
+                # Approach no faster than the joint can stop (beyond the paper, see module doc).
+                force_low = c[D1, j] * c[P_LOW, j] - c[F0, j]
+                force_high = c[D1, j] * c[P_HIGH, j] - c[F0, j]
+                if c[GEAR, j] < 0.0:
+                    force_low, force_high = -force_high, -force_low
+                headroom = bias[j] - force_low if e > 0.0 else force_high - bias[j]
+                a_stop = 0.2 * max(headroom, 0.0) / inertia[j]
+                approach = min(c[K_X, j] * abs(e) / c[K_V, j], math.sqrt(2.0 * a_stop * abs(e)))
+                feedback = c[K_V, j] * (v_d[j] + (approach if e > 0.0 else -approach) - v[j])
+                joint_force = inertia[j] * (a_d[j] + feedback) + friction + bias[j]
+            else:
+                joint_force = inertia[j] * (a_d[j] + c[K_V, j] * (v_d[j] - v[j]) + c[K_X, j] * e) + friction + bias[j]
+            if c[LOAD_RATE, j] > 0.0:
+                joint_force += load[j]
+        p_c = (c[GEAR, j] * joint_force + c[F0, j]) / c[D1, j]
+        limited = False
+        if c[SATURATION, j] > 0.0 and (p_c < c[P_LOW, j] or p_c > c[P_HIGH, j]):
+            p_c = min(max(p_c, c[P_LOW, j]), c[P_HIGH, j])
+            limited = True
+        e_p = p_c - p[j]
+        u = e_p + c[K_I, j] * integral[j]
+        d = 0.5 + u / (2.0 * c[BAND, j])
+        # Conditional integration: freeze the integrator while it would push further into saturation.
+        saturated = (d >= 1.0 and e_p > 0.0) or (d <= 0.0 and e_p < 0.0)
+        if not limited and not saturated:
+            integral[j] += e_p * period
+        if (c[LOAD_RATE, j] > 0.0 and mode[j] != MODE_FORCE and v_d[j] == 0.0 and abs(e) > c[DELTA, j]
+                and not limited):
+            # Load estimate (beyond the paper): integral of the position error outside the eq-18
+            # dead band while this joint's reference is at rest (a tracking lag is not a load),
+            # in force units, bounded, frozen at the pressure limits.
+            pushing = (c[GEAR, j] * e > 0.0 and d >= 1.0) or (c[GEAR, j] * e < 0.0 and d <= 0.0)
+            if not pushing:
+                step = inertia[j] * c[K_X, j] * c[LOAD_RATE, j] * e * period
+                load[j] = min(max(load[j] + step, -c[LOAD_LIMIT, j]), c[LOAD_LIMIT, j])
+        duty[j] = min(max(d, 0.0), 1.0)
+
+
+class PwmCascadeController:
+    """The paper's cascade: outer position/velocity loop, inner PI pressure loop, PWM duty."""
+
+    name = "pwm_cascade"
+    SETTINGS = CascadeSettings
+    """Per-joint settings: the model's ``[controllers.<joint>]`` tables (pneumarm.control.registry)."""
+
+    def __init__(self, settings: dict[str, CascadeSettings] | None = None, *,
+                 friction_feedforward: bool = True, model_feedforward: bool = True,
+                 inertia_feedforward: bool | None = None, bias_feedforward: bool | None = None,
+                 inertia: dict[str, float] | None = None, saturation_handling: bool = False,
+                 load_compensation: bool | Sequence[str] = False) -> None:
+        """Create the controller.
+
+        Args:
+            settings: Per-joint settings (default: the model's shipped ``[controllers.*]``).
+            friction_feedforward: Use eq 18 (False: alpha = 0).
+            model_feedforward: Default of the two switches below.
+            inertia_feedforward: m_a' from MuJoCo's mass matrix at each sample (False: frozen at
+                its value at reset, the paper's decentralised design).
+            bias_feedforward: Gravity and Coriolis from MuJoCo's bias forces at each sample
+                (False: frozen at reset, a constant load offset like F0).
+            inertia: Fixed inertia estimates m_a' by joint in [kg] or [kg m^2], overriding
+                MuJoCo's mass matrix.
+            saturation_handling: Pressure command limited to [p4, ps1] with the integrator frozen
+                there, and a capability-limited approach speed (beyond the paper; module doc).
+            load_compensation: Estimate an unmodelled load (a payload) by integrating the position
+                error outside the eq-18 dead band (beyond the paper; module doc): True for every
+                joint, or the names of the joints that use it.
+        """
+        self.settings = settings
+        self.friction_feedforward = friction_feedforward
+        self.inertia_feedforward = model_feedforward if inertia_feedforward is None else inertia_feedforward
+        self.bias_feedforward = model_feedforward if bias_feedforward is None else bias_feedforward
+        self.inertia_override = dict(inertia or {})
+        if not isinstance(saturation_handling, bool):
+            raise ParameterError(f"PwmCascadeController.saturation_handling = {saturation_handling!r}: must be "
+                                 "true or false")
+        self.saturation_handling = saturation_handling
+        if not isinstance(load_compensation, bool) and (
+                isinstance(load_compensation, str) or not all(isinstance(j, str) for j in load_compensation)):
+            raise ParameterError(f"PwmCascadeController.load_compensation = {load_compensation!r}: must be "
+                                 "true, false or a list of joint names")
+        self.load_compensation: bool | tuple[str, ...] = (
+            load_compensation if isinstance(load_compensation, bool) else tuple(load_compensation))
+
+    def filter_cutoffs(self, plant: Plant) -> dict[str, float]:
+        """Cut-off f_s in [Hz] of the paper's first-order velocity and pressure filters, by joint.
+
+        They are part of this controller (the paper's Fig 3), so ``settings`` (and ``--set
+        controller.<joint>.filter_cutoff``) set them; the simulator's sensor front end applies them.
+        """
+        settings = self.settings if self.settings is not None else plant.cascades
+        return {j: settings[j].filter_cutoff for j in plant.joints if j in settings}
+
+    def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
+        settings = self.settings if self.settings is not None else plant.cascades
+        missing = [j for j in plant.joints if j not in settings]
+        if missing:
+            raise ParameterError(f"PwmCascadeController.settings: no settings for joints {missing}")
+        unknown = sorted(set(self.inertia_override) - set(plant.joints))
+        if unknown:
+            raise ParameterError(f"PwmCascadeController.inertia: unknown joints {unknown}; "
+                                 f"allowed: {list(plant.joints)}")
+        s = [settings[j] for j in plant.joints]
+        prm = [plant.parameters[j] for j in plant.joints]
+        gains = [outer_loop_gains(c.natural_frequency, c.damping_ratio) for c in s]
+        self.k_x = np.array([g[0] for g in gains])
+        self.k_v = np.array([g[1] for g in gains])
+        self.k_i = np.array([c.integral_gain for c in s])
+        self.band = np.array([c.pwm_band for c in s])
+        scale = [c.friction_feedforward_scale if self.friction_feedforward else 0.0 for c in s]
+        self.alpha_fc = np.array([a * q.coulomb_friction for a, q in zip(scale, prm)])
+        self.delta = np.array([c.friction_feedforward_threshold for c in s])
+        self.gear = np.asarray(plant.gears, dtype=float)
+        self.f0 = np.array([q.holding_force_offset() for q in prm])
+        self.d1 = np.array([q.controlled_displacement for q in prm])
+        self.period = plant.control_period
+        self.p_low = np.array([q.atmospheric_pressure for q in prm])
+        self.p_high = np.array([q.supply_pressure for q in prm])
+        saturation = np.full(len(prm), 1.0 if self.saturation_handling else 0.0)
+        # Load estimate: integral rate omega_n / 2 (Routh: k_v k_x = 2 omega_n^3 > k_x omega_n / 2,
+        # the loop stays stable and damped; omega_n / 5 was too slow to carry a 0.3 kg block
+        # within a 0.6 s hold); bounded by a quarter of chamber 1's force range (p4 to ps1).
+        chosen = self.load_compensation
+        if not isinstance(chosen, bool):
+            unknown_load = sorted(set(chosen) - set(plant.joints))
+            if unknown_load:
+                raise ParameterError(f"PwmCascadeController.load_compensation: unknown joints {unknown_load}; "
+                                     f"allowed: {list(plant.joints)}")
+        uses = [chosen if isinstance(chosen, bool) else j in chosen for j in plant.joints]
+        load_rate = np.array([c.natural_frequency / 2.0 if use else 0.0 for c, use in zip(s, uses)])
+        load_limit = np.array([0.25 * q.controlled_displacement * (q.supply_pressure - q.atmospheric_pressure)
+                               for q in prm])
+        self.constants = np.array([self.k_x, self.k_v, self.k_i, self.band, self.alpha_fc, self.delta, self.gear,
+                                   self.f0, self.d1, self.p_low, self.p_high, saturation, load_rate, load_limit])
+        self.load = np.zeros(len(plant.joints))
+        self._load_before_grip = self.load.copy()
+        self._gripping = bool(np.any(reference.mode == MODE_FORCE))
+        self.integral = np.zeros(len(plant.joints))
+        self._override = np.array([self.inertia_override.get(j, math.nan) for j in plant.joints])
+        self._any_override = bool(np.any(~np.isnan(self._override)))
+        self._inertia = np.where(np.isnan(self._override), measurement.inertia, self._override)
+        self._bias = measurement.bias_force.copy()
+        if hold_preset:
+            for j, q in enumerate(prm):
+                p_c = (self.gear[j] * self._bias[j] + self.f0[j]) / self.d1[j]
+                u_hold = (hold_duty(q, p_c) - 0.5) * 2.0 * self.band[j]
+                self.integral[j] = u_hold / self.k_i[j] if self.k_i[j] > 0 else 0.0
+
+    def compute(self, time: float, reference: Reference, measurement: Measurement, duty: np.ndarray) -> None:
+        if self.load_compensation:
+            gripping = bool(np.any(reference.mode == MODE_FORCE))
+            if gripping != self._gripping:
+                # A grip picks a payload up, a release puts it down: the load estimated before
+                # the grip is the one to go back to after the release.
+                if gripping:
+                    self._load_before_grip = self.load.copy()
+                else:
+                    self.load[:] = self._load_before_grip
+                self._gripping = gripping
+        inertia, bias = self._inertia, self._bias
+        if self.bias_feedforward:
+            bias = measurement.bias_force
+        if self.inertia_feedforward:
+            if self._any_override:
+                np.copyto(inertia, measurement.inertia, where=np.isnan(self._override))
+            else:
+                inertia = measurement.inertia
+        _cascade(reference.position, reference.velocity, reference.acceleration, reference.mode,
+                 reference.force, measurement.position, measurement.velocity, measurement.pressure,
+                 inertia, bias, self.constants, self.period, self.integral, duty, self.load)
+
+    def native_kernel(self) -> NativeKernel:
+        """The compiled form of :meth:`compute` for the native loop (``docs/native-loop.md``).
+
+        The state tuple holds this controller's own arrays (updated in place); the grip flag
+        lives in an array while the chunk runs and is copied back by ``finish``.
+        """
+        flags = np.array([1.0 if self.load_compensation else 0.0, 1.0 if self._gripping else 0.0,
+                          1.0 if self.bias_feedforward else 0.0, 1.0 if self.inertia_feedforward else 0.0,
+                          1.0 if self._any_override else 0.0])
+
+        def finish() -> None:
+            self._gripping = bool(flags[1])
+
+        state = (self.constants, self.period, self.integral, self.load, self._load_before_grip, self._inertia,
+                 self._bias, self._override, flags)
+        return NativeKernel(_cascade_native, state, finish)
+
+
+@njit(cache=True)
+def _cascade_native(time: float, x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray,
+                    force: np.ndarray, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray,
+                    velocity_raw: np.ndarray, pressure_raw: np.ndarray, inertia_measured: np.ndarray,
+                    bias_measured: np.ndarray, duty: np.ndarray, state: Any) -> None:
+    """:meth:`PwmCascadeController.compute` over arrays (the native loop's kernel)."""
+    constants, period, integral, load, load_before, inertia, bias, override, flags = state
+    if flags[0] > 0.0:
+        gripping = 0.0
+        for j in range(mode.shape[0]):
+            if mode[j] == MODE_FORCE:
+                gripping = 1.0
+        if gripping != flags[1]:
+            if gripping > 0.0:
+                load_before[:] = load
+            else:
+                load[:] = load_before
+            flags[1] = gripping
+    bias_used = bias_measured if flags[2] > 0.0 else bias
+    inertia_used = inertia
+    if flags[3] > 0.0:
+        if flags[4] > 0.0:
+            for j in range(inertia.shape[0]):
+                if math.isnan(override[j]):
+                    inertia[j] = inertia_measured[j]
+        else:
+            inertia_used = inertia_measured
+    _cascade(x_d, v_d, a_d, mode, force, position, velocity, pressure, inertia_used, bias_used, constants, period,
+             integral, duty, load)

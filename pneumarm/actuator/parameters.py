@@ -1,0 +1,315 @@
+"""Parameters of the pneumatic actuators, as frozen dataclasses validated on construction.
+
+One :class:`ActuatorParameters` per pneumatic joint, keyed by the MJCF joint name. Each model
+folder keeps them in ``pneumatics.toml``; :func:`load_parameter_file` reads that file. Use
+:func:`dataclasses.replace` for variants (``replace(p, supply_pressure=4e5)``): it re-validates.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pneumarm import _validate as v
+from pneumarm.actuator import activation
+from pneumarm.errors import ParameterError
+from pneumarm.physics import pneumatics as phys
+
+__all__ = [
+    "ActuatorParameters",
+    "CascadeSettings",
+    "Iso6358Valve",
+    "OrificeValve",
+    "ParameterFile",
+    "load_parameter_file",
+]
+
+
+@dataclass(frozen=True, kw_only=True)
+class OrificeValve:
+    """3-way on-off valve as two orifices (eq 4) with Cd = Ca - Cb (p_down/p_up).
+
+    Attributes:
+        fill_area: Supply-to-chamber orifice area Av1 in [m^2] (0: plugged).
+        fill_discharge: (Ca1, Cb1) of the fill port [-].
+        exhaust_area: Chamber-to-exhaust orifice area Av2 in [m^2] (0: plugged).
+        exhaust_discharge: (Ca2, Cb2) of the exhaust port [-].
+    """
+
+    fill_area: float
+    fill_discharge: tuple[float, float]
+    exhaust_area: float
+    exhaust_discharge: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        owner = "OrificeValve"
+        # A zero area is a plugged port (e.g. a blocked valve in a test rig).
+        v.non_negative(owner, "fill_area", self.fill_area)
+        v.non_negative(owner, "exhaust_area", self.exhaust_area)
+        for name in ("fill_discharge", "exhaust_discharge"):
+            pair = tuple(getattr(self, name))
+            if len(pair) != 2:
+                raise ParameterError(f"{owner}.{name} = {pair!r}: must be a pair (Ca, Cb)")
+            ca = v.in_range(owner, f"{name}[0]", pair[0], 0.0, 1.0, low_open=True)
+            cb = v.in_range(owner, f"{name}[1]", pair[1], 0.0, ca)
+            object.__setattr__(self, name, (ca, cb))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Iso6358Valve:
+    """3-way on-off valve described by ISO 6358 datasheet values for each flow path.
+
+    Attributes:
+        fill_conductance: Sonic conductance C of supply -> chamber in [m^3/(s Pa)].
+        fill_critical_ratio: Critical pressure ratio b of supply -> chamber in [0, 1) [-].
+        exhaust_conductance: Sonic conductance of chamber -> exhaust in [m^3/(s Pa)].
+        exhaust_critical_ratio: Critical pressure ratio of chamber -> exhaust [-].
+    """
+
+    fill_conductance: float
+    fill_critical_ratio: float
+    exhaust_conductance: float
+    exhaust_critical_ratio: float
+
+    def __post_init__(self) -> None:
+        owner = "Iso6358Valve"
+        v.non_negative(owner, "fill_conductance", self.fill_conductance)
+        v.non_negative(owner, "exhaust_conductance", self.exhaust_conductance)
+        v.in_range(owner, "fill_critical_ratio", self.fill_critical_ratio, 0.0, 1.0, high_open=True)
+        v.in_range(owner, "exhaust_critical_ratio", self.exhaust_critical_ratio, 0.0, 1.0,
+                   high_open=True)
+
+
+Valve = OrificeValve | Iso6358Valve
+THERMAL_MODELS = ("polytropic", "energy")
+PWM_SAMPLINGS = ("latched", "natural")
+
+MAX_GAUGE_PRESSURE = 1.6e6
+"""Highest supply pressure above atmosphere pneumarm accepts [Pa]: 16 bar gauge. ISO 15552
+cylinders are specified for 10 bar gauge, high-pressure series for 16 bar (docs/physics.md,
+"Plausible supply pressures")."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class ActuatorParameters:
+    """One pneumatic joint in the paper's topology (Fig 1).
+
+    Chamber 1 is PWM-controlled through a 3-way on-off valve (open: supply, closed: exhaust);
+    chamber 2 is held at ``regulated_pressure`` by an accumulator. Cylinders and rotary vane
+    actuators share this model through the displacement per unit joint travel: with D in
+    [m^3/m] forces are in [N], with D in [m^3/rad] torques are in [N m].
+
+    Attributes:
+        joint: MJCF joint name (and actuator name) this actuator drives.
+        controlled_displacement: Chamber-1 volume per unit travel D1 in [m^3/m] or [m^3/rad].
+        regulated_displacement: Chamber-2 volume per unit travel D2 in [m^3/m] or [m^3/rad];
+            chamber 2 opposes chamber 1.
+        dead_volume: Chamber-1 volume at ``reference_position`` in [m^3].
+        reference_position: Joint position at which chamber 1 holds only its dead volume,
+            in [m] or [rad] (the retracted end of travel).
+        supply_pressure: Valve supply ps1 in [Pa] (absolute), above atmospheric_pressure by at
+            most 1.6 MPa (16 bar gauge, :data:`MAX_GAUGE_PRESSURE`).
+        regulated_pressure: Chamber-2 pressure ps2 in [Pa] (absolute), in
+            [atmospheric_pressure, supply_pressure] (a regulator reduces the supply).
+        atmospheric_pressure: Exhaust pressure p4 in [Pa] (absolute).
+        supply_temperature: Supply and ambient temperature in [K].
+        polytropic_exponent: n of the chamber process, 1 (isothermal) to 1.67 [-].
+        heat_capacity_ratio: gamma of the gas, used by the valve flow [-].
+        gas_constant: Specific gas constant R in [J/(kg K)].
+        thermal_model: "polytropic" (eq 3) or "energy" (first-law balance, temperature state).
+        wall_heat_conductance: Wall-to-gas heat conductance h*A in [W/K] ("energy" model only).
+        pwm_period: PWM carrier period T_c in [s].
+        pwm_sampling: How the modulator reads the duty: "latched" (the paper, Fig 2: the duty
+            is read once at the start of each carrier period, the valve is open for
+            duty * T_c and then exhausts) or "natural" (the carrier is compared with the
+            controller's running duty at every physics step, so a duty that changes inside
+            a period moves the valve edges within it).
+        coulomb_friction: Sliding friction Fc in [N] or [N m].
+        stiction_friction: Break-away friction Fs >= Fc in [N] or [N m].
+        stiction_velocity: Speed below which the stiction excess Fs - Fc fades in [m/s] or [rad/s].
+        valve: The valve model.
+    """
+
+    joint: str
+    controlled_displacement: float
+    regulated_displacement: float
+    dead_volume: float
+    reference_position: float
+    supply_pressure: float
+    regulated_pressure: float
+    atmospheric_pressure: float = 101.3e3
+    supply_temperature: float = 293.15
+    polytropic_exponent: float = 1.4
+    heat_capacity_ratio: float = 1.4
+    gas_constant: float = 287.05
+    thermal_model: str = "polytropic"
+    wall_heat_conductance: float = 0.0
+    pwm_period: float = 0.020
+    pwm_sampling: str = "latched"
+    coulomb_friction: float = 0.0
+    stiction_friction: float = 0.0
+    stiction_velocity: float = 1e-4
+    valve: Valve
+
+    def __post_init__(self) -> None:
+        owner = f"ActuatorParameters[{self.joint}]"
+        if not isinstance(self.joint, str) or not self.joint:
+            raise ParameterError(f"ActuatorParameters.joint = {self.joint!r}: must be a joint name")
+        v.positive(owner, "controlled_displacement", self.controlled_displacement)
+        v.non_negative(owner, "regulated_displacement", self.regulated_displacement)
+        v.positive(owner, "dead_volume", self.dead_volume)
+        v.finite(owner, "reference_position", self.reference_position)
+        p4 = v.positive(owner, "atmospheric_pressure", self.atmospheric_pressure)
+        ps = v.greater_than(owner, "supply_pressure", self.supply_pressure, "atmospheric_pressure", p4)
+        if ps > p4 + MAX_GAUGE_PRESSURE:
+            raise ParameterError(f"{owner}.supply_pressure = {ps!r} Pa: must be <= atmospheric_pressure + "
+                                 f"{MAX_GAUGE_PRESSURE:g} Pa = {p4 + MAX_GAUGE_PRESSURE:g} Pa (16 bar gauge, the "
+                                 "highest rating of standard pneumatic components; docs/physics.md)")
+        # Chamber 2's accumulator is charged through a regulator from the supply, so ps2 <= ps1.
+        ps2 = v.finite(owner, "regulated_pressure", self.regulated_pressure)
+        if not p4 <= ps2 <= ps:
+            raise ParameterError(f"{owner}.regulated_pressure = {ps2!r} Pa: must be in [atmospheric_pressure, "
+                                 f"supply_pressure] = [{p4:g}, {ps:g}] Pa (a regulator fed by the supply holds it)")
+        v.positive(owner, "supply_temperature", self.supply_temperature)
+        v.in_range(owner, "polytropic_exponent", self.polytropic_exponent, 1.0, 1.67)
+        v.in_range(owner, "heat_capacity_ratio", self.heat_capacity_ratio, 1.0, 1.67, low_open=True)
+        v.positive(owner, "gas_constant", self.gas_constant)
+        v.one_of(owner, "thermal_model", self.thermal_model, THERMAL_MODELS)
+        v.non_negative(owner, "wall_heat_conductance", self.wall_heat_conductance)
+        v.positive(owner, "pwm_period", self.pwm_period)
+        v.one_of(owner, "pwm_sampling", self.pwm_sampling, PWM_SAMPLINGS)
+        fc = v.non_negative(owner, "coulomb_friction", self.coulomb_friction)
+        fs = v.non_negative(owner, "stiction_friction", self.stiction_friction)
+        if fs < fc:
+            raise ParameterError(f"{owner}.stiction_friction = {fs!r}: must be >= coulomb_friction ({fc:g})")
+        v.positive(owner, "stiction_velocity", self.stiction_velocity)
+        if not isinstance(self.valve, (OrificeValve, Iso6358Valve)):
+            raise ParameterError(f"{owner}.valve = {self.valve!r}: must be an OrificeValve or Iso6358Valve")
+
+    @property
+    def activation_size(self) -> int:
+        """Number of MuJoCo activation elements (actdim) this actuator needs (:mod:`pneumarm.actuator.activation`)."""
+        return activation.activation_size(self.thermal_model)
+
+    def chamber_volume(self, position: Any, gear: float = 1.0) -> Any:
+        """Chamber-1 volume V1 = V0 + D1 gear (q - q_ref) in [m^3] (the one definition of the gear convention).
+
+        Args:
+            position: Joint position q in [m] or [rad]; scalar or array.
+            gear: The actuator's gear (+1 or -1; -1: chamber 1 grows as q falls, the gripper).
+
+        The native kernel evaluates the same law as ``chamber_volume(gear q, gear q_ref, ...)``
+        with gear q_ref packed at load time (``bridge.DYN_LREF``).
+        """
+        return phys.chamber_volume(gear * position, gear * self.reference_position, self.controlled_displacement,
+                                   self.dead_volume)
+
+    def holding_force_offset(self) -> float:
+        """F0 = D1 p4 + D2 (ps2 - p4): the chamber-1 force that balances chamber 2, in [N]."""
+        return -self.piston_force(0.0)
+
+    def piston_force(self, pressure: float) -> float:
+        """Net force (torque) along the actuator, eq 5, at chamber-1 pressure ``pressure`` [Pa], in [N] or [N m].
+
+        Chamber 2 holds the regulated pressure; friction is not included.
+        """
+        return float(phys.piston_force(pressure, self.regulated_pressure, self.atmospheric_pressure,
+                                       self.controlled_displacement, self.regulated_displacement))
+
+
+@dataclass(frozen=True, kw_only=True)
+class CascadeSettings:
+    """Per-joint settings of the paper's PWM cascade (section 4), as a model ships them.
+
+    Attributes:
+        natural_frequency: omega_n of the outer loop in [rad/s].
+        damping_ratio: zeta of the outer loop [-].
+        integral_gain: k_i of the inner PI pressure loop in [1/s].
+        pwm_band: h, the PI output that saturates the duty, in [Pa].
+        friction_feedforward_scale: alpha of eq 18 [-].
+        friction_feedforward_threshold: delta of eq 18 in [m] or [rad].
+        filter_cutoff: f_s of the velocity and pressure filters in [Hz].
+    """
+
+    natural_frequency: float = 15.0
+    damping_ratio: float = 1.0
+    integral_gain: float = 6.0
+    pwm_band: float = 34473.8
+    friction_feedforward_scale: float = 1.0
+    friction_feedforward_threshold: float = 2.5e-4
+    filter_cutoff: float = 40.0
+
+    def __post_init__(self) -> None:
+        owner = "CascadeSettings"
+        v.positive(owner, "natural_frequency", self.natural_frequency)
+        v.positive(owner, "damping_ratio", self.damping_ratio)
+        v.non_negative(owner, "integral_gain", self.integral_gain)
+        v.positive(owner, "pwm_band", self.pwm_band)
+        v.non_negative(owner, "friction_feedforward_scale", self.friction_feedforward_scale)
+        v.non_negative(owner, "friction_feedforward_threshold", self.friction_feedforward_threshold)
+        v.positive(owner, "filter_cutoff", self.filter_cutoff)
+
+
+@dataclass(frozen=True)
+class ParameterFile:
+    """Contents of a model's ``pneumatics.toml``: actuators and controller settings by joint."""
+
+    path: Path
+    actuators: dict[str, ActuatorParameters] = field(default_factory=dict)
+    cascades: dict[str, CascadeSettings] = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def _build(cls: Any, table: dict[str, Any], where: str) -> Any:
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(table) - names)
+    if unknown:
+        raise ParameterError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(names)}")
+    try:
+        return cls(**table)
+    except TypeError as error:  # missing required fields
+        raise ParameterError(f"{where}: {error}") from None
+
+
+def _valve(table: dict[str, Any], where: str) -> Valve:
+    table = dict(table)
+    model = table.pop("model", None)
+    if model == "orifice":
+        for key in ("fill_discharge", "exhaust_discharge"):
+            if key in table:
+                table[key] = tuple(table[key])
+        return _build(OrificeValve, table, where)  # type: ignore[no-any-return]
+    if model == "iso6358":
+        return _build(Iso6358Valve, table, where)  # type: ignore[no-any-return]
+    raise ParameterError(f"{where}.model = {model!r}: must be one of 'orifice', 'iso6358'")
+
+
+def load_parameter_file(path: str | Path) -> ParameterFile:
+    """Read a model's ``pneumatics.toml`` (schema 1) into validated dataclasses.
+
+    Raises:
+        ParameterError: naming the file, the table and the field of any invalid entry.
+    """
+    path = Path(path)
+    with path.open("rb") as stream:
+        document = tomllib.load(stream)
+    if document.get("schema") != 1:
+        raise ParameterError(f"{path}: schema = {document.get('schema')!r}: must be 1")
+    actuators: dict[str, ActuatorParameters] = {}
+    for joint, table in document.get("actuators", {}).items():
+        where = f"{path}: [actuators.{joint}]"
+        table = dict(table)
+        if "valve" not in table:
+            raise ParameterError(f"{where}: missing [actuators.{joint}.valve] table")
+        valve = _valve(table.pop("valve"), f"{where}.valve")
+        actuators[joint] = _build(ActuatorParameters, {**table, "joint": joint, "valve": valve}, where)
+    cascades = {joint: _build(CascadeSettings, dict(table), f"{path}: [controllers.{joint}]")
+                for joint, table in document.get("controllers", {}).items()}
+    unknown_cascades = sorted(set(cascades) - set(actuators))
+    if unknown_cascades:
+        raise ParameterError(f"{path}: [controllers] names joints without actuators: {unknown_cascades}")
+    extra = {k: val for k, val in document.items() if k not in ("schema", "actuators", "controllers")}
+    return ParameterFile(path=path, actuators=actuators, cascades=cascades, extra=extra)

@@ -1,0 +1,220 @@
+"""A Gymnasium environment of a pneumatic arm: valve duties in, joint state and pressures out.
+
+Install the extra (``pip install "pneumarm[gym]"``); importing this module registers
+``pneumarm/MM2Arm-v0`` (the five-joint mm2_arm) and ``pneumarm/SingleAxis-v0``::
+
+    import gymnasium
+    env = gymnasium.make("pneumarm.adapters.gym_env:pneumarm/MM2Arm-v0")   # imports this module first
+    observation, info = env.reset(seed=0)
+    observation, reward, terminated, truncated, info = env.step(env.action_space.sample())
+
+Spaces (per pneumatic joint, in the model's joint order :attr:`PneumaticArmEnv.joints`):
+
+- action: ``Box(0, 1, (n,), float32)``: the PWM duty of each joint's valve (share of each PWM
+  period with chamber 1 on the supply), held for one agent step (``action_period``, default
+  20 ms, an integer number of control periods). An action outside [0, 1] is an error (use
+  ``gymnasium.wrappers.ClipAction`` for policies that exceed it).
+- observation: a ``Dict`` of float32 boxes: ``position`` [m | rad] (true joint positions; the box
+  is the joint range, :attr:`PneumaticArmEnv.position_range`, plus a tenth of the travel either
+  side, as MuJoCo's limits are soft), ``velocity`` [m/s | rad/s] (unbounded), ``pressure``
+  (chamber 1, absolute) [Pa] in [0, 2 x supply], ``target`` [m | rad] within the joint range.
+- reward: ``-sum_j ((x_j - target_j) / span_j)^2`` with ``span_j`` the joint's range of
+  travel: 0 on target, about -n/10 when every joint is a third of its travel away.
+- episode: a random target per joint, uniform over the middle 80 % of its travel, drawn from
+  ``reset(seed=...)`` (or ``options={"target": {joint: value}}``); the arm starts at its ``home``
+  keyframe. No terminal state; truncated after ``episode_duration`` [s] of simulated time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from pneumarm import _validate as v
+from pneumarm.control.protocol import Measurement, Plant, Reference
+from pneumarm.errors import ParameterError
+from pneumarm.model.loader import load_model
+from pneumarm.simulation.simulator import Simulator
+
+__all__ = ["ENV_IDS", "DutyInput", "PneumaticArmEnv", "register_envs"]
+
+ENV_IDS = {"pneumarm/MM2Arm-v0": "mm2_arm", "pneumarm/SingleAxis-v0": "single_axis"}
+"""Registered environment ids and the model each one simulates."""
+TARGET_SHARE = 0.8  # targets are drawn from the middle 80 % of each joint's travel
+POSITION_SLACK = 0.1  # share of a joint's travel the position box extends beyond each limit
+
+
+class DutyInput:
+    """A :class:`~pneumarm.control.protocol.Controller` that applies the duties it is given (the agent's action)."""
+
+    name = "external_duty"
+
+    def __init__(self) -> None:
+        self.command = np.zeros(0)
+
+    def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
+        self.command = np.zeros(len(plant.joints))
+
+    def compute(self, time: float, reference: Reference, measurement: Measurement, duty: np.ndarray) -> None:
+        duty[:] = self.command
+
+
+class PneumaticArmEnv(gymnasium.Env[dict[str, Any], np.ndarray]):
+    """A pneumatic arm whose valves the agent drives by their PWM duties (see the module docstring).
+
+    Args:
+        model: A shipped model name (``"mm2_arm"``, ``"single_axis"``) or a model folder.
+        action_period: Agent step in [s]: the duty is held this long; an integer multiple of
+            ``control_period``.
+        control_period: Period in [s] at which the simulator applies the duty (the PWM cascade's
+            control period); an integer multiple of the model's physics step.
+        episode_duration: Simulated time per episode in [s].
+        render_mode: None or ``"rgb_array"`` (an offscreen MuJoCo picture, 640x480).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(self, model: str = "mm2_arm", *, action_period: float = 0.02, control_period: float = 1e-3,
+                 episode_duration: float = 5.0, render_mode: str | None = None) -> None:
+        v.positive("PneumaticArmEnv", "episode_duration", episode_duration)
+        self.steps_per_action = v.integer_multiple("PneumaticArmEnv", "action_period", action_period,
+                                                   "control_period", control_period)
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ParameterError(f"PneumaticArmEnv.render_mode = {render_mode!r}: must be None or 'rgb_array'")
+        self.render_mode = render_mode
+        self.action_period = action_period
+        self.episode_duration = episode_duration
+        self._input = DutyInput()
+        self._sim = Simulator(load_model(model), self._input, control_period=control_period)
+        pneumatic = self._sim.pneumatic
+        self.joints: tuple[str, ...] = pneumatic.joints
+        m = self._sim.model
+        jids = [m.joint(j).id for j in self.joints]
+        self.position_range = np.array([m.jnt_range[j] for j in jids], dtype=np.float64)
+        if np.any(self.position_range[:, 1] <= self.position_range[:, 0]):
+            raise ParameterError(f"model {pneumatic.name!r}: every pneumatic joint needs a joint range "
+                                 "(the targets are drawn from it)")
+        self._span = self.position_range[:, 1] - self.position_range[:, 0]
+        n = len(self.joints)
+        supply = np.array([pneumatic.parameters[j].supply_pressure for j in self.joints])
+        # MuJoCo's joint limits are soft: leave a tenth of the travel either side for penetration.
+        slack = POSITION_SLACK * self._span
+        self.action_space = spaces.Box(0.0, 1.0, (n,), np.float32)
+        self.observation_space: spaces.Dict = spaces.Dict({
+            "position": spaces.Box((self.position_range[:, 0] - slack).astype(np.float32),
+                                   (self.position_range[:, 1] + slack).astype(np.float32), (n,), np.float32),
+            "velocity": spaces.Box(-np.inf, np.inf, (n,), np.float32),
+            # A chamber fed from the supply stays below it; twice the supply bounds any transient.
+            "pressure": spaces.Box(0.0, (2.0 * supply).astype(np.float32), (n,), np.float32),
+            "target": spaces.Box(self.position_range[:, 0].astype(np.float32),
+                                 self.position_range[:, 1].astype(np.float32), (n,), np.float32),
+        })
+        self.supply_pressure = supply
+        self.target = self._middle()
+        self._renderer: Any = None
+        self._episode_start = 0.0
+
+    def _middle(self) -> np.ndarray:
+        middle: np.ndarray = self.position_range.mean(axis=1)
+        return middle
+
+    # --- gymnasium API ---------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
+              ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Start an episode at the ``home`` keyframe with a new target (seeded by ``seed``).
+
+        Args:
+            seed: Seeds the environment's random generator (Gymnasium's convention: only the first
+                reset needs one).
+            options: ``{"target": {joint: value}}`` fixes some targets in [m | rad] (within the
+                joint's range); the others are drawn.
+        """
+        super().reset(seed=seed)
+        low, high = self.position_range[:, 0], self.position_range[:, 1]
+        margin = (1.0 - TARGET_SHARE) / 2.0 * self._span
+        target = self.np_random.uniform(low + margin, high - margin)
+        for joint, value in dict((options or {}).get("target", {})).items():
+            if joint not in self.joints:
+                raise ParameterError(f"options['target']: {joint!r} must be one of {list(self.joints)}")
+            j = self.joints.index(joint)
+            v.in_range(f"options['target'][{joint!r}]", "value", float(value), float(low[j]), float(high[j]))
+            target[j] = float(value)
+        self.target = target
+        self._sim.reset()
+        self._input.command[:] = 0.0
+        self._episode_start = self._sim.time
+        return self._observation(), self._info()
+
+    def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """Hold the duties ``action`` for one agent step; return (observation, reward, terminated, truncated, info).
+
+        Raises:
+            ParameterError: if the action's shape is not (n,) or a duty is outside [0, 1] or NaN.
+        """
+        duty = np.asarray(action, dtype=np.float64)
+        if duty.shape != self.action_space.shape:
+            raise ParameterError(f"action: shape {duty.shape} must be {self.action_space.shape} "
+                                 f"(one duty per joint of {list(self.joints)})")
+        if not np.all((duty >= 0.0) & (duty <= 1.0)):
+            raise ParameterError(f"action = {duty.tolist()}: every duty must be in [0, 1]")
+        self._input.command[:] = duty
+        for _ in range(self.steps_per_action):
+            self._sim.step()
+        observation = self._observation()
+        error = (observation["position"].astype(np.float64) - self.target) / self._span
+        reward = -float(np.sum(error**2))
+        elapsed = self._sim.time - self._episode_start
+        truncated = elapsed >= self.episode_duration - 1e-9
+        return observation, reward, False, bool(truncated), self._info()
+
+    def render(self) -> np.ndarray | None:
+        """An RGB picture (480, 640, 3) of the arm with ``render_mode="rgb_array"``, else None."""
+        if self.render_mode != "rgb_array":
+            return None
+        from pneumarm.adapters.render import OffscreenRenderer, default_camera
+
+        if self._renderer is None:
+            self._renderer = OffscreenRenderer(self._sim.model, 640, 480, samples=0)
+        data = self._sim.data
+        image: np.ndarray = self._renderer.render(data, default_camera(self._sim.model, data), shadows=False,
+                                                  reflections=False)
+        return image
+
+    def close(self) -> None:
+        """Release the simulator (and the renderer); idempotent."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self._sim.close()
+
+    # --- helpers --------------------------------------------------------------------------------
+    def _observation(self) -> dict[str, np.ndarray]:
+        sim = self._sim
+        velocity = sim.data.qvel[sim.pneumatic.dof_addresses]
+        return {"position": sim.joint_positions().astype(np.float32),
+                "velocity": np.asarray(velocity, dtype=np.float32),
+                "pressure": sim.chamber_pressures().astype(np.float32),
+                "target": self.target.astype(np.float32)}
+
+    def _info(self) -> dict[str, Any]:
+        positions = self._sim.joint_positions()
+        return {"time": self._sim.time - self._episode_start,
+                "error": dict(zip(self.joints, (self.target - positions).tolist())),
+                "air_consumed_kg": float(np.sum(self._sim.air_consumed())),
+                "valve_switches": int(np.sum(self._sim.switches))}
+
+
+def register_envs() -> None:
+    """Register :data:`ENV_IDS` with Gymnasium (done when this module is imported; idempotent)."""
+    for env_id, model in ENV_IDS.items():
+        if env_id not in gymnasium.registry:
+            duration = 5.0 if model == "mm2_arm" else 2.0
+            gymnasium.register(env_id, entry_point="pneumarm.adapters.gym_env:PneumaticArmEnv",
+                               kwargs={"model": model, "episode_duration": duration})
+
+
+register_envs()

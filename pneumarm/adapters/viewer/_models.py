@@ -1,0 +1,70 @@
+"""Where a model's files are: the URDF (geometry), the MJCF scene and the pneumatic parameters."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from pneumarm.actuator.parameters import load_parameter_file
+from pneumarm.errors import ParameterError
+from pneumarm.model.loader import mjcf_path, models_root
+
+__all__ = ["ModelFiles", "model_files", "pressure_ranges"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class ModelFiles:
+    """The files of one model.
+
+    Attributes:
+        name: Model name (its folder name).
+        urdf: The URDF: link geometry and kinematics.
+        mjcf: The MJCF scene (``scene.xml``, else ``<name>.xml``), None if there is none.
+        pneumatics: The ``pneumatics.toml`` with the actuator parameters, None if there is none.
+    """
+
+    name: str
+    urdf: Path
+    mjcf: Path | None
+    pneumatics: Path | None
+
+
+def _available() -> list[str]:
+    root = models_root()
+    return sorted(p.parent.name for p in root.glob("*/*.urdf")) if root.is_dir() else []
+
+
+def model_files(model: str | Path) -> ModelFiles:
+    """The files of ``model``: a model name (``"mm2_arm"``), a model folder, or a URDF path.
+
+    Raises:
+        ParameterError: if no URDF is found; the message lists the models that have one.
+    """
+    path = Path(model)
+    if path.suffix == ".urdf":
+        if not path.is_file():
+            raise ParameterError(f"model = {str(model)!r}: no such URDF file")
+        folder, urdf = path.parent, path
+    else:
+        folder = path if path.is_dir() else models_root() / str(model)
+        urdf = folder / f"{folder.name}.urdf"
+        if not urdf.is_file():
+            found = sorted(folder.glob("*.urdf")) if folder.is_dir() else []
+            if len(found) != 1:
+                raise ParameterError(f"model = {str(model)!r}: must be one of {_available()}, a model "
+                                     "folder holding one URDF, or a URDF path")
+            urdf = found[0]
+    mjcf = None
+    for candidate in (mjcf_path(folder), urdf.with_suffix(".xml")):
+        if candidate.is_file():
+            mjcf = candidate
+            break
+    pneumatics = folder / "pneumatics.toml"
+    return ModelFiles(name=folder.name, urdf=urdf, mjcf=mjcf,
+                      pneumatics=pneumatics if pneumatics.is_file() else None)
+
+
+def pressure_ranges(pneumatics_toml: Path) -> dict[str, tuple[float, float]]:
+    """(atmospheric, supply) pressure in [Pa] per pneumatic joint, from a ``pneumatics.toml``."""
+    actuators = load_parameter_file(pneumatics_toml).actuators
+    return {joint: (p.atmospheric_pressure, p.supply_pressure) for joint, p in actuators.items()}

@@ -1,0 +1,1 @@
+"""Loading models: MJCF plus ``pneumatics.toml``, joint kinds, and the checks before a run."""

@@ -1,0 +1,245 @@
+"""Finding and loading the models shipped in ``models/``: MJCF plus ``pneumatics.toml``.
+
+A model is a folder ``models/<name>/`` with the MJCF (``scene.xml`` if present, else
+``<name>.xml``), a ``pneumatics.toml`` with one actuator table per pneumatic joint, and
+optionally ``motions/``. :func:`load_model` compiles the MJCF, checks that every pneumatic
+actuator is declared as a user actuator with the right activation size, and writes the
+parameters into the compiled model.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from pneumarm.actuator import activation
+from pneumarm.actuator.bridge import DYN_P_REF, DYN_T_REF, pack_parameters
+from pneumarm.actuator.parameters import ActuatorParameters, CascadeSettings, ParameterFile, load_parameter_file
+from pneumarm.errors import ParameterError
+from pneumarm.model.joint_kind import JointKind
+from pneumarm.model.preflight import check_stroke_volumes
+from pneumarm.motion.script import JointSpec
+
+__all__ = ["PneumaticModel", "available_models", "load_model", "mjcf_path", "model_folder", "models_root",
+           "replace_parameter",
+           "with_body_masses"]
+
+
+def models_root() -> Path:
+    """The folder holding the shipped models (inside the wheel, or the source checkout)."""
+    package = Path(__file__).resolve().parent
+    for candidate in (package / "models", package.parent / "models"):
+        if candidate.is_dir():
+            return candidate
+    raise FileNotFoundError("no models folder found next to the pneumarm package")
+
+
+def available_models() -> list[str]:
+    """Names of the shipped models (folders of ``models/`` with a ``pneumatics.toml``)."""
+    return sorted(p.parent.name for p in models_root().glob("*/pneumatics.toml"))
+
+
+def model_folder(name: str | Path) -> Path:
+    """The folder of a model given by name (``"mm2_arm"``) or path.
+
+    Raises:
+        ParameterError: if there is no such model; the message lists the available ones.
+    """
+    path = Path(name)
+    if path.is_dir() and (path / "pneumatics.toml").is_file():
+        return path
+    folder = models_root() / str(name)
+    if not (folder / "pneumatics.toml").is_file():
+        raise ParameterError(f"model = {str(name)!r}: must be one of {available_models()} or a model folder")
+    return folder
+
+
+def mjcf_path(folder: Path) -> Path:
+    """A model folder's MJCF: ``scene.xml`` if present, else ``<folder name>.xml`` (it may not exist)."""
+    scene = folder / "scene.xml"
+    return scene if scene.is_file() else folder / f"{folder.name}.xml"
+
+
+@dataclass(frozen=True)
+class PneumaticModel:
+    """A compiled MuJoCo model with its pneumatic actuators configured.
+
+    Attributes:
+        name: Model name (its folder name).
+        folder: The model folder.
+        model: The compiled ``mujoco.MjModel`` (owned: each load compiles a fresh copy).
+        joints: Pneumatic joint names, in actuator order.
+        parameters: Actuator parameters by joint name.
+        cascades: Shipped controller settings by joint name.
+        actuator_ids, joint_ids, qpos_addresses, dof_addresses: Indices by joint order.
+        pressure_addresses: Index of p1 in ``data.act`` by joint order.
+        mass_addresses: Index of the supply-mass integral in ``data.act``.
+        gears: Actuator gear (+1 or -1) by joint order.
+        joint_kinds: "slide" or "hinge" by joint order.
+        extra: Other top-level entries of pneumatics.toml (e.g. ``gripper``).
+    """
+
+    name: str
+    folder: Path
+    model: mujoco.MjModel
+    joints: tuple[str, ...]
+    parameters: dict[str, ActuatorParameters]
+    cascades: dict[str, CascadeSettings]
+    actuator_ids: np.ndarray
+    joint_ids: np.ndarray
+    qpos_addresses: np.ndarray
+    dof_addresses: np.ndarray
+    pressure_addresses: np.ndarray
+    mass_addresses: np.ndarray
+    gears: np.ndarray
+    joint_kinds: tuple[JointKind, ...]
+    extra: dict[str, object]
+
+    def joint_limits(self, joint: str) -> tuple[float, float]:
+        """Range of ``joint`` in [m] or [rad]."""
+        jid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, joint)
+        low, high = self.model.jnt_range[jid]
+        return float(low), float(high)
+
+    @property
+    def gripper(self) -> str | None:
+        """The joint commanded by grip/release steps (``gripper = "..."`` in pneumatics.toml)."""
+        gripper = self.extra.get("gripper")
+        return gripper if isinstance(gripper, str) else None
+
+    def joint_specs(self) -> list[JointSpec]:
+        """Name, kind and limits of every slide and hinge joint, for validating motions."""
+        m = self.model
+        specs = []
+        for jid in range(m.njnt):
+            jtype = int(m.jnt_type[jid])
+            if jtype not in (int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE)):
+                continue
+            kind = JointKind.of_mujoco(jtype)
+            low, high = (m.jnt_range[jid] if m.jnt_limited[jid] else (-np.inf, np.inf))
+            specs.append(JointSpec(name=mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, jid), kind=kind,
+                                   lower=float(low), upper=float(high)))
+        return specs
+
+    def set_reference_state(self, joint: str, pressure: float, temperature: float) -> None:
+        """Set (p10, T10) of the polytropic law of ``joint``'s chamber 1 ([Pa], [K])."""
+        i = self.actuator_ids[self.joints.index(joint)]
+        self.model.actuator_dynprm[i, DYN_P_REF] = pressure
+        self.model.actuator_dynprm[i, DYN_T_REF] = temperature
+
+    def with_parameters(self, **changes: ActuatorParameters) -> PneumaticModel:
+        """A freshly compiled copy with some joints' parameters replaced."""
+        parameters = {**self.parameters, **changes}
+        return _configure(self.name, self.folder, parameters, self.cascades, self.extra)
+
+
+def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters],
+               cascades: dict[str, CascadeSettings], extra: dict[str, object]) -> PneumaticModel:
+    mjcf = mjcf_path(folder)
+    model = mujoco.MjModel.from_xml_path(str(mjcf))
+    user = mujoco.mjtDyn.mjDYN_USER
+    rows = []
+    for joint, params in parameters.items():
+        aid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, joint)
+        where = f"{mjcf.name}: actuator {joint!r}"
+        if aid < 0:
+            raise ParameterError(f"{where}: missing; pneumatics.toml names it")
+        if (model.actuator_dyntype[aid] != user or model.actuator_gaintype[aid] != mujoco.mjtGain.mjGAIN_USER
+                or model.actuator_biastype[aid] != mujoco.mjtBias.mjBIAS_USER):
+            raise ParameterError(f"{where}: dyntype, gaintype and biastype must all be 'user'")
+        if model.actuator_actnum[aid] != params.activation_size:
+            raise ParameterError(f"{where}: actdim = {model.actuator_actnum[aid]}: must be "
+                                 f"{params.activation_size} for thermal_model {params.thermal_model!r}")
+        jid = int(model.actuator_trnid[aid, 0])
+        if (model.actuator_trntype[aid] != mujoco.mjtTrn.mjTRN_JOINT
+                or mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, jid) != joint):
+            raise ParameterError(f"{where}: must drive joint {joint!r} directly")
+        gear = float(model.actuator_gear[aid, 0])
+        if gear not in (1.0, -1.0):
+            raise ParameterError(f"{where}: gear = {gear!r}: must be 1 or -1")
+        check_stroke_volumes(model, jid, params, gear)
+        dyn, gain, bias = pack_parameters(params, gear, params.atmospheric_pressure, params.supply_temperature)
+        model.actuator_dynprm[aid], model.actuator_gainprm[aid], model.actuator_biasprm[aid] = dyn, gain, bias
+        model.dof_frictionloss[model.jnt_dofadr[jid]] = params.stiction_friction
+        rows.append((aid, jid, joint))
+    rows.sort()
+    joints = tuple(r[2] for r in rows)
+    aids = np.array([r[0] for r in rows], dtype=np.int64)
+    jids = np.array([r[1] for r in rows], dtype=np.int64)
+    act_start = model.actuator_actadr[aids].astype(np.int64)
+    act_end = act_start + np.array([activation.pressure_slot(parameters[j].thermal_model) for j in joints],
+                                   dtype=np.int64)
+    kinds = tuple(JointKind.of_mujoco(int(model.jnt_type[j]), f"{mjcf.name}: joint of actuator") for j in jids)
+    return PneumaticModel(
+        name=name, folder=folder, model=model, joints=joints,
+        parameters={j: parameters[j] for j in joints}, cascades=cascades,
+        actuator_ids=aids, joint_ids=jids,
+        qpos_addresses=model.jnt_qposadr[jids].astype(np.int64),
+        dof_addresses=model.jnt_dofadr[jids].astype(np.int64),
+        pressure_addresses=act_end, mass_addresses=act_start + activation.SUPPLY_MASS,
+        gears=model.actuator_gear[aids, 0].copy(), joint_kinds=kinds, extra=extra)
+
+
+def load_model(name: str | Path, **overrides: ActuatorParameters) -> PneumaticModel:
+    """Compile model ``name`` (a shipped model's name or a model folder) with its parameters.
+
+    Args:
+        name: Model name as listed by :func:`available_models`, or a model folder.
+        **overrides: Replacement :class:`ActuatorParameters` by joint name.
+    """
+    folder = model_folder(name)
+    file: ParameterFile = load_parameter_file(folder / "pneumatics.toml")
+    parameters = dict(file.actuators)
+    for joint, params in overrides.items():
+        if joint not in parameters:
+            raise ParameterError(f"overrides: joint {joint!r} has no actuator; allowed: {sorted(parameters)}")
+        parameters[joint] = params
+    gripper = file.extra.get("gripper")
+    if gripper is not None and gripper not in parameters:
+        raise ParameterError(f"{folder / 'pneumatics.toml'}: gripper = {gripper!r}: must be one of "
+                             f"{sorted(parameters)}")
+    return _configure(folder.name, folder, parameters, dict(file.cascades), dict(file.extra))
+
+
+def replace_parameter(model: PneumaticModel, joint: str, **changes: Any) -> PneumaticModel:
+    """Recompile ``model`` with ``dataclasses.replace`` applied to one joint's parameters."""
+    if joint not in model.parameters:
+        raise ParameterError(f"joint = {joint!r}: must be one of {list(model.joints)}")
+    return model.with_parameters(**{joint: dataclasses.replace(model.parameters[joint], **changes)})
+
+
+def with_body_masses(model: PneumaticModel, masses: dict[str, object]) -> PneumaticModel:
+    """A freshly compiled copy with the mass of some bodies changed (a payload, a heavier link).
+
+    Each body keeps its shape and centre of mass: its rotational inertia scales with its mass
+    (uniform density), and MuJoCo's derived constants are recomputed (``mj_setConst``), so the
+    result equals compiling the MJCF with those masses.
+
+    Args:
+        model: The model to copy.
+        masses: New mass by MJCF body name in [kg], > 0.
+
+    Raises:
+        ParameterError: for an unknown body (listing the bodies) or a mass that is not > 0.
+    """
+    copy = model.with_parameters()
+    m = copy.model
+    for body, mass in masses.items():
+        bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
+        if bid <= 0:
+            names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, i) for i in range(1, m.nbody)]
+            raise ParameterError(f"scene.{body}.mass: no body {body!r}; bodies: {names}")
+        if isinstance(mass, bool) or not isinstance(mass, (int, float)) or not 0.0 < mass < float("inf"):
+            raise ParameterError(f"scene.{body}.mass = {mass!r} kg: must be a finite number > 0")
+        if m.body_mass[bid] <= 0.0:
+            raise ParameterError(f"scene.{body}.mass: body {body!r} is massless in the MJCF, so it has no "
+                                 "inertia to scale; give it an <inertial> first")
+        m.body_inertia[bid] *= float(mass) / m.body_mass[bid]
+        m.body_mass[bid] = float(mass)
+    mujoco.mj_setConst(m, mujoco.MjData(m))
+    return copy

@@ -1,0 +1,233 @@
+"""Pre-flight checks of parameter relations, before any step is taken.
+
+Each actuator's parameters are valid on their own (:class:`pneumarm.actuator.parameters.ActuatorParameters`
+checks every field); these checks look at how they combine with the model and the integration:
+
+- :func:`check_stroke_volumes`: chamber 1 keeps a positive volume V0 + D1 gear (q - q_ref) over
+  the whole joint range, so the gas law stays defined wherever the joint can go.
+- :func:`check_timestep`: the fastest chamber time constant (smallest volume, largest port)
+  against the time step and the stability and accuracy limit of the integrator.
+
+The derivation of the stiffness limit is in docs/physics.md ("Stiffness of the chamber"). In
+short, for a chamber of volume V behind a port whose choked mass flow is ``c_port p_up /
+sqrt(T_up)``, the pressure rate near a port's pressure behaves like
+
+    dp/dt = -lambda p                      (choked exhaust; lambda = n R sqrt(T) c_port / V)
+    dp/dt = lambda k sqrt(p_eq) sqrt(e)    (subsonic, e = p_eq - p -> 0; k from N(r) near r = 1)
+
+The first is a linear decay: explicit Euler keeps p > 0 only for h lambda < 1 (RK4 is stable
+for h lambda < 2.785). A choked fill rises at the constant rate lambda p_s: an Euler step from
+just below r_c p_s overshoots the supply unless h lambda <= 1 - r_c (+ the tolerance share).
+The second has an infinite slope at e = 0: any explicit step ends in a two-step chatter of
+amplitude e* = kappa k^2 (h lambda)^2 p_eq around the port pressure (kappa = 1/4 for Euler,
+0.0607 for RK4, found by iterating the scalar map). The check asks for e* to stay below half the
+health monitor's pressure tolerance.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import mujoco
+
+from pneumarm.actuator.parameters import ActuatorParameters, Iso6358Valve
+from pneumarm.errors import ParameterError
+from pneumarm.model.joint_kind import JointKind
+from pneumarm.physics import pneumatics as phys
+from pneumarm.simulation.health import PRESSURE_TOLERANCE
+
+if TYPE_CHECKING:  # models imports this module
+    from pneumarm.model.loader import PneumaticModel
+
+__all__ = ["CHATTER_FACTOR", "LINEAR_LIMIT", "StiffnessLimit", "check_stroke_volumes", "check_timestep",
+           "stiffness_limit", "stroke_volume_range"]
+
+LINEAR_LIMIT = {"euler": 1.0, "implicit": 1.0, "implicitfast": 1.0, "rk4": 2.785}
+"""Largest h*lambda on dp/dt = -lambda p: positivity of explicit Euler (MuJoCo's euler, implicit
+and implicitfast all integrate the activation by explicit Euler), the real-axis stability limit
+of classical RK4."""
+CHATTER_FACTOR = {"euler": 0.25, "implicit": 0.25, "implicitfast": 0.25, "rk4": 0.0607}
+"""kappa of the limit-cycle amplitude e* = kappa (h c)^2 of de/dt = -c sign(e) sqrt(|e|)."""
+CHATTER_SHARE = 0.5
+"""Share of the health monitor's pressure tolerance that the numerical chatter may use [-]."""
+
+
+def stroke_volume_range(model: mujoco.MjModel, joint_id: int, params: ActuatorParameters,
+                        gear: float) -> tuple[float, float]:
+    """Smallest and largest chamber-1 volume over the joint's range in [m^3].
+
+    Raises:
+        ParameterError: if the joint is not limited (its volume would be unbounded).
+    """
+    owner = f"ActuatorParameters[{params.joint}]"
+    if not model.jnt_limited[joint_id]:
+        raise ParameterError(f"{owner}: joint {params.joint!r} must be limited (range in the MJCF): chamber 1 "
+                             "holds V0 + D1 (q - reference_position), which must stay positive over the stroke")
+    low, high = float(model.jnt_range[joint_id, 0]), float(model.jnt_range[joint_id, 1])
+    ends = [float(params.chamber_volume(q, gear)) for q in (low, high)]
+    return min(ends), max(ends)
+
+
+def check_stroke_volumes(model: mujoco.MjModel, joint_id: int, params: ActuatorParameters, gear: float) -> None:
+    """Refuse a chamber whose volume is not positive somewhere on the stroke.
+
+    Raises:
+        ParameterError: naming reference_position and dead_volume, the volume reached and the
+            range of reference_position (or the dead volume) that would work.
+    """
+    v_min, _ = stroke_volume_range(model, joint_id, params, gear)
+    if v_min > 0.0:
+        return
+    unit = JointKind.of_mujoco(int(model.jnt_type[joint_id]), f"joint {params.joint!r}").si_unit
+    low, high = model.jnt_range[joint_id]
+    d1, v0 = params.controlled_displacement, params.dead_volume
+    # V0 + D1 gear (q - q_ref) > 0 at the end chamber 1 is smallest.
+    if gear > 0:
+        allowed = f"reference_position < {low + v0 / d1:g}"
+    else:
+        allowed = f"reference_position > {high - v0 / d1:g}"
+    raise ParameterError(
+        f"ActuatorParameters[{params.joint}].reference_position = {params.reference_position!r} {unit}: chamber 1 "
+        f"volume V0 + D1 (q - reference_position) reaches {v_min:.3g} m^3 on the joint range [{low:g}, {high:g}] "
+        f"{unit} (dead_volume = {v0:g} m^3): must stay > 0; allowed with this dead_volume: {allowed}, or a "
+        f"dead_volume > {v0 - v_min:.3g} m^3")
+
+
+@dataclass(frozen=True)
+class StiffnessLimit:
+    """The fastest chamber dynamics of one actuator and the largest time step it allows.
+
+    Attributes:
+        joint: Joint name.
+        port: "fill" or "exhaust": the port that sets the limit.
+        rate: lambda of that port at the smallest chamber volume in [1/s].
+        volume: The smallest chamber volume in [m^3].
+        max_timestep: Largest time step the integrator handles in [s].
+    """
+
+    joint: str
+    port: str
+    rate: float
+    volume: float
+    max_timestep: float
+
+
+def _port_constant(params: ActuatorParameters, port: str) -> float:
+    """c_port: choked mass flow = c_port p_up / sqrt(T_up), in [kg K^0.5/(s Pa)]."""
+    valve = params.valve
+    if isinstance(valve, Iso6358Valve):
+        conductance = valve.fill_conductance if port == "fill" else valve.exhaust_conductance
+        return conductance * phys.STANDARD_DENSITY * math.sqrt(phys.STANDARD_TEMPERATURE)
+    area, discharge = ((valve.fill_area, valve.fill_discharge) if port == "fill"
+                       else (valve.exhaust_area, valve.exhaust_discharge))
+    return area * discharge[0] * phys.flow_constant(params.heat_capacity_ratio, params.gas_constant)
+
+
+def _root_slope(params: ActuatorParameters, port: str) -> float:
+    """K of the flow near equal pressures relative to the choked flow: mdot/mdot_choked ~ k sqrt(eps) [-].
+
+    For the orifice N(1 - eps) ~ sqrt((gamma - 1)/gamma eps)/k_n and Cd falls from Ca (choked,
+    r -> 0 bound) to Ca - Cb at r = 1; for ISO 6358 sqrt(1 - x^2) ~ sqrt(2 eps/(1 - b)).
+    """
+    valve = params.valve
+    if isinstance(valve, Iso6358Valve):
+        b = valve.fill_critical_ratio if port == "fill" else valve.exhaust_critical_ratio
+        return math.sqrt(2.0 / (1.0 - b))
+    gamma = params.heat_capacity_ratio
+    ca, cb = valve.fill_discharge if port == "fill" else valve.exhaust_discharge
+    flow = math.sqrt((gamma - 1.0) / gamma) / phys.flow_normaliser(gamma, phys.critical_pressure_ratio(gamma))
+    return flow * (ca - cb) / ca
+
+
+def _critical_ratio(params: ActuatorParameters) -> float:
+    """Pressure ratio below which the fill port is choked [-]."""
+    valve = params.valve
+    if isinstance(valve, Iso6358Valve):
+        return valve.fill_critical_ratio
+    return phys.critical_pressure_ratio(params.heat_capacity_ratio)
+
+
+def stiffness_limit(params: ActuatorParameters, volume: float, integrator: str,
+                    pressure_tolerance: float = PRESSURE_TOLERANCE) -> StiffnessLimit:
+    """Largest time step for one chamber of smallest volume ``volume`` [m^3] (docs/physics.md).
+
+    Args:
+        params: The actuator's parameters.
+        volume: Smallest chamber-1 volume over the stroke in [m^3].
+        integrator: MuJoCo integrator name ("euler", "implicit", "implicitfast", "rk4").
+        pressure_tolerance: The health monitor's allowed pressure excursion as a fraction of
+            p_supply - p_atm [-].
+    """
+    energy = params.thermal_model == "energy"
+    exponent = params.heat_capacity_ratio if energy else params.polytropic_exponent
+    p4, ps = params.atmospheric_pressure, params.supply_pressure
+    # Hottest chamber gas on the polytrope from p4 to ps (a compression from the exhaust state).
+    t_max = params.supply_temperature * (ps / p4) ** ((exponent - 1.0) / exponent)
+    tolerance = pressure_tolerance * (ps - p4) * CHATTER_SHARE
+    best: StiffnessLimit | None = None
+    for port, p_eq in (("fill", ps), ("exhaust", p4)):
+        constant = _port_constant(params, port)
+        if constant <= 0.0:  # a plugged port never flows
+            continue
+        # Fill: dp/dt = n R T1 c p_s / (sqrt(Ts) V); exhaust: n R sqrt(T1) c p / V. Bound both by T_max.
+        temperature_factor = t_max / math.sqrt(params.supply_temperature) if port == "fill" else math.sqrt(t_max)
+        rate = exponent * params.gas_constant * temperature_factor * constant / volume
+        k = _root_slope(params, port)
+        # Cd = Ca - Cb r can vanish at r = 1 (Ca = Cb): then the flow has no singular slope.
+        chatter = math.sqrt(tolerance / (CHATTER_FACTOR[integrator] * k * k * p_eq)) if k > 0.0 else math.inf
+        limit = min(LINEAR_LIMIT[integrator], chatter)
+        if port == "fill" and integrator != "rk4":
+            # A choked fill rises at the constant rate lambda p_s: an Euler step from just below
+            # r_c p_s must not land beyond the supply by more than the tolerance share.
+            limit = min(limit, 1.0 - _critical_ratio(params) + tolerance / ps)
+        limit /= rate
+        if best is None or limit < best.max_timestep:
+            best = StiffnessLimit(joint=params.joint, port=port, rate=rate, volume=volume, max_timestep=limit)
+    if best is None:
+        return StiffnessLimit(joint=params.joint, port="none", rate=0.0, volume=volume, max_timestep=math.inf)
+    return best
+
+
+def check_timestep(pneumatic: PneumaticModel, model: mujoco.MjModel, timestep: float, integrator: str,
+                   pressure_tolerance: float = PRESSURE_TOLERANCE) -> None:
+    """Refuse a time step too large for the stiffest chamber of the model.
+
+    Args:
+        pneumatic: The :class:`pneumarm.model.loader.PneumaticModel`.
+        model: The compiled model the simulator steps (its joint ranges).
+        timestep: Physics step in [s].
+        integrator: MuJoCo integrator name.
+        pressure_tolerance: The health monitor's allowed pressure excursion [-].
+
+    Raises:
+        ParameterError: naming the time step, the joint and the parameters that make it stiff,
+            and the largest stable time step (and that of RK4 when it would allow more).
+    """
+    p = pneumatic
+    for j, joint in enumerate(p.joints):
+        params = p.parameters[joint]
+        jid, gear = int(p.joint_ids[j]), float(p.gears[j])
+        v_min, _ = stroke_volume_range(model, jid, params, gear)
+        limit = stiffness_limit(params, v_min, integrator, pressure_tolerance)
+        if timestep <= limit.max_timestep:
+            continue
+        other = ""
+        if integrator != "rk4":
+            rk4 = stiffness_limit(params, v_min, "rk4", pressure_tolerance).max_timestep
+            if rk4 >= timestep:
+                other = f", or integrator = 'rk4' (stable up to {rk4:.3g} s)"
+            else:
+                other = f" (rk4: {rk4:.3g} s)"
+        valve = params.valve
+        if isinstance(valve, Iso6358Valve):
+            area = f"{limit.port}_conductance = {getattr(valve, limit.port + '_conductance'):g} m^3/(s Pa)"
+        else:
+            area = f"{limit.port}_area = {getattr(valve, limit.port + '_area'):g} m^2"
+        raise ParameterError(
+            f"timestep = {timestep:g} s: too large for the chamber of joint {joint!r} with integrator "
+            f"{integrator!r}: dead_volume = {params.dead_volume:g} m^3 (smallest volume on the stroke "
+            f"{v_min:.3g} m^3) and valve {area} give a {limit.port} time constant of {1.0 / limit.rate:.3g} s; "
+            f"the largest stable timestep is {limit.max_timestep:.3g} s{other}; or raise dead_volume "
+            f"(docs/physics.md, 'Stiffness of the chamber')")

@@ -1,0 +1,1 @@
+"""Stage 1, pure physics: valve mass flow, chamber pressure and temperature, piston force, PWM."""

@@ -1,0 +1,586 @@
+"""The closed loop: MuJoCo physics with pneumatic actuators, sampled sensors and a controller.
+
+Data flow per control period: true joint state -> :class:`SensorFrontEnd` (A/D, noise,
+filters) -> ``controller.compute`` -> PWM duty -> the duty the valve sees in ``data.ctrl``
+(latched at carrier starts or followed, :func:`pneumarm.physics.pwm.latch_duties`) -> ``mj_step`` for
+``control_period / timestep`` physics steps, during which the actuator callbacks integrate the
+valve flow and chamber pressures (:mod:`pneumarm.actuator.bridge`).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import time as wallclock
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from numba import njit
+
+from pneumarm import _validate as v
+from pneumarm.actuator import activation
+from pneumarm.actuator.bridge import GAIN_PS1, CallbackDispatcher
+from pneumarm.control.protocol import MODE_POSITION, Controller, Measurement, Plant, Reference, filter_cutoffs
+from pneumarm.errors import ControllerError, ParameterError, SimulationError
+from pneumarm.model.loader import PneumaticModel, load_model
+from pneumarm.model.preflight import check_timestep
+from pneumarm.motion.script import FaultStep
+from pneumarm.physics.pwm import count_valve_switches, latch_duties, valve_states
+from pneumarm.simulation import health, native_loop
+from pneumarm.simulation.recording import SIGNALS, Recording, TimeseriesWriter, _sigint_held
+from pneumarm.simulation.sensors import SensorFrontEnd, SensorSettings, gather
+
+__all__ = ["INTEGRATORS", "MAX_CONTROL_PERIODS", "Simulator", "control_periods"]
+
+INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+               "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+               "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT}
+
+_COMMAND, _POSITION, _VELOCITY, _PRESSURE, _DUTY, _VALVE, _AIR = (SIGNALS.index(s) for s in SIGNALS)
+
+ReferenceSource = Callable[[float, Reference], None]
+"""Fills the reference for the given time in [s]."""
+Observer = Callable[["Simulator"], None]
+
+
+class Simulator:
+    """A pneumatic model, its MuJoCo data and a controller, stepped per control period.
+
+    Use as a context manager (or call :meth:`close`): it owns a share of the process-global
+    actuator callbacks (and of MuJoCo's warning handler) while open.
+
+    Each simulator steps its own copy of the compiled model (:attr:`model`, also
+    ``pneumatic.model``), so simulators built from one :class:`PneumaticModel` never share a
+    time step, a reference state or a fault.
+
+    After every control period :meth:`step` checks the controller's duties and the state
+    (:mod:`pneumarm.simulation.health`) and raises :class:`~pneumarm.errors.ControllerError` or
+    :class:`~pneumarm.errors.SimulationError` on the first failure. MuJoCo's own warnings are
+    collected in :attr:`warnings` instead of being printed.
+    """
+
+    def __init__(self, model: PneumaticModel | str, controller: Controller, *,
+                 control_period: float = 1e-3, timestep: float | None = None,
+                 integrator: str | None = None, sensors: SensorSettings | None = None,
+                 native: bool = True, pressure_tolerance: float = health.PRESSURE_TOLERANCE) -> None:
+        """Create the simulator.
+
+        Args:
+            model: A loaded :class:`PneumaticModel` or a model name (the simulator copies the
+                compiled model: parameters are written into its copy at reset).
+            controller: Any object implementing :class:`pneumarm.control.protocol.Controller`.
+            control_period: Controller sample period in [s]; an integer multiple of the step.
+            timestep: Physics step in [s] (default: the MJCF's).
+            integrator: "euler", "rk4", "implicitfast" or "implicit" (default: the MJCF's).
+            sensors: A/D and noise settings (default ideal).
+            native: Use the compiled callbacks (False: Python callbacks, for debugging).
+            pressure_tolerance: How far a chamber pressure may leave [p_atm, p_supply] before the
+                health monitor stops the run, as a fraction of p_supply - p_atm, in (0, 1] [-].
+
+        Raises:
+            ParameterError: for a control or PWM period that is not an integer multiple of the
+                physics step, an unknown integrator, a time step too large for the stiffest
+                chamber (:func:`pneumarm.model.preflight.check_timestep`) or a keyframe without the
+                chamber state.
+        """
+        loaded = load_model(model) if isinstance(model, str) else model
+        # Own copy: reset writes the reference state into the model, faults change its supplies.
+        self.pneumatic = dataclasses.replace(loaded, model=copy.deepcopy(loaded.model))
+        self.model = self.pneumatic.model
+        if timestep is not None:
+            self.model.opt.timestep = v.positive("Simulator", "timestep", timestep)
+        if integrator is not None:
+            v.one_of("Simulator", "integrator", integrator, tuple(INTEGRATORS))
+            self.model.opt.integrator = INTEGRATORS[integrator]
+        self.timestep = float(self.model.opt.timestep)
+        self.integrator = next(name for name, value in INTEGRATORS.items() if value == self.model.opt.integrator)
+        v.in_range("Simulator", "pressure_tolerance", pressure_tolerance, 0.0, 1.0, low_open=True)
+        check_timestep(self.pneumatic, self.model, self.timestep, self.integrator, pressure_tolerance)
+        v.positive("Simulator", "control_period", control_period)
+        self.substeps = v.integer_multiple("Simulator", "control_period", control_period,
+                                           "timestep", self.timestep)
+        carrier_steps = {joint: v.integer_multiple(f"ActuatorParameters[{joint}]", "pwm_period",
+                                                   params.pwm_period, "timestep", self.timestep)
+                         for joint, params in self.pneumatic.parameters.items()}
+        self.control_period = control_period
+        self.controller = controller
+        self.native = native
+        p = self.pneumatic
+        self.joints = p.joints
+        self.plant = Plant(joints=p.joints, parameters=p.parameters, cascades=p.cascades,
+                           gears=p.gears, control_period=control_period, joint_kinds=p.joint_kinds)
+        n = len(p.joints)
+        # The filters belong to the controller (the paper's Fig 3): it declares their cut-offs.
+        self.sensors = SensorFrontEnd(sensors or SensorSettings(), filter_cutoffs(controller, self.plant),
+                                      control_period)
+        self.measurement = Measurement(*(np.zeros(n) for _ in range(7)))
+        self.reference = Reference.hold(np.zeros(n))
+        self.duty = np.zeros(n)
+        # The controller writes ``duty``; ``valve_duty`` is what each valve sees now (latched:
+        # read at its last carrier start) and ``applied_duty`` what it saw at the start of the
+        # last control period (recorded, with the valve state it implies).
+        self.valve_duty = np.zeros(n)
+        self.applied_duty = np.zeros(n)
+        self._periods = np.array([p.parameters[j].pwm_period for j in p.joints])
+        self._carrier_steps = np.array([carrier_steps[j] for j in p.joints], dtype=np.int64)
+        self._latched = np.array([p.parameters[j].pwm_sampling == "latched" for j in p.joints])
+        self._valve_state = np.zeros(n, dtype=bool)
+        self._switches = np.zeros(n, dtype=np.int64)
+        self._madr = _diagonal_addresses(self.model, p.dof_addresses)
+        self._contiguous = bool(np.array_equal(p.actuator_ids, np.arange(n)))
+        self.data = mujoco.MjData(self.model)
+        self.health_limits = health.HealthLimits.of(self.pneumatic, pressure_tolerance)
+        self._warning_counts = self.data.warning.number  # a live view of d.warning[i].number
+        # Views of the state for the per-period check (each d.<field> access builds a new view).
+        self._state = (self.data.qpos, self.data.qvel, self.data.act)
+        self._warnings_before = np.zeros_like(self._warning_counts)
+        self._min_advance = health.TIME_ADVANCE * self.substeps * self.timestep
+        self.warnings: list[str] = []
+        """MuJoCo's warning messages raised while stepping this simulator, in order."""
+        self.native_periods = 0
+        """Control periods of the last :meth:`run` that ran as compiled code."""
+        self.fault_events: list[dict[str, object]] = []
+        """Faults applied since reset: time [s], joint, fault and its settings, in order."""
+        self._fault_queue: list[tuple[float, int, FaultStep]] = []
+        self._next_fault = math.inf
+        self._stuck = np.full(n, -1.0)  # duty a stuck valve sees (1 open, 0 closed); -1: free
+        self._any_stuck = False
+        self._closed = False
+        CallbackDispatcher.acquire(native=native)
+        health.WarningLog.acquire()
+        try:
+            self.reset()
+        except BaseException:
+            self.close()
+            raise
+
+    # --- lifecycle ---------------------------------------------------------------------------
+    def close(self) -> None:
+        """Release the actuator callbacks (idempotent)."""
+        if not self._closed:
+            self._closed = True
+            CallbackDispatcher.release()
+            health.WarningLog.release()
+
+    def __enter__(self) -> Simulator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        if not getattr(self, "_closed", True):
+            self.close()
+
+    # --- state ---------------------------------------------------------------------------------
+    def reset(self, positions: dict[str, float] | None = None, pressures: dict[str, float] | None = None,
+              *, keyframe: str | None = "home", hold_preset: bool = False,
+              reference: dict[str, float] | None = None) -> None:
+        """Reset to a keyframe, then override joint positions and chamber-1 pressures.
+
+        The initial chamber state is the reference state (p10, T10 = Ts) of the polytropic law.
+
+        Args:
+            positions: Joint positions in [m] or [rad] by joint name.
+            pressures: Chamber-1 pressures in [Pa] by pneumatic joint name.
+            keyframe: Keyframe to start from (None: MuJoCo's defaults; act then starts at p4).
+            hold_preset: Ask the controller to start as if holding this state.
+            reference: Initial reference positions (default: the initial positions).
+        """
+        m, d, p = self.model, self.data, self.pneumatic
+        key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, keyframe) if keyframe else -1
+        if keyframe and key < 0:
+            raise ParameterError(f"Simulator.reset.keyframe = {keyframe!r}: the model has no such keyframe")
+        if key >= 0:
+            self._check_keyframe(key, keyframe or "")
+            mujoco.mj_resetDataKeyframe(m, d, key)
+        else:
+            mujoco.mj_resetData(m, d)
+            for j, joint in enumerate(p.joints):
+                d.act[p.pressure_addresses[j]] = p.parameters[joint].atmospheric_pressure
+        for joint, value in (positions or {}).items():
+            jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, joint)
+            if jid < 0:
+                raise ParameterError(f"Simulator.reset.positions: unknown joint {joint!r}")
+            low, high = m.jnt_range[jid]
+            if m.jnt_limited[jid] and not low <= value <= high:
+                raise ParameterError(f"Simulator.reset.positions[{joint!r}] = {value!r}: must be in "
+                                     f"[{low:g}, {high:g}]")
+            d.qpos[m.jnt_qposadr[jid]] = value
+        for joint, value in (pressures or {}).items():
+            if joint not in p.joints:
+                raise ParameterError(f"Simulator.reset.pressures: {joint!r} is not a pneumatic joint; "
+                                     f"allowed: {list(p.joints)}")
+            params = p.parameters[joint]
+            v.in_range(f"Simulator.reset.pressures[{joint!r}]", "pressure", value,
+                       0.5 * params.atmospheric_pressure, 2.0 * params.supply_pressure)
+            d.act[p.pressure_addresses[p.joints.index(joint)]] = value
+        for j, joint in enumerate(p.joints):
+            params = p.parameters[joint]
+            adr = p.pressure_addresses[j]
+            start = adr - activation.pressure_slot(params.thermal_model)
+            d.act[start + activation.NET_MASS] = d.act[start + activation.SUPPLY_MASS] = 0.0
+            if params.thermal_model == "energy":
+                d.act[start + activation.TEMPERATURE] = params.supply_temperature
+            p.set_reference_state(joint, float(d.act[adr]), params.supply_temperature)
+        d.ctrl[:] = 0.0
+        self.valve_duty[:] = 0.0
+        self.applied_duty[:] = 0.0
+        self._clear_faults()
+        mujoco.mj_forward(m, d)
+        self.warnings.extend(health.WarningLog.drain())
+        self._warnings_before[:] = self._warning_counts
+        self._tick = 0
+        self._physics_step = round(d.time / self.timestep)
+        self._switches[:] = 0
+        self._valve_state[:] = False
+        self._sense(initial=True)
+        start = {j: float(d.qpos[a]) for j, a in zip(p.joints, p.qpos_addresses)}
+        start.update(reference or {})
+        self.reference = Reference.hold(np.array([start[j] for j in p.joints]))
+        self.controller.reset(self.plant, self.measurement, self.reference, hold_preset)
+
+    def _check_keyframe(self, key: int, name: str) -> None:
+        """Refuse a keyframe whose act does not hold a plausible chamber pressure per joint."""
+        m, p = self.model, self.pneumatic
+        for j, joint in enumerate(p.joints):
+            pressure = float(m.key_act[key, p.pressure_addresses[j]])
+            params = p.parameters[joint]
+            low, high = 0.5 * params.atmospheric_pressure, 2.0 * params.supply_pressure
+            if not low <= pressure <= high:
+                missing = " (the keyframe has no act: MuJoCo fills it with zeros)" if not m.key_act[key].any() else ""
+                raise ParameterError(
+                    f"{p.name}: keyframe {name!r}: act[{p.pressure_addresses[j]}] (chamber-1 pressure of joint "
+                    f"{joint!r}) = {pressure:g} Pa{missing}: must be in [{low:g}, {high:g}] Pa; give the "
+                    f"keyframe an act with [net mass, supply mass, (T1,) p1] per pneumatic actuator, "
+                    f"e.g. p1 = atmospheric_pressure = {params.atmospheric_pressure:g} Pa")
+
+    # --- faults --------------------------------------------------------------------------------
+    def _clear_faults(self) -> None:
+        p = self.pneumatic
+        for j, joint in enumerate(p.joints):
+            self.model.actuator_gainprm[p.actuator_ids[j], GAIN_PS1] = p.parameters[joint].supply_pressure
+        self._stuck.fill(-1.0)
+        self._any_stuck = False
+        self._fault_queue = []
+        self._next_fault = math.inf
+        self.fault_events = []
+
+    def schedule_faults(self, faults: Iterable[tuple[float, int, FaultStep]]) -> None:
+        """Apply each fault when simulated time reaches its start (``Trajectory.faults``).
+
+        Args:
+            faults: ``(start time in [s], step number, FaultStep)``; cleared by :meth:`reset`.
+
+        Raises:
+            ParameterError: for a joint that is not pneumatic or a supply drop outside
+                [atmospheric_pressure, supply_pressure] of the joint.
+        """
+        for start, number, fault in faults:
+            self._check_fault(fault, number)
+            self._fault_queue.append((float(start), number, fault))
+        self._fault_queue.sort(key=lambda item: item[0])
+        self._next_fault = self._fault_queue[0][0] - 1e-6 * self.control_period if self._fault_queue else math.inf
+
+    def inject_fault(self, fault: FaultStep) -> None:
+        """Apply ``fault`` now (see :class:`pneumarm.motion.script.FaultStep`)."""
+        self._check_fault(fault, 0)
+        self._apply_fault(fault, 0)
+
+    def _check_fault(self, fault: FaultStep, number: int) -> None:
+        where = f"fault (step {number})" if number else "fault"
+        if fault.joint not in self.joints:
+            raise ParameterError(f"{where}.joint = {fault.joint!r}: must be a pneumatic joint: {list(self.joints)}")
+        params = self.pneumatic.parameters[fault.joint]
+        if fault.fault == "supply_drop" and fault.pressure is not None:
+            v.in_range(f"{where}[{fault.joint}]", "pressure", fault.pressure, params.atmospheric_pressure,
+                       params.supply_pressure)
+
+    def _apply_due_faults(self) -> None:
+        # Time accumulates as k * timestep: allow round-off so a fault lands on its own period.
+        slack = 1e-6 * self.control_period
+        while self._fault_queue and self._fault_queue[0][0] - slack <= self.data.time:
+            _, number, fault = self._fault_queue.pop(0)
+            self._apply_fault(fault, number)
+        self._next_fault = self._fault_queue[0][0] - slack if self._fault_queue else math.inf
+
+    def _apply_fault(self, fault: FaultStep, number: int) -> None:
+        j = self.joints.index(fault.joint)
+        params = self.pneumatic.parameters[fault.joint]
+        aid = self.pneumatic.actuator_ids[j]
+        event: dict[str, object] = {"t_s": float(self.data.time), "step": number, "joint": fault.joint,
+                                    "fault": fault.fault}
+        if fault.fault in ("supply_drop", "supply_restore"):
+            pressure = params.supply_pressure if fault.fault == "supply_restore" else (
+                fault.pressure if fault.pressure is not None else params.atmospheric_pressure)
+            # The valve reads its supply from the model (gainprm), which this simulator owns.
+            self.model.actuator_gainprm[aid, GAIN_PS1] = pressure
+            event["supply_pressure_Pa"] = pressure
+        elif fault.fault.startswith("valve_"):
+            self._stuck[j] = {"valve_stuck_open": 1.0, "valve_stuck_closed": 0.0}.get(fault.fault, -1.0)
+            self._any_stuck = bool(np.any(self._stuck >= 0.0))
+        else:
+            assert fault.sensor is not None
+            self.sensors.set_fault(fault.sensor, j, fault.fault, self.measurement, fault.noise or 0.0)
+            event["sensor"] = fault.sensor
+            if fault.noise is not None:
+                event["noise"] = fault.noise
+        self.fault_events.append(event)
+
+    @property
+    def time(self) -> float:
+        """Simulation time in [s]."""
+        return float(self.data.time)
+
+    def joint_positions(self) -> np.ndarray:
+        """True positions of the pneumatic joints in [m] or [rad]."""
+        return np.array(self.data.qpos[self.pneumatic.qpos_addresses])
+
+    def chamber_pressures(self) -> np.ndarray:
+        """True chamber-1 pressures in [Pa]."""
+        return np.array(self.data.act[self.pneumatic.pressure_addresses])
+
+    def air_consumed(self) -> np.ndarray:
+        """Mass drawn from the supplies since reset, per joint, in [kg]."""
+        return np.array(self.data.act[self.pneumatic.mass_addresses])
+
+    @property
+    def switches(self) -> np.ndarray:
+        """Valve switch count per joint since reset."""
+        return self._switches.copy()
+
+    # --- stepping ------------------------------------------------------------------------------
+    def _sense(self, initial: bool = False) -> None:
+        d, p, meas = self.data, self.pneumatic, self.measurement
+        if initial:
+            self.sensors.reset(d.qpos[p.qpos_addresses], d.qvel[p.dof_addresses],
+                               d.act[p.pressure_addresses], meas)
+        else:
+            self.sensors.update(d.qpos, d.qvel, d.act, p.qpos_addresses, p.dof_addresses,
+                                p.pressure_addresses, meas)
+        gather(d.M, self._madr, meas.inertia)
+        gather(d.qfrc_bias, p.dof_addresses, meas.bias_force)
+
+    def step(self, reference: Reference | None = None) -> None:
+        """Advance one control period: sense, control, apply the duties, integrate, check health.
+
+        Raises:
+            ControllerError: if the controller returned a duty that is not a finite number in [0, 1].
+            SimulationError: if the state after the period fails a health check
+                (:func:`pneumarm.simulation.health.check_state`); the message names the check, the joint,
+                the time and the value.
+        """
+        if self._closed or mujoco.get_mjcb_act_dyn() is None:
+            # Without the callbacks MuJoCo would silently apply force = act (p1 in Pa as newtons).
+            raise RuntimeError("pneumatic actuator callbacks are not installed: the simulator is closed "
+                               "or something removed MuJoCo's actuator callbacks")
+        d = self.data
+        if reference is not None:
+            self.reference = reference
+        if d.time >= self._next_fault:
+            self._apply_due_faults()
+        if self._tick:
+            self._sense()
+        self.controller.compute(d.time, self.reference, self.measurement, self.duty)
+        bad = health.check_duties(self.duty)
+        if bad >= 0:
+            raise ControllerError(
+                f"controller {getattr(self.controller, 'name', type(self.controller).__name__)!r} returned duty = "
+                f"{float(self.duty[bad])!r} for joint {self.joints[bad]!r} at t = {d.time:.6f} s: must be a finite "
+                "number in [0, 1]")
+        time_before = d.time
+        # data.ctrl holds the duty the valve sees. With latched sampling it changes only at a
+        # carrier start, so the physics steps are split there; between writes it is constant,
+        # so no integrator stage (RK4 probes t + dt/2 and t + dt) can see a new duty mid-step.
+        remaining = self.substeps
+        while remaining:
+            chunk = min(remaining, latch_duties(self._physics_step, self._carrier_steps, self._latched,
+                                                self.duty, self.valve_duty))
+            if self._any_stuck:  # a stuck valve ignores the modulator; the recording shows what it sees
+                np.copyto(self.valve_duty, self._stuck, where=self._stuck >= 0.0)
+            if remaining == self.substeps:
+                self.applied_duty[:] = self.valve_duty
+            if self._contiguous:
+                d.ctrl[: len(self.valve_duty)] = self.valve_duty
+            else:
+                d.ctrl[self.pneumatic.actuator_ids] = self.valve_duty
+            count_valve_switches(d.time, self.timestep, chunk, self.valve_duty, self._periods,
+                                 self._valve_state, self._switches)
+            mujoco.mj_step(self.model, d, nstep=chunk)
+            self._physics_step += chunk
+            remaining -= chunk
+        self._tick += 1
+        h = self.health_limits
+        qpos, qvel, act = self._state
+        code, index, value = health.check_state(
+            time_before, d.time, self._min_advance, qpos, qvel, act, self._warning_counts,
+            self._warnings_before, h.pressure_index, h.pressure_low, h.pressure_high, h.limit_index,
+            h.limit_low, h.limit_high)
+        if code != health.OK:
+            self.warnings.extend(health.WarningLog.drain())
+            raise SimulationError(health.failure_message(code, index, value, d.time, h, self.model,
+                                                         self.timestep, self.warnings))
+
+    def run(self, duration: float, reference: ReferenceSource | None = None, *,
+            record: bool = True, record_period: float | None = None, record_to: str | Path | None = None,
+            progress: Callable[[float, float], None] | None = None,
+            observer: Observer | None = None, observer_period: float = 1.0 / 30.0,
+            compiled: bool = True) -> Recording:
+        """Simulate ``duration`` [s] and return the recorded samples.
+
+        Args:
+            duration: Simulated time in [s]; at least one control period, at most
+                :data:`MAX_CONTROL_PERIODS` of them.
+            reference: Called each period to fill ``self.reference`` for the current time;
+                default: hold the reference set at reset.
+            record: Keep time series (False: only an empty recording is returned).
+            record_period: Time between samples in [s], an integer multiple of the control
+                period (default: every control period).
+            record_to: Stream the samples to this Parquet file as the run goes (memory stays
+                flat; see ``docs/run-format.md``) instead of keeping them in memory.
+            progress: Called about once a second of wall time with (simulated, total) [s].
+            observer: Called every ``observer_period`` [s] of simulated time (e.g. a live view).
+            compiled: Run chunks of control periods as compiled code (:mod:`pneumarm.simulation.native_loop`)
+                when the controller has a ``native_kernel`` and the reference is None, a
+                :class:`~pneumarm.experiment.run.MotionReference` or a
+                :class:`~pneumarm.simulation.native_loop.TimeReference`, and there is no observer; the
+                results are the same bit for bit. False: always the Python loop.
+
+        A KeyboardInterrupt stops the run early (``status`` "interrupted"), a
+        :class:`SimulationError` too (``status`` "diverged", ``failure`` its message); either
+        way the samples so far are returned (and written to ``record_to``).
+
+        Raises:
+            ParameterError: for a duration outside its range, a record period that is not a
+                multiple of the control period, or an in-memory recording too large to hold.
+        """
+        ticks = control_periods(duration, self.control_period)
+        every = 1 if record_period is None else v.integer_multiple(
+            "Simulator.run", "record_period", record_period, "control_period", self.control_period)
+        samples = -(-ticks // every) if record else 0
+        writer = None
+        if record and record_to is not None:
+            writer = TimeseriesWriter(record_to, self.joints, self.model.nq, model=self.pneumatic.name,
+                                      control_period_s=self.control_period,
+                                      record_period_s=every * self.control_period)
+        rec = Recording(self.joints, samples, self.model.nq, writer=writer)
+        rec.record_period = every * self.control_period
+        rec.start_switches = self._switches.copy()
+        d, p = self.data, self.pneumatic
+        next_report = wallclock.monotonic() + 1.0
+        observe_every = max(1, round(observer_period / self.control_period))
+        ref = self.reference
+        t_start = rec.start_time = rec.end_time = d.time
+        fast = native_loop.plan(self, reference, observer) if compiled else None
+        self.native_periods = 0
+        k = 0
+        try:
+            try:
+                while k < ticks:
+                    if fast is not None:
+                        if self._closed or mujoco.get_mjcb_act_dyn() is None:
+                            self.step()  # raises the same error as the Python loop
+                        if d.time >= self._next_fault:
+                            self._apply_due_faults()
+                        # Ctrl-C is held while a chunk runs and raised after its bookkeeping.
+                        with _sigint_held():
+                            done, _, how = fast.chunk(k, min(ticks - k, native_loop.CHUNK_PERIODS), every,
+                                                      rec, record)
+                            k += done
+                        if how == "drift" or not done:  # continue in the Python loop
+                            fast = None
+                        if progress is not None and wallclock.monotonic() >= next_report:
+                            progress(d.time - t_start, duration)
+                            next_report = wallclock.monotonic() + 1.0
+                        continue
+                    if reference is not None:
+                        reference(d.time, ref)
+                    sample = record and k % every == 0
+                    if sample:
+                        i = rec.claim()
+                        rec._time[i] = d.time
+                        rec._qpos[i] = d.qpos
+                        row = rec._data[i]
+                        _record_state(row, d.qpos, d.qvel, d.act, ref.position, ref.mode, p.qpos_addresses,
+                                      p.dof_addresses, p.pressure_addresses, p.mass_addresses)
+                    self.step(ref)
+                    rec.end_time = d.time
+                    if sample:
+                        row[_DUTY] = self.applied_duty
+                        valve_states(rec._time[i], self.applied_duty, self._periods, row[_VALVE])
+                        rec.commit()
+                    if observer is not None and k % observe_every == 0:
+                        observer(self)
+                    if progress is not None and wallclock.monotonic() >= next_report:
+                        progress(d.time - t_start, duration)
+                        next_report = wallclock.monotonic() + 1.0
+                    k += 1
+            except KeyboardInterrupt:
+                rec.status = "interrupted"
+            except SimulationError as error:
+                rec.status = "diverged"
+                rec.failure = str(error)
+        except BaseException:
+            rec.abandon()
+            raise
+        rec.switches = self._switches - rec.start_switches
+        try:
+            rec.finish()
+        except BaseException:
+            rec.abandon()
+            raise
+        return rec
+
+
+MAX_CONTROL_PERIODS = 10**9
+"""Most control periods one run may take (11.6 simulated days at 1 kHz; at the arm's real-time
+factor of about 15 that is most of a wall-clock day)."""
+
+
+def control_periods(duration: float, control_period: float) -> int:
+    """Number of control periods in ``duration`` [s] (rounded down).
+
+    Raises:
+        ParameterError: if ``duration`` is shorter than one control period or longer than
+            :data:`MAX_CONTROL_PERIODS` of them.
+    """
+    v.positive("Simulator.run", "duration", duration)
+    ratio = duration / control_period
+    if ratio > MAX_CONTROL_PERIODS:
+        raise ParameterError(f"Simulator.run.duration = {duration!r} s: must be <= "
+                             f"{MAX_CONTROL_PERIODS * control_period:g} s ({MAX_CONTROL_PERIODS:.0e} control "
+                             f"periods of {control_period:g} s)")
+    ticks = int(math.floor(ratio + 1e-9))
+    if ticks < 1:
+        raise ParameterError(f"Simulator.run.duration = {duration!r} s: must be >= control_period "
+                             f"({control_period:g} s)")
+    return ticks
+
+
+@njit(cache=True)
+def _record_state(row: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, command: np.ndarray,
+                  mode: np.ndarray, qpos_index: np.ndarray, dof_index: np.ndarray, pressure_index: np.ndarray,
+                  mass_index: np.ndarray) -> None:
+    """Fill one recording row (signals x joints) with the state at the start of a control period.
+
+    The command is NaN while a joint is not position-controlled (a gripper gripping or venting).
+    """
+    for j in range(qpos_index.shape[0]):
+        row[_COMMAND, j] = command[j] if mode[j] == MODE_POSITION else np.nan
+        row[_POSITION, j] = qpos[qpos_index[j]]
+        row[_VELOCITY, j] = qvel[dof_index[j]]
+        row[_PRESSURE, j] = act[pressure_index[j]]
+        row[_AIR, j] = act[mass_index[j]]
+
+
+def _diagonal_addresses(model: mujoco.MjModel, dofs: np.ndarray) -> np.ndarray:
+    """Indices of the diagonal entries M[i, i] in MuJoCo's CSR mass matrix ``data.M``."""
+    out = []
+    for i in dofs:
+        start, count = model.M_rowadr[i], model.M_rownnz[i]
+        columns = model.M_colind[start:start + count]
+        out.append(start + int(np.flatnonzero(columns == i)[0]))
+    return np.array(out, dtype=np.int64)

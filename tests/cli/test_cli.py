@@ -1,0 +1,140 @@
+"""The command line and the files a run writes."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pneumarm import load_run
+from pneumarm.cli import main
+from pneumarm.experiment.run import run_motion
+from pneumarm.simulation.recording import SIGNALS
+
+SUMMARY_KEYS = {"format", "version", "model", "motion", "joints", "units", "status", "failure", "interrupted",
+                "samples", "record_period_s", "files", "timeseries", "simulated_time_s", "wall_time_s",
+                "real_time_factor", "air_consumed_kg", "air_consumed_total_kg", "valve_switches", "moves", "faults",
+                "mujoco_warnings", "contacts", "check", "time_scaled", "grips"}
+MOVE_KEYS = {"target", "reached", "error", "unit", "tolerance", "settled", "settle_s", "rest_s", "overshoot",
+             "overshoot_pct", "passed", "judged_at_s", "ripple"}
+FILES = ("timeseries.parquet", "summary.json", "positions.png", "pressures.png", "duties.png", "air.png")
+
+
+def check_run_folder(out: Path, joints: tuple[str, ...], csv_file: bool = False) -> dict:
+    for name in FILES + (("timeseries.csv",) if csv_file else ()):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    assert not list(out.glob(".pneumarm*")), "temporary or lock files left behind"
+    summary = json.loads((out / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(summary)
+    assert tuple(summary["joints"]) == joints
+    assert sorted(summary["files"]) == sorted(p.name for p in out.iterdir())
+    for move in summary["moves"]:
+        for result in move["joints"].values():
+            assert MOVE_KEYS <= set(result)
+    columns = ["time"] + [f"{j}.{s}" for s in SIGNALS for j in joints]
+    table = pd.read_parquet(out / "timeseries.parquet")  # an ordinary Parquet file for any tool
+    qpos = [c for c in table.columns if c.startswith("qpos[")]
+    assert list(table.columns) == columns + qpos and len(qpos) > 0
+    assert len(table) == summary["samples"] > 0
+    if csv_file:
+        with (out / "timeseries.csv").open() as stream:
+            header = next(csv.reader(stream))
+        assert header == columns
+        np.testing.assert_array_equal(pd.read_csv(out / "timeseries.csv").to_numpy(), table[columns].to_numpy())
+    else:
+        assert not (out / "timeseries.csv").exists()
+    return summary
+
+
+def test_run_writes_every_promised_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run", "step_25mm", "--out", str(tmp_path), "--csv"]) == 0
+    summary = check_run_folder(tmp_path, ("extend",), csv_file=True)
+    assert summary["status"] == "ok" and summary["failure"] is None and not summary["interrupted"]
+    assert summary["simulated_time_s"] == pytest.approx(10.5, abs=2e-3)
+    captured = capsys.readouterr()
+    assert "worst |error|" in captured.out
+    assert "expected output: 10,500 samples" in captured.err and "timeseries.csv: 100%" in captured.err
+    run = load_run(tmp_path)
+    assert run.status == "ok" and run.recording.size == 10500
+    assert run.summary == summary
+
+
+def test_run_on_the_arm_writes_every_promised_file(tmp_path: Path) -> None:
+    assert main(["run", "step_extend", "--out", str(tmp_path)]) == 0
+    summary = check_run_folder(tmp_path, ("base_yaw", "lift", "extend", "wrist_roll", "gripper"))
+    assert summary["model"] == "mm2_arm" and summary["air_consumed_total_kg"] > 0
+    assert summary["valve_switches"]["extend"] > 0 and summary["valve_switches"]["gripper"] == 0  # vented open
+
+
+def test_list_names_models_motions_controllers(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in ("single_axis", "mm2_arm", "pick_and_place", "step_25mm", "pwm_cascade", "on_off"):
+        assert name in out
+
+
+def test_set_applies_and_bad_set_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run", "step_25mm", "--out", str(tmp_path / "a"), "--set", "extend.supply_pressure=4.5e5",
+                 "--set", "controller.extend.natural_frequency=10"]) == 0
+    assert main(["run", "step_25mm", "--out", str(tmp_path / "b"), "--set", "extend.supply_pressure=9e4"]) == 2
+    assert "supply_pressure = 90000.0" in capsys.readouterr().err
+    assert main(["run", "step_25mm", "--out", str(tmp_path / "b"), "--set", "nonsense=1"]) == 2
+    assert "--set 'nonsense'" in capsys.readouterr().err
+
+
+def test_interrupted_run_leaves_a_valid_partial_result(tmp_path: Path) -> None:
+    calls = 0
+
+    def interrupt_soon(sim: object) -> None:
+        nonlocal calls
+        calls += 1
+        if calls == 40:  # ~1.3 s simulated
+            raise KeyboardInterrupt
+
+    result = run_motion("step_25mm", tmp_path, observer=interrupt_soon, progress=None)
+    summary = check_run_folder(tmp_path, ("extend",))
+    assert summary["status"] == "interrupted" and summary["interrupted"] and result.recording.interrupted
+    assert 1.0 < summary["simulated_time_s"] < 2.0
+    assert summary["samples"] == round(summary["simulated_time_s"] / 1e-3)
+
+
+def test_sigint_to_the_cli_leaves_a_valid_partial_result(tmp_path: Path) -> None:
+    process = subprocess.Popen([sys.executable, "-m", "pneumarm.cli", "run", "step_25mm", "--out", str(tmp_path),
+                                "--set", "settle_time=120"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 60
+    output = b""
+    while b"running" not in output and time.monotonic() < deadline:
+        output += process.stdout.readline()
+    time.sleep(2.0)
+    process.send_signal(signal.SIGINT)
+    process.communicate(timeout=60)
+    assert process.returncode == 130
+    summary = check_run_folder(tmp_path, ("extend",))
+    assert summary["status"] == "interrupted" and summary["simulated_time_s"] < 130.5
+
+
+def test_installed_package_runs_from_another_directory(tmp_path: Path) -> None:
+    """The wheel ships models/ and controllers/: the main job runs outside the source tree."""
+    probe = subprocess.run([sys.executable, "-c", "import pneumarm, pneumarm_controllers; print(pneumarm.__file__)"],
+                           cwd=tmp_path, capture_output=True, text=True)
+    repo = Path(__file__).resolve().parents[2]
+    location = Path(probe.stdout.strip()).resolve().parent
+    installed = probe.returncode == 0 and location != repo / "pneumarm" and "site-packages" in location.parts
+    if not installed:
+        if os.environ.get("PNEUMARM_REQUIRE_WHEEL"):
+            pytest.fail(f"pneumarm is not installed as a wheel outside {repo}: {probe.stdout}{probe.stderr}")
+        pytest.skip("pneumarm is not installed non-editable (CI checks this with PNEUMARM_REQUIRE_WHEEL=1)")
+    command = Path(sys.executable).with_name("pneumarm")
+    run = subprocess.run([str(command), "run", "step_25mm", "--out", "result"], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stdout + run.stderr
+    check_run_folder(tmp_path / "result", ("extend",))
