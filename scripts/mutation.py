@@ -107,7 +107,9 @@ def test_command() -> list[str]:
 
 def run_tests(folder: Path) -> bool:
     """True if the physics selection passes in ``folder``."""
-    done = subprocess.run(test_command(), cwd=folder, env=environment(), capture_output=True, text=True)
+    # The copy's shipped controllers (controllers/pneumarm_controllers) shadow the installed ones.
+    env = {**environment(), "PYTHONPATH": os.pathsep.join([str(folder), str(folder / "controllers")])}
+    done = subprocess.run(test_command(), cwd=folder, env=env, capture_output=True, text=True)
     return done.returncode == 0
 
 

@@ -1,7 +1,10 @@
-"""Shipped controllers. Each implements :class:`pneumarm.control.protocol.Controller`.
+"""The shipped controllers, installed as ``pneumarm_controllers``. Each implements
+:class:`pneumarm.control.protocol.Controller`.
 
-Add your own by writing a class with ``name``, ``reset`` and ``compute`` and registering it in
-:data:`CONTROLLERS` (or passing an instance to :class:`pneumarm.Simulator` directly).
+pneumarm itself never imports this package: it finds these classes through the entry-point group
+``pneumarm.controllers`` like any third-party controller. Add your own the same way, by import
+path ``package.module:Class``, or in-process with :func:`pneumarm.control.registry.register_controller`
+(or pass an instance to :class:`pneumarm.Simulator` directly).
 """
 
 from __future__ import annotations

@@ -29,7 +29,7 @@ import numpy as np
 
 from pneumarm.errors import ParameterError
 from pneumarm.model.joint_kind import display_unit
-from pneumarm.motion.script import script as motion
+from pneumarm.motion import script as motion
 from pneumarm.simulation.recording import Recording
 
 __all__ = ["DEFAULT_TOLERANCE", "PLOT_SAMPLES", "MoveMark", "move_marks", "period_average", "plot_run",

@@ -6,7 +6,7 @@ A controller is named in one of three ways wherever pneumarm takes one (``run``,
 - a registered name, e.g. ``"pwm_cascade"``: a controller declared in the entry-point group
   :data:`ENTRY_POINT_GROUP` (``pneumarm.controllers``) by any installed distribution, pneumarm's
   own included (see ``[project.entry-points."pneumarm.controllers"]`` in its ``pyproject.toml``),
-  or one added at run time to ``pneumarm_controllers.CONTROLLERS``;
+  or one added at run time with :func:`register_controller`;
 - an import path ``package.module:Class``, imported on demand.
 
 A third-party package adds a controller to every command by declaring, in its own
@@ -29,12 +29,15 @@ from typing import Any
 
 from pneumarm.errors import ParameterError
 
-__all__ = ["ENTRY_POINT_GROUP", "SETTINGS_TABLE", "available_controllers", "check_options", "controller_options",
-           "controller_settings", "make_controller", "resolve_controller", "settings_class"]
+__all__ = ["DEFAULT_CONTROLLER", "ENTRY_POINT_GROUP", "SETTINGS_TABLE", "available_controllers", "check_options", "controller_options",
+           "controller_settings", "make_controller", "register_controller", "resolve_controller", "settings_class"]
 
 SETTINGS_TABLE = "controller_settings"
 """Top-level table of a model's ``pneumatics.toml`` holding per-joint settings of any controller:
 ``[controller_settings.<controller name>.<joint>]``. (The PWM cascade's are ``[controllers.<joint>]``.)"""
+
+DEFAULT_CONTROLLER = "pwm_cascade"
+"""The controller a run uses when none is named: the paper's PWM cascade."""
 
 ENTRY_POINT_GROUP = "pneumarm.controllers"
 """Entry-point group through which installed packages register controllers."""
@@ -51,14 +54,32 @@ def _entry_points() -> dict[str, metadata.EntryPoint]:
     return points
 
 
+_RUNTIME: dict[str, Any] = {}
+"""Controllers registered in this process by :func:`register_controller`."""
+
+
+def register_controller(cls: Any, name: str | None = None) -> None:
+    """Make ``cls`` available by ``name`` (default ``cls.name``) in this process.
+
+    A class registered this way exists only in the process that registered it: for a study with
+    several workers or on Ray, name it by import path or declare an entry point instead.
+
+    Raises:
+        ParameterError: if the name is empty or already taken by another class.
+    """
+    key = name if name is not None else getattr(cls, "name", "")
+    if not isinstance(key, str) or not key:
+        raise ParameterError(f"controller name = {key!r}: must be a non-empty string (give name= or cls.name)")
+    known = _RUNTIME.get(key)
+    points = _entry_points()
+    if (known is not None and known is not cls) or key in points:
+        where = points[key].value if key in points else f"{known.__module__}:{known.__qualname__}"
+        raise ParameterError(f"controller name {key!r}: already registered as {where!r}")
+    _RUNTIME[key] = cls
+
+
 def _runtime_registry() -> dict[str, Any]:
-    # ``pneumarm_controllers.CONTROLLERS`` stays a registry users may add to in-process (and the one
-    # that works from a source checkout that was never installed, so has no entry points).
-    try:
-        from pneumarm_controllers import CONTROLLERS
-    except ImportError:
-        return {}
-    return dict(CONTROLLERS)
+    return dict(_RUNTIME)
 
 
 def available_controllers() -> dict[str, str]:

@@ -22,9 +22,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pneumarm_controllers import OnOffController, PwmCascadeController
 
 from pneumarm.experiment.scenarios import StepResult, run_step
+from pneumarm.control.registry import make_controller
 from pneumarm.model.loader import load_model, replace_parameter
 
 __all__ = ["CASES", "Case", "reproduce"]
@@ -58,24 +58,24 @@ def _cases() -> Iterator[Case]:
                 base = load_model("single_axis")
                 settings = {"extend": dataclasses.replace(base.cascades["extend"],
                                                           friction_feedforward_scale=alpha)}
-                return {"controller": PwmCascadeController(settings), "model": base}
+                return {"controller": make_controller("pwm_cascade", settings=settings), "model": base}
             yield Case(4, f"alpha={alpha:g}", start, STEP, "alpha", alpha, make)
     for start in ("end", "mid"):
         yield Case(6, "on-off", start, STEP, "controller", "on_off",
-                   lambda: {"controller": OnOffController()}, "natural")
+                   lambda: {"controller": make_controller("on_off")}, "natural")
         yield Case(6, "PWM", start, STEP, "controller", "pwm_cascade",
-                   lambda: {"controller": PwmCascadeController()})
+                   lambda: {"controller": make_controller("pwm_cascade")})
     for start in ("end", "mid"):
         for period in CARRIER_PERIODS:
             def make(period: float = period) -> dict[str, Any]:
                 model = replace_parameter(load_model("single_axis"), "extend", pwm_period=period)
-                return {"controller": PwmCascadeController(), "model": model}
+                return {"controller": make_controller("pwm_cascade"), "model": model}
             yield Case(7, f"T_c={period * 1e3:g} ms", start, STEP, "pwm_period_s", period, make)
     for omega in NATURAL_FREQUENCIES:
         def make(omega: float = omega) -> dict[str, Any]:
             base = load_model("single_axis")
             settings = {"extend": dataclasses.replace(base.cascades["extend"], natural_frequency=omega)}
-            return {"controller": PwmCascadeController(settings), "model": base}
+            return {"controller": make_controller("pwm_cascade", settings=settings), "model": base}
         yield Case(8, f"omega_n={omega:g} rad/s", "mid", STEP, "natural_frequency_rad_s", omega, make)
 
 

@@ -39,6 +39,7 @@ import numpy as np
 
 from pneumarm import _validate as v
 from pneumarm.control.protocol import MODE_FORCE, MODE_VENT, Controller, Reference
+from pneumarm.control.registry import DEFAULT_CONTROLLER, make_controller
 from pneumarm.errors import ParameterError, SimulationError
 from pneumarm.model.loader import PneumaticModel, available_models, load_model, models_root
 from pneumarm.motion.script import FaultStep, HoldStep, Motion, MotionError, check_motion, load_motion
@@ -546,8 +547,6 @@ def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None =
             written first (``"status": "diverged"``) and the error carries the
             :class:`RunResult` as ``result``.
     """
-    from pneumarm_controllers import PwmCascadeController
-
     settings = settings or RunSettings()
     if isinstance(motion, Motion):
         model = model or load_model(motion.model)
@@ -558,7 +557,7 @@ def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None =
         model = model or load_model(read_motion_model(path))
         parsed = prepare_motion(path, model, settings)
     # A model may ship options of the cascade beyond the paper ([cascade_options] in pneumatics.toml).
-    controller = controller or PwmCascadeController(**cascade_options(model))
+    controller = controller or make_controller(DEFAULT_CONTROLLER, **cascade_options(model))
     folder = out if isinstance(out, RunFolder) else None
     if out is not None and folder is None:
         folder = RunFolder.open(Path(out), overwrite=overwrite)  # type: ignore[arg-type]

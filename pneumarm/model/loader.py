@@ -32,7 +32,7 @@ __all__ = ["PneumaticModel", "available_models", "load_model", "mjcf_path", "mod
 
 def models_root() -> Path:
     """The folder holding the shipped models (inside the wheel, or the source checkout)."""
-    package = Path(__file__).resolve().parent
+    package = Path(__file__).resolve().parents[1]  # the pneumarm package folder
     for candidate in (package / "models", package.parent / "models"):
         if candidate.is_dir():
             return candidate

@@ -123,7 +123,7 @@ def test_sigint_to_the_cli_leaves_a_valid_partial_result(tmp_path: Path) -> None
 
 
 def test_installed_package_runs_from_another_directory(tmp_path: Path) -> None:
-    """The wheel ships models/ and controllers/: the main job runs outside the source tree."""
+    """The wheel ships models/ and pneumarm_controllers: the main job runs outside the source tree."""
     probe = subprocess.run([sys.executable, "-c", "import pneumarm, pneumarm_controllers; print(pneumarm.__file__)"],
                            cwd=tmp_path, capture_output=True, text=True)
     repo = Path(__file__).resolve().parents[2]
@@ -133,6 +133,9 @@ def test_installed_package_runs_from_another_directory(tmp_path: Path) -> None:
         if os.environ.get("PNEUMARM_REQUIRE_WHEEL"):
             pytest.fail(f"pneumarm is not installed as a wheel outside {repo}: {probe.stdout}{probe.stderr}")
         pytest.skip("pneumarm is not installed non-editable (CI checks this with PNEUMARM_REQUIRE_WHEEL=1)")
+    # The shipped controllers install under their own name, not as a generic top-level package.
+    generic = subprocess.run([sys.executable, "-c", "import controllers"], cwd=tmp_path, capture_output=True)
+    assert generic.returncode != 0
     command = Path(sys.executable).with_name("pneumarm")
     run = subprocess.run([str(command), "run", "step_25mm", "--out", "result"], cwd=tmp_path,
                          capture_output=True, text=True, timeout=600)

@@ -42,7 +42,7 @@ def test_version_prints_the_installed_version(capsys: pytest.CaptureFixture[str]
 
 
 def test_reproduce_default_folder_is_the_readmes() -> None:
-    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    readme = (Path(__file__).parents[2] / "README.md").read_text()
     documented = re.search(r"pneumarm reproduce --out (\S+)", readme)
     assert documented is not None
     assert build_parser().parse_args(["reproduce"]).out == documented.group(1)
