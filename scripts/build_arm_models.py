@@ -4,7 +4,7 @@ The tables below are the single source of the arm's geometry, masses and kinemat
 carries exactly that; the MJCF adds what only MuJoCo needs: the pneumatic actuators, sensors,
 contact classes, the finger coupling as an equality constraint and the ``home`` keyframe. The
 keyframe pressures and the URDF effort limits are computed from ``pneumatics.toml``, the source
-of every pneumatic value. ``tests/test_arm_model.py`` checks that the two files agree and that
+of every pneumatic value. ``tests/model/test_arm_model.py`` checks that the two files agree and that
 they are what this script writes.
 
 Usage (from the repository root)::

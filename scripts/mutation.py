@@ -10,7 +10,7 @@ Two parts, both run on a scratch copy of the repository (the working tree is nev
    equivalent).
 
 The tests run with ``NUMBA_DISABLE_JIT=1`` (plain Python: no compilation per mutant) and only the
-fast physics selection (``tests/test_pneumatics.py``, ``tests/test_actuator_kernel.py``).
+fast physics selection (``tests/physics/test_pneumatics.py``, ``tests/actuator/test_actuator_kernel.py``).
 
 Usage::
 
@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
-TESTS = ("tests/test_actuator_kernel.py", "tests/test_pneumatics.py")  # the broadest first: -x stops early
+TESTS = ("tests/actuator/test_actuator_kernel.py", "tests/physics/test_pneumatics.py")  # the broadest first: -x stops early
 KERNEL = ("pack_parameters", "_port_flow", "actuator_derivatives", "actuator_bias")
 EXHAUST_CALL = "mdot = -_port_flow(gain, bias, GAIN_EXH_A, p1, t1, bias[BIAS_P4], ts, gamma)"
 # Cd2 as printed (ratio p1/p4) or with the supply (p1/ps1), applied to the exhaust only by

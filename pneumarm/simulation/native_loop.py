@@ -7,7 +7,7 @@ kernel, checks its duties, latches the PWM duties at carrier starts, counts valv
 calls MuJoCo's C ``mj_step`` directly (the function of the library the ``mujoco`` package
 loaded; no Python in between), runs the health check and records the sample. The arithmetic is
 the Python path's own: the same numba kernels in the same order, so recordings are equal bit for
-bit (``tests/test_native_loop.py``).
+bit (``tests/simulation/test_native_loop.py``).
 
 Python still does, between chunks: the reference samples of the chunk (from a
 :class:`~pneumarm.experiment.run.MotionReference` vectorised over the chunk's times, or a
