@@ -39,6 +39,19 @@ class JointKind(enum.StrEnum):
             return cls.HINGE
         raise ParameterError(f"{where}: type = {joint_type}: must be a slide or hinge joint")
 
+    @classmethod
+    def of_urdf(cls, joint_type: str, where: str = "joint") -> JointKind:
+        """The kind of a moving URDF joint (``prismatic``; ``revolute`` or ``continuous``).
+
+        Raises:
+            ParameterError: for any other type (``where`` names the joint).
+        """
+        if joint_type == "prismatic":
+            return cls.SLIDE
+        if joint_type in ("revolute", "continuous"):
+            return cls.HINGE
+        raise ParameterError(f"{where}: type = {joint_type!r}: must be a prismatic, revolute or continuous joint")
+
     @property
     def si_unit(self) -> str:
         """SI unit of a position: "m" or "rad"."""
@@ -49,11 +62,11 @@ def display_unit(kind_or_unit: str) -> tuple[float, str]:
     """(scale, unit) that shows a position given in SI: (1e3, "mm") for slides, (180/pi, "deg") for hinges.
 
     Args:
-        kind_or_unit: A joint kind ("slide", "hinge"; "prismatic"/"revolute" as URDF says) or the
-            SI unit of the value ("m", "rad").
+        kind_or_unit: A joint kind (:class:`JointKind` or its text, "slide" or "hinge") or the SI
+            unit of the value ("m", "rad", as the run summary's ``unit`` entries give it).
     """
-    if kind_or_unit in ("slide", "prismatic", "m"):
+    if kind_or_unit in (JointKind.SLIDE, JointKind.SLIDE.si_unit):
         return 1e3, "mm"
-    if kind_or_unit in ("hinge", "revolute", "continuous", "rad"):
+    if kind_or_unit in (JointKind.HINGE, JointKind.HINGE.si_unit):
         return 180.0 / math.pi, "deg"
     raise ParameterError(f"joint kind = {kind_or_unit!r}: must be 'slide' or 'hinge' (or the unit 'm' or 'rad')")

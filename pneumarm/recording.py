@@ -380,9 +380,12 @@ class Recording:
         if not -self.size <= index < self.size:
             raise IndexError(f"sample {index} of a recording of {self.size}")
         index %= self.size
+        row: np.ndarray
         if self.path is None:
-            return self._data[index, SIGNALS.index(name)].copy()
-        return self._read([f"{j}.{name}" for j in self.joints], slice(index, index + 1))[0]
+            row = self._data[index, SIGNALS.index(name)].copy()
+        else:
+            row = self._read([f"{j}.{name}" for j in self.joints], slice(index, index + 1))[0]
+        return row
 
     def blocks(self, names: Sequence[str], start: int = 0, stop: int | None = None
                ) -> Iterator[tuple[int, dict[str, np.ndarray]]]:

@@ -15,7 +15,7 @@ import math
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeAlias
 
 if not os.environ.get("MUJOCO_GL"):
     os.environ["MUJOCO_GL"] = "egl"
@@ -189,7 +189,7 @@ def scene_points(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
     aabb = np.asarray(model.geom_aabb[geoms], dtype=np.float64)
     local = aabb[:, None, :3] + signs[None, :, :] * aabb[:, None, 3:]  # (G, 8, 3)
     rotation = np.asarray(data.geom_xmat[geoms], dtype=np.float64).reshape(-1, 3, 3)
-    world = np.einsum("gij,gkj->gki", rotation, local) + np.asarray(data.geom_xpos[geoms])[:, None, :]
+    world: np.ndarray = np.einsum("gij,gkj->gki", rotation, local) + np.asarray(data.geom_xpos[geoms])[:, None, :]
     return world.reshape(-1, 3)
 
 
@@ -225,7 +225,7 @@ def default_camera(model: mujoco.MjModel, data: mujoco.MjData, view: CameraView 
     return camera
 
 
-Camera = str | int | CameraView | mujoco.MjvCamera | None
+Camera: TypeAlias = str | int | CameraView | mujoco.MjvCamera | None
 """A view: a camera name or id of the model, a preset name (:data:`CAMERA_PRESETS`), a
 :class:`CameraView`, an ``MjvCamera``, or None (the model's first camera, else the default view)."""
 
@@ -239,21 +239,22 @@ def _camera(model: mujoco.MjModel, data: mujoco.MjData, camera: Camera, aspect: 
     if camera is None:
         if model.ncam == 0:
             return default_camera(model, data, aspect=aspect, points=points)
-        camera = 0
-    if isinstance(camera, str):
-        index = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
-        if index < 0 and camera in CAMERA_PRESETS:
+        camera_id = 0
+    elif isinstance(camera, str):
+        camera_id = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera))
+        if camera_id < 0 and camera in CAMERA_PRESETS:
             return default_camera(model, data, resolve_view(camera), aspect=aspect, points=points)
-        if index < 0:
+        if camera_id < 0:
             names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
             raise ParameterError(f"camera = {camera!r}: must be one of the model's cameras {names}, a preset "
                                  f"{sorted(CAMERA_PRESETS)}, or None (free camera)")
-        camera = index
-    if not 0 <= int(camera) < model.ncam:
+    else:
+        camera_id = int(camera)
+    if not 0 <= camera_id < model.ncam:
         raise ParameterError(f"camera = {camera!r}: must be a camera id in [0, {model.ncam})")
     fixed = mujoco.MjvCamera()
     fixed.type = mujoco.mjtCamera.mjCAMERA_FIXED
-    fixed.fixedcamid = int(camera)
+    fixed.fixedcamid = camera_id
     return fixed
 
 
@@ -337,8 +338,8 @@ def video_frame_indices(times: np.ndarray, fps: float) -> np.ndarray:
     count = max(1, round(float(times[-1] - times[0]) * fps))
     frame_times = times[0] + np.arange(count) / fps
     # Half a microsecond of slack: a frame time equal to a sample time, up to rounding, shows it.
-    indices = np.searchsorted(times, frame_times + 5e-7, side="right") - 1
-    return np.clip(indices, 0, len(times) - 1)
+    indices: np.ndarray = np.clip(np.searchsorted(times, frame_times + 5e-7, side="right") - 1, 0, len(times) - 1)
+    return indices
 
 
 VIDEO_SAMPLES = 0

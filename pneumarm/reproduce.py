@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import math
 import time
 from collections.abc import Callable, Iterator
@@ -23,7 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from controllers import OnOffController, PwmCascadeController
-from pneumarm.models import load_model, replace_parameter
+from pneumarm.control import Controller
+from pneumarm.models import PneumaticModel, load_model, replace_parameter
 from pneumarm.scenarios import StepResult, run_step
 
 __all__ = ["CASES", "Case", "reproduce"]
@@ -36,6 +38,10 @@ NATURAL_FREQUENCIES = (5.0, 10.0, 15.0, 20.0, 30.0, 40.0)  # rad/s, Fig 8
 SAMPLINGS = ("latched", "natural")
 
 
+Setup = Callable[[], tuple[Controller, PneumaticModel]]
+"""Makes a case's controller and the model it runs on (fresh for each run)."""
+
+
 @dataclass(frozen=True)
 class Case:
     """One simulated step of a figure study."""
@@ -46,43 +52,45 @@ class Case:
     step: float
     parameter: str
     value: float | str
-    make: Callable[[], dict[str, Any]]  # returns run_step keyword arguments
+    make: Setup
     sampling: str = "latched"  # pwm_sampling of the model the case runs on
+
+
+def _with_cascade(field: str, value: float) -> tuple[Controller, PneumaticModel]:
+    """The PWM cascade with one of its settings changed, on the single-axis model."""
+    base = load_model("single_axis")
+    settings = {"extend": dataclasses.replace(base.cascades["extend"], **{field: value})}
+    return PwmCascadeController(settings), base
+
+
+def _with_carrier_period(period: float) -> tuple[Controller, PneumaticModel]:
+    """The PWM cascade on the single-axis model with the carrier period ``period`` [s]."""
+    return PwmCascadeController(), replace_parameter(load_model("single_axis"), "extend", pwm_period=period)
 
 
 def _cases() -> Iterator[Case]:
     for start in ("end", "mid"):
         for alpha in (0.0, 0.5, 1.0, 1.5):
-            def make(alpha: float = alpha) -> dict[str, Any]:
-                base = load_model("single_axis")
-                settings = {"extend": dataclasses.replace(base.cascades["extend"],
-                                                          friction_feedforward_scale=alpha)}
-                return {"controller": PwmCascadeController(settings), "model": base}
-            yield Case(4, f"alpha={alpha:g}", start, STEP, "alpha", alpha, make)
+            yield Case(4, f"alpha={alpha:g}", start, STEP, "alpha", alpha,
+                       functools.partial(_with_cascade, "friction_feedforward_scale", alpha))
     for start in ("end", "mid"):
         yield Case(6, "on-off", start, STEP, "controller", "on_off",
-                   lambda: {"controller": OnOffController()}, "natural")
+                   lambda: (OnOffController(), load_model("single_axis")), "natural")
         yield Case(6, "PWM", start, STEP, "controller", "pwm_cascade",
-                   lambda: {"controller": PwmCascadeController()})
+                   lambda: (PwmCascadeController(), load_model("single_axis")))
     for start in ("end", "mid"):
         for period in CARRIER_PERIODS:
-            def make(period: float = period) -> dict[str, Any]:
-                model = replace_parameter(load_model("single_axis"), "extend", pwm_period=period)
-                return {"controller": PwmCascadeController(), "model": model}
-            yield Case(7, f"T_c={period * 1e3:g} ms", start, STEP, "pwm_period_s", period, make)
+            yield Case(7, f"T_c={period * 1e3:g} ms", start, STEP, "pwm_period_s", period,
+                       functools.partial(_with_carrier_period, period))
     for omega in NATURAL_FREQUENCIES:
-        def make(omega: float = omega) -> dict[str, Any]:
-            base = load_model("single_axis")
-            settings = {"extend": dataclasses.replace(base.cascades["extend"], natural_frequency=omega)}
-            return {"controller": PwmCascadeController(settings), "model": base}
-        yield Case(8, f"omega_n={omega:g} rad/s", "mid", STEP, "natural_frequency_rad_s", omega, make)
+        yield Case(8, f"omega_n={omega:g} rad/s", "mid", STEP, "natural_frequency_rad_s", omega,
+                   functools.partial(_with_cascade, "natural_frequency", omega))
 
 
-def _on(make: Callable[[], dict[str, Any]], sampling: str) -> Callable[[], dict[str, Any]]:
-    def with_sampling() -> dict[str, Any]:
-        arguments = make()
-        model = arguments.get("model") or load_model("single_axis")
-        return {**arguments, "model": replace_parameter(model, "extend", pwm_sampling=sampling)}
+def _on(make: Setup, sampling: str) -> Setup:
+    def with_sampling() -> tuple[Controller, PneumaticModel]:
+        controller, model = make()
+        return controller, replace_parameter(model, "extend", pwm_sampling=sampling)
     return with_sampling
 
 
@@ -186,7 +194,8 @@ def reproduce(out: str | Path, progress: Callable[[str], None] = print,
     for number, case in enumerate(cases, start=1):
         progress(f"[{number:2d}/{len(cases)}] fig{case.figure} {case.case:22s} {case.sampling:8s} {case.start} "
                  f"{case.step * 1e3:+.0f} mm  ({time.monotonic() - started:5.1f} s)")
-        result = run_step(start=case.start, step=case.step, **case.make())
+        controller, model = case.make()
+        result = run_step(controller, start=case.start, step=case.step, model=model)
         by_figure.setdefault(case.figure, []).append((case, result))
         metrics = result.metrics.as_dict()
         rows.append({"figure": case.figure, "case": case.case, "start": case.start, "step_m": case.step,

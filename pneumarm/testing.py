@@ -23,16 +23,24 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pytest
+
+if TYPE_CHECKING:  # imported when used: the plugin loads in every pytest run of the environment
+    import mujoco
+
+    from pneumarm.control import Controller
+    from pneumarm.motion import Motion
+    from pneumarm.run import RunResult, RunSettings
 
 __all__ = ["assert_check_passed", "assert_moves_within", "assert_no_unexpected_contacts", "assert_settled",
            "pneumarm_run", "random_arm_motion", "simulate"]
 
 
-def simulate(motion: Any, *, controller: Any = None, settings: Any = None, time_scale: bool | None = None,
-             out: str | Path | None = None, check_capability: bool = True) -> Any:
+def simulate(motion: str | Path | Motion, *, controller: Controller | None = None,
+             settings: RunSettings | None = None, time_scale: bool | None = None,
+             out: str | Path | None = None, check_capability: bool = True) -> RunResult:
     """Run ``motion`` (shipped name, file or :class:`~pneumarm.motion.Motion`) quietly in memory.
 
     Args:
@@ -53,19 +61,24 @@ def simulate(motion: Any, *, controller: Any = None, settings: Any = None, time_
 
 
 def _unit(value: float, unit: str) -> str:
-    return f"{value * 1e3:.3f} mm" if unit == "m" else f"{math.degrees(value):.3f} deg"
+    from pneumarm.joint_kind import display_unit
+
+    scale, shown = display_unit(unit)
+    return f"{value * scale:.3f} {shown}"
 
 
 def _tolerance_for(record: Mapping[str, Any], tolerance: float | Mapping[str, float] | None) -> float:
     if tolerance is None:
         return float(record["tolerance"])
     if isinstance(tolerance, Mapping):
-        kind = "slide" if record["unit"] == "m" else "hinge"
+        from pneumarm.joint_kind import JointKind
+
+        kind = JointKind.SLIDE if record["unit"] == JointKind.SLIDE.si_unit else JointKind.HINGE
         return float(tolerance[kind])
     return float(tolerance)
 
 
-def assert_moves_within(result: Any, tolerance: float | Mapping[str, float] | None = None) -> None:
+def assert_moves_within(result: RunResult, tolerance: float | Mapping[str, float] | None = None) -> None:
     """Every move's error (at the end of its own settling window) is within ``tolerance``.
 
     Args:
@@ -87,7 +100,7 @@ def assert_moves_within(result: Any, tolerance: float | Mapping[str, float] | No
         pytest.fail("moves outside tolerance:\n  " + "\n  ".join(misses))
 
 
-def assert_settled(result: Any, within_s: float) -> None:
+def assert_settled(result: RunResult, within_s: float) -> None:
     """Every move settles within its tolerance band no later than ``within_s`` [s] after it ends."""
     late = []
     for move in result.summary["moves"]:
@@ -101,7 +114,7 @@ def assert_settled(result: Any, within_s: float) -> None:
         pytest.fail(f"moves not settled within {within_s} s:\n  " + "\n  ".join(late))
 
 
-def assert_no_unexpected_contacts(result: Any) -> None:
+def assert_no_unexpected_contacts(result: RunResult) -> None:
     """No arm link touched the world (or the object outside the fingers) unless the motion allows it."""
     bad = [c for c in result.summary["contacts"] if not c["allowed"]]
     if bad:
@@ -110,14 +123,14 @@ def assert_no_unexpected_contacts(result: Any) -> None:
             f"{c['t_end_s']:.3f} s, peak {c['peak_force_N']:.1f} N" for c in bad))
 
 
-def assert_check_passed(result: Any) -> None:
+def assert_check_passed(result: RunResult) -> None:
     """The run passes what ``pneumarm run --check`` checks (tolerances, settling, holding joints, contacts)."""
     check = result.summary["check"]
     if not check["passed"]:
         pytest.fail("check failed:\n  " + "\n  ".join(check["failures"]))
 
 
-def _collides(model: Any, data: Any, start: dict[str, float], target: dict[str, float]) -> bool:
+def _collides(model: mujoco.MjModel, data: mujoco.MjData, start: dict[str, float], target: dict[str, float]) -> bool:
     """Whether a finger comes within 20 mm of the table or the block along a joint-space move."""
     import mujoco
     import numpy as np
@@ -134,7 +147,7 @@ def _collides(model: Any, data: Any, start: dict[str, float], target: dict[str, 
     return False
 
 
-def random_arm_motion(seed: int, moves: int = 4, hold_s: float = 1.5) -> Any:
+def random_arm_motion(seed: int, moves: int = 4, hold_s: float = 1.5) -> Motion:
     """A seeded random motion of the ``mm2_arm`` scene over its whole workspace.
 
     Each move sends all four positioning joints at once to uniform random targets within
@@ -155,25 +168,25 @@ def random_arm_motion(seed: int, moves: int = 4, hold_s: float = 1.5) -> Any:
     import numpy as np
 
     from pneumarm.models import load_model
-    from pneumarm.motion import Motion, hold, move
+    from pneumarm.motion import HoldStep, Motion, MoveStep
 
     rng = np.random.default_rng(seed)
     model = load_model("mm2_arm").model
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, 0)
     current = {j: float(data.qpos[model.joint(j).qposadr[0]]) for j in ("base_yaw", "lift", "extend", "wrist_roll")}
-    steps = []
+    steps: list[MoveStep | HoldStep] = []
     while len(steps) < 2 * moves:
         targets = {"base_yaw": math.radians(rng.uniform(-150, 150)), "lift": rng.uniform(0.0, 0.15),
                    "extend": rng.uniform(0.0, 0.2), "wrist_roll": math.radians(rng.uniform(-90, 90))}
         if _collides(model, data, current, targets):
             continue
-        steps += [move(float(rng.uniform(0.4, 2.5)), **targets), hold(hold_s)]
+        steps += [MoveStep(duration=float(rng.uniform(0.4, 2.5)), targets=targets), HoldStep(duration=hold_s)]
         current = targets
     return Motion(model="mm2_arm", steps=tuple(steps), source=f"random-{seed}")
 
 
 @pytest.fixture
-def pneumarm_run() -> Callable[..., Any]:
+def pneumarm_run() -> Callable[..., RunResult]:
     """Factory fixture: ``pneumarm_run(motion, **options)`` runs a motion in memory (:func:`simulate`)."""
     return simulate

@@ -26,6 +26,8 @@ import os
 import sys
 import threading
 import warnings
+from collections.abc import Sequence
+from typing import Any
 
 LOOPBACK = "127.0.0.1"
 PARENT_POLL_MS = 500
@@ -108,7 +110,7 @@ _LIVE_HTML = """<!DOCTYPE html>
 """
 
 
-def _hud_script():
+def _hud_script() -> str:
     with open(HUD_SCRIPT, encoding="utf-8") as f:
         return f.read()
 
@@ -116,24 +118,24 @@ def _hud_script():
 class _PageHandler(tornado.web.RequestHandler):
     """The viewer page: meshcat's viewer with the overlay script inline."""
 
-    def initialize(self, bridge):
+    def initialize(self, bridge: LoopbackBridge) -> None:
         self.bridge = bridge
 
-    def get(self):
+    def get(self) -> None:
         self.set_header("Cache-Control", "no-store")
         self.set_header("Content-Type", "text/html; charset=utf-8")
         self.write(_LIVE_HTML.format(title=html.escape(self.bridge.page_title()), hudjs=_hud_script()))
 
 
 class _LoopbackApplication(tornado.web.Application):
-    def listen(self, port, address=None, **kwargs):
+    def listen(self, port: int, address: str | None = None, **kwargs: Any) -> Any:
         return super().listen(port, address=LOOPBACK, **kwargs)
 
 
-class LoopbackBridge(zmqserver.ZMQWebSocketBridge):
+class LoopbackBridge(zmqserver.ZMQWebSocketBridge):  # type: ignore[misc]  # meshcat has no type hints
     """meshcat's bridge with the HTTP server on loopback and animations replayed last."""
 
-    def make_app(self):
+    def make_app(self) -> tornado.web.Application:
         return _LoopbackApplication([
             (r"/static/(?:index\.html)?", _PageHandler, {"bridge": self}),
             (r"/static/(.*)", zmqserver.StaticFileHandlerNoCache,
@@ -141,10 +143,10 @@ class LoopbackBridge(zmqserver.ZMQWebSocketBridge):
             (r"/", zmqserver.WebSocketHandler, {"bridge": self}),
         ])
 
-    def scene_messages(self):
+    def scene_messages(self) -> list[bytes]:
         """The stored scene as meshcat command messages: objects, properties, transforms, animations."""
-        messages = []
-        animations = []
+        messages: list[bytes] = []
+        animations: list[bytes] = []
         for node in walk(self.tree):
             if node.object is not None:
                 messages.append(node.object)
@@ -155,12 +157,12 @@ class LoopbackBridge(zmqserver.ZMQWebSocketBridge):
                 animations.append(node.animation)
         return messages + animations + list(self.hud_messages().values())
 
-    def hud_messages(self):
+    def hud_messages(self) -> dict[str, bytes]:
         """The latest overlay command per path (layout first: the others refer to its joints)."""
-        stored = getattr(self, "_hud", {})
+        stored: dict[str, bytes] = getattr(self, "_hud", {})
         return dict(sorted(stored.items(), key=lambda item: not item[0].endswith("/layout")))
 
-    def page_title(self):
+    def page_title(self) -> str:
         layout = self.hud_messages()
         for path, message in layout.items():
             if path.endswith("/layout"):
@@ -170,17 +172,17 @@ class LoopbackBridge(zmqserver.ZMQWebSocketBridge):
                     break
         return DEFAULT_TITLE
 
-    def send_scene(self, websocket):
+    def send_scene(self, websocket: Any) -> None:
         for message in self.scene_messages():
             websocket.write_message(message, binary=True)
 
-    def handle_zmq(self, frames):
+    def handle_zmq(self, frames: Sequence[bytes]) -> None:
         if frames[0] == HUD_COMMAND:
             if len(frames) != 3:
                 self.zmq_socket.send(b"error: expected 3 frames")
                 return
             if not hasattr(self, "_hud"):
-                self._hud = {}
+                self._hud: dict[str, bytes] = {}
             self._hud[frames[1].decode("utf-8")] = frames[2]
             self.forward_to_websockets(frames)
             self.zmq_socket.send(b"ok")
@@ -189,7 +191,7 @@ class LoopbackBridge(zmqserver.ZMQWebSocketBridge):
         else:
             super().handle_zmq(frames)
 
-    def static_html(self):
+    def static_html(self) -> str:
         with open(os.path.join(zmqserver.VIEWER_ROOT, "main.min.js"), encoding="utf-8") as f:
             mainminjs = f.read()
         commands = ",\n".join(f'"{base64.b64encode(m).decode("ascii")}"' for m in self.scene_messages())
@@ -199,7 +201,7 @@ class LoopbackBridge(zmqserver.ZMQWebSocketBridge):
         return page.replace("@HUDJS@", _hud_script()).replace("@MAINMINJS@", mainminjs)
 
 
-def _exit_at_end_of_stdin():
+def _exit_at_end_of_stdin() -> None:
     try:
         while sys.stdin.buffer.read(4096):
             pass
@@ -207,7 +209,7 @@ def _exit_at_end_of_stdin():
         os._exit(0)
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--parent-pid", type=int, required=True)
     parser.add_argument("--http-port", type=int, default=None)
@@ -219,7 +221,7 @@ def main(argv=None):
     bridge = LoopbackBridge(zmq_url=zmq_url, host=LOOPBACK, port=args.http_port)
     bridge.zmq_socket.setsockopt(zmq.LINGER, 0)
 
-    def check_parent():
+    def check_parent() -> None:
         if os.getppid() != args.parent_pid:
             os._exit(0)
 

@@ -19,11 +19,10 @@ from typing import Any
 
 import numpy as np
 
-from pneumarm.joint_kind import display_unit
+from pneumarm.joint_kind import JointKind, display_unit
 from pneumarm.viewer.scene import PRESSURE_STOPS
 
-__all__ = ["HUD_COMMAND", "HudCommand", "display_scale", "joint_rows", "send_layout", "send_state",
-           "send_timeline"]
+__all__ = ["HUD_COMMAND", "HudCommand", "joint_rows", "send_layout", "send_state", "send_timeline"]
 
 HUD_COMMAND = "pneumarm_hud"
 HELP = "drag: orbit · right-drag: pan · wheel: zoom · controls (top right): play, pause, scrub, show/hide"
@@ -58,12 +57,7 @@ def _finite(value: Any) -> Any:
     return value
 
 
-def display_scale(kind: str) -> tuple[float, str]:
-    """Factor from SI to the display unit and its name: ``slide``/``prismatic`` mm, else deg."""
-    return display_unit(kind if kind in ("slide", "prismatic") else "hinge")
-
-
-def send_layout(visualizer: Any, *, title: str, subtitle: str, joints: Sequence[tuple[str, str]],
+def send_layout(visualizer: Any, *, title: str, subtitle: str, joints: Sequence[tuple[str, JointKind]],
                 pressure_ranges: Mapping[str, tuple[float, float]]) -> None:
     """Send the page title, the readout's rows and the colour bars.
 
@@ -71,7 +65,7 @@ def send_layout(visualizer: Any, *, title: str, subtitle: str, joints: Sequence[
         visualizer: The ``meshcat.Visualizer``.
         title: Page title (also the browser tab's).
         subtitle: A second line under the title.
-        joints: (joint name, joint kind) per readout row; kinds as for :func:`display_scale`.
+        joints: (joint name, joint kind) per readout row (the kind sets the unit).
         pressure_ranges: (atmospheric, supply) pressure in [Pa] per pneumatic joint: one colour bar
             per distinct range.
     """
@@ -80,14 +74,14 @@ def send_layout(visualizer: Any, *, title: str, subtitle: str, joints: Sequence[
         ranges.setdefault((round(low / 1e3, 1), round(high / 1e3, 1)), []).append(joint)
     data = {
         "title": title, "subtitle": subtitle, "help": HELP,
-        "joints": [{"name": name, "unit": display_scale(kind)[1]} for name, kind in joints],
+        "joints": [{"name": name, "unit": display_unit(kind)[1]} for name, kind in joints],
         "ranges": [{"joints": names, "low_kpa": low, "high_kpa": high} for (low, high), names in ranges.items()],
         "stops": [list(stop) for stop in PRESSURE_STOPS],
     }
     visualizer.window.send(HudCommand("layout", data))
 
 
-def joint_rows(kinds: Mapping[str, str], positions: Mapping[str, float], targets: Mapping[str, float],
+def joint_rows(kinds: Mapping[str, JointKind], positions: Mapping[str, float], targets: Mapping[str, float],
                pressures: Mapping[str, float], valve_open: Mapping[str, bool]) -> dict[str, dict[str, Any]]:
     """Readout rows in display units: position, error (target - position), pressure [kPa], valve.
 
@@ -100,7 +94,7 @@ def joint_rows(kinds: Mapping[str, str], positions: Mapping[str, float], targets
     """
     rows = {}
     for joint, kind in kinds.items():
-        scale, _ = display_scale(kind)
+        scale, _ = display_unit(kind)
         position = positions.get(joint)
         target = targets.get(joint)
         rows[joint] = {

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from pneumarm.errors import ParameterError
+from pneumarm.joint_kind import display_unit
 from pneumarm.runfolder import load_run as load_saved_run
 from pneumarm.viewer import hud
 from pneumarm.viewer._models import model_files, pressure_ranges
@@ -161,8 +162,8 @@ def animation_frame_indices(time: np.ndarray, fps: float = DEFAULT_FPS) -> np.nd
     # A duration a rounding error short of a whole frame still gets that frame.
     count = math.floor(duration * fps + 1e-9) + 1
     frame_times = time[0] + np.arange(count) / fps
-    indices = np.searchsorted(time, frame_times + 1e-9, side="right") - 1
-    return np.clip(indices, 0, len(time) - 1)
+    indices: np.ndarray = np.clip(np.searchsorted(time, frame_times + 1e-9, side="right") - 1, 0, len(time) - 1)
+    return indices
 
 
 @dataclass
@@ -267,7 +268,7 @@ def _send_overlay(session: MeshcatSession, scene: ArmScene, run: RecordedRun, in
     assert scene.model is not None
     series: dict[str, dict[str, np.ndarray]] = {}
     for joint in joints:
-        scale, _ = hud.display_scale(scene.joint_kind(joint))
+        scale, _ = display_unit(scene.joint_kind(joint))
         address = int(scene.model.jnt_qposadr[scene.model.joint(joint).id])
         position = run.qpos[indices, address]
         command = run.command[joint][indices] if joint in run.command else np.full(len(indices), np.nan)

@@ -27,9 +27,10 @@ import mujoco
 import numpy as np
 import trimesh
 import yourdfpy
-from trimesh import transformations
+from numpy.typing import ArrayLike
 
 from pneumarm.errors import ParameterError
+from pneumarm.joint_kind import JointKind
 from pneumarm.viewer.server import meshcat_geometry as g
 
 __all__ = ["ATMOSPHERE_COLOR", "GHOST_COLOR", "PRESSURE_STOPS", "SUPPLY_COLOR", "VALVE_CLOSED_COLOR",
@@ -59,8 +60,35 @@ JointValues = Mapping[str, float | Sequence[float] | np.ndarray] | np.ndarray
 """Joint positions by joint name (a free joint's value is its 7-vector: position, quaternion wxyz),
 or a full MuJoCo ``qpos`` vector of the scene's MJCF."""
 
+
+
+def _translation_matrix(offset: ArrayLike) -> np.ndarray:
+    """4x4 homogeneous transform of a translation by ``offset`` [m]."""
+    transform = np.eye(4)
+    transform[:3, 3] = np.asarray(offset, dtype=np.float64)
+    return transform
+
+
+def _rotation_matrix(angle: float, axis: ArrayLike) -> np.ndarray:
+    """4x4 homogeneous transform of a rotation by ``angle`` [rad] about ``axis`` (Rodrigues' formula)."""
+    k = np.asarray(axis, dtype=np.float64)
+    k = k / np.linalg.norm(k)
+    cross = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    transform = np.eye(4)
+    transform[:3, :3] = np.cos(angle) * np.eye(3) + np.sin(angle) * cross + (1.0 - np.cos(angle)) * np.outer(k, k)
+    return transform
+
+
+def _quaternion_matrix(quaternion: ArrayLike) -> np.ndarray:
+    """3x3 rotation matrix of a quaternion (w, x, y, z), normalised first."""
+    w, x, y, z = np.asarray(quaternion, dtype=np.float64) / np.linalg.norm(quaternion)
+    return np.array([[1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+                     [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+                     [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)]])
+
+
 # Cylinders of meshcat (three.js) lie along their Y axis, URDF and MuJoCo cylinders along Z.
-_Y_TO_Z = transformations.rotation_matrix(np.pi / 2.0, [1.0, 0.0, 0.0])
+_Y_TO_Z = _rotation_matrix(np.pi / 2.0, [1.0, 0.0, 0.0])
 
 
 def pressure_color(pressure: float, atmospheric_pressure: float, supply_pressure: float) -> tuple[float, ...]:
@@ -124,7 +152,7 @@ def _urdf_visuals(urdf: yourdfpy.URDF, link: yourdfpy.Link, urdf_dir: Path) -> l
             if material.color is None and material.name in materials:
                 material = materials[material.name]
             if material.color is not None:
-                rgba = tuple(float(c) for c in material.color.rgba)
+                rgba = _rgba(material.color.rgba)
         shape = visual.geometry
         transform = origin
         if shape.box is not None:
@@ -140,12 +168,12 @@ def _urdf_visuals(urdf: yourdfpy.URDF, link: yourdfpy.Link, urdf_dir: Path) -> l
             geometry, half = g.Sphere(radius), np.full(3, radius)
         elif shape.mesh is not None:
             path = Path(yourdfpy.filename_handler_magic(shape.mesh.filename, dir=str(urdf_dir)))
-            mesh = trimesh.load(str(path), force="mesh")
+            mesh = trimesh.load_mesh(str(path))
+            vertices = np.asarray(mesh.vertices, dtype=np.float64)
             if shape.mesh.scale is not None:
-                mesh.apply_scale(np.broadcast_to(np.asarray(shape.mesh.scale, dtype=np.float64), (3,)))
-            geometry = g.TriangularMeshGeometry(np.asarray(mesh.vertices, dtype=np.float64),
-                                                np.asarray(mesh.faces, dtype=np.int64))
-            lo, hi = mesh.bounds
+                vertices = vertices * np.broadcast_to(np.asarray(shape.mesh.scale, dtype=np.float64), (3,))
+            geometry = g.TriangularMeshGeometry(vertices, np.asarray(mesh.faces, dtype=np.int64))
+            lo, hi = vertices.min(axis=0), vertices.max(axis=0)
             centre = np.eye(4)
             centre[:3, 3] = (lo + hi) / 2.0
             visuals.append(_Visual(name, geometry, transform, rgba,
@@ -163,7 +191,7 @@ def _mjcf_geom_visual(model: mujoco.MjModel, geom_id: int) -> _Visual | None:
     size = np.asarray(model.geom_size[geom_id], dtype=np.float64)
     transform = np.eye(4)
     transform[:3, 3] = model.geom_pos[geom_id]
-    transform[:3, :3] = transformations.quaternion_matrix(model.geom_quat[geom_id])[:3, :3]
+    transform[:3, :3] = _quaternion_matrix(model.geom_quat[geom_id])
     if kind == mujoco.mjtGeom.mjGEOM_BOX:
         geometry, half = g.Box((2.0 * size).tolist()), size.copy()
     elif kind == mujoco.mjtGeom.mjGEOM_SPHERE:
@@ -200,7 +228,12 @@ def _geom_rgba(model: mujoco.MjModel, geom_id: int) -> tuple[float, float, float
     rgba = model.geom_rgba[geom_id]
     if material >= 0 and np.allclose(rgba, [0.5, 0.5, 0.5, 1.0]):
         rgba = model.mat_rgba[material]
-    return tuple(float(c) for c in rgba)
+    return _rgba(rgba)
+
+
+def _rgba(values: ArrayLike) -> tuple[float, float, float, float]:
+    red, green, blue, alpha = (float(c) for c in np.asarray(values, dtype=np.float64))
+    return red, green, blue, alpha
 
 
 def _pose(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
@@ -232,12 +265,15 @@ def _joint_motion(joint: yourdfpy.Joint, q: float) -> np.ndarray:
     that changes no matrix entry by more than 1e-8, so after a small motion its poses lag by up
     to about 1e-8 m, and a viewer must match MuJoCo's poses to 1e-9.
     """
-    origin = np.eye(4) if joint.origin is None else joint.origin
+    origin: np.ndarray = np.eye(4) if joint.origin is None else np.asarray(joint.origin, dtype=np.float64)
     if joint.type == "prismatic":
-        return origin @ transformations.translation_matrix(q * np.asarray(joint.axis))
-    if joint.type in ("revolute", "continuous"):
-        return origin @ transformations.rotation_matrix(q, joint.axis)
-    return origin
+        motion = _translation_matrix(q * np.asarray(joint.axis))
+    elif joint.type in ("revolute", "continuous"):
+        motion = _rotation_matrix(q, joint.axis)
+    else:  # fixed (and joint types the arm does not use) do not move
+        return origin
+    moved: np.ndarray = origin @ motion
+    return moved
 
 
 def qpos_by_joint(model: mujoco.MjModel, qpos: np.ndarray) -> dict[str, Any]:
@@ -529,26 +565,26 @@ class ArmScene:
         self.set_camera(centre - distance * view_direction(azimuth_deg, elevation_deg), centre)
         return centre, distance
 
-    def set_camera(self, position: Sequence[float], target: Sequence[float] = (0.0, 0.0, 0.3)) -> None:
+    def set_camera(self, position: ArrayLike, target: ArrayLike = (0.0, 0.0, 0.3)) -> None:
         """Place the viewer's camera at ``position`` looking at ``target`` (world, [m]).
 
         meshcat's orbit controls always look at the origin of the page's scene, so the scene
         (with the grid and axes) is shifted by ``-target`` instead; the transforms of the arm's
         nodes stay world poses relative to ``/meshcat``.
         """
-        target = np.asarray(target, dtype=np.float64)
-        shift = transformations.translation_matrix(-target)
+        look_at = np.asarray(target, dtype=np.float64)
+        shift = _translation_matrix(-look_at)
         for node in ("/meshcat", "/Axes"):
             self.visualizer[node].set_transform(shift)
         self.visualizer["/Cameras/default"].set_transform(np.eye(4))
-        x, y, z = (np.asarray(position, dtype=np.float64) - target).tolist()
+        x, y, z = (np.asarray(position, dtype=np.float64) - look_at).tolist()
         # The camera's parent node 'rotated' is Y-up: world (x, y, z) is (x, z, -y) there.
         self.visualizer["/Cameras/default/rotated/<object>"].set_property("position", [x, z, -y])
 
-    def joint_kind(self, joint: str) -> str:
-        """The URDF type of ``joint`` (``"prismatic"``, ``"revolute"``, ...)."""
+    def joint_kind(self, joint: str) -> JointKind:
+        """The kind of the moving URDF joint ``joint``."""
         self._require_joint(joint, "joint_kind")
-        return str(self._joint_by_name[joint].type)
+        return JointKind.of_urdf(str(self._joint_by_name[joint].type), f"URDF joint {joint!r}")
 
     @property
     def readout_joints(self) -> tuple[str, ...]:

@@ -95,8 +95,8 @@ class _Window:
         self.zmq_url = zmq_url
         self.web_url = ""
         self.timeout_ms = max(1, round(timeout_s * 1000.0))
-        self.context = zmq.Context.instance()
-        self.zmq_socket: zmq.Socket | None = None
+        self.context: zmq.Context[zmq.Socket[bytes]] = zmq.Context.instance()
+        self.zmq_socket: zmq.Socket[bytes] | None = None
         self.connect_zmq()
 
     def connect_zmq(self) -> None:
@@ -288,7 +288,8 @@ class MeshcatSession:
 
     def static_html(self) -> str:
         """The current scene, animation included, as one self-contained HTML page."""
-        return self.visualizer.static_html()
+        page: str = self.visualizer.static_html()
+        return page
 
     def scene_commands(self) -> list[dict[str, Any]]:
         """The commands the server holds, in the order a new browser receives them (decoded)."""
