@@ -6,23 +6,25 @@ Add your own by writing a class with ``name``, ``reset`` and ``compute`` and reg
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from controllers.on_off import OnOffController
 from controllers.pwm_cascade import PwmCascadeController
 from controllers.sliding_mode import SlidingModeController
+from pneumarm.control import Controller
 from pneumarm.errors import ParameterError
 
 __all__ = ["CONTROLLERS", "OnOffController", "PwmCascadeController", "SlidingModeController", "make_controller"]
 
-CONTROLLERS: dict[str, Any] = {
+CONTROLLERS: dict[str, type[Controller]] = {
     PwmCascadeController.name: PwmCascadeController,
     OnOffController.name: OnOffController,
     SlidingModeController.name: SlidingModeController,
 }
 
 
-def make_controller(name: str, **options: Any) -> Any:
+def make_controller(name: str, **options: Any) -> Controller:
     """Instantiate a registered controller by name.
 
     Raises:
@@ -30,4 +32,5 @@ def make_controller(name: str, **options: Any) -> Any:
     """
     if name not in CONTROLLERS:
         raise ParameterError(f"controller = {name!r}: must be one of {sorted(CONTROLLERS)}")
-    return CONTROLLERS[name](**options)
+    factory: Callable[..., Controller] = CONTROLLERS[name]
+    return factory(**options)

@@ -11,8 +11,6 @@ decision until the next carrier start.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from numba import njit
 
@@ -72,7 +70,7 @@ class OnOffController:
 def _relay_native(time: float, x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray,
                   force: np.ndarray, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray,
                   velocity_raw: np.ndarray, pressure_raw: np.ndarray, inertia: np.ndarray, bias_force: np.ndarray,
-                  duty: np.ndarray, state: Any) -> None:
+                  duty: np.ndarray, state: tuple[np.ndarray, float, float, np.ndarray]) -> None:
     """:meth:`OnOffController.compute` over arrays (the native loop's kernel)."""
     gear, lead, band, relay = state
     _relay(x_d, mode, position, velocity, gear, lead, band, relay, duty)

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import TypeAlias
 
 import numpy as np
 from numba import njit
@@ -270,11 +270,17 @@ class PwmCascadeController:
         return NativeKernel(_cascade_native, state, finish)
 
 
+CascadeState: TypeAlias = tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                               np.ndarray, np.ndarray]
+"""The native kernel's state: constants, control period [s], integral, load, load before the grip,
+inertia, bias force, inertia override and the flags (see :meth:`PwmCascadeController.native_kernel`)."""
+
+
 @njit(cache=True)
 def _cascade_native(time: float, x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray,
                     force: np.ndarray, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray,
                     velocity_raw: np.ndarray, pressure_raw: np.ndarray, inertia_measured: np.ndarray,
-                    bias_measured: np.ndarray, duty: np.ndarray, state: Any) -> None:
+                    bias_measured: np.ndarray, duty: np.ndarray, state: CascadeState) -> None:
     """:meth:`PwmCascadeController.compute` over arrays (the native loop's kernel)."""
     constants, period, integral, load, load_before, inertia, bias, override, flags = state
     if flags[0] > 0.0:

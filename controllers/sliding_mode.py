@@ -46,7 +46,7 @@ exhausts.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TypeAlias
 
 import numpy as np
 from numba import njit
@@ -185,11 +185,16 @@ class SlidingModeController:
                                               self.previous, self.rate))
 
 
+SlidingState: TypeAlias = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, np.ndarray]
+"""The native kernel's state: constants, dynamics rows, gains, bias rows, control period [s], the
+previous sample and the rate estimate (see :meth:`SlidingModeController.native_kernel`)."""
+
+
 @njit(cache=True)
 def _sliding_native(time: float, x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray,
                     force: np.ndarray, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray,
                     velocity_raw: np.ndarray, pressure_raw: np.ndarray, inertia: np.ndarray, bias_force: np.ndarray,
-                    duty: np.ndarray, state: Any) -> None:
+                    duty: np.ndarray, state: SlidingState) -> None:
     """:meth:`SlidingModeController.compute` over arrays (the native loop's kernel)."""
     constants, dyn, gain, bias_rows, period, previous, rate = state
     _sliding(x_d, v_d, a_d, mode, force, position, velocity, pressure, inertia, bias_force, constants, dyn, gain,

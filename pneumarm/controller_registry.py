@@ -24,10 +24,15 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import inspect
+from collections.abc import Callable
 from importlib import metadata
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
+from pneumarm.control import Controller
 from pneumarm.errors import ParameterError
+
+if TYPE_CHECKING:
+    from pneumarm.models import PneumaticModel
 
 __all__ = ["ENTRY_POINT_GROUP", "SETTINGS_TABLE", "available_controllers", "check_options", "controller_options",
            "controller_settings", "make_controller", "resolve_controller", "settings_class"]
@@ -51,7 +56,7 @@ def _entry_points() -> dict[str, metadata.EntryPoint]:
     return points
 
 
-def _runtime_registry() -> dict[str, Any]:
+def _runtime_registry() -> dict[str, type[Controller]]:
     # ``controllers.CONTROLLERS`` stays a registry users may add to in-process (and the one
     # that works from a source checkout that was never installed, so has no entry points).
     try:
@@ -69,13 +74,13 @@ def available_controllers() -> dict[str, str]:
     return dict(sorted(names.items()))
 
 
-def _import_path(spec: str) -> Any:
+def _import_path(spec: str) -> object:
     module_name, _, attribute = spec.partition(":")
     try:
         module = importlib.import_module(module_name)
     except ImportError as error:
         raise ParameterError(f"controller = {spec!r}: cannot import module {module_name!r} ({error})") from None
-    target: Any = module
+    target: object = module
     for part in attribute.split("."):
         if not hasattr(target, part):
             raise ParameterError(f"controller = {spec!r}: module {module_name!r} has no attribute {attribute!r}")
@@ -83,7 +88,7 @@ def _import_path(spec: str) -> Any:
     return target
 
 
-def resolve_controller(spec: str) -> Any:
+def resolve_controller(spec: str) -> type[Controller]:
     """The controller class named by ``spec``: a registered name or ``package.module:Class``.
 
     Raises:
@@ -92,6 +97,7 @@ def resolve_controller(spec: str) -> Any:
     """
     if not isinstance(spec, str) or not spec:
         raise ParameterError(f"controller = {spec!r}: must be a registered name or 'package.module:Class'")
+    cls: object
     if ":" in spec:
         cls = _import_path(spec)
     else:
@@ -111,21 +117,21 @@ def resolve_controller(spec: str) -> Any:
     if not inspect.isclass(cls) or not all(callable(getattr(cls, m, None)) for m in ("reset", "compute")):
         raise ParameterError(f"controller = {spec!r}: {cls!r} must be a class with reset() and compute() "
                              "(pneumarm.control.Controller)")
-    return cls
+    return cast("type[Controller]", cls)  # checked above: a class with the protocol's methods
 
 
-def controller_options(cls: Any) -> tuple[str, ...]:
+def controller_options(cls: type[Controller]) -> tuple[str, ...]:
     """Keyword options of a controller class's constructor (all of them if it takes ``**kwargs``)."""
     parameters = inspect.signature(cls).parameters.values()
     return tuple(p.name for p in parameters
                  if p.kind in (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY))
 
 
-def _takes_any_keyword(cls: Any) -> bool:
+def _takes_any_keyword(cls: type[Controller]) -> bool:
     return any(p.kind is inspect.Parameter.VAR_KEYWORD for p in inspect.signature(cls).parameters.values())
 
 
-def check_options(spec: str, options: dict[str, Any]) -> Any:
+def check_options(spec: str, options: dict[str, Any]) -> type[Controller]:
     """Resolve ``spec`` and check that its constructor accepts every name in ``options``.
 
     Returns:
@@ -143,16 +149,16 @@ def check_options(spec: str, options: dict[str, Any]) -> Any:
     return cls
 
 
-def make_controller(spec: str, **options: Any) -> Any:
+def make_controller(spec: str, **options: Any) -> Controller:
     """Instantiate the controller named by ``spec`` with keyword ``options``.
 
     Raises:
         ParameterError: for an unknown controller or option (see :func:`check_options`), or
             when the constructor rejects a value (its message is kept).
     """
-    cls = check_options(spec, options)
+    factory: Callable[..., Controller] = check_options(spec, options)
     try:
-        return cls(**options)
+        return factory(**options)
     except ParameterError:
         raise
     except (TypeError, ValueError) as error:
@@ -160,7 +166,7 @@ def make_controller(spec: str, **options: Any) -> Any:
 
 
 def make_configured_controller(spec: str, options: dict[str, Any], cascades: dict[str, Any],
-                               model_cascades: dict[str, Any]) -> Any:
+                               model_cascades: dict[str, Any]) -> Controller:
     """Instantiate ``spec`` with ``options`` and, if it takes them, the per-joint ``cascades``.
 
     The ``controller.<joint>.<setting>`` keys of ``--set`` give per-joint
@@ -186,17 +192,17 @@ def make_configured_controller(spec: str, options: dict[str, Any], cascades: dic
     return make_controller(spec, **options)
 
 
-def settings_class(cls: Any) -> Any:
+def settings_class(cls: type[Controller]) -> type[Any] | None:
     """The frozen dataclass of per-joint settings a controller class declares (``SETTINGS``), or None.
 
     A controller that declares one takes ``settings: dict[str, SETTINGS]`` (by joint) in its
     constructor; the model's parameter file and ``--set controller.<joint>.<setting>`` fill it.
     """
     declared = getattr(cls, "SETTINGS", None)
-    return declared if declared is not None and dataclasses.is_dataclass(declared) else None
+    return declared if isinstance(declared, type) and dataclasses.is_dataclass(declared) else None
 
 
-def controller_settings(cls: Any, model: Any) -> dict[str, Any]:
+def controller_settings(cls: type[Controller], model: PneumaticModel) -> dict[str, Any]:
     """Per-joint settings of controller class ``cls`` from ``model``'s parameter file, by joint.
 
     The PWM cascade's (``SETTINGS`` is :class:`~pneumarm.parameters.CascadeSettings`) are the
@@ -216,8 +222,11 @@ def controller_settings(cls: Any, model: Any) -> dict[str, Any]:
     if declared is CascadeSettings:
         return dict(model.cascades)
     name = getattr(cls, "name", cls.__name__)
-    tables = model.extra.get(SETTINGS_TABLE, {}).get(name, {})
     where = f"{model.folder / 'pneumatics.toml'}: [{SETTINGS_TABLE}.{name}]"
+    section = model.extra.get(SETTINGS_TABLE, {})
+    tables = section.get(name, {}) if isinstance(section, dict) else None
+    if not isinstance(tables, dict):
+        raise ParameterError(f"{where}: must be a table of per-joint tables")
     unknown = sorted(set(tables) - set(model.joints))
     if unknown:
         raise ParameterError(f"{where}: names joints without actuators: {unknown}; allowed: {list(model.joints)}")

@@ -12,7 +12,7 @@ import time as wallclock
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pneumarm.errors import ParameterError
 from pneumarm.viewer import hud
@@ -21,6 +21,10 @@ from pneumarm.viewer._models import pressure_ranges as read_pressure_ranges
 from pneumarm.viewer.scene import ArmScene, JointValues
 from pneumarm.viewer.scene import qpos_by_joint as joint_positions
 from pneumarm.viewer.server import MeshcatSession
+
+if TYPE_CHECKING:  # the viewer imports the simulation core only when it observes a run
+    from pneumarm.simulator import Simulator
+    from pneumarm.trajectory import Trajectory
 
 __all__ = ["FramePacer", "LiveViewer", "open_live_viewer"]
 
@@ -106,7 +110,7 @@ class LiveViewer:
             pressure_ranges = {} if files.pneumatics is None else read_pressure_ranges(files.pneumatics)
         self.pacer = pacer if pacer is not None else FramePacer(speed=speed)
         self._owns_session = session is None
-        self._trajectory: Any = None
+        self._trajectory: Trajectory | None = None
         self.session = MeshcatSession() if session is None else session
         try:
             self.scene = ArmScene(self.session.visualizer, files.urdf, mjcf=files.mjcf,
@@ -122,7 +126,7 @@ class LiveViewer:
             self.close()
             raise
 
-    def set_trajectory(self, trajectory: Any) -> None:
+    def set_trajectory(self, trajectory: Trajectory) -> None:
         """Show each move's target as the ghost (a :class:`pneumarm.trajectory.Trajectory`).
 
         Without a trajectory, :meth:`observe` shows the reference of the moment, which leads the
@@ -130,7 +134,7 @@ class LiveViewer:
         """
         self._trajectory = trajectory
 
-    def __call__(self, simulator: Any) -> bool:
+    def __call__(self, simulator: Simulator) -> bool:
         """Same as :meth:`observe` (a viewer can be passed as ``observer`` itself)."""
         return self.observe(simulator)
 
@@ -171,7 +175,7 @@ class LiveViewer:
                        hud.joint_rows(kinds, positions, targets or {}, pressures or {}, valve_open or {}))
         return True
 
-    def observe(self, simulator: Any) -> bool:
+    def observe(self, simulator: Simulator) -> bool:
         """Show the current state of a running ``pneumarm.simulator.Simulator`` (an observer).
 
         Pass it as ``Simulator.run(..., observer=viewer.observe)``. Reads the simulator's time,

@@ -8,9 +8,13 @@ no network, so a saved notebook keeps working.
 from __future__ import annotations
 
 import html
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 from pneumarm.errors import ParameterError
+
+if TYPE_CHECKING:
+    from pneumarm.viewer.replay import RecordedRun
 
 __all__ = ["IFRAME_HEIGHT_PX", "embed_html", "iframe"]
 
@@ -25,7 +29,7 @@ def iframe(page: str, height_px: int = IFRAME_HEIGHT_PX) -> str:
             'border: 0;" sandbox="allow-scripts" title="pneumarm replay"></iframe>')
 
 
-def embed_html(run: Any, fps: float = 30.0, height_px: int = IFRAME_HEIGHT_PX) -> str:
+def embed_html(run: str | Path | RecordedRun, fps: float = 30.0, height_px: int = IFRAME_HEIGHT_PX) -> str:
     """The replay of ``run`` (a :class:`~pneumarm.viewer.RecordedRun` or a run folder) as an iframe."""
     from pneumarm.viewer.replay import replay_html
 

@@ -24,6 +24,7 @@ import numpy as np
 
 from pneumarm.errors import ParameterError
 from pneumarm.joint_kind import display_unit
+from pneumarm.recording import Recording
 from pneumarm.runfolder import load_run as load_saved_run
 from pneumarm.viewer import hud
 from pneumarm.viewer._models import model_files, pressure_ranges
@@ -64,7 +65,7 @@ class RecordedRun:
     goal: dict[str, np.ndarray] = field(default_factory=dict)
 
     @classmethod
-    def from_recording(cls, recording: Any, summary: Mapping[str, Any], folder: str | Path | None = None
+    def from_recording(cls, recording: Recording, summary: Mapping[str, Any], folder: str | Path | None = None
                        ) -> RecordedRun:
         """The replay's view of a run held in memory.
 
@@ -79,16 +80,24 @@ class RecordedRun:
         """
         if "model" not in summary:
             raise ParameterError("summary: no 'model' entry")
-        time = np.asarray(recording.times, dtype=np.float64)
-        if len(time) == 0:
+        if recording.size == 0:
             raise ParameterError("recording: no samples (size 0)")
+        return cls._of(recording, summary, None if folder is None else Path(folder), copy=True)
+
+    @classmethod
+    def _of(cls, recording: Recording, summary: Mapping[str, Any], folder: Path | None, *, copy: bool
+            ) -> RecordedRun:
+        """The replay's columns of ``recording`` (copied, if ``copy``, so that later changes to it do not show)."""
+        def column(values: np.ndarray) -> np.ndarray:
+            return np.array(values, dtype=np.float64) if copy else np.asarray(values, dtype=np.float64)
+
         joints = tuple(recording.joints)
-        command = {j: np.array(recording.signal("command", j)) for j in joints}
-        return cls(folder=None if folder is None else Path(folder), model=str(summary["model"]),
-                   time=time.copy(), qpos=np.asarray(recording.qpos[: len(time)], dtype=np.float64).copy(),
-                   joints=joints, motion=str(summary.get("motion") or ""),
-                   pressure={j: np.array(recording.signal("pressure", j)) for j in joints}, command=command,
-                   valve={j: np.array(recording.signal("valve", j)) for j in joints},
+        time = column(recording.times)
+        command = {j: column(recording.signal("command", j)) for j in joints}
+        return cls(folder=folder, model=str(summary["model"]), motion=str(summary.get("motion") or ""),
+                   time=time, qpos=column(recording.qpos), joints=joints, command=command,
+                   pressure={j: column(recording.signal("pressure", j)) for j in joints},
+                   valve={j: column(recording.signal("valve", j)) for j in joints},
                    goal=move_goals(time, command, summary.get("moves") or ()))
 
     def _repr_html_(self) -> str:
@@ -141,13 +150,7 @@ def load_run(run_dir: str | Path, fps: float | None = None) -> RecordedRun:
         shown = np.unique(np.append(animation_frame_indices(rec.times, fps), rec.size - 1))
         rec.clear_cache()
         rec = rec.take(shown)
-    time = rec.times
-    command = {j: rec.signal("command", j) for j in rec.joints}
-    return RecordedRun(folder=saved.folder, model=saved.model, motion=str(saved.summary.get("motion") or ""),
-                       goal=move_goals(time, command, saved.summary.get("moves") or ()),
-                       time=time, qpos=rec.qpos, joints=rec.joints,
-                       pressure={j: rec.signal("pressure", j) for j in rec.joints}, command=command,
-                       valve={j: rec.signal("valve", j) for j in rec.joints})
+    return RecordedRun._of(rec, saved.summary, saved.folder, copy=False)
 
 
 def animation_frame_indices(time: np.ndarray, fps: float = DEFAULT_FPS) -> np.ndarray:
