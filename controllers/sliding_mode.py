@@ -69,12 +69,14 @@ from pneumarm.bridge import (
 )
 from pneumarm.control import MODE_FORCE, MODE_VENT, Measurement, Plant, Reference
 from pneumarm.errors import ParameterError
+from pneumarm.joint_kind import JointKind
+from pneumarm.motion import DEFAULT_TOLERANCE
 from pneumarm.native_loop import NativeKernel
 
 __all__ = ["SlidingModeController"]
 
-SPEC = {"slide": 0.5e-3, "hinge": math.radians(0.2)}
-"""Positioning spec by joint kind [m] or [rad] that sets the boundary layer."""
+SPEC: dict[str, float] = {kind: DEFAULT_TOLERANCE[kind] for kind in JointKind}
+"""Positioning spec by joint kind [m] or [rad] that sets the boundary layer: a move's default tolerance."""
 
 LAMBDA, PHI, K_P, FS, GEAR, F0, RATE_FILTER, RATE_WEIGHT = range(8)
 
@@ -126,11 +128,11 @@ class SlidingModeController:
         """Create the controller.
 
         Args:
-            spec: Positioning spec by joint kind (``"slide"`` [m], ``"hinge"`` [rad]) setting
-                the boundary layer (default 0.5 mm / 0.2 deg).
+            spec: Positioning spec by joint kind (:class:`~pneumarm.joint_kind.JointKind` or its
+                text: slide [m], hinge [rad]) setting the boundary layer (default: :data:`SPEC`).
         """
         self.spec = dict(SPEC if spec is None else spec)
-        for kind in ("slide", "hinge"):
+        for kind in JointKind:
             value = self.spec.get(kind)
             if value is None or not value > 0.0 or not math.isfinite(value):
                 raise ParameterError(f"SlidingModeController.spec[{kind!r}] = {value!r}: must be a finite "

@@ -11,8 +11,6 @@ from __future__ import annotations
 import enum
 import math
 
-import mujoco
-
 from pneumarm.errors import ParameterError
 
 __all__ = ["JointKind", "display_unit"]
@@ -33,6 +31,8 @@ class JointKind(enum.StrEnum):
         Raises:
             ParameterError: for a free or ball joint (``where`` names it).
         """
+        import mujoco  # here: the motion format uses the kinds without loading MuJoCo
+
         if joint_type == int(mujoco.mjtJoint.mjJNT_SLIDE):
             return cls.SLIDE
         if joint_type == int(mujoco.mjtJoint.mjJNT_HINGE):

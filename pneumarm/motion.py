@@ -19,13 +19,14 @@ import dataclasses
 import math
 import tomllib
 import types
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
 from pneumarm import _validate as v
 from pneumarm.errors import ParameterError
+from pneumarm.joint_kind import JointKind
 
 __all__ = [
     "DEFAULT_TOLERANCE",
@@ -50,7 +51,7 @@ __all__ = [
 
 _FORMAT = "pneumarm-motion"
 _VERSION = 1
-_JOINT_KINDS = ("slide", "hinge")
+_JOINT_KINDS = tuple(JointKind)
 _TOLERANCE_KEYS = ("tolerance_mm", "tolerance_deg", "tolerances")
 _TOP_LEVEL_KEYS = ("format", "version", "model", "description", "step") + _TOLERANCE_KEYS + (
     "allow_contacts", "time_scaling")
@@ -67,16 +68,15 @@ FAULTS = ("supply_drop", "supply_restore", "valve_stuck_open", "valve_stuck_clos
 """Fault kinds of a ``fault`` step (docs/motion-format.md)."""
 SENSORS = ("position", "velocity", "pressure")
 """Sensor channels a sensor fault applies to."""
-_SI_UNIT = {"slide": "m", "hinge": "rad"}
 # Target key suffix -> (joint kind it applies to, unit as written, conversion to SI).
-_UNIT_SUFFIXES: dict[str, tuple[str, str, Any]] = {
-    "_mm": ("slide", "mm", lambda value: value / 1000.0),
-    "_deg": ("hinge", "deg", math.radians),
+_UNIT_SUFFIXES: dict[str, tuple[JointKind, str, Callable[[float], float]]] = {
+    "_mm": (JointKind.SLIDE, "mm", lambda value: value / 1000.0),
+    "_deg": (JointKind.HINGE, "deg", math.radians),
 }
 # Relative tolerance of the limit check, so a limit written in another unit than the joint
 # table's (150 deg vs 2.6179938779914944 rad) is not rejected for a round-off.
 _LIMIT_TOLERANCE = 1e-9
-DEFAULT_TOLERANCE = types.MappingProxyType({"slide": 0.5e-3, "hinge": math.radians(0.2)})
+DEFAULT_TOLERANCE = types.MappingProxyType({JointKind.SLIDE: 0.5e-3, JointKind.HINGE: math.radians(0.2)})
 """Positioning tolerance of a move by joint kind when the motion gives none: 0.5 mm, 0.2 deg."""
 
 
@@ -95,13 +95,14 @@ class JointSpec:
 
     Attributes:
         name: MJCF joint name.
-        kind: ``"slide"`` (prismatic, positions in [m]) or ``"hinge"`` (revolute, in [rad]).
+        kind: :class:`~pneumarm.joint_kind.JointKind` (or its text ``"slide"``, ``"hinge"``):
+            prismatic, positions in [m], or revolute, in [rad].
         lower: Lower position limit in [m] or [rad]; ``-inf`` for an unlimited joint.
         upper: Upper position limit in [m] or [rad], > ``lower``; ``inf`` for an unlimited joint.
     """
 
     name: str
-    kind: str
+    kind: JointKind
     lower: float
     upper: float
 
@@ -109,7 +110,7 @@ class JointSpec:
         if not isinstance(self.name, str) or not self.name:
             raise ParameterError(f"JointSpec.name = {self.name!r}: must be a non-empty joint name")
         owner = f"JointSpec[{self.name}]"
-        v.one_of(owner, "kind", self.kind, _JOINT_KINDS)
+        object.__setattr__(self, "kind", JointKind(v.one_of(owner, "kind", self.kind, _JOINT_KINDS)))
         for name in ("lower", "upper"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
@@ -121,7 +122,7 @@ class JointSpec:
     @property
     def unit(self) -> str:
         """SI unit of the joint position: ``"m"`` or ``"rad"``."""
-        return _SI_UNIT[self.kind]
+        return self.kind.si_unit
 
 
 def _check_duration(owner: str, duration: float) -> float:
@@ -312,8 +313,8 @@ class Motion:
     description: str = ""
     source: str = ""
     tolerances: Mapping[str, float] = dataclasses.field(default_factory=dict)
-    slide_tolerance: float = DEFAULT_TOLERANCE["slide"]
-    hinge_tolerance: float = DEFAULT_TOLERANCE["hinge"]
+    slide_tolerance: float = DEFAULT_TOLERANCE[JointKind.SLIDE]
+    hinge_tolerance: float = DEFAULT_TOLERANCE[JointKind.HINGE]
     allow_contacts: tuple[str, ...] = ()
     time_scaling: bool = False
 
@@ -343,7 +344,7 @@ class Motion:
             raise ParameterError(f"Motion.time_scaling = {self.time_scaling!r}: must be true or false")
 
     def tolerance(self, joint: str, kind: str, step: Step | None = None) -> float:
-        """Positioning tolerance of ``joint`` (``kind`` "slide" or "hinge") in a move, in [m] or [rad].
+        """Positioning tolerance of ``joint`` (of joint kind ``kind``) in a move, in [m] or [rad].
 
         The step's own value wins, then the motion's value for the joint, then its default for
         the joint kind.
@@ -352,7 +353,7 @@ class Motion:
             return step.tolerances[joint]
         if joint in self.tolerances:
             return self.tolerances[joint]
-        return self.slide_tolerance if kind == "slide" else self.hinge_tolerance
+        return self.slide_tolerance if kind == JointKind.SLIDE else self.hinge_tolerance
 
     @property
     def duration(self) -> float:
@@ -519,8 +520,8 @@ class _Reader:
         when ``joints`` is None.
         """
         out: dict[str, float] = {}
-        for key, kind, to_si in (("tolerance_mm", "slide", lambda x: x / 1000.0),
-                                 ("tolerance_deg", "hinge", math.radians)):
+        for key, kind, to_si in (("tolerance_mm", JointKind.SLIDE, lambda x: x / 1000.0),
+                                 ("tolerance_deg", JointKind.HINGE, math.radians)):
             if key not in table:
                 continue
             value = self.number(key, table[key])
@@ -682,10 +683,10 @@ def parse_motion(document: Mapping[str, Any], source: str, joints: Sequence[Join
     if not isinstance(scaling, bool):
         raise reader.fail(f"time_scaling = {scaling!r}: must be true or false")
     steps = reader.steps(document)
-    defaults = {kind: tolerances.pop(kind) for kind in ("slide", "hinge") if kind in tolerances}
-    return Motion(model=model, description=description, steps=steps, source=str(source),
-                  tolerances=tolerances, slide_tolerance=defaults.get("slide", DEFAULT_TOLERANCE["slide"]),
-                  hinge_tolerance=defaults.get("hinge", DEFAULT_TOLERANCE["hinge"]),
+    defaults = {kind: tolerances.pop(kind) for kind in JointKind if kind in tolerances}
+    return Motion(model=model, description=description, steps=steps, source=str(source), tolerances=tolerances,
+                  slide_tolerance=defaults.get(JointKind.SLIDE, DEFAULT_TOLERANCE[JointKind.SLIDE]),
+                  hinge_tolerance=defaults.get(JointKind.HINGE, DEFAULT_TOLERANCE[JointKind.HINGE]),
                   allow_contacts=tuple(contacts), time_scaling=scaling)
 
 
@@ -726,7 +727,8 @@ def _si_targets(owner: str, written: Mapping[str, float]) -> dict[str, float]:
     """Targets keyed like a motion file (``lift_mm``, ``base_yaw_deg``, ``lift``) in SI units."""
     out: dict[str, float] = {}
     for key, value in written.items():
-        name, to_si = key, float
+        name = key
+        to_si: Callable[[float], float] = float
         for suffix, (_, _, convert) in _UNIT_SUFFIXES.items():
             if key.endswith(suffix) and len(key) > len(suffix):
                 name, to_si = key.removesuffix(suffix), convert

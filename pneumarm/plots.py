@@ -29,7 +29,7 @@ import numpy as np
 
 from pneumarm import motion
 from pneumarm.errors import ParameterError
-from pneumarm.joint_kind import display_unit
+from pneumarm.joint_kind import JointKind, display_unit
 from pneumarm.recording import Recording
 
 __all__ = ["DEFAULT_TOLERANCE", "PLOT_SAMPLES", "MoveMark", "move_marks", "period_average", "plot_run",
@@ -171,10 +171,6 @@ def sampled_switches(valve: np.ndarray) -> np.ndarray:
     return np.cumsum(changes)
 
 
-def _scale(kind: str) -> tuple[float, str]:
-    return display_unit(kind)
-
-
 def _mark_moves(axes: Any, marks: Sequence[MoveMark], label_axes: Any) -> None:
     """Shade each move's duration (alternating tones) and number it at the top of ``label_axes``."""
     for ax in axes:
@@ -198,7 +194,7 @@ def _move_key(fig: Any, marks: Sequence[MoveMark]) -> None:
              fontsize=7.5, color="0.25")
 
 
-def _tolerances(joints: Sequence[str], kinds: Sequence[str], marks_source: Sequence[Any] | None,
+def _tolerances(joints: Sequence[str], kinds: Sequence[JointKind], marks_source: Sequence[Any] | None,
                 tolerances: Mapping[str, float] | None) -> dict[str, float]:
     found: dict[str, float] = {}
     for move in marks_source or ():
@@ -244,14 +240,14 @@ def _finish(fig: Any, title: str, marks: Sequence[MoveMark], path: Path, handles
     return path
 
 
-def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "",
+def plot_run(rec: Recording, kinds: Sequence[JointKind | str], out: Path, title: str = "",
              moves: Sequence[Any] | None = None, *, parameters: Mapping[str, Any] | None = None,
              tolerances: Mapping[str, float] | None = None, raw_pwm: bool = False) -> list[Path]:
     """Write ``positions.png``, ``pressures.png``, ``duties.png`` and ``air.png`` into ``out``.
 
     Args:
         rec: The recorded run.
-        kinds: ``"slide"`` or ``"hinge"`` per joint of ``rec.joints``.
+        kinds: The :class:`~pneumarm.joint_kind.JointKind` (or its text) of each joint of ``rec.joints``.
         out: Output folder (must exist).
         title: Figure title prefix (e.g. ``"mm2_arm: pick_and_place"``).
         moves: The moves to mark: ``summary["moves"]``, a trajectory's segments, or
@@ -277,10 +273,11 @@ def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "",
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    if len(kinds) != len(rec.joints) or any(k not in DEFAULT_TOLERANCE for k in kinds):
+    if len(kinds) != len(rec.joints) or any(k not in tuple(JointKind) for k in kinds):
         raise ParameterError(f"kinds = {kinds!r}: must give 'slide' or 'hinge' for each of {rec.joints}")
+    joint_kinds = tuple(JointKind(k) for k in kinds)
     marks = move_marks(moves or ())
-    bands = _tolerances(rec.joints, kinds, moves, tolerances)
+    bands = _tolerances(rec.joints, joint_kinds, moves, tolerances)
     rec = rec.thinned(PLOT_SAMPLES)
     t = rec.times
     n = len(rec.joints)
@@ -291,7 +288,7 @@ def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "",
     # --- positions and errors ---------------------------------------------------------------------
     fig, axes = plt.subplots(n, 2, figsize=(13, 2.1 * n + 1.4), sharex=True, squeeze=False)
     for j, joint in enumerate(rec.joints):
-        scale, unit = _scale(kinds[j])
+        scale, unit = display_unit(joint_kinds[j])
         x, xd = rec.signal("position", joint) * scale, rec.signal("command", joint) * scale
         ax, ax_e = axes[j]
         ax.plot(t, xd, color="k", ls="--", lw=0.9, label="command $x_d$")
