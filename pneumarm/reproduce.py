@@ -25,7 +25,9 @@ from typing import Any
 
 from controllers import OnOffController, PwmCascadeController
 from pneumarm.control import Controller
+from pneumarm.joint_kind import JointKind, display_unit
 from pneumarm.models import PneumaticModel, load_model, replace_parameter
+from pneumarm.motion import DEFAULT_TOLERANCE
 from pneumarm.scenarios import StepResult, run_step
 
 __all__ = ["CASES", "Case", "reproduce"]
@@ -111,7 +113,8 @@ TITLES = {4: "Fig 4: friction feedforward $F_{{ff}} = \\alpha F_c\\,\\mathrm{{sg
           6: "Fig 6: on-off vs PWM control", 7: "Fig 7: PWM carrier period $T_c$",
           8: "Fig 8: outer-loop natural frequency $\\omega_n$ ($k_x = \\omega_n^2$)"}
 """Figure titles (math text); ``{coulomb}`` is the single-axis model's Coulomb friction F_c in [N]."""
-TOLERANCE = 0.5e-3  # m: the positioning band drawn around the target
+TOLERANCE = DEFAULT_TOLERANCE[JointKind.SLIDE]  # m: the positioning band drawn around the target
+_SCALE, _UNIT = display_unit(JointKind.SLIDE)  # how the extend joint's positions are shown
 _LEGEND = {"alpha": ("$\\alpha$ = {:g}", 1.0), "pwm_period_s": ("$T_c$ = {:g} ms", 1e3),
            "natural_frequency_rad_s": ("$\\omega_n$ = {:g} rad/s", 1.0)}
 
@@ -144,14 +147,14 @@ def _plot(figure: int, results: list[tuple[Case, StepResult]], path: Path) -> No
             natural = case.sampling == "natural" and case.case != "on-off"
             style = {"ls": "--", "alpha": 0.5} if natural else {}
             label = None if natural else _legend_label(case)
-            line, = ax_x.plot(t, rec.signal("position", "extend") * 1e3, label=label, lw=1.2,
+            line, = ax_x.plot(t, rec.signal("position", "extend") * _SCALE, label=label, lw=1.2,
                               color=colours.get(case.case), **style)
             colours.setdefault(case.case, line.get_color())
             ax_p.plot(t, rec.signal("pressure", "extend") / 1e3, lw=0.8, color=colours[case.case], **style)
-            target = (float(rec.signal("position", "extend")[0]) + case.step) * 1e3
+            target = (float(rec.signal("position", "extend")[0]) + case.step) * _SCALE
         if target is not None:
-            ax_x.axhspan(target - TOLERANCE * 1e3, target + TOLERANCE * 1e3, color="tab:green", alpha=0.2, lw=0,
-                         label=f"$x_d \\pm$ {TOLERANCE * 1e3:g} mm")
+            ax_x.axhspan(target - TOLERANCE * _SCALE, target + TOLERANCE * _SCALE, color="tab:green", alpha=0.2,
+                         lw=0, label=f"$x_d \\pm$ {TOLERANCE * _SCALE:g} {_UNIT}")
             ax_x.axhline(target, color="k", ls="--", lw=0.8, label="target $x_d$")
         for ax in (ax_x, ax_p):
             ax.axvline(0.0, color="0.4", ls=":", lw=0.8)
@@ -161,7 +164,7 @@ def _plot(figure: int, results: list[tuple[Case, StepResult]], path: Path) -> No
                      label="chamber 2 $p_{s2}$")
         ax_p.axhline(extend.atmospheric_pressure / 1e3, color="tab:blue", ls="--", lw=0.8, label="exhaust $p_4$")
         ax_x.set_title(f"{start} of stroke, {STEP * 1e3:g} mm step at $t = 0$ (dashed: natural sampling)")
-        ax_x.set_ylabel("position $x$ [mm]")
+        ax_x.set_ylabel(f"position $x$ [{_UNIT}]")
         ax_p.set_ylabel("chamber pressure $p_1$ [kPa abs]")
         ax_p.set_xlabel("time after the step $t - t_{step}$ [s]")
         ax_x.legend(fontsize=8)

@@ -18,7 +18,7 @@ import types
 from bisect import bisect_right
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -33,8 +33,11 @@ GRIPPER_OPEN = "open"
 GRIPPER_GRIP = "grip"
 
 
-def _profile(s: float) -> tuple[float, float, float]:
-    """Normalised minimum-jerk profile and its first two derivatives with respect to s."""
+_S = TypeVar("_S", float, np.ndarray)
+
+
+def _profile(s: _S) -> tuple[_S, _S, _S]:
+    """Normalised minimum-jerk profile 10 s^3 - 15 s^4 + 6 s^5 and its first two derivatives in s."""
     s2 = s * s
     return (s2 * s * (10.0 + s * (-15.0 + 6.0 * s)),
             s2 * (30.0 + s * (-60.0 + 30.0 * s)),
@@ -67,10 +70,10 @@ def minimum_jerk(t: ArrayLike, duration: float, x0: ArrayLike, x1: ArrayLike) ->
     s = np.clip(np.asarray(t, dtype=float) / duration, 0.0, 1.0)
     start = np.asarray(x0, dtype=float)
     dx = np.asarray(x1, dtype=float) - start
-    s2 = s * s
-    x = start + dx * (s2 * s * (10.0 + s * (-15.0 + 6.0 * s)))
-    velocity = dx * (s2 * (30.0 + s * (-60.0 + 30.0 * s))) / duration
-    acceleration = dx * (s * (60.0 + s * (-180.0 + 120.0 * s))) / duration**2
+    p, dp, ddp = _profile(s)
+    x = start + dx * p
+    velocity = dx * dp / duration
+    acceleration = dx * ddp / duration**2
     if x.ndim == 0:
         return float(x), float(velocity), float(acceleration)
     return x, velocity, acceleration
