@@ -168,12 +168,11 @@ class Recording:
                 than :data:`MAX_IN_MEMORY_BYTES`.
         """
         self.joints = tuple(joints)
-        self.capacity = capacity
         self.nq = nq
         rows = min(capacity, CHUNK_ROWS) if writer is not None else capacity
         needed = rows * (1 + len(SIGNALS) * len(self.joints) + nq) * 8
         if needed > MAX_IN_MEMORY_BYTES:
-            raise ParameterError(f"Recording.capacity = {capacity} samples: an in-memory recording of them needs "
+            raise ParameterError(f"Recording(capacity = {capacity} samples): an in-memory recording of them needs "
                                  f"{needed / 2**30:.1f} GiB, more than {MAX_IN_MEMORY_BYTES / 2**30:.0f} GiB; record "
                                  "to a file (run_motion(out=...), Simulator.run(record_to=...)) or thin it out "
                                  "with record_period")
@@ -199,7 +198,7 @@ class Recording:
         """Index of the buffer row for the next sample (a full chunk is written out first)."""
         if self._fill == len(self._time):
             if self._writer is None:
-                raise ParameterError(f"Recording.capacity = {self.capacity}: the recording is full")
+                raise ParameterError(f"Recording(capacity = {len(self._time)} samples): the recording is full")
             self._flush()
         return self._fill
 
@@ -281,7 +280,6 @@ class Recording:
             raise ParameterError(f"{path}: missing columns {missing[:5]}{' ...' if len(missing) > 5 else ''}")
         rec = cls(tuple(joints), 0, nq)
         rec.size = int(parquet.metadata.num_rows)
-        rec.capacity = rec.size
         rec.path = path
         rec._file = parquet
         period = meta.get("record_period_s")
@@ -478,7 +476,7 @@ class Recording:
             raise ParameterError(f"indices: must be sorted, unique sample numbers in [0, {self.size})")
         nq = self.nq if qpos else 0
         out = Recording(self.joints, 0, nq)
-        out.size = out.capacity = len(indices)
+        out.size = len(indices)
         out.status, out.failure = self.status, self.failure
         out.switches, out.start_switches = self.switches.copy(), self.start_switches.copy()
         out.start_time, out.end_time = self.start_time, self.end_time
