@@ -45,14 +45,12 @@ HUD_COMMAND = b"pneumarm_hud"
 HUD_SCRIPT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "hud.js")
 DEFAULT_TITLE = "pneumarm viewer"
 
-_STATIC_HTML = """<!DOCTYPE html>
+_PAGE = """<!DOCTYPE html>
 <html>
   <head><meta charset="utf-8"><title>{title}</title></head>
   <body>
     <div id="meshcat-pane"></div>
-    <script>
-{mainminjs}
-    </script>
+{meshcat}
     <script>
       var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
     </script>
@@ -60,54 +58,43 @@ _STATIC_HTML = """<!DOCTYPE html>
 {hudjs}
     </script>
     <script>
-      function meshcat_bytes(text) {{
+{start}
+    </script>
+    <style>
+      body {{ margin: 0; }}
+      #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+    </style>
+  </body>
+</html>
+"""
+"""The viewer page: meshcat's viewer (``meshcat``), the overlay script, then what starts it (``start``)."""
+
+_LIVE_MESHCAT = '    <script type="text/javascript" src="main.min.js"></script>'
+_LIVE_START = """      try {
+        viewer.connect();
+      } catch (e) {
+        console.info("Not connected to the meshcat server: ", e);
+      }"""
+
+_STATIC_MESHCAT = "    <script>\n@MAINMINJS@\n    </script>"
+_STATIC_START = """      function meshcat_bytes(text) {
         const binary = atob(text);
         const bytes = new Uint8Array(binary.length);
-        for (let i = 0; i < binary.length; i++) {{ bytes[i] = binary.charCodeAt(i); }}
+        for (let i = 0; i < binary.length; i++) { bytes[i] = binary.charCodeAt(i); }
         return bytes;
-      }}
+      }
       var meshcat_commands = [
-{commands}
+@COMMANDS@
       ];
-      for (const command of meshcat_commands) {{
+      for (const command of meshcat_commands) {
         viewer.handle_command_bytearray(meshcat_bytes(command));
-      }}
-    </script>
-    <style>
-      body {{ margin: 0; }}
-      #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
-    </style>
-  </body>
-</html>
-"""
+      }"""
 
 
-_LIVE_HTML = """<!DOCTYPE html>
-<html>
-  <head><meta charset="utf-8"><title>{title}</title></head>
-  <body>
-    <div id="meshcat-pane"></div>
-    <script type="text/javascript" src="main.min.js"></script>
-    <script>
-      var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
-    </script>
-    <script>
-{hudjs}
-    </script>
-    <script>
-      try {{
-        viewer.connect();
-      }} catch (e) {{
-        console.info("Not connected to the meshcat server: ", e);
-      }}
-    </script>
-    <style>
-      body {{ margin: 0; }}
-      #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
-    </style>
-  </body>
-</html>
-"""
+def _page(title: str, meshcat: str, start: str) -> str:
+    # str.format would parse the braces of the scripts: they are substituted by replace.
+    page = _PAGE.format(title=html.escape(title), meshcat=meshcat, hudjs="@HUDJS@", start="@START@")
+    return page.replace("@START@", start).replace("@HUDJS@", _hud_script())
 
 
 def _hud_script() -> str:
@@ -124,7 +111,7 @@ class _PageHandler(tornado.web.RequestHandler):
     def get(self) -> None:
         self.set_header("Cache-Control", "no-store")
         self.set_header("Content-Type", "text/html; charset=utf-8")
-        self.write(_LIVE_HTML.format(title=html.escape(self.bridge.page_title()), hudjs=_hud_script()))
+        self.write(_page(self.bridge.page_title(), _LIVE_MESHCAT, _LIVE_START))
 
 
 class _LoopbackApplication(tornado.web.Application):
@@ -195,10 +182,8 @@ class LoopbackBridge(zmqserver.ZMQWebSocketBridge):  # type: ignore[misc]  # mes
         with open(os.path.join(zmqserver.VIEWER_ROOT, "main.min.js"), encoding="utf-8") as f:
             mainminjs = f.read()
         commands = ",\n".join(f'"{base64.b64encode(m).decode("ascii")}"' for m in self.scene_messages())
-        # str.format would parse braces inside main.min.js: substitute it last, by replace.
-        page = _STATIC_HTML.format(mainminjs="@MAINMINJS@", hudjs="@HUDJS@", commands=commands,
-                                   title=html.escape(self.page_title()))
-        return page.replace("@HUDJS@", _hud_script()).replace("@MAINMINJS@", mainminjs)
+        page = _page(self.page_title(), _STATIC_MESHCAT, _STATIC_START.replace("@COMMANDS@", commands))
+        return page.replace("@MAINMINJS@", mainminjs)  # last: main.min.js is large and must not be searched
 
 
 def _exit_at_end_of_stdin() -> None:

@@ -331,7 +331,6 @@ class ArmScene:
             raise ParameterError(f"urdf = {str(urdf)!r}: must have one root link, has {roots}")
         self.base_link = roots[0]
         self.actuated_joints: tuple[str, ...] = tuple(self.urdf.actuated_joint_names)
-        self.mimic_joints: tuple[str, ...] = tuple(j.name for j in joints if j.mimic is not None)
         self._joint_by_name = {j.name: j for j in joints}
         self._joints_from_base = _joints_in_tree_order(joints, self.base_link)
 
