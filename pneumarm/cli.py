@@ -8,10 +8,16 @@ import inspect
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pneumarm.errors import ControllerError, ParameterError, SimulationError
 from pneumarm.joint_kind import display_unit
+
+if TYPE_CHECKING:  # the commands import what they use when they run (a fast --help)
+    from pneumarm.models import PneumaticModel
+    from pneumarm.recording import Recording
+    from pneumarm.render import Camera
+    from pneumarm.runfolder import RunFolder
 
 __all__ = ["controller_options", "main", "parse_assignments"]
 
@@ -92,8 +98,8 @@ def controller_options(name: str) -> dict[str, str]:
             and _type_name(p.annotation).replace(" | None", "") in ("bool", "float", "int")}
 
 
-def parse_assignments(assignments: list[str], model: Any, controller: str = "pwm_cascade"
-                      ) -> tuple[Any, dict[str, Any], dict[str, Any], dict[str, Any]]:
+def parse_assignments(assignments: list[str], model: PneumaticModel, controller: str = "pwm_cascade"
+                      ) -> tuple[PneumaticModel, dict[str, Any], dict[str, Any], dict[str, Any]]:
     """Apply ``--set`` assignments; return (model, run settings, cascade settings, controller options).
 
     Accepted forms (SI values):
@@ -328,7 +334,7 @@ def _run(args: argparse.Namespace, motion: str) -> int:
     return 0
 
 
-def _pictures(args: argparse.Namespace, model: Any, rec: Any, folder: Any) -> None:
+def _pictures(args: argparse.Namespace, model: PneumaticModel, rec: Recording, folder: RunFolder) -> None:
     """The ``--still`` and ``--video`` of a run, with the ``--camera``/``--size`` options, written atomically."""
     from pneumarm.render import render_still, render_video
 
@@ -341,7 +347,7 @@ def _pictures(args: argparse.Namespace, model: Any, rec: Any, folder: Any) -> No
                                                              width=width, height=height, camera=camera))
 
 
-def _picture_options(args: argparse.Namespace, model: Any) -> tuple[tuple[int, int], Any]:
+def _picture_options(args: argparse.Namespace, model: PneumaticModel) -> tuple[tuple[int, int], Camera]:
     """The (width, height) and camera of ``--still``/``--video``, checked before the run starts."""
     import mujoco
 
@@ -349,7 +355,7 @@ def _picture_options(args: argparse.Namespace, model: Any) -> tuple[tuple[int, i
     from pneumarm.render import parse_size
 
     size = parse_size(args.size)
-    camera: Any = args.camera
+    camera: str | None = args.camera
     overrides = {"azimuth": args.azimuth, "elevation": args.elevation, "distance": args.distance}
     if camera is not None and camera not in CAMERA_PRESETS:
         if mujoco.mj_name2id(model.model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:

@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import math
 import textwrap
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -31,6 +31,11 @@ from pneumarm import motion
 from pneumarm.errors import ParameterError
 from pneumarm.joint_kind import JointKind, display_unit
 from pneumarm.recording import Recording
+
+if TYPE_CHECKING:  # matplotlib is imported when a plot is drawn
+    from matplotlib.artist import Artist
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 __all__ = ["DEFAULT_TOLERANCE", "PLOT_SAMPLES", "MoveMark", "move_marks", "period_average", "plot_run",
            "sampled_switches"]
@@ -171,7 +176,7 @@ def sampled_switches(valve: np.ndarray) -> np.ndarray:
     return np.cumsum(changes)
 
 
-def _mark_moves(axes: Any, marks: Sequence[MoveMark], label_axes: Any) -> None:
+def _mark_moves(axes: Iterable[Axes], marks: Sequence[MoveMark], label_axes: Iterable[Axes]) -> None:
     """Shade each move's duration (alternating tones) and number it at the top of ``label_axes``."""
     for ax in axes:
         for k, mark in enumerate(marks):
@@ -185,7 +190,7 @@ def _mark_moves(axes: Any, marks: Sequence[MoveMark], label_axes: Any) -> None:
                         fontsize=7, color="0.2", ha="center", va="bottom", annotation_clip=False)
 
 
-def _move_key(fig: Any, marks: Sequence[MoveMark]) -> None:
+def _move_key(fig: Figure, marks: Sequence[MoveMark]) -> None:
     """The moves' numbers and labels as one wrapped line under the title."""
     if not marks:
         return
@@ -217,20 +222,21 @@ def _pwm_period(parameters: Mapping[str, Any] | None, joint: str) -> float | Non
     return None
 
 
-def _top(fig: Any, marks: Sequence[MoveMark]) -> float:
+def _top(fig: Figure, marks: Sequence[MoveMark]) -> float:
     """Top of the panels' area (figure fraction): room for the title and the move key."""
     return 1.0 - (0.8 if marks else 0.5) / float(fig.get_figheight())
 
 
-def _savefig(fig: Any, path: Path) -> Path:
+def _savefig(fig: Figure, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     return path
 
 
-def _finish(fig: Any, title: str, marks: Sequence[MoveMark], path: Path, handles: Sequence[Any] = ()) -> Path:
-    """Legend (if any handles) under the panels, title, layout below the move key; save and close."""
+def _finish(fig: Figure, title: str, marks: Sequence[MoveMark], path: Path, handles: Sequence[Artist] = ()) -> Path:
+    """Move key, legend (if any handles) under the panels, title, layout below the move key; save and close."""
     import matplotlib.pyplot as plt
 
+    _move_key(fig, marks)
     if handles:
         fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
     fig.suptitle(title)
@@ -307,7 +313,6 @@ def plot_run(rec: Recording, kinds: Sequence[JointKind | str], out: Path, title:
             a.grid(alpha=0.3)
             a.set_xlim(*span)
     _mark_moves(axes.ravel(), marks, axes[0])
-    _move_key(fig, marks)
     handles = [Line2D([], [], color="k", ls="--", lw=0.9, label="command $x_d$"),
                Line2D([], [], color="tab:blue", lw=1.2, label="position $x$"),
                Line2D([], [], color="tab:red", lw=0.9, label="error $e = x_d - x$"),
@@ -343,7 +348,6 @@ def plot_run(rec: Recording, kinds: Sequence[JointKind | str], out: Path, title:
         ax.grid(alpha=0.3)
         ax.set_xlim(*span)
     _mark_moves(axes.ravel(), marks, axes[0])
-    _move_key(fig, marks)
     handles = [Line2D([], [], color="tab:orange", lw=1.1,
                       label="$p_1$, mean per PWM period" if any_average else "$p_1$")]
     if any_average:
@@ -379,7 +383,6 @@ def plot_run(rec: Recording, kinds: Sequence[JointKind | str], out: Path, title:
         ax.grid(alpha=0.3)
         ax.set_xlim(*span)
     _mark_moves(axes.ravel(), marks, axes[0])
-    _move_key(fig, marks)
     per_period = parameters is not None
     handles = [Line2D([], [], color="k", lw=0.9,
                       label="commanded duty $u$" + (", mean per PWM period" if per_period else "")),
@@ -412,7 +415,6 @@ def plot_run(rec: Recording, kinds: Sequence[JointKind | str], out: Path, title:
         ax.grid(alpha=0.3)
         ax.set_xlim(*span)
     _mark_moves(axes[:, 0], marks, axes[:1, 0])
-    _move_key(fig, marks)
     positions = np.arange(n)
     axes[0, 1].barh(positions, air_by_joint, color=[colors[j % len(colors)] for j in range(n)])
     axes[0, 1].set_title(f"air per joint [g] (total {sum(air_by_joint):.2f} g)", fontsize=9)
