@@ -111,3 +111,7 @@ def test_joint_kinds_are_an_enum_that_reads_as_the_text() -> None:
         JointKind.of_mujoco(int(mujoco.mjtJoint.mjJNT_FREE))
     with pytest.raises(ParameterError, match="joint kind = 'ball'"):
         display_unit("ball")
+    assert JointKind.of_urdf("prismatic") is JointKind.SLIDE
+    assert JointKind.of_urdf("revolute") is JointKind.of_urdf("continuous") is JointKind.HINGE
+    with pytest.raises(ParameterError, match="wrist: type = 'fixed': must be a prismatic, revolute or continuous"):
+        JointKind.of_urdf("fixed", "wrist")
