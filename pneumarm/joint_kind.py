@@ -13,7 +13,7 @@ import math
 
 from pneumarm.errors import ParameterError
 
-__all__ = ["JointKind", "display_unit"]
+__all__ = ["JointKind", "display_unit", "format_position"]
 
 
 class JointKind(enum.StrEnum):
@@ -70,3 +70,15 @@ def display_unit(kind_or_unit: str) -> tuple[float, str]:
     if kind_or_unit in (JointKind.HINGE, JointKind.HINGE.si_unit):
         return 180.0 / math.pi, "deg"
     raise ParameterError(f"joint kind = {kind_or_unit!r}: must be 'slide' or 'hinge' (or the unit 'm' or 'rad')")
+
+
+def format_position(value: float, kind_or_unit: str, digits: int = 3) -> str:
+    """A position, error or tolerance given in SI ([m] or [rad]) as display text: ``"0.500 mm"``, ``"0.200 deg"``.
+
+    Args:
+        value: The value in [m] or [rad].
+        kind_or_unit: As for :func:`display_unit`.
+        digits: Digits after the decimal point.
+    """
+    scale, unit = display_unit(kind_or_unit)
+    return f"{value * scale:.{digits}f} {unit}"

@@ -60,13 +60,6 @@ def simulate(motion: str | Path | Motion, *, controller: Controller | None = Non
                       time_scale=time_scale, check_capability=check_capability)
 
 
-def _unit(value: float, unit: str) -> str:
-    from pneumarm.joint_kind import display_unit
-
-    scale, shown = display_unit(unit)
-    return f"{value * scale:.3f} {shown}"
-
-
 def _tolerance_for(record: Mapping[str, Any], tolerance: float | Mapping[str, float] | None) -> float:
     if tolerance is None:
         return float(record["tolerance"])
@@ -86,6 +79,8 @@ def assert_moves_within(result: RunResult, tolerance: float | Mapping[str, float
         tolerance: None (each move's tolerance from the motion), one value in SI ([m] or [rad],
             applied to every joint), or ``{"slide": m, "hinge": rad}``.
     """
+    from pneumarm.joint_kind import format_position
+
     moves = result.summary["moves"]
     if not moves:
         pytest.fail("the run has no moves to judge")
@@ -95,7 +90,7 @@ def assert_moves_within(result: RunResult, tolerance: float | Mapping[str, float
             limit = _tolerance_for(r, tolerance)
             if not abs(r["error"]) <= limit:
                 misses.append(f"step {move['step']} ({move['label'] or 'move'}) {joint}: error "
-                              f"{_unit(r['error'], r['unit'])} > {_unit(limit, r['unit'])}")
+                              f"{format_position(r['error'], r['unit'])} > {format_position(limit, r['unit'])}")
     if misses:
         pytest.fail("moves outside tolerance:\n  " + "\n  ".join(misses))
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 import pytest
@@ -98,7 +100,7 @@ def test_every_model_is_stable_under_noisy_valve_commands(name: str) -> None:
 
 def test_joint_kinds_are_an_enum_that_reads_as_the_text() -> None:
     from pneumarm.errors import ParameterError
-    from pneumarm.joint_kind import JointKind, display_unit
+    from pneumarm.joint_kind import JointKind, display_unit, format_position
 
     arm = load_model("mm2_arm")
     kinds = dict(zip(arm.joints, arm.joint_kinds))
@@ -111,6 +113,7 @@ def test_joint_kinds_are_an_enum_that_reads_as_the_text() -> None:
         JointKind.of_mujoco(int(mujoco.mjtJoint.mjJNT_FREE))
     with pytest.raises(ParameterError, match="joint kind = 'ball'"):
         display_unit("ball")
+    assert format_position(5e-4, JointKind.SLIDE) == "0.500 mm" and format_position(math.pi, "rad", 1) == "180.0 deg"
     assert JointKind.of_urdf("prismatic") is JointKind.SLIDE
     assert JointKind.of_urdf("revolute") is JointKind.of_urdf("continuous") is JointKind.HINGE
     with pytest.raises(ParameterError, match="wrist: type = 'fixed': must be a prismatic, revolute or continuous"):
