@@ -1,5 +1,6 @@
-"""The shipped controllers, installed as ``pneumarm_controllers``. Each implements
-:class:`pneumarm.control.protocol.Controller`.
+"""The shipped controllers, installed as ``pneumarm_controllers``.
+
+Each implements :class:`pneumarm.control.protocol.Controller`.
 
 pneumarm itself never imports this package: it finds these classes through the entry-point group
 ``pneumarm.controllers`` like any third-party controller. Add your own the same way, by import
@@ -9,8 +10,10 @@ path ``package.module:Class``, or in-process with :func:`pneumarm.control.regist
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
+from pneumarm.control.protocol import Controller
 from pneumarm.errors import ParameterError
 from pneumarm_controllers.on_off import OnOffController
 from pneumarm_controllers.pwm_cascade import PwmCascadeController
@@ -18,14 +21,14 @@ from pneumarm_controllers.sliding_mode import SlidingModeController
 
 __all__ = ["CONTROLLERS", "OnOffController", "PwmCascadeController", "SlidingModeController", "make_controller"]
 
-CONTROLLERS: dict[str, Any] = {
+CONTROLLERS: dict[str, type[Controller]] = {
     PwmCascadeController.name: PwmCascadeController,
     OnOffController.name: OnOffController,
     SlidingModeController.name: SlidingModeController,
 }
 
 
-def make_controller(name: str, **options: Any) -> Any:
+def make_controller(name: str, **options: Any) -> Controller:
     """Instantiate a registered controller by name.
 
     Raises:
@@ -33,4 +36,5 @@ def make_controller(name: str, **options: Any) -> Any:
     """
     if name not in CONTROLLERS:
         raise ParameterError(f"controller = {name!r}: must be one of {sorted(CONTROLLERS)}")
-    return CONTROLLERS[name](**options)
+    factory: Callable[..., Controller] = CONTROLLERS[name]
+    return factory(**options)

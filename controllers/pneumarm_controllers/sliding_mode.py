@@ -46,7 +46,7 @@ exhausts.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TypeAlias
 
 import numpy as np
 from numba import njit
@@ -68,13 +68,15 @@ from pneumarm.actuator.bridge import (
 )
 from pneumarm.control.protocol import MODE_FORCE, MODE_VENT, Measurement, Plant, Reference
 from pneumarm.errors import ParameterError
+from pneumarm.model.joint_kind import JointKind
+from pneumarm.motion.script import DEFAULT_TOLERANCE
 from pneumarm.physics import pneumatics as phys
 from pneumarm.simulation.native_loop import NativeKernel
 
 __all__ = ["SlidingModeController"]
 
-SPEC = {"slide": 0.5e-3, "hinge": math.radians(0.2)}
-"""Positioning spec by joint kind [m] or [rad] that sets the boundary layer."""
+SPEC: dict[str, float] = {kind: DEFAULT_TOLERANCE[kind] for kind in JointKind}
+"""Positioning spec by joint kind [m] or [rad] that sets the boundary layer: a move's default tolerance."""
 
 LAMBDA, PHI, K_P, FS, GEAR, F0, RATE_FILTER, RATE_WEIGHT = range(8)
 
@@ -126,11 +128,11 @@ class SlidingModeController:
         """Create the controller.
 
         Args:
-            spec: Positioning spec by joint kind (``"slide"`` [m], ``"hinge"`` [rad]) setting
-                the boundary layer (default 0.5 mm / 0.2 deg).
+            spec: Positioning spec by joint kind (:class:`~pneumarm.model.joint_kind.JointKind` or its
+                text: slide [m], hinge [rad]) setting the boundary layer (default: :data:`SPEC`).
         """
         self.spec = dict(SPEC if spec is None else spec)
-        for kind in ("slide", "hinge"):
+        for kind in JointKind:
             value = self.spec.get(kind)
             if value is None or not value > 0.0 or not math.isfinite(value):
                 raise ParameterError(f"SlidingModeController.spec[{kind!r}] = {value!r}: must be a finite "
@@ -185,11 +187,16 @@ class SlidingModeController:
                                               self.previous, self.rate))
 
 
+SlidingState: TypeAlias = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, np.ndarray]
+"""The native kernel's state: constants, dynamics rows, gains, bias rows, control period [s], the
+previous sample and the rate estimate (see :meth:`SlidingModeController.native_kernel`)."""
+
+
 @njit(cache=True)
 def _sliding_native(time: float, x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray,
                     force: np.ndarray, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray,
                     velocity_raw: np.ndarray, pressure_raw: np.ndarray, inertia: np.ndarray, bias_force: np.ndarray,
-                    duty: np.ndarray, state: Any) -> None:
+                    duty: np.ndarray, state: SlidingState) -> None:
     """:meth:`SlidingModeController.compute` over arrays (the native loop's kernel)."""
     constants, dyn, gain, bias_rows, period, previous, rate = state
     _sliding(x_d, v_d, a_d, mode, force, position, velocity, pressure, inertia, bias_force, constants, dyn, gain,

@@ -1,2 +1,5 @@
-"""Stage 2, the physics inside MuJoCo: actuator parameters, the one definition of the activation
-layout and parameter slots, and the compiled actuator callbacks."""
+"""Stage 2, the physics inside MuJoCo.
+
+Actuator parameters, the one definition of the activation layout and parameter slots, and the
+compiled actuator callbacks.
+"""

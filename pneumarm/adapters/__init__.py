@@ -1,2 +1,5 @@
-"""Optional adapters for people: plots, stills and video, the meshcat viewer, a Gymnasium
-environment. The stages above never import them."""
+"""Optional adapters for people.
+
+Plots, stills and video, the meshcat viewer, a Gymnasium environment. The stages below them
+never import them.
+"""

@@ -20,17 +20,22 @@ from __future__ import annotations
 
 import math
 import textwrap
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from pneumarm.errors import ParameterError
-from pneumarm.model.joint_kind import display_unit
+from pneumarm.model.joint_kind import JointKind, display_unit
 from pneumarm.motion import script as motion
 from pneumarm.simulation.recording import Recording
+
+if TYPE_CHECKING:  # matplotlib is imported when a plot is drawn
+    from matplotlib.artist import Artist
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 __all__ = ["DEFAULT_TOLERANCE", "PLOT_SAMPLES", "MoveMark", "move_marks", "period_average", "plot_run",
            "sampled_switches"]
@@ -171,11 +176,7 @@ def sampled_switches(valve: np.ndarray) -> np.ndarray:
     return np.cumsum(changes)
 
 
-def _scale(kind: str) -> tuple[float, str]:
-    return display_unit(kind)
-
-
-def _mark_moves(axes: Any, marks: Sequence[MoveMark], label_axes: Any) -> None:
+def _mark_moves(axes: Iterable[Axes], marks: Sequence[MoveMark], label_axes: Iterable[Axes]) -> None:
     """Shade each move's duration (alternating tones) and number it at the top of ``label_axes``."""
     for ax in axes:
         for k, mark in enumerate(marks):
@@ -189,7 +190,7 @@ def _mark_moves(axes: Any, marks: Sequence[MoveMark], label_axes: Any) -> None:
                         fontsize=7, color="0.2", ha="center", va="bottom", annotation_clip=False)
 
 
-def _move_key(fig: Any, marks: Sequence[MoveMark]) -> None:
+def _move_key(fig: Figure, marks: Sequence[MoveMark]) -> None:
     """The moves' numbers and labels as one wrapped line under the title."""
     if not marks:
         return
@@ -198,7 +199,7 @@ def _move_key(fig: Any, marks: Sequence[MoveMark]) -> None:
              fontsize=7.5, color="0.25")
 
 
-def _tolerances(joints: Sequence[str], kinds: Sequence[str], marks_source: Sequence[Any] | None,
+def _tolerances(joints: Sequence[str], kinds: Sequence[JointKind], marks_source: Sequence[Any] | None,
                 tolerances: Mapping[str, float] | None) -> dict[str, float]:
     found: dict[str, float] = {}
     for move in marks_source or ():
@@ -221,20 +222,21 @@ def _pwm_period(parameters: Mapping[str, Any] | None, joint: str) -> float | Non
     return None
 
 
-def _top(fig: Any, marks: Sequence[MoveMark]) -> float:
+def _top(fig: Figure, marks: Sequence[MoveMark]) -> float:
     """Top of the panels' area (figure fraction): room for the title and the move key."""
     return 1.0 - (0.8 if marks else 0.5) / float(fig.get_figheight())
 
 
-def _savefig(fig: Any, path: Path) -> Path:
+def _savefig(fig: Figure, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     return path
 
 
-def _finish(fig: Any, title: str, marks: Sequence[MoveMark], path: Path, handles: Sequence[Any] = ()) -> Path:
-    """Legend (if any handles) under the panels, title, layout below the move key; save and close."""
+def _finish(fig: Figure, title: str, marks: Sequence[MoveMark], path: Path, handles: Sequence[Artist] = ()) -> Path:
+    """Move key, legend (if any handles) under the panels, title, layout below the move key; save and close."""
     import matplotlib.pyplot as plt
 
+    _move_key(fig, marks)
     if handles:
         fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
     fig.suptitle(title)
@@ -244,14 +246,14 @@ def _finish(fig: Any, title: str, marks: Sequence[MoveMark], path: Path, handles
     return path
 
 
-def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "",
+def plot_run(rec: Recording, kinds: Sequence[JointKind | str], out: Path, title: str = "",
              moves: Sequence[Any] | None = None, *, parameters: Mapping[str, Any] | None = None,
              tolerances: Mapping[str, float] | None = None, raw_pwm: bool = False) -> list[Path]:
     """Write ``positions.png``, ``pressures.png``, ``duties.png`` and ``air.png`` into ``out``.
 
     Args:
         rec: The recorded run.
-        kinds: ``"slide"`` or ``"hinge"`` per joint of ``rec.joints``.
+        kinds: The :class:`~pneumarm.model.joint_kind.JointKind` (or its text) of each joint of ``rec.joints``.
         out: Output folder (must exist).
         title: Figure title prefix (e.g. ``"mm2_arm: pick_and_place"``).
         moves: The moves to mark: ``summary["moves"]``, a trajectory's segments, or
@@ -277,10 +279,11 @@ def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "",
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    if len(kinds) != len(rec.joints) or any(k not in DEFAULT_TOLERANCE for k in kinds):
+    if len(kinds) != len(rec.joints) or any(k not in tuple(JointKind) for k in kinds):
         raise ParameterError(f"kinds = {kinds!r}: must give 'slide' or 'hinge' for each of {rec.joints}")
+    joint_kinds = tuple(JointKind(k) for k in kinds)
     marks = move_marks(moves or ())
-    bands = _tolerances(rec.joints, kinds, moves, tolerances)
+    bands = _tolerances(rec.joints, joint_kinds, moves, tolerances)
     rec = rec.thinned(PLOT_SAMPLES)
     t = rec.times
     n = len(rec.joints)
@@ -291,7 +294,7 @@ def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "",
     # --- positions and errors ---------------------------------------------------------------------
     fig, axes = plt.subplots(n, 2, figsize=(13, 2.1 * n + 1.4), sharex=True, squeeze=False)
     for j, joint in enumerate(rec.joints):
-        scale, unit = _scale(kinds[j])
+        scale, unit = display_unit(joint_kinds[j])
         x, xd = rec.signal("position", joint) * scale, rec.signal("command", joint) * scale
         ax, ax_e = axes[j]
         ax.plot(t, xd, color="k", ls="--", lw=0.9, label="command $x_d$")
@@ -310,7 +313,6 @@ def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "",
             a.grid(alpha=0.3)
             a.set_xlim(*span)
     _mark_moves(axes.ravel(), marks, axes[0])
-    _move_key(fig, marks)
     handles = [Line2D([], [], color="k", ls="--", lw=0.9, label="command $x_d$"),
                Line2D([], [], color="tab:blue", lw=1.2, label="position $x$"),
                Line2D([], [], color="tab:red", lw=0.9, label="error $e = x_d - x$"),
@@ -346,7 +348,6 @@ def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "",
         ax.grid(alpha=0.3)
         ax.set_xlim(*span)
     _mark_moves(axes.ravel(), marks, axes[0])
-    _move_key(fig, marks)
     handles = [Line2D([], [], color="tab:orange", lw=1.1,
                       label="$p_1$, mean per PWM period" if any_average else "$p_1$")]
     if any_average:
@@ -382,7 +383,6 @@ def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "",
         ax.grid(alpha=0.3)
         ax.set_xlim(*span)
     _mark_moves(axes.ravel(), marks, axes[0])
-    _move_key(fig, marks)
     per_period = parameters is not None
     handles = [Line2D([], [], color="k", lw=0.9,
                       label="commanded duty $u$" + (", mean per PWM period" if per_period else "")),
@@ -415,7 +415,6 @@ def plot_run(rec: Recording, kinds: tuple[str, ...], out: Path, title: str = "",
         ax.grid(alpha=0.3)
         ax.set_xlim(*span)
     _mark_moves(axes[:, 0], marks, axes[:1, 0])
-    _move_key(fig, marks)
     positions = np.arange(n)
     axes[0, 1].barh(positions, air_by_joint, color=[colors[j % len(colors)] for j in range(n)])
     axes[0, 1].set_title(f"air per joint [g] (total {sum(air_by_joint):.2f} g)", fontsize=9)

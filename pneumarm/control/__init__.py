@@ -1,2 +1,4 @@
-"""Stage 4, controllers: the protocol they implement, the registry that finds them, gain design
-and step-response metrics."""
+"""Stage 4, controllers.
+
+The protocol they implement, the registry that finds them, gain design and step-response metrics.
+"""

@@ -1,1 +1,4 @@
-"""One experiment end to end: a motion run, a step protocol, the paper's reproduction."""
+"""One experiment end to end.
+
+A motion run, a step protocol, the paper's reproduction.
+"""

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import math
 import time
 from collections.abc import Callable, Iterator
@@ -22,10 +23,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-
-from pneumarm.experiment.scenarios import StepResult, run_step
+from pneumarm.control.protocol import Controller
 from pneumarm.control.registry import make_controller
-from pneumarm.model.loader import load_model, replace_parameter
+from pneumarm.experiment.scenarios import StepResult, run_step
+from pneumarm.model.joint_kind import JointKind, display_unit
+from pneumarm.model.loader import PneumaticModel, load_model, replace_parameter
+from pneumarm.motion.script import DEFAULT_TOLERANCE
 
 __all__ = ["CASES", "Case", "reproduce"]
 
@@ -35,6 +38,10 @@ STEP = 0.025  # m: the 25 mm step used throughout
 CARRIER_PERIODS = (0.005, 0.010, 0.020, 0.050, 0.100)  # s, Fig 7
 NATURAL_FREQUENCIES = (5.0, 10.0, 15.0, 20.0, 30.0, 40.0)  # rad/s, Fig 8
 SAMPLINGS = ("latched", "natural")
+
+
+Setup = Callable[[], tuple[Controller, PneumaticModel]]
+"""Makes a case's controller and the model it runs on (fresh for each run)."""
 
 
 @dataclass(frozen=True)
@@ -47,43 +54,45 @@ class Case:
     step: float
     parameter: str
     value: float | str
-    make: Callable[[], dict[str, Any]]  # returns run_step keyword arguments
+    make: Setup
     sampling: str = "latched"  # pwm_sampling of the model the case runs on
+
+
+def _with_cascade(field: str, value: float) -> tuple[Controller, PneumaticModel]:
+    """The PWM cascade with one of its settings changed, on the single-axis model."""
+    base = load_model("single_axis")
+    settings = {"extend": dataclasses.replace(base.cascades["extend"], **{field: value})}
+    return make_controller("pwm_cascade", settings=settings), base
+
+
+def _with_carrier_period(period: float) -> tuple[Controller, PneumaticModel]:
+    """The PWM cascade on the single-axis model with the carrier period ``period`` [s]."""
+    return make_controller("pwm_cascade"), replace_parameter(load_model("single_axis"), "extend", pwm_period=period)
 
 
 def _cases() -> Iterator[Case]:
     for start in ("end", "mid"):
         for alpha in (0.0, 0.5, 1.0, 1.5):
-            def make(alpha: float = alpha) -> dict[str, Any]:
-                base = load_model("single_axis")
-                settings = {"extend": dataclasses.replace(base.cascades["extend"],
-                                                          friction_feedforward_scale=alpha)}
-                return {"controller": make_controller("pwm_cascade", settings=settings), "model": base}
-            yield Case(4, f"alpha={alpha:g}", start, STEP, "alpha", alpha, make)
+            yield Case(4, f"alpha={alpha:g}", start, STEP, "alpha", alpha,
+                       functools.partial(_with_cascade, "friction_feedforward_scale", alpha))
     for start in ("end", "mid"):
         yield Case(6, "on-off", start, STEP, "controller", "on_off",
-                   lambda: {"controller": make_controller("on_off")}, "natural")
+                   lambda: (make_controller("on_off"), load_model("single_axis")), "natural")
         yield Case(6, "PWM", start, STEP, "controller", "pwm_cascade",
-                   lambda: {"controller": make_controller("pwm_cascade")})
+                   lambda: (make_controller("pwm_cascade"), load_model("single_axis")))
     for start in ("end", "mid"):
         for period in CARRIER_PERIODS:
-            def make(period: float = period) -> dict[str, Any]:
-                model = replace_parameter(load_model("single_axis"), "extend", pwm_period=period)
-                return {"controller": make_controller("pwm_cascade"), "model": model}
-            yield Case(7, f"T_c={period * 1e3:g} ms", start, STEP, "pwm_period_s", period, make)
+            yield Case(7, f"T_c={period * 1e3:g} ms", start, STEP, "pwm_period_s", period,
+                       functools.partial(_with_carrier_period, period))
     for omega in NATURAL_FREQUENCIES:
-        def make(omega: float = omega) -> dict[str, Any]:
-            base = load_model("single_axis")
-            settings = {"extend": dataclasses.replace(base.cascades["extend"], natural_frequency=omega)}
-            return {"controller": make_controller("pwm_cascade", settings=settings), "model": base}
-        yield Case(8, f"omega_n={omega:g} rad/s", "mid", STEP, "natural_frequency_rad_s", omega, make)
+        yield Case(8, f"omega_n={omega:g} rad/s", "mid", STEP, "natural_frequency_rad_s", omega,
+                   functools.partial(_with_cascade, "natural_frequency", omega))
 
 
-def _on(make: Callable[[], dict[str, Any]], sampling: str) -> Callable[[], dict[str, Any]]:
-    def with_sampling() -> dict[str, Any]:
-        arguments = make()
-        model = arguments.get("model") or load_model("single_axis")
-        return {**arguments, "model": replace_parameter(model, "extend", pwm_sampling=sampling)}
+def _on(make: Setup, sampling: str) -> Setup:
+    def with_sampling() -> tuple[Controller, PneumaticModel]:
+        controller, model = make()
+        return controller, replace_parameter(model, "extend", pwm_sampling=sampling)
     return with_sampling
 
 
@@ -104,7 +113,8 @@ TITLES = {4: "Fig 4: friction feedforward $F_{{ff}} = \\alpha F_c\\,\\mathrm{{sg
           6: "Fig 6: on-off vs PWM control", 7: "Fig 7: PWM carrier period $T_c$",
           8: "Fig 8: outer-loop natural frequency $\\omega_n$ ($k_x = \\omega_n^2$)"}
 """Figure titles (math text); ``{coulomb}`` is the single-axis model's Coulomb friction F_c in [N]."""
-TOLERANCE = 0.5e-3  # m: the positioning band drawn around the target
+TOLERANCE = DEFAULT_TOLERANCE[JointKind.SLIDE]  # m: the positioning band drawn around the target
+_SCALE, _UNIT = display_unit(JointKind.SLIDE)  # how the extend joint's positions are shown
 _LEGEND = {"alpha": ("$\\alpha$ = {:g}", 1.0), "pwm_period_s": ("$T_c$ = {:g} ms", 1e3),
            "natural_frequency_rad_s": ("$\\omega_n$ = {:g} rad/s", 1.0)}
 
@@ -137,14 +147,14 @@ def _plot(figure: int, results: list[tuple[Case, StepResult]], path: Path) -> No
             natural = case.sampling == "natural" and case.case != "on-off"
             style = {"ls": "--", "alpha": 0.5} if natural else {}
             label = None if natural else _legend_label(case)
-            line, = ax_x.plot(t, rec.signal("position", "extend") * 1e3, label=label, lw=1.2,
+            line, = ax_x.plot(t, rec.signal("position", "extend") * _SCALE, label=label, lw=1.2,
                               color=colours.get(case.case), **style)
             colours.setdefault(case.case, line.get_color())
             ax_p.plot(t, rec.signal("pressure", "extend") / 1e3, lw=0.8, color=colours[case.case], **style)
-            target = (float(rec.signal("position", "extend")[0]) + case.step) * 1e3
+            target = (float(rec.signal("position", "extend")[0]) + case.step) * _SCALE
         if target is not None:
-            ax_x.axhspan(target - TOLERANCE * 1e3, target + TOLERANCE * 1e3, color="tab:green", alpha=0.2, lw=0,
-                         label=f"$x_d \\pm$ {TOLERANCE * 1e3:g} mm")
+            ax_x.axhspan(target - TOLERANCE * _SCALE, target + TOLERANCE * _SCALE, color="tab:green", alpha=0.2,
+                         lw=0, label=f"$x_d \\pm$ {TOLERANCE * _SCALE:g} {_UNIT}")
             ax_x.axhline(target, color="k", ls="--", lw=0.8, label="target $x_d$")
         for ax in (ax_x, ax_p):
             ax.axvline(0.0, color="0.4", ls=":", lw=0.8)
@@ -154,7 +164,7 @@ def _plot(figure: int, results: list[tuple[Case, StepResult]], path: Path) -> No
                      label="chamber 2 $p_{s2}$")
         ax_p.axhline(extend.atmospheric_pressure / 1e3, color="tab:blue", ls="--", lw=0.8, label="exhaust $p_4$")
         ax_x.set_title(f"{start} of stroke, {STEP * 1e3:g} mm step at $t = 0$ (dashed: natural sampling)")
-        ax_x.set_ylabel("position $x$ [mm]")
+        ax_x.set_ylabel(f"position $x$ [{_UNIT}]")
         ax_p.set_ylabel("chamber pressure $p_1$ [kPa abs]")
         ax_p.set_xlabel("time after the step $t - t_{step}$ [s]")
         ax_x.legend(fontsize=8)
@@ -187,7 +197,8 @@ def reproduce(out: str | Path, progress: Callable[[str], None] = print,
     for number, case in enumerate(cases, start=1):
         progress(f"[{number:2d}/{len(cases)}] fig{case.figure} {case.case:22s} {case.sampling:8s} {case.start} "
                  f"{case.step * 1e3:+.0f} mm  ({time.monotonic() - started:5.1f} s)")
-        result = run_step(start=case.start, step=case.step, **case.make())
+        controller, model = case.make()
+        result = run_step(controller, start=case.start, step=case.step, model=model)
         by_figure.setdefault(case.figure, []).append((case, result))
         metrics = result.metrics.as_dict()
         rows.append({"figure": case.figure, "case": case.case, "start": case.start, "step_m": case.step,

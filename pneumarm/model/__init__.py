@@ -1,1 +1,4 @@
-"""Loading models: MJCF plus ``pneumatics.toml``, joint kinds, and the checks before a run."""
+"""Loading models.
+
+MJCF plus ``pneumatics.toml``, joint kinds, and the checks before a run.
+"""

@@ -21,9 +21,8 @@ from pneumarm.actuator import activation
 from pneumarm.actuator.bridge import DYN_P_REF, DYN_T_REF, pack_parameters
 from pneumarm.actuator.parameters import ActuatorParameters, CascadeSettings, ParameterFile, load_parameter_file
 from pneumarm.errors import ParameterError
-from pneumarm.model.joint_kind import JointKind
+from pneumarm.model.joint_kind import JointKind, JointSpec
 from pneumarm.model.preflight import check_stroke_volumes
-from pneumarm.motion.script import JointSpec
 
 __all__ = ["PneumaticModel", "available_models", "load_model", "mjcf_path", "model_folder", "models_root",
            "replace_parameter",

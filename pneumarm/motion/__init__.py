@@ -1,1 +1,4 @@
-"""What the arm is asked to do: scripted motions, their trajectories and the capability check."""
+"""What the arm is asked to do.
+
+Scripted motions, their trajectories and the capability check.
+"""

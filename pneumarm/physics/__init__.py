@@ -1,1 +1,4 @@
-"""Stage 1, pure physics: valve mass flow, chamber pressure and temperature, piston force, PWM."""
+"""Stage 1, pure physics.
+
+Valve mass flow, chamber pressure and temperature, piston force, PWM.
+"""

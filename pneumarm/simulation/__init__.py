@@ -1,2 +1,4 @@
-"""Stage 3, the closed loop in time: simulator, sensors, health checks, contacts, the compiled
-loop, recordings and run folders."""
+"""Stage 3, the closed loop in time.
+
+Simulator, sensors, health checks, contacts, the compiled loop, recordings and run folders.
+"""

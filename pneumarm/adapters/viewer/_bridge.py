@@ -26,6 +26,8 @@ import os
 import sys
 import threading
 import warnings
+from collections.abc import Sequence
+from typing import Any
 
 LOOPBACK = "127.0.0.1"
 PARENT_POLL_MS = 500
@@ -43,14 +45,12 @@ HUD_COMMAND = b"pneumarm_hud"
 HUD_SCRIPT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "hud.js")
 DEFAULT_TITLE = "pneumarm viewer"
 
-_STATIC_HTML = """<!DOCTYPE html>
+_PAGE = """<!DOCTYPE html>
 <html>
   <head><meta charset="utf-8"><title>{title}</title></head>
   <body>
     <div id="meshcat-pane"></div>
-    <script>
-{mainminjs}
-    </script>
+{meshcat}
     <script>
       var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
     </script>
@@ -58,57 +58,46 @@ _STATIC_HTML = """<!DOCTYPE html>
 {hudjs}
     </script>
     <script>
-      function meshcat_bytes(text) {{
+{start}
+    </script>
+    <style>
+      body {{ margin: 0; }}
+      #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+    </style>
+  </body>
+</html>
+"""
+"""The viewer page: meshcat's viewer (``meshcat``), the overlay script, then what starts it (``start``)."""
+
+_LIVE_MESHCAT = '    <script type="text/javascript" src="main.min.js"></script>'
+_LIVE_START = """      try {
+        viewer.connect();
+      } catch (e) {
+        console.info("Not connected to the meshcat server: ", e);
+      }"""
+
+_STATIC_MESHCAT = "    <script>\n@MAINMINJS@\n    </script>"
+_STATIC_START = """      function meshcat_bytes(text) {
         const binary = atob(text);
         const bytes = new Uint8Array(binary.length);
-        for (let i = 0; i < binary.length; i++) {{ bytes[i] = binary.charCodeAt(i); }}
+        for (let i = 0; i < binary.length; i++) { bytes[i] = binary.charCodeAt(i); }
         return bytes;
-      }}
+      }
       var meshcat_commands = [
-{commands}
+@COMMANDS@
       ];
-      for (const command of meshcat_commands) {{
+      for (const command of meshcat_commands) {
         viewer.handle_command_bytearray(meshcat_bytes(command));
-      }}
-    </script>
-    <style>
-      body {{ margin: 0; }}
-      #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
-    </style>
-  </body>
-</html>
-"""
+      }"""
 
 
-_LIVE_HTML = """<!DOCTYPE html>
-<html>
-  <head><meta charset="utf-8"><title>{title}</title></head>
-  <body>
-    <div id="meshcat-pane"></div>
-    <script type="text/javascript" src="main.min.js"></script>
-    <script>
-      var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
-    </script>
-    <script>
-{hudjs}
-    </script>
-    <script>
-      try {{
-        viewer.connect();
-      }} catch (e) {{
-        console.info("Not connected to the meshcat server: ", e);
-      }}
-    </script>
-    <style>
-      body {{ margin: 0; }}
-      #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
-    </style>
-  </body>
-</html>
-"""
+def _page(title: str, meshcat: str, start: str) -> str:
+    # str.format would parse the braces of the scripts: they are substituted by replace.
+    page = _PAGE.format(title=html.escape(title), meshcat=meshcat, hudjs="@HUDJS@", start="@START@")
+    return page.replace("@START@", start).replace("@HUDJS@", _hud_script())
 
 
-def _hud_script():
+def _hud_script() -> str:
     with open(HUD_SCRIPT, encoding="utf-8") as f:
         return f.read()
 
@@ -116,24 +105,24 @@ def _hud_script():
 class _PageHandler(tornado.web.RequestHandler):
     """The viewer page: meshcat's viewer with the overlay script inline."""
 
-    def initialize(self, bridge):
+    def initialize(self, bridge: LoopbackBridge) -> None:
         self.bridge = bridge
 
-    def get(self):
+    def get(self) -> None:
         self.set_header("Cache-Control", "no-store")
         self.set_header("Content-Type", "text/html; charset=utf-8")
-        self.write(_LIVE_HTML.format(title=html.escape(self.bridge.page_title()), hudjs=_hud_script()))
+        self.write(_page(self.bridge.page_title(), _LIVE_MESHCAT, _LIVE_START))
 
 
 class _LoopbackApplication(tornado.web.Application):
-    def listen(self, port, address=None, **kwargs):
+    def listen(self, port: int, address: str | None = None, **kwargs: Any) -> Any:
         return super().listen(port, address=LOOPBACK, **kwargs)
 
 
-class LoopbackBridge(zmqserver.ZMQWebSocketBridge):
+class LoopbackBridge(zmqserver.ZMQWebSocketBridge):  # type: ignore[misc]  # meshcat has no type hints
     """meshcat's bridge with the HTTP server on loopback and animations replayed last."""
 
-    def make_app(self):
+    def make_app(self) -> tornado.web.Application:
         return _LoopbackApplication([
             (r"/static/(?:index\.html)?", _PageHandler, {"bridge": self}),
             (r"/static/(.*)", zmqserver.StaticFileHandlerNoCache,
@@ -141,10 +130,10 @@ class LoopbackBridge(zmqserver.ZMQWebSocketBridge):
             (r"/", zmqserver.WebSocketHandler, {"bridge": self}),
         ])
 
-    def scene_messages(self):
+    def scene_messages(self) -> list[bytes]:
         """The stored scene as meshcat command messages: objects, properties, transforms, animations."""
-        messages = []
-        animations = []
+        messages: list[bytes] = []
+        animations: list[bytes] = []
         for node in walk(self.tree):
             if node.object is not None:
                 messages.append(node.object)
@@ -155,12 +144,12 @@ class LoopbackBridge(zmqserver.ZMQWebSocketBridge):
                 animations.append(node.animation)
         return messages + animations + list(self.hud_messages().values())
 
-    def hud_messages(self):
+    def hud_messages(self) -> dict[str, bytes]:
         """The latest overlay command per path (layout first: the others refer to its joints)."""
-        stored = getattr(self, "_hud", {})
+        stored: dict[str, bytes] = getattr(self, "_hud", {})
         return dict(sorted(stored.items(), key=lambda item: not item[0].endswith("/layout")))
 
-    def page_title(self):
+    def page_title(self) -> str:
         layout = self.hud_messages()
         for path, message in layout.items():
             if path.endswith("/layout"):
@@ -170,17 +159,17 @@ class LoopbackBridge(zmqserver.ZMQWebSocketBridge):
                     break
         return DEFAULT_TITLE
 
-    def send_scene(self, websocket):
+    def send_scene(self, websocket: Any) -> None:
         for message in self.scene_messages():
             websocket.write_message(message, binary=True)
 
-    def handle_zmq(self, frames):
+    def handle_zmq(self, frames: Sequence[bytes]) -> None:
         if frames[0] == HUD_COMMAND:
             if len(frames) != 3:
                 self.zmq_socket.send(b"error: expected 3 frames")
                 return
             if not hasattr(self, "_hud"):
-                self._hud = {}
+                self._hud: dict[str, bytes] = {}
             self._hud[frames[1].decode("utf-8")] = frames[2]
             self.forward_to_websockets(frames)
             self.zmq_socket.send(b"ok")
@@ -189,17 +178,15 @@ class LoopbackBridge(zmqserver.ZMQWebSocketBridge):
         else:
             super().handle_zmq(frames)
 
-    def static_html(self):
+    def static_html(self) -> str:
         with open(os.path.join(zmqserver.VIEWER_ROOT, "main.min.js"), encoding="utf-8") as f:
             mainminjs = f.read()
         commands = ",\n".join(f'"{base64.b64encode(m).decode("ascii")}"' for m in self.scene_messages())
-        # str.format would parse braces inside main.min.js: substitute it last, by replace.
-        page = _STATIC_HTML.format(mainminjs="@MAINMINJS@", hudjs="@HUDJS@", commands=commands,
-                                   title=html.escape(self.page_title()))
-        return page.replace("@HUDJS@", _hud_script()).replace("@MAINMINJS@", mainminjs)
+        page = _page(self.page_title(), _STATIC_MESHCAT, _STATIC_START.replace("@COMMANDS@", commands))
+        return page.replace("@MAINMINJS@", mainminjs)  # last: main.min.js is large and must not be searched
 
 
-def _exit_at_end_of_stdin():
+def _exit_at_end_of_stdin() -> None:
     try:
         while sys.stdin.buffer.read(4096):
             pass
@@ -207,7 +194,7 @@ def _exit_at_end_of_stdin():
         os._exit(0)
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--parent-pid", type=int, required=True)
     parser.add_argument("--http-port", type=int, default=None)
@@ -219,7 +206,7 @@ def main(argv=None):
     bridge = LoopbackBridge(zmq_url=zmq_url, host=LOOPBACK, port=args.http_port)
     bridge.zmq_socket.setsockopt(zmq.LINGER, 0)
 
-    def check_parent():
+    def check_parent() -> None:
         if os.getppid() != args.parent_pid:
             os._exit(0)
 
