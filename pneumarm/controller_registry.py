@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import inspect
+import sys
 from importlib import metadata
 from typing import Any
 
@@ -40,7 +41,19 @@ ENTRY_POINT_GROUP = "pneumarm.controllers"
 """Entry-point group through which installed packages register controllers."""
 
 
+_SCANNED: dict[tuple[str, ...], dict[str, metadata.EntryPoint]] = {}
+
+
 def _entry_points() -> dict[str, metadata.EntryPoint]:
+    # Scanning every installed distribution takes tens of ms and a study resolves its
+    # controllers for every case: scan once per import path (a changed sys.path rescans).
+    key = tuple(sys.path)
+    if key not in _SCANNED:
+        _SCANNED[key] = _scan_entry_points()
+    return _SCANNED[key]
+
+
+def _scan_entry_points() -> dict[str, metadata.EntryPoint]:
     points: dict[str, metadata.EntryPoint] = {}
     for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
         if ep.name in points and points[ep.name].value != ep.value:

@@ -4,10 +4,14 @@ Both hand every finished case's rows back to the calling process, which commits 
 study folder need only exist where the study was started (``--keep-runs`` folders are written
 by whichever machine ran the case).
 
-Local workers are started with the ``forkserver`` method: MuJoCo's actuator callbacks are
-process-global, and a fresh process installs its own when its first simulator opens (a forked
-copy of a busy parent would inherit the parent's state). Workers ignore SIGINT: Ctrl-C reaches
-the parent, which stops them; an interrupted case is never a result.
+Local workers are forked from the calling process once it has validated the cases (so they
+start with pneumarm imported, the models loaded and the compiled kernels run, at no cost).
+MuJoCo's actuator callbacks are process-global: a fork is taken only while no simulator is
+open in the caller (none installed), and each worker installs its own when its first simulator
+opens. Where forking is not available or not safe (not Linux; a simulator open in the caller),
+workers come from a ``forkserver`` that loads and warms up the same (:mod:`._preload`).
+Workers ignore SIGINT: Ctrl-C reaches the parent, which stops them; an interrupted case is
+never a result.
 """
 
 from __future__ import annotations
@@ -15,13 +19,14 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import sys
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from pneumarm.errors import ParameterError, PneumarmError
-from pneumarm.study.execute import run_case
+from pneumarm.study.execute import run_case, warm_up
 from pneumarm.study.spec import Case
 
 __all__ = ["BACKENDS", "LocalBackend", "RayBackend", "default_workers", "make_backend"]
@@ -44,37 +49,77 @@ def _init_worker() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def _nothing() -> None:
+    """A task that makes the pool start its workers."""
+
+
+def _prepare_plotting() -> None:
+    """Import matplotlib (non-interactive) ahead of the plots, in a worker that has run out of cases."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot  # noqa: F401
+
+
+def _can_fork() -> bool:
+    """Whether forking this process gives clean workers: Linux, and no MuJoCo callback installed."""
+    if sys.platform != "linux" or "fork" not in multiprocessing.get_all_start_methods():
+        return False
+    import mujoco
+
+    return all(get() is None for get in (mujoco.get_mjcb_act_dyn, mujoco.get_mjcb_act_gain,
+                                         mujoco.get_mjcb_act_bias, mujoco.get_mjcb_control))
+
+
 class LocalBackend:
     """Cases on a pool of ``workers`` processes (1: in this process, one after the other).
 
-    One pool serves a whole study (:meth:`start` to :meth:`close`): validating the cases,
-    running them and drawing the plots. A worker that dies (killed, out of memory) breaks the
-    pool: the cases it had not finished are run again on a new pool, at most ``restarts`` times.
+    One pool serves a whole study (:meth:`start` to :meth:`close`): running the cases and
+    drawing the plots. A worker that dies (killed, out of memory) breaks the pool: the cases it
+    had not finished are run again on a new pool, at most ``restarts`` times.
+
+    Args:
+        workers: Processes (default: every core).
+        restarts: New pools after workers died, at most.
+        start_method: ``"fork"``, ``"forkserver"`` or None: fork when :func:`_can_fork` says
+            it is safe at the time the pool starts, else a fork server.
     """
 
-    def __init__(self, workers: int | None = None, restarts: int = 3, start_method: str = "forkserver") -> None:
+    def __init__(self, workers: int | None = None, restarts: int = 3, start_method: str | None = None) -> None:
         workers = default_workers() if workers is None else workers
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
             raise ParameterError(f"workers = {workers!r}: must be an integer >= 1")
         self.workers = workers
         self.restarts = restarts
         self.start_method = start_method
+        self.prepare_plots = False
         self._pool: ProcessPoolExecutor | None = None
 
     def _new_pool(self) -> ProcessPoolExecutor:
-        context = multiprocessing.get_context(self.start_method)
-        if self.start_method == "forkserver":
+        method = self.start_method or ("fork" if _can_fork() else "forkserver")
+        context = multiprocessing.get_context(method)
+        if method == "forkserver":
             context.set_forkserver_preload(_PRELOAD)
-        return ProcessPoolExecutor(max_workers=self.workers, mp_context=context, initializer=_init_worker)
+        pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=context, initializer=_init_worker)
+        pool.submit(_nothing)  # start the workers now (they are forked when the first task comes)
+        return pool
 
-    def start(self) -> None:
-        """Start the worker pool (with more than one worker); its fork server loads and warms up at once."""
+    def start(self, models: Sequence[str] = (), plots: bool = False) -> None:
+        """Start the worker pool (with more than one worker).
+
+        Args:
+            models: Models the cases run on: loaded and run for two control periods here first,
+                so that forked workers start with the compiled kernels ready (a fork server
+                warms up the single axis itself).
+            plots: The workers will draw plots: each imports matplotlib once it has no case left.
+        """
+        self.prepare_plots = plots
         if self.workers > 1 and self._pool is None:
-            if self.start_method == "forkserver":
-                from multiprocessing import forkserver
+            if (self.start_method or ("fork" if _can_fork() else "forkserver")) == "fork":
+                import pandas  # noqa: F401  (the parent's table and the workers' plots need it: import it once)
 
-                multiprocessing.get_context("forkserver").set_forkserver_preload(_PRELOAD)
-                forkserver.ensure_running()
+                for model in models:
+                    warm_up(model)
             self._pool = self._new_pool()
 
     def close(self) -> None:
@@ -115,6 +160,9 @@ class LocalBackend:
             try:
                 futures: dict[Future[list[dict[str, Any]]], Case] = {
                     self._pool.submit(run_case, case, runs): case for case in pending.values()}
+                if self.prepare_plots:  # queued after the cases: taken by workers that have none left
+                    for _ in range(self.workers):
+                        self._pool.submit(_prepare_plotting)
                 while futures:
                     done, _ = wait(futures, return_when=FIRST_COMPLETED)
                     for future in done:
@@ -167,7 +215,7 @@ class RayBackend:
         self.address = address
         self.workers = workers
 
-    def start(self) -> None:
+    def start(self, models: Sequence[str] = (), plots: bool = False) -> None:
         """Nothing to start ahead (Ray starts in :meth:`run`)."""
 
     def close(self) -> None:

@@ -92,8 +92,6 @@ def run_study(study: Study, out: str | Path, *, workers: int | None = None, back
     folder.remove_partial_files()
     finished = folder.finished()
     pending = [c for c in cases if c.key not in finished]
-    if len(pending) > 1:
-        runner.start()  # the workers' fork server warms up while this process validates
     try:
         return _run(study, runner, cases, pending, folder, keep_runs, plots, stream, bar)
     finally:
@@ -109,6 +107,9 @@ def _run(study: Study, runner: Any, cases: list[Case], pending: list[Case], fold
     for case in pending:
         validate(case)
     _check_repeats(study, pending)
+    if len(pending) > 1:
+        # Local workers are forked now, from this process with the models loaded and validated.
+        runner.start(sorted({c.target.model for c in pending}), plots=plots)
     keys = [c.key for c in cases]
     folder.write_definition(_definition(study), keys)
     progress = Progress(len(cases), skipped=len(cases) - len(pending), stream=stream, bar=bar)
