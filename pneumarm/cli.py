@@ -450,11 +450,11 @@ def _sweep(args: argparse.Namespace) -> int:
         print(f"pneumarm sweep: interrupted; the finished cases are kept in {args.out}/ (rerun to finish)",
               file=sys.stderr)
         raise
-    except PneumarmError as error:
-        if isinstance(error, ParameterError):
-            raise ParameterError(f"{study_file.name}: {error}" if study_file else str(error)) from None
-        print(f"pneumarm: error: {error}", file=sys.stderr)
-        return 1
+    except ParameterError as error:
+        raise ParameterError(f"{study_file.name}: {error}" if study_file else str(error)) from None
+    except PneumarmError as error:  # not bad input (e.g. worker processes kept dying): the run failed
+        print(f"pneumarm: run failed: {error}", file=sys.stderr)
+        return 3
     print(f"{run.cases} cases: {run.ran} run now, {run.skipped} already finished, {run.failures} not ok; "
           f"{len(run.table)} rows in {Path(args.out) / 'results.parquet'}")
     return 0

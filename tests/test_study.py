@@ -356,6 +356,31 @@ def test_a_killed_worker_loses_no_finished_case_and_its_case_runs_again(
     assert set(run.table["status"]) == {"ok"}
 
 
+class AlwaysDies:
+    """Test controller: every worker process that runs it is killed (SIGKILL) mid-run."""
+
+    name = "always_dies"
+
+    def reset(self, plant, measurement, reference, hold_preset):  # type: ignore[no-untyped-def]
+        self.calls = 0
+
+    def compute(self, time, reference, measurement, duty):  # type: ignore[no-untyped-def]
+        self.calls += 1
+        if self.calls == 200 and os.environ.get("PNEUMARM_TEST_PARENT") != str(os.getpid()):
+            os.kill(os.getpid(), signal.SIGKILL)
+        duty[:] = 0.5
+
+
+def test_workers_that_keep_dying_end_the_sweep_with_exit_code_3_not_1(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setenv("PNEUMARM_TEST_PARENT", str(os.getpid()))
+    code = main(["sweep", "step:end:0.01", "--controller", "test_study:AlwaysDies", "--grid",
+                 "extend.supply_pressure=3e5,4e5", "--workers", "2", "--no-plots", "--out", str(tmp_path)])
+    assert code == 3  # 1 means only "--check failed"
+    err = capsys.readouterr().err
+    assert "run failed" in err and "worker processes died 4 times" in err
+
+
 def test_progress_bar_on_a_terminal_and_lines_otherwise() -> None:
     import io
 
