@@ -1,6 +1,6 @@
 """Speed and memory benchmarks, measured side by side in one run.
 
-    python scripts/bench.py [--json FILE] [--quick]
+    python scripts/bench.py [--json FILE] [--quick] [--study]
 
 Prints, for each model (single_axis, mm2_arm):
 - physics steps per second with the pneumatic user actuators (native callbacks) against the
@@ -15,10 +15,13 @@ Prints, for each model (single_axis, mm2_arm):
   rounds over the same simulated time: ``closed_loop.native_to_physics_ratio_median`` (target
   >= 0.9), ``closed_loop.python_real_time_factor_median`` and the ratios' medians;
 - the peak resident memory of a 60 s simulated run in a fresh process (target < 300 MB);
-- the study speed-up of the local backend (key ``study``): the issue's 16-case single-axis
-  sweep as whole ``pneumarm sweep`` commands with ``--workers 1`` and with every core, timed
-  in alternation (target >= 1.8x on 2 cores; re-measure on an idle machine: other load on
-  the cores takes from the parallel run first).
+- the study speed-up of the local backend (key ``study``; ``--study``: only this): the
+  16-case single-axis sweep as whole ``pneumarm sweep`` commands with ``--workers 1`` and with
+  every core, timed in alternation, with and without plots (target >= 1.8x on 2 cores), with
+  the load average; and, traced, the serial fraction of each (the time in which no case and
+  no plot runs) and the speed-up Amdahl's law allows from the serial run's fraction. Other
+  load takes from the parallel run first (Linux schedules a session's processes as one group),
+  so the traced fraction is the figure to trust on a busy machine.
 - the peak resident memory of ``pneumarm run`` on a 20-minute arm motion (two moves, then a
   hold) writing its run folder, in a fresh process (target < 400 MB; ``--quick``: 2 minutes,
   no target), and on the same motion lasting an hour (key ``long_run_memory_1h``, target
@@ -234,19 +237,83 @@ def peak_memory(model_name: str) -> dict[str, float]:
 STUDY_COMMAND = ["sweep", "step:mid:0.025", "--grid", "extend.supply_pressure=3e5,3.5e5,4e5,4.5e5",
                  "--grid", "controller.extend.natural_frequency=10,15,20,30", "--overwrite"]
 
+# Runs ``pneumarm sweep`` (argv) with its parallel work timed: every case (run_case) and every
+# metric's plots (_plot_metric), wherever it runs, as (pid, wall start, wall end, CPU seconds);
+# at the end the command's wall time and CPU time (this process and its reaped workers).
+STUDY_TRACER = """
+import json, os, resource, sys, time
+started = time.time()
+log = os.environ["PNEUMARM_BENCH_TRACE"]
+from pneumarm.study import backends, plots
+
+def traced(module, name):
+    inner = getattr(module, name)
+    def task(*args, **kwargs):
+        t0, c0 = time.time(), time.process_time()
+        try:
+            return inner(*args, **kwargs)
+        finally:
+            with open(log, "a") as out:
+                out.write(json.dumps({"pid": os.getpid(), "task": name, "t0": t0, "t1": time.time(),
+                                      "cpu": time.process_time() - c0}) + chr(10))
+    task.__module__, task.__qualname__, task.__name__ = module.__name__, name, name  # picklable by name
+    setattr(module, name, task)
+
+traced(backends, "run_case")
+traced(plots, "_plot_metric")
+from pneumarm.cli import main
+code = main(sys.argv[1:])
+usage = [resource.getrusage(who) for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+with open(log, "a") as out:
+    out.write(json.dumps({"started": started, "ended": time.time(),
+                          "cpu": sum(u.ru_utime + u.ru_stime for u in usage)}) + chr(10))
+sys.exit(code)
+"""
+
+
+def _traced_sweep(arguments: list[str], folder: str) -> dict[str, float]:
+    """One traced sweep command: its wall and CPU time, and how much of it was parallel work.
+
+    ``serial_fraction_wall``: the share of the command's wall time in which no case and no plot
+    ran anywhere (start-up, imports, validation, the table; with one worker, everything but
+    the cases and plots). ``serial_fraction_cpu``: the CPU time spent outside cases and plots
+    over the command's CPU time (workers included).
+    """
+    log = Path(folder) / "trace.jsonl"
+    log.unlink(missing_ok=True)
+    subprocess.run([sys.executable, "-c", STUDY_TRACER, *arguments], check=True, capture_output=True,
+                   env={**os.environ, "PNEUMARM_BENCH_TRACE": str(log)})
+    records = [json.loads(line) for line in log.read_text().splitlines()]
+    whole = next(r for r in records if "started" in r)
+    tasks = sorted((r for r in records if "task" in r), key=lambda r: r["t0"])
+    busy, reach = 0.0, whole["started"]  # wall time covered by at least one task (union of intervals)
+    for task in tasks:
+        if task["t1"] > reach:
+            busy += task["t1"] - max(task["t0"], reach)
+            reach = task["t1"]
+    wall = whole["ended"] - whole["started"]
+    task_cpu = sum(t["cpu"] for t in tasks)
+    return {"wall_s": wall, "cpu_s": whole["cpu"], "task_cpu_s": task_cpu, "serial_fraction_wall": 1 - busy / wall,
+            "serial_fraction_cpu": 1 - task_cpu / whole["cpu"]}
+
 
 def study_speedup(rounds: int) -> dict[str, Any]:
-    """Wall time of the 16-case sweep command, serial vs all cores, alternating, each a fresh process."""
-    import tempfile
+    """The 16-case sweep command with ``--workers 1`` and with every core, alternating, each a fresh process.
 
+    Whole commands (interpreter start-up included), timed from here; median of ``rounds``
+    ratios, with and without plots. Then each variant once more under a tracer: the serial
+    fraction (which does not depend on the machine's load as much as the wall times do) and
+    the speed-up Amdahl's law predicts from the serial run's fraction on this many cores.
+    """
     from pneumarm.study.backends import default_workers
 
     cores = default_workers()
     report: dict[str, Any] = {"cases": 16, "workers": cores,
-                                 "command": "pneumarm " + " ".join(STUDY_COMMAND) + " --out DIR --workers N"}
+                              "command": "pneumarm " + " ".join(STUDY_COMMAND) + " --out DIR --workers N"}
     with tempfile.TemporaryDirectory() as folder:
         for variant, extra in (("", []), ("no_plots_", ["--no-plots"])):
             times: dict[int, list[float]] = {1: [], cores: []}
+            loads = [os.getloadavg()[0]]
             for _ in range(rounds):
                 for workers in (1, cores):
                     command = [sys.executable, "-c", "import sys; from pneumarm.cli import main; sys.exit(main())",
@@ -254,11 +321,33 @@ def study_speedup(rounds: int) -> dict[str, Any]:
                     started = time.perf_counter()
                     subprocess.run(command, check=True, capture_output=True)
                     times[workers].append(time.perf_counter() - started)
+                loads.append(os.getloadavg()[0])
             ratios = [a / b for a, b in zip(times[1], times[cores])]
+            traced = {workers: _traced_sweep([*STUDY_COMMAND, *extra, "--workers", str(workers), "--out",
+                                              f"{folder}/t{workers}"], folder) for workers in (1, cores)}
+            serial = traced[1]["serial_fraction_cpu"]
             report.update({f"{variant}serial_s": times[1], f"{variant}parallel_s": times[cores],
                            f"{variant}speedup_median": statistics.median(ratios),
-                           f"{variant}speedup_min": min(ratios), f"{variant}speedup_max": max(ratios)})
+                           f"{variant}speedup_min": min(ratios), f"{variant}speedup_max": max(ratios),
+                           f"{variant}load_average_1min": loads,
+                           f"{variant}traced_serial": traced[1], f"{variant}traced_parallel": traced[cores],
+                           f"{variant}amdahl_speedup": 1 / (serial + (1 - serial) / cores)})
     return report
+
+
+def print_study(study: dict[str, Any]) -> None:
+    for variant, name in (("", "with plots"), ("no_plots_", "without plots")):
+        serial, parallel = study[f"{variant}traced_serial"], study[f"{variant}traced_parallel"]
+        loads = ", ".join(f"{x:.1f}" for x in study[f"{variant}load_average_1min"])
+        print(f"study {name}: workers 1 {statistics.median(study[f'{variant}serial_s']):.1f} s vs workers "
+              f"{study['workers']} {statistics.median(study[f'{variant}parallel_s']):.1f} s -> speed-up "
+              f"{study[f'{variant}speedup_median']:.2f}x (min {study[f'{variant}speedup_min']:.2f}, max "
+              f"{study[f'{variant}speedup_max']:.2f}; target >= 1.8x on 2 cores; load average {loads})")
+        print(f"  serial fraction: workers 1 {serial['serial_fraction_cpu']:.0%} of {serial['cpu_s']:.1f} CPU s "
+              f"outside cases and plots (Amdahl on {study['workers']} cores: at most "
+              f"{study[f'{variant}amdahl_speedup']:.2f}x); workers {study['workers']}: no case or plot running for "
+              f"{parallel['serial_fraction_wall']:.0%} of its {parallel['wall_s']:.1f} s, "
+              f"{parallel['serial_fraction_cpu']:.0%} of {parallel['cpu_s']:.1f} CPU s outside them")
 
 
 LONG_MOTION = """format = "pneumarm-motion"
@@ -311,6 +400,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     parser.add_argument("--quick", action="store_true", help="fewer rounds (smoke test)")
+    parser.add_argument("--study", action="store_true", help="only the study speed-up (key study)")
     args = parser.parse_args()
     rounds, steps, repeats = (3, 20000, 2) if args.quick else (9, 100000, 5)
     report: dict[str, object] = {"mujoco_version": mujoco.__version__}
@@ -320,7 +410,7 @@ def main() -> int:
                "long_run_peak_memory_MB_target": 400.0, "long_run_1h_peak_memory_MB_target": 450.0}
     report["targets"] = targets
     for name in ("single_axis", "mm2_arm"):
-        if name not in available_models():
+        if args.study or name not in available_models():
             continue
         print(f"== {name}")
         ratio = physics_ratio(name, rounds, steps)
@@ -367,10 +457,7 @@ def main() -> int:
         report[name] = entry
     print("== study (16-case single-axis sweep, whole commands)")
     study = study_speedup(2 if args.quick else 3)
-    print(f"study: workers 1 {statistics.median(study['serial_s']):.1f} s vs workers {study['workers']} "
-          f"{statistics.median(study['parallel_s']):.1f} s -> speed-up {study['speedup_median']:.2f}x "
-          f"(min {study['speedup_min']:.2f}, max {study['speedup_max']:.2f}; target >= 1.8x on 2 cores); "
-          f"without plots {study['no_plots_speedup_median']:.2f}x")
+    print_study(study)
     report["study"] = study
     if args.json:
         args.json.write_text(json.dumps(report, indent=2) + "\n")
