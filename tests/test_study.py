@@ -381,6 +381,22 @@ def test_workers_that_keep_dying_end_the_sweep_with_exit_code_3_not_1(
     assert "run failed" in err and "worker processes died 4 times" in err
 
 
+def test_workers_are_forked_only_while_no_simulator_is_open_else_come_from_a_fork_server(tmp_path: Path) -> None:
+    from pneumarm.controller_registry import make_controller
+    from pneumarm.models import load_model
+    from pneumarm.simulator import Simulator
+    from pneumarm.study.backends import _can_fork
+
+    study = Study(targets=["step:end:0.01"], grid={"extend.supply_pressure": [3.5e5, 4.5e5]})
+    forked = run_study(study, tmp_path / "forked", workers=2, plots=False).table
+    assert _can_fork()
+    with Simulator(load_model("single_axis"), make_controller("pwm_cascade")):
+        assert not _can_fork()  # a forked worker would inherit this process's installed callbacks
+        served = run_study(study, tmp_path / "served", workers=2, plots=False).table
+    assert _can_fork()
+    pd.testing.assert_frame_equal(forked.drop(columns=["wall_time_s"]), served.drop(columns=["wall_time_s"]))
+
+
 def test_progress_bar_on_a_terminal_and_lines_otherwise() -> None:
     import io
 

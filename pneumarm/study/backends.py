@@ -20,6 +20,7 @@ import multiprocessing
 import os
 import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -62,8 +63,10 @@ def _prepare_plotting() -> None:
 
 
 def _can_fork() -> bool:
-    """Whether forking this process gives clean workers: Linux, and no MuJoCo callback installed."""
-    if sys.platform != "linux" or "fork" not in multiprocessing.get_all_start_methods():
+    """Whether forking this process gives clean workers: Linux, one thread, no MuJoCo callback installed."""
+    # A fork copies only the calling thread: another thread's held locks would stay held.
+    if (sys.platform != "linux" or "fork" not in multiprocessing.get_all_start_methods()
+            or threading.active_count() > 1):
         return False
     import mujoco
 
@@ -191,6 +194,9 @@ def _stop(pool: ProcessPoolExecutor) -> None:
             process.terminate()
     for process in workers.values():
         process.join(timeout=5)
+    manager = getattr(pool, "_executor_manager_thread", None)
+    if manager is not None:  # it ends once its workers have; then this process may fork again
+        manager.join(timeout=5)
 
 
 def _ray_case(case: Case, runs: str | None) -> list[dict[str, Any]]:
