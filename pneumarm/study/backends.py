@@ -122,7 +122,10 @@ class LocalBackend:
                 import pandas  # noqa: F401  (the parent's table and the workers' plots need it: import it once)
 
                 for model in models:
-                    warm_up(model)
+                    try:
+                        warm_up(model)
+                    except PneumarmError:  # only a head start: a case that cannot run says so itself
+                        pass
             self._pool = self._new_pool()
 
     def close(self) -> None:
