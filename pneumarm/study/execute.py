@@ -58,8 +58,8 @@ def prepare(case: Case) -> Prepared:
     Raises:
         ParameterError: for an unknown key, a bad value or controller option.
     """
-    from pneumarm.cli import parse_assignments
     from pneumarm.control.registry import make_configured_controller
+    from pneumarm.experiment.assignments import parse_assignments
     from pneumarm.experiment.run import RunSettings
 
     model, run, cascades, options = parse_assignments(list(case.assignments), _fresh(case.target.model),

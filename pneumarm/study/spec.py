@@ -47,9 +47,9 @@ def value_text(value: Any) -> str:
 
 def parse_value(key: str, text: str) -> Any:
     """The value ``--set`` parses from ``text`` (as stored in the table's parameter column)."""
-    from pneumarm.cli import _number_or_text
+    from pneumarm.experiment.assignments import number_or_text
 
-    value = _number_or_text(text)
+    value = number_or_text(text)
     if key.endswith("seed") and isinstance(value, float) and value.is_integer():
         return int(value)
     return value

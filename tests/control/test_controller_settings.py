@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pneumarm.cli import parse_assignments
 from pneumarm.control.protocol import Measurement, Plant, Reference
 from pneumarm.control.registry import controller_settings, make_configured_controller, make_controller
 from pneumarm.errors import ParameterError
+from pneumarm.experiment.assignments import parse_assignments
 from pneumarm.model.loader import load_model, models_root
 from pneumarm.simulation.simulator import Simulator
 

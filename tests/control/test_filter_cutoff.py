@@ -10,10 +10,10 @@ import pytest
 from pneumarm_controllers.on_off import OnOffController
 from pneumarm_controllers.pwm_cascade import PwmCascadeController
 
-from pneumarm.cli import parse_assignments
 from pneumarm.control.protocol import NO_FILTER, Reference
 from pneumarm.control.registry import make_configured_controller
 from pneumarm.errors import ParameterError
+from pneumarm.experiment.assignments import parse_assignments
 from pneumarm.model.loader import PneumaticModel
 from pneumarm.simulation.sensors import low_pass_coefficient
 from pneumarm.simulation.simulator import Simulator

@@ -118,7 +118,7 @@ def test_latch_kernel_reports_the_next_carrier_start() -> None:
 
 
 def test_pwm_sampling_is_validated_and_settable_from_the_command_line() -> None:
-    from pneumarm.cli import parse_assignments
+    from pneumarm.experiment.assignments import parse_assignments
 
     with pytest.raises(ParameterError, match="pwm_sampling.*'latched', 'natural'"):
         replace_parameter(load_model("single_axis"), "extend", pwm_sampling="sampled")

@@ -165,7 +165,7 @@ def test_monte_carlo_repeats_differ_by_noise_and_plot_distributions(tmp_path: Pa
 def test_a_motion_study_file_gives_one_row_per_move_and_joint_equal_to_run_motion(tmp_path: Path) -> None:
     from pneumarm_controllers import PwmCascadeController
 
-    from pneumarm.cli import parse_assignments
+    from pneumarm.experiment.assignments import parse_assignments
     from pneumarm.experiment.run import run_motion
     from pneumarm.model.loader import load_model
 
@@ -355,6 +355,47 @@ def test_a_killed_worker_loses_no_finished_case_and_its_case_runs_again(
     assert marker.exists(), "no worker was killed"
     assert len(run.table) == 5 and run.table["case_id"].is_unique
     assert set(run.table["status"]) == {"ok"}
+
+
+class AlwaysDies:
+    """Test controller: every worker process that runs it is killed (SIGKILL) mid-run."""
+
+    name = "always_dies"
+
+    def reset(self, plant, measurement, reference, hold_preset):  # type: ignore[no-untyped-def]
+        self.calls = 0
+
+    def compute(self, time, reference, measurement, duty):  # type: ignore[no-untyped-def]
+        self.calls += 1
+        if self.calls == 200 and os.environ.get("PNEUMARM_TEST_PARENT") != str(os.getpid()):
+            os.kill(os.getpid(), signal.SIGKILL)
+        duty[:] = 0.5
+
+
+def test_workers_that_keep_dying_end_the_sweep_with_exit_code_3_not_1(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setenv("PNEUMARM_TEST_PARENT", str(os.getpid()))
+    code = main(["sweep", "step:end:0.01", "--controller", "test_study:AlwaysDies", "--grid",
+                 "extend.supply_pressure=3e5,4e5", "--workers", "2", "--no-plots", "--out", str(tmp_path)])
+    assert code == 3  # 1 means only "--check failed"
+    err = capsys.readouterr().err
+    assert "run failed" in err and "worker processes died 4 times" in err
+
+
+def test_workers_are_forked_only_while_no_simulator_is_open_else_come_from_a_fork_server(tmp_path: Path) -> None:
+    from pneumarm.control.registry import make_controller
+    from pneumarm.model.loader import load_model
+    from pneumarm.simulation.simulator import Simulator
+    from pneumarm.study.backends import _can_fork
+
+    study = Study(targets=["step:end:0.01"], grid={"extend.supply_pressure": [3.5e5, 4.5e5]})
+    forked = run_study(study, tmp_path / "forked", workers=2, plots=False).table
+    assert _can_fork()
+    with Simulator(load_model("single_axis"), make_controller("pwm_cascade")):
+        assert not _can_fork()  # a forked worker would inherit this process's installed callbacks
+        served = run_study(study, tmp_path / "served", workers=2, plots=False).table
+    assert _can_fork()
+    pd.testing.assert_frame_equal(forked.drop(columns=["wall_time_s"]), served.drop(columns=["wall_time_s"]))
 
 
 def test_progress_bar_on_a_terminal_and_lines_otherwise() -> None:
