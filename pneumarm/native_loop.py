@@ -41,6 +41,7 @@ from numba.core.dispatcher import Dispatcher
 from numba.extending import intrinsic
 
 from pneumarm import _layout, health
+from pneumarm.contacts import ContactMonitor, is_expected
 from pneumarm.control import MODE_FORCE, MODE_POSITION, MODE_VENT, Reference
 from pneumarm.errors import ControllerError, ParameterError, SimulationError
 from pneumarm.pwm import count_valve_switches, latch_duties, valve_states
@@ -55,8 +56,12 @@ CHUNK_PERIODS = 500
 """Most control periods per compiled call (0.5 s at 1 kHz): Ctrl-C and progress wait at most
 this long, and the per-chunk Python work (references, noise, bookkeeping) is spread over it."""
 
+CONTACT_HITS = 4 * CHUNK_PERIODS
+"""Unexpected contacts a chunk holds before it hands them to the contact monitor (it ends early
+when full; the buffer grows if one state alone has more contacts)."""
+
 # Status codes of a chunk (result[0]).
-DONE, BAD_DUTY, UNHEALTHY, TIME_DRIFT = range(4)
+DONE, BAD_DUTY, UNHEALTHY, TIME_DRIFT, NO_ROOM = range(5)
 _COMMAND, _POSITION, _VELOCITY, _PRESSURE, _DUTY, _VALVE, _AIR = range(7)
 
 
@@ -115,11 +120,11 @@ def _library_candidates() -> list[str]:
 
 
 @cache
-def mj_step_address() -> int:
-    """Address of the C ``mj_step`` of the MuJoCo library the ``mujoco`` package uses (0: none).
+def _library() -> Any:
+    """The MuJoCo library the ``mujoco`` package uses, as a ``ctypes`` library (None: not found).
 
-    Verified by stepping a small model through it and through ``mujoco.mj_step`` and comparing
-    the states bit for bit.
+    Verified by stepping a small model through its ``mj_step`` and through ``mujoco.mj_step``
+    and comparing the states bit for bit.
     """
     for path in _library_candidates():
         try:
@@ -140,12 +145,71 @@ def mj_step_address() -> int:
         mujoco.mj_step(model, theirs, nstep=50)
         same = np.array_equal(ours.qpos, theirs.qpos) and np.array_equal(ours.qvel, theirs.qvel)
         if same and ours.time == theirs.time:
-            return int(ctypes.cast(function, ctypes.c_void_p).value or 0)
-    return 0
+            return library
+    return None
 
 
-@intrinsic
-def _call_step(typingctx: Any, function: Any, model: Any, data: Any) -> Any:
+def _address(function: Any) -> int:
+    return int(ctypes.cast(function, ctypes.c_void_p).value or 0)
+
+
+@cache
+def mj_step_address() -> int:
+    """Address of the C ``mj_step`` of the MuJoCo library the ``mujoco`` package uses (0: none)."""
+    library = _library()
+    return _address(library.mj_step) if library is not None else 0
+
+
+@cache
+def contact_layout() -> np.ndarray:
+    """Byte offsets to read contacts natively.
+
+    [mjData.ncon, mjData.contact, sizeof(mjContact), mjContact.geom1, mjContact.geom2].
+    """
+    return np.array([_layout.field_offset("mjData", "ncon"), _layout.field_offset("mjData", "contact"),
+                     ctypes.sizeof(_layout._named_structure("mjContact")),
+                     _layout.field_offset("mjContact", "geom1"), _layout.field_offset("mjContact", "geom2")],
+                    dtype=np.int64)
+
+
+@cache
+def mj_contact_force_address() -> int:
+    """Address of the C ``mj_contactForce`` of that library (0: none, or contacts cannot be read).
+
+    Verified on a box resting on a plane: the contacts read at :func:`contact_layout` and the
+    forces computed through the address equal those of the ``mujoco`` package bit for bit.
+    """
+    library = _library()
+    if library is None:
+        return 0
+    try:
+        function = library.mj_contactForce
+    except AttributeError:
+        return 0
+    function.argtypes = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p)
+    function.restype = None
+    model = mujoco.MjModel.from_xml_string("""<mujoco><worldbody><geom type="plane" size="1 1 .1"/>
+      <body pos="0 0 .1"><freejoint/><geom type="box" size=".1 .1 .1" mass="1"/></body></worldbody></mujoco>""")
+    data = mujoco.MjData(model)
+    mujoco.mj_step(model, data, nstep=20)
+    ncon_at, contact_at, size, geom1_at, geom2_at = (int(x) for x in contact_layout())
+    ncon = ctypes.c_int.from_address(data._address + ncon_at).value
+    base = ctypes.c_void_p.from_address(data._address + contact_at).value or 0
+    if ncon != data.ncon or ncon < 1:
+        return 0
+    ours, theirs = np.zeros(6), np.zeros(6)
+    for i in range(ncon):
+        g1 = ctypes.c_int.from_address(base + i * size + geom1_at).value
+        g2 = ctypes.c_int.from_address(base + i * size + geom2_at).value
+        function(model._address, data._address, i, ours.ctypes.data)
+        mujoco.mj_contactForce(model, data, i, theirs)
+        contact = data.contact[i]
+        if (g1, g2) != (contact.geom1, contact.geom2) or not np.array_equal(ours, theirs) or not ours.any():
+            return 0
+    return _address(function)
+
+
+def _call_step_typing(typingctx: Any, function: Any, model: Any, data: Any) -> Any:
     """Call the C function ``void f(const mjModel*, mjData*)`` at address ``function``."""
     def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         pointer = ir.IntType(8).as_pointer()
@@ -154,6 +218,45 @@ def _call_step(typingctx: Any, function: Any, model: Any, data: Any) -> Any:
         builder.call(target, [builder.inttoptr(args[1], pointer), builder.inttoptr(args[2], pointer)])
         return context.get_dummy_value()
     return types.void(types.intp, types.intp, types.intp), codegen
+
+
+_call_step: Any = intrinsic(_call_step_typing)  # typed Any: mypy cannot see an intrinsic's call
+
+
+def _call_contact_force_typing(typingctx: Any, function: Any, model: Any, data: Any, index: Any, result: Any) -> Any:
+    """Call ``void mj_contactForce(const mjModel*, const mjData*, int id, mjtNum result[6])`` at ``function``."""
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        pointer = ir.IntType(8).as_pointer()
+        kind = ir.FunctionType(ir.VoidType(), [pointer, pointer, ir.IntType(32), pointer])
+        target = builder.inttoptr(args[0], kind.as_pointer())
+        builder.call(target, [builder.inttoptr(args[1], pointer), builder.inttoptr(args[2], pointer),
+                              builder.trunc(args[3], ir.IntType(32)), builder.inttoptr(args[4], pointer)])
+        return context.get_dummy_value()
+    return types.void(types.intp, types.intp, types.intp, types.intp, types.intp), codegen
+
+
+_call_contact_force: Any = intrinsic(_call_contact_force_typing)
+
+
+def _load_i32_typing(typingctx: Any, address: Any) -> Any:
+    """The C int at ``address``."""
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        value = builder.load(builder.inttoptr(args[0], ir.PointerType(ir.IntType(32))))
+        return builder.sext(value, ir.IntType(64))
+    return types.int64(types.intp), codegen
+
+
+_load_i32: Any = intrinsic(_load_i32_typing)
+
+
+def _load_i64_typing(typingctx: Any, address: Any) -> Any:
+    """The 64-bit integer (a pointer) at ``address``."""
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        return builder.load(builder.inttoptr(args[0], ir.PointerType(ir.IntType(64))))
+    return types.int64(types.intp), codegen
+
+
+_load_i64: Any = intrinsic(_load_i64_typing)
 
 
 # --- the chunk ------------------------------------------------------------------------------------
@@ -182,6 +285,38 @@ def _sense(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, mass: np.ndarray
                          steps[0], steps[1], steps[2])
     gather(mass, madr, inertia)
     gather(qfrc_bias, dof_index, bias_force)
+
+
+@njit(cache=True)
+def _scan_contacts(model: int, data: int, time: float, contacts: tuple[Any, ...]) -> bool:
+    """:meth:`pneumarm.contacts.ContactMonitor.sample` up to the events, appended to a buffer.
+
+    Each unexpected contact of the present state goes to the buffer: its geoms, the time [s] and
+    the magnitude of its normal force [N].
+
+    Returns False, and appends nothing, if the buffer has no room for every contact of the state
+    (``hits[1]`` = their number).
+    """
+    _, layout, function, geom_body, arm, finger, free, tool, xpos, site_xpos, force, geoms, values, hits = contacts
+    ncon = _load_i32(data + layout[0])
+    if hits[0] + ncon > geoms.shape[0]:
+        hits[1] = ncon
+        return False
+    base = _load_i64(data + layout[1])
+    for i in range(ncon):
+        address = base + i * layout[2]
+        g1 = _load_i32(address + layout[3])
+        g2 = _load_i32(address + layout[4])
+        if is_expected(geom_body[g1], geom_body[g2], arm, finger, free, tool, xpos, site_xpos):
+            continue
+        _call_contact_force(function, model, data, i, force.ctypes.data)
+        h = hits[0]
+        geoms[h, 0] = g1
+        geoms[h, 1] = g2
+        values[h, 0] = time
+        values[h, 1] = abs(force[0])
+        hits[0] = h + 1
+    return True
 
 
 _KERNEL: Any = None
@@ -221,11 +356,12 @@ def _chunk_template(key: str) -> Any:
                    sensing: tuple[Any, ...], draws: np.ndarray, fault_draws: np.ndarray, pwm: tuple[np.ndarray, ...],
                    counters: np.ndarray, settings: tuple[Any, ...], limits: tuple[np.ndarray, ...],
                    recording: tuple[np.ndarray, np.ndarray, np.ndarray], record: tuple[int, int, int, int],
-                   result: np.ndarray, failure: np.ndarray) -> None:
+                   contacts: tuple[Any, ...], result: np.ndarray, failure: np.ndarray) -> None:
         """Run up to ``periods`` control periods; see :meth:`pneumarm.simulator.Simulator.step`.
 
         ``counters`` = [tick, physics step, noise draws used, fault draws used]; ``result`` =
-        [status, periods done, samples written, index]; ``failure`` = [value, end time, health code].
+        [status, periods done, samples written, index]; ``failure`` = [value, end time, health code];
+        ``contacts``: see :func:`_scan_contacts` (its first item False: no contact monitor).
         """
         ref_x, ref_v, ref_a, ref_mode, ref_force = refs
         qpos, qvel, act, ctrl, mass, qfrc_bias, warnings, warnings_before = mujoco_arrays
@@ -246,6 +382,9 @@ def _chunk_template(key: str) -> Any:
         for k in range(periods):
             if clock[0] != times[k]:
                 result[0] = TIME_DRIFT
+                return
+            if contacts[0] and not _scan_contacts(model, data, clock[0], contacts):
+                result[0] = NO_ROOM
                 return
             row = -1
             if recording_on and (k_first + k) % every == 0:
@@ -291,7 +430,7 @@ def _chunk_template(key: str) -> Any:
                         ctrl[actuators[j]] = valve_duty[j]
                 count_valve_switches(clock[0], timestep, chunk, valve_duty, carrier, valve_state, switches)
                 for _ in range(chunk):
-                    _call_step(step_function, model, data)  # type: ignore[call-arg]  # an intrinsic
+                    _call_step(step_function, model, data)
                 counters[1] += chunk
                 remaining -= chunk
             counters[0] += 1
@@ -374,6 +513,8 @@ class _MotionSampler:
         self.grip_modes = np.array([MODE_FORCE if mode == "grip" else MODE_VENT for mode, _ in commands],
                                    dtype=np.int64)
         self.grip_forces = np.array([force for _, force in commands], dtype=float)
+        if not commands:  # never gripped: open all along (a command that is never reached)
+            self.grip_times, self.grip_modes, self.grip_forces = np.array([np.inf]), np.array([MODE_VENT]), np.zeros(1)
 
     def sample_many(self, times: np.ndarray, ref: Reference, out: tuple[np.ndarray, ...]) -> None:
         x, v, a, mode, force = out
@@ -403,10 +544,13 @@ def _sampler(reference: Any) -> Any:
 class NativeRun:
     """Runs a simulator's control periods in compiled chunks (built by :func:`plan`)."""
 
-    def __init__(self, sim: Simulator, sampler: Any, step_function: int) -> None:
+    def __init__(self, sim: Simulator, sampler: Any, step_function: int, monitor: ContactMonitor | None = None,
+                 contact_force: int = 0) -> None:
         self.sim = sim
         self.sampler = sampler
         self.step_function = step_function
+        self.monitor = monitor
+        self._contact_force = contact_force
         d, p = sim.data, sim.pneumatic
         self.clock = np.ctypeslib.as_array(
             (ctypes.c_double * 1).from_address(d._address + _layout.field_offset("mjData", "time")))
@@ -429,6 +573,32 @@ class NativeRun:
             np.zeros((CHUNK_PERIODS, n), dtype=np.int64), np.zeros((CHUNK_PERIODS, n)))
         self.times = np.zeros(CHUNK_PERIODS)
         self._no_draws = np.zeros((1, 3, n))
+        self.contacts = self._contact_buffers(CONTACT_HITS if monitor is not None else 0)
+
+    def _contact_buffers(self, capacity: int) -> tuple[Any, ...]:
+        """The contact monitor's part of the chunk's arguments, with room for ``capacity`` hits."""
+        d, monitor = self.sim.data, self.monitor
+        if monitor is None:  # the same types, so one compiled loop serves runs with and without
+            nothing = np.zeros(0, dtype=bool)
+            tables: tuple[Any, ...] = (np.zeros(0, dtype=np.int64), nothing, nothing, nothing, -1)
+        else:
+            tables = (monitor.geom_body, monitor.arm, monitor.finger, monitor.free, int(monitor.tool))
+        return (monitor is not None, contact_layout(), self._contact_force, *tables, d.xpos, d.site_xpos,
+                np.zeros(6), np.zeros((capacity, 2), dtype=np.int64), np.zeros((capacity, 2)),
+                np.zeros(2, dtype=np.int64))
+
+    def _hand_back_contacts(self, done: int) -> bool:
+        """Give the chunk's unexpected contacts to the monitor, in order; True if the buffer must grow."""
+        if self.monitor is None:
+            return False
+        geoms, values, hits = self.contacts[-3:]
+        for h in range(int(hits[0])):
+            self.monitor.add(int(geoms[h, 0]), int(geoms[h, 1]), float(values[h, 0]), float(values[h, 1]))
+        hits[0] = 0
+        if int(self.result[0]) == NO_ROOM and done == 0:  # one state has more contacts than the buffer holds
+            self.contacts = self._contact_buffers(max(2 * len(geoms), 2 * int(hits[1])))
+            return True
+        return False
 
     def period_times(self, periods: int) -> np.ndarray:
         """Start times of the next ``periods`` control periods as MuJoCo will accumulate them."""
@@ -441,7 +611,8 @@ class NativeRun:
 
         Returns:
             ``(periods done, samples written, status)`` with status "ok", "drift" (stop using the
-            native loop) or a raised error.
+            native loop), "room" (nothing done: the contact buffer was too small and has grown; call
+            again) or a raised error.
         """
         sim = self.sim
         times = self.period_times(periods)
@@ -492,12 +663,13 @@ class NativeRun:
         chunk_function(kernel.kernel)(self.step_function, sim.model._address, sim.data._address, kernel.state, periods,
                    times, refs, self.mujoco_arrays, self.clock, self.index, self.meas, sensing, draws, fault_draws,
                    pwm, self.counters, settings, self.limits, recording, (sampling, every, first, row),
-                   self.result, self.failure)
+                   self.contacts, self.result, self.failure)
         if kernel.finish is not None:
             kernel.finish()
         sim._tick = int(self.counters[0])
         sim._physics_step = int(self.counters[1])
         done, rows, status = int(self.result[1]), int(self.result[2]), int(self.result[0])
+        grow = self._hand_back_contacts(done)
         used, fault_used = int(self.counters[2]), int(self.counters[3])
         if noise_state is not None and used < sensed:  # stopped early: leave the generator where Python would
             sensors._rng.bit_generator.state = noise_state
@@ -509,7 +681,7 @@ class NativeRun:
                 sensors._fault_rng.standard_normal((fault_used, 3, n))
         if fault_used and sensors._fault_noisy:
             sensors._draws[:] = fault_draws[fault_used - 1]
-        last = done - 1 if status in (DONE, TIME_DRIFT) else done
+        last = done - 1 if status in (DONE, TIME_DRIFT, NO_ROOM) else done
         if last >= 0 and self.sampler is not None:
             for r, target in zip(refs, (ref.position, ref.velocity, ref.acceleration, ref.mode, ref.force)):
                 target[:] = r[min(last, periods - 1)]
@@ -525,7 +697,7 @@ class NativeRun:
             raise SimulationError(health.failure_message(int(self.failure[2]), int(self.result[3]),
                                                          float(self.failure[0]), float(self.clock[0]),
                                                          sim.health_limits, sim.model, sim.timestep, sim.warnings))
-        return done, rows, "drift" if status == TIME_DRIFT else "ok"
+        return done, rows, "drift" if status == TIME_DRIFT else "room" if grow else "ok"
 
 
 def _controller_error(sim: Simulator, joint: int, value: float) -> Exception:
@@ -534,7 +706,7 @@ def _controller_error(sim: Simulator, joint: int, value: float) -> Exception:
                            f"t = {sim.data.time:.6f} s: must be a finite number in [0, 1]")
 
 
-def plan(sim: Simulator, reference: Any, observer: Any) -> NativeRun | None:
+def plan(sim: Simulator, reference: Any, observer: Any, contacts: ContactMonitor | None = None) -> NativeRun | None:
     """A native driver for this run, or None when the run must go through the Python loop."""
     if observer is not None or not sim.native:
         return None
@@ -551,7 +723,8 @@ def plan(sim: Simulator, reference: Any, observer: Any) -> NativeRun | None:
     if reference is not None and sampler is None:
         return None
     address = mj_step_address()
-    if not address:
+    contact_force = mj_contact_force_address() if contacts is not None else 0
+    if not address or (contacts is not None and not contact_force):
         return None
-    return NativeRun(sim, sampler, address)
+    return NativeRun(sim, sampler, address, contacts, contact_force)
 

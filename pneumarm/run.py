@@ -42,6 +42,7 @@ from pneumarm.contacts import ContactMonitor
 from pneumarm.control import MODE_FORCE, MODE_VENT, Controller, Reference
 from pneumarm.errors import ParameterError, SimulationError
 from pneumarm.health import PRESSURE_TOLERANCE
+from pneumarm.joint_kind import JointKind
 from pneumarm.models import PneumaticModel, available_models, load_model, models_root
 from pneumarm.motion import FaultStep, HoldStep, Motion, MotionError, check_motion, load_motion
 from pneumarm.progress import ProgressReport
@@ -54,7 +55,7 @@ from pneumarm.trajectory import Trajectory
 __all__ = ["MotionReference", "RunResult", "RunSettings", "available_motions", "cascade_options",
            "expected_output_bytes", "find_motion", "run_motion", "write_results"]
 
-REST_BAND = {"slide": 0.05e-3, "hinge": math.radians(0.02)}
+REST_BAND = {JointKind.SLIDE: 0.05e-3, JointKind.HINGE: math.radians(0.02)}
 """The load counts as at rest once it stays within this band of its final position."""
 
 
@@ -246,7 +247,7 @@ def _move_report(rec: Recording, trajectory: Trajectory, model: PneumaticModel,
             kind = model.joint_kinds[model.joints.index(joint)]
             tolerance, target = judge.tolerance, judge.target
             error = target - judge.last
-            unit = "m" if kind == "slide" else "rad"
+            unit = JointKind(kind).si_unit
             if not judge.moved:
                 peak, peak_row = judge.peak()
                 held[joint] = {"peak_deviation": peak,
@@ -475,7 +476,7 @@ def _fault_report(rec: Recording, faults: list[dict[str, Any]], model: Pneumatic
     t = rec.time_index()
     report = []
     for i, event in enumerate(faults):
-        start = float(event["t_s"])  # type: ignore[arg-type]
+        start = float(event["t_s"])
         end = next((float(later["t_s"]) for later in faults[i + 1:] if later["joint"] == event["joint"]),
                    float(t[-1]) if rec.size else start)
         lo, hi = _rows_between(t, start - 1e-12, end + 1e-12)
@@ -583,11 +584,8 @@ def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None =
             contacts = ContactMonitor(model.model, [j for j in model.joints if j != model.gripper], model.gripper,
                                       parsed.allow_contacts)
 
-            def source(t: float, ref: Reference, data: Any = sim.data) -> None:
-                reference(t, ref)
-                contacts.sample(data)
-
-            source(0.0, sim.reference)
+            reference(0.0, sim.reference)
+            contacts.sample(sim.data)
             sim.reset(hold_preset=True, reference=dict(zip(model.joints, sim.reference.position)))
             sim.schedule_faults(trajectory.faults)
             duration = trajectory.duration + settings.settle_time
@@ -596,7 +594,9 @@ def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None =
                 observer.set_trajectory(trajectory)  # type: ignore[attr-defined]
             started = wallclock.perf_counter()
             try:
-                recording = sim.run(duration, source, progress=progress, observer=observer,
+                # The reference and the contact monitor as objects, not a closure: the run then
+                # goes through the compiled closed loop (docs/native-loop.md).
+                recording = sim.run(duration, reference, contacts=contacts, progress=progress, observer=observer,
                                     record_period=settings.record_period, record_to=record_to)
             except OSError as error:
                 raise ParameterError(f"{record_to}: cannot be written: {error.strerror or error}") from None
@@ -629,9 +629,9 @@ def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None =
             folder.close()
     if recording.status == "diverged":
         where = f"; partial results in {folder.path}" if folder is not None else ""
-        error = SimulationError(f"{recording.failure}{where}")
-        error.result = result  # type: ignore[attr-defined]
-        raise error
+        diverged = SimulationError(f"{recording.failure}{where}")
+        diverged.result = result  # type: ignore[attr-defined]
+        raise diverged
     return result
 
 

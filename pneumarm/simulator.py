@@ -23,6 +23,7 @@ from numba import njit
 from pneumarm import _validate as v
 from pneumarm import activation, health, native_loop
 from pneumarm.bridge import GAIN_PS1, CallbackDispatcher
+from pneumarm.contacts import ContactMonitor
 from pneumarm.control import MODE_POSITION, Controller, Measurement, Plant, Reference, filter_cutoffs
 from pneumarm.errors import ControllerError, ParameterError, SimulationError
 from pneumarm.models import PneumaticModel, load_model
@@ -424,7 +425,8 @@ class Simulator:
                                                          self.timestep, self.warnings))
 
     def run(self, duration: float, reference: ReferenceSource | None = None, *,
-            record: bool = True, record_period: float | None = None, record_to: str | Path | None = None,
+            contacts: ContactMonitor | None = None, record: bool = True, record_period: float | None = None,
+            record_to: str | Path | None = None,
             progress: Callable[[float, float], None] | None = None,
             observer: Observer | None = None, observer_period: float = 1.0 / 30.0,
             compiled: bool = True) -> Recording:
@@ -435,6 +437,8 @@ class Simulator:
                 :data:`MAX_CONTROL_PERIODS` of them.
             reference: Called each period to fill ``self.reference`` for the current time;
                 default: hold the reference set at reset.
+            contacts: Sampled at the start of each period, after the reference (the run's
+                unexpected contacts end up in ``contacts.events``).
             record: Keep time series (False: only an empty recording is returned).
             record_period: Time between samples in [s], an integer multiple of the control
                 period (default: every control period).
@@ -445,8 +449,9 @@ class Simulator:
             compiled: Run chunks of control periods as compiled code (:mod:`pneumarm.native_loop`)
                 when the controller has a ``native_kernel`` and the reference is None, a
                 :class:`~pneumarm.run.MotionReference` or a
-                :class:`~pneumarm.native_loop.TimeReference`, and there is no observer; the
-                results are the same bit for bit. False: always the Python loop.
+                :class:`~pneumarm.native_loop.TimeReference`, and there is no observer (the
+                contact monitor is sampled inside the compiled loop); the results, and the
+                contact events, are the same bit for bit. False: always the Python loop.
 
         A KeyboardInterrupt stops the run early (``status`` "interrupted"), a
         :class:`SimulationError` too (``status`` "diverged", ``failure`` its message); either
@@ -473,7 +478,7 @@ class Simulator:
         observe_every = max(1, round(observer_period / self.control_period))
         ref = self.reference
         t_start = rec.start_time = rec.end_time = d.time
-        fast = native_loop.plan(self, reference, observer) if compiled else None
+        fast = native_loop.plan(self, reference, observer, contacts) if compiled else None
         self.native_periods = 0
         k = 0
         try:
@@ -489,7 +494,7 @@ class Simulator:
                             done, _, how = fast.chunk(k, min(ticks - k, native_loop.CHUNK_PERIODS), every,
                                                       rec, record)
                             k += done
-                        if how == "drift" or not done:  # continue in the Python loop
+                        if how == "drift" or (not done and how != "room"):  # continue in the Python loop
                             fast = None
                         if progress is not None and wallclock.monotonic() >= next_report:
                             progress(d.time - t_start, duration)
@@ -497,6 +502,8 @@ class Simulator:
                         continue
                     if reference is not None:
                         reference(d.time, ref)
+                    if contacts is not None:
+                        contacts.sample(d)
                     sample = record and k % every == 0
                     if sample:
                         i = rec.claim()

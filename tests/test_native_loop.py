@@ -20,7 +20,16 @@ from pneumarm.models import PneumaticModel, load_model, replace_parameter
 from pneumarm.motion import FaultStep
 from pneumarm.native_loop import NativeKernel, TimeReference
 from pneumarm.recording import SIGNALS, Recording
-from pneumarm.run import MotionReference, RunSettings, cascade_options, find_motion, prepare_motion
+from pneumarm.run import (
+    MotionReference,
+    RunResult,
+    RunSettings,
+    cascade_options,
+    find_motion,
+    prepare_motion,
+    run_motion,
+)
+from pneumarm.scenarios import StepResult, run_step
 from pneumarm.sensors import SensorSettings
 from pneumarm.simulator import Simulator
 from pneumarm.trajectory import Trajectory
@@ -364,4 +373,107 @@ def test_a_time_drift_hands_the_rest_of_the_run_to_the_python_loop(monkeypatch: 
     assert sim.native_periods == native_loop.CHUNK_PERIODS + 10  # then the Python loop took over
     _assert_same(python, native)
     for x, y in zip(python_state, native_state):
+        np.testing.assert_array_equal(x, y)
+
+
+# --- run_motion and run_step --------------------------------------------------------------------
+
+STRIKE = """format = "pneumarm-motion"
+version = 1
+model = "mm2_arm"
+description = "Close the gripper, then descend onto the block: the fingertips strike its top."
+time_scaling = true
+allow_contacts = ["finger_right_pad"]
+
+[[step]]
+kind = "grip"
+force_N = 20.0
+duration_s = 0.4
+
+[[step]]
+kind = "move"
+duration_s = 1.0
+targets = { lift_mm = 140.0, extend_mm = 100.0, base_yaw_deg = 0.0, wrist_roll_deg = 0.0 }
+
+[[step]]
+kind = "move"
+duration_s = 1.3
+targets = { lift_mm = 50.0 }
+
+[[step]]
+kind = "hold"
+duration_s = 0.2
+"""
+
+
+def _spy(monkeypatch: pytest.MonkeyPatch, module: str, compiled: bool) -> list[Simulator]:
+    """Simulators that ``module`` builds from now on, each running with ``compiled`` as given."""
+    made: list[Simulator] = []
+
+    class Spy(Simulator):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            made.append(self)
+
+        def run(self, *args: Any, **kwargs: Any) -> Recording:
+            assert "compiled" not in kwargs  # the caller leaves the choice to Simulator.run
+            return super().run(*args, compiled=compiled, **kwargs)
+
+    monkeypatch.setattr(f"{module}.Simulator", Spy)
+    return made
+
+
+def _without_wall_time(summary: dict[str, Any]) -> dict[str, Any]:
+    return {key: value for key, value in summary.items() if key not in ("wall_time_s", "real_time_factor")}
+
+
+def test_run_motion_takes_the_compiled_loop_with_its_contact_monitor(tmp_path: Any,
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    motion = tmp_path / "strike.toml"
+    motion.write_text(STRIKE)
+    runs: list[tuple[RunResult, Simulator]] = []
+    for compiled, room in ((False, native_loop.CONTACT_HITS), (True, native_loop.CONTACT_HITS), (True, 1)):
+        # room = 1: chunks end whenever the contact buffer is full, and it grows when a single
+        # state has more contacts than it holds; the events must not change.
+        monkeypatch.setattr(native_loop, "CONTACT_HITS", room)
+        made = _spy(monkeypatch, "pneumarm.run", compiled)
+        runs.append((run_motion(motion, None, settings=RunSettings(sensors=NOISY), progress=None), made[-1]))
+    (python, python_sim), (native, sim), (small, small_sim) = runs
+    assert small.summary["contacts"] == native.summary["contacts"]
+    _assert_same(small.recording, native.recording)
+    assert small_sim.native_periods == sim.native_periods
+    ticks = round(native.trajectory.duration / 1e-3)
+    assert python_sim.native_periods == 0 and sim.native_periods == ticks == native.recording.size
+    _assert_same(python.recording, native.recording)
+    for x, y in zip(_final_state(python_sim), _final_state(sim)):
+        np.testing.assert_array_equal(x, y)
+    contacts = native.summary["contacts"]
+    assert contacts == python.summary["contacts"]
+    # The fingertips strike the block: unexpected contacts, one of them allowed by the motion.
+    assert {(c["geom1"], c["geom2"], c["allowed"]) for c in contacts} == {("finger_left_pad", "object", False),
+                                                                        ("finger_right_pad", "object", True)}
+    assert all(c["peak_force_N"] > 0.0 and c["t_end_s"] > c["t_start_s"] > 1.4 for c in contacts)
+    assert _without_wall_time(native.summary) == _without_wall_time(python.summary)
+    assert native.summary["moves"] and not native.summary["check"]["passed"]
+
+
+def test_run_motion_with_an_observer_takes_the_python_loop(monkeypatch: pytest.MonkeyPatch) -> None:
+    made = _spy(monkeypatch, "pneumarm.run", True)
+    seen: list[float] = []
+    run_motion("step_25mm", None, progress=None, observer=lambda s: seen.append(s.time))
+    assert seen and made[-1].native_periods == 0
+
+
+@pytest.mark.parametrize("start", ["end", "mid"])
+def test_run_step_takes_the_compiled_loop_bit_identically(start: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    runs: list[tuple[StepResult, Simulator]] = []
+    for compiled in (False, True):
+        made = _spy(monkeypatch, "pneumarm.scenarios", compiled)
+        runs.append((run_step(PwmCascadeController(), start, 0.025, duration=0.7, sensors=NOISY), made[-1]))
+    (python, python_sim), (native, sim) = runs
+    assert python_sim.native_periods == 0 and sim.native_periods == native.recording.size == round(
+        (native.step_time + 0.7) / 1e-3)
+    _assert_same(python.recording, native.recording)
+    assert native.metrics == python.metrics
+    for x, y in zip(_final_state(python_sim), _final_state(sim)):
         np.testing.assert_array_equal(x, y)
