@@ -1,6 +1,6 @@
 """Speed and memory benchmarks, measured side by side in one run.
 
-    python scripts/bench.py [--json FILE] [--quick]
+    python scripts/bench.py [--json FILE] [--quick] [--closed-loop]
 
 Prints, for each model (single_axis, mm2_arm):
 - physics steps per second with the pneumatic user actuators (native callbacks) against the
@@ -9,11 +9,12 @@ Prints, for each model (single_axis, mm2_arm):
   >= 0.8);
 - the closed-loop real-time factor with the controllers at 1 kHz: the single-axis 25 mm step
   response (target >= 20x) and the arm's default motion (target >= 10x), through ``run_step`` /
-  ``run_motion`` (keys ``closed_loop.real_time_factor_*``);
+  ``run_motion``, which take the compiled closed loop (keys ``closed_loop.real_time_factor_*``);
 - the closed loop run as compiled chunks (``pneumarm.native_loop``) and through the Python loop,
   each against the physics alone (same model, valves at fixed duties), timed in alternating
-  rounds over the same simulated time: ``closed_loop.native_to_physics_ratio_median`` (target
-  >= 0.9), ``closed_loop.python_real_time_factor_median`` and the ratios' medians;
+  rounds over the same simulated time, the arm with its contact monitor as in ``run_motion``:
+  ``closed_loop.native_to_physics_ratio_median`` (target >= 0.9), the Python loop's
+  ``closed_loop.python_real_time_factor_median`` and the ratios' medians;
 - the peak resident memory of a 60 s simulated run in a fresh process (target < 300 MB);
 - the study speed-up of the local backend (key ``study``): the issue's 16-case single-axis
   sweep as whole ``pneumarm sweep`` commands with ``--workers 1`` and with every core, timed
@@ -43,6 +44,7 @@ import numpy as np
 
 from controllers import PwmCascadeController
 from pneumarm.bridge import CallbackDispatcher
+from pneumarm.contacts import ContactMonitor
 from pneumarm.control import Reference
 from pneumarm.gains import hold_duty, operating_pressure
 from pneumarm.models import available_models, load_model
@@ -153,8 +155,8 @@ def _timed_closed_loop(model_name: str, compiled: bool, simulated: float) -> flo
     """Real-time factor of ``Simulator.run`` alone (set-up untimed) on the model's benchmark motion.
 
     single_axis: the 25 mm step from mid-stroke (as ``run_step``); mm2_arm: the start of
-    ``pick_and_place`` with its cascade options (as ``run_motion``, without the contact monitor,
-    which samples the simulator's state each period and so keeps ``run_motion`` on the Python loop).
+    ``pick_and_place`` with its cascade options and its contact monitor sampled every period (as
+    ``run_motion``).
     """
     model = load_model(model_name)
     if model_name == "single_axis":
@@ -175,8 +177,10 @@ def _timed_closed_loop(model_name: str, compiled: bool, simulated: float) -> flo
         reference = MotionReference(Trajectory(motion, start), model.joints, model.gripper)
         reference(0.0, sim.reference)
         sim.reset(hold_preset=True, reference=dict(zip(model.joints, sim.reference.position)))
+        contacts = ContactMonitor(model.model, [j for j in model.joints if j != model.gripper], model.gripper,
+                                  motion.allow_contacts)
         started = time.perf_counter()
-        sim.run(simulated, reference, compiled=compiled)
+        sim.run(simulated, reference, contacts=contacts, compiled=compiled)
         return simulated / (time.perf_counter() - started)
 
 
@@ -311,6 +315,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     parser.add_argument("--quick", action="store_true", help="fewer rounds (smoke test)")
+    parser.add_argument("--closed-loop", action="store_true",
+                        help="only the physics and closed-loop figures (no memory or study runs)")
     args = parser.parse_args()
     rounds, steps, repeats = (3, 20000, 2) if args.quick else (9, 100000, 5)
     report: dict[str, object] = {"mujoco_version": mujoco.__version__}
@@ -347,6 +353,9 @@ def main() -> int:
               f"{ratios['python_to_physics_ratio_median']:.2f}")
         loop.update(ratios)
         entry["closed_loop"] = loop
+        report[name] = entry
+        if args.closed_loop:
+            continue
         memory = peak_memory(name)
         print(f"memory: 60 s simulated ({memory['samples']} samples recorded): peak RSS "
               f"{memory['peak_rss_MB']:.0f} MB (after imports {memory['import_rss_MB']:.0f} MB; target < 300 MB)")
@@ -364,14 +373,15 @@ def main() -> int:
                       f"samples, {hour['output_MB']:.0f} MB written, {hour['wall_s']:.0f} s): peak RSS "
                       f"{hour['peak_rss_MB']:.0f} MB; target < 450 MB")
                 entry["long_run_memory_1h"] = hour
-        report[name] = entry
-    print("== study (16-case single-axis sweep, whole commands)")
-    study = study_speedup(2 if args.quick else 3)
-    print(f"study: workers 1 {statistics.median(study['serial_s']):.1f} s vs workers {study['workers']} "
-          f"{statistics.median(study['parallel_s']):.1f} s -> speed-up {study['speedup_median']:.2f}x "
-          f"(min {study['speedup_min']:.2f}, max {study['speedup_max']:.2f}; target >= 1.8x on 2 cores); "
-          f"without plots {study['no_plots_speedup_median']:.2f}x")
-    report["study"] = study
+    if not args.closed_loop:
+        print("== study (16-case single-axis sweep, whole commands)")
+        study = study_speedup(2 if args.quick else 3)
+        print(f"study: workers 1 {statistics.median(study['serial_s']):.1f} s vs workers {study['workers']} "
+              f"{statistics.median(study['parallel_s']):.1f} s -> speed-up {study['speedup_median']:.2f}x "
+              f"(min {study['speedup_min']:.2f}, max {study['speedup_max']:.2f}; target >= 1.8x on 2 cores); "
+              f"without plots {study['no_plots_speedup_median']:.2f}x")
+        report["study"] = study
+    report["load_average"] = os.getloadavg()
     if args.json:
         args.json.write_text(json.dumps(report, indent=2) + "\n")
         print(f"wrote {args.json}")

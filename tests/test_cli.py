@@ -109,7 +109,7 @@ def test_interrupted_run_leaves_a_valid_partial_result(tmp_path: Path) -> None:
 
 def test_sigint_to_the_cli_leaves_a_valid_partial_result(tmp_path: Path) -> None:
     process = subprocess.Popen([sys.executable, "-m", "pneumarm.cli", "run", "step_25mm", "--out", str(tmp_path),
-                                "--set", "settle_time=120"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+                                "--set", "settle_time=600"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     deadline = time.monotonic() + 60
     output = b""
     while b"running" not in output and time.monotonic() < deadline:
@@ -119,7 +119,7 @@ def test_sigint_to_the_cli_leaves_a_valid_partial_result(tmp_path: Path) -> None
     process.communicate(timeout=60)
     assert process.returncode == 130
     summary = check_run_folder(tmp_path, ("extend",))
-    assert summary["status"] == "interrupted" and summary["simulated_time_s"] < 130.5
+    assert summary["status"] == "interrupted" and summary["simulated_time_s"] < 600.5
 
 
 def test_installed_package_runs_from_another_directory(tmp_path: Path) -> None:

@@ -401,7 +401,7 @@ def test_two_cli_runs_into_one_folder_the_second_refuses(tmp_path: Path) -> None
     import time
 
     command = [sys.executable, "-m", "pneumarm.cli", "run", "step_25mm", "--out", str(tmp_path)]
-    first = subprocess.Popen(command + ["--set", "settle_time=120"], stdout=subprocess.PIPE,
+    first = subprocess.Popen(command + ["--set", "settle_time=600"], stdout=subprocess.PIPE,
                              stderr=subprocess.STDOUT)
     try:
         deadline, output = time.monotonic() + 120, b""
