@@ -1,24 +1,27 @@
 """The closed loop as compiled code: many control periods per call, bit-identical to the Python loop.
 
 :meth:`pneumarm.simulator.Simulator.run` hands whole chunks of control periods (up to
-:data:`CHUNK_PERIODS`) to :func:`_run_chunk`, a numba function that per period senses (A/D,
-noise, faults, filters, mass-matrix diagonal and bias forces), calls the controller's compiled
-kernel, checks its duties, latches the PWM duties at carrier starts, counts valve switchings,
-calls MuJoCo's C ``mj_step`` directly (the function of the library the ``mujoco`` package
-loaded; no Python in between), runs the health check and records the sample. The arithmetic is
-the Python path's own: the same numba kernels in the same order, so recordings are equal bit for
-bit (``tests/test_native_loop.py``).
+:data:`CHUNK_PERIODS`) to :func:`_run_chunk`, a numba function that per period samples the
+run's contact monitor (MuJoCo's contacts read at their struct offsets, the monitor's own rule
+:func:`pneumarm.contacts.is_expected`, the C ``mj_contactForce``), senses (A/D, noise, faults,
+filters, mass-matrix diagonal and bias forces), calls the controller's compiled kernel, checks
+its duties, latches the PWM duties at carrier starts, counts valve switchings, calls MuJoCo's C
+``mj_step`` directly (the function of the library the ``mujoco`` package loaded; no Python in
+between), runs the health check and records the sample. The arithmetic is the Python path's
+own: the same numba kernels in the same order, so recordings and contact events are equal bit
+for bit (``tests/test_native_loop.py``).
 
 Python still does, between chunks: the reference samples of the chunk (from a
 :class:`~pneumarm.run.MotionReference` vectorised over the chunk's times, or a
 :class:`TimeReference`), the sensor noise draws (the same generators, in the same order), the
-scripted faults (chunks end at fault times), writing full recording chunks, progress and
-Ctrl-C (held while a chunk runs; the run stops after it with a valid partial recording).
+scripted faults (chunks end at fault times), merging the chunk's unexpected contacts into the
+monitor's events, writing full recording chunks, progress and Ctrl-C (held while a chunk runs;
+the run stops after it with a valid partial recording).
 
 A controller opts in with a method ``native_kernel()`` returning a :class:`NativeKernel`
 (``docs/native-loop.md``). Without it, or with an observer, or a reference callable that is
-not a :class:`TimeReference` (it may read the simulator's state each period, as the run's
-contact monitor does), the run goes through the Python loop unchanged.
+not a :class:`TimeReference` (it may read the simulator's state each period), the run goes
+through the Python loop unchanged.
 """
 
 from __future__ import annotations

@@ -14,7 +14,8 @@ Prints, for each model (single_axis, mm2_arm):
   each against the physics alone (same model, valves at fixed duties), timed in alternating
   rounds over the same simulated time, the arm with its contact monitor as in ``run_motion``:
   ``closed_loop.native_to_physics_ratio_median`` (target >= 0.9), the Python loop's
-  ``closed_loop.python_real_time_factor_median`` and the ratios' medians;
+  ``closed_loop.python_real_time_factor_median`` and the ratios' medians; the same native ratio
+  from the process's CPU time (``native_to_physics_cpu_ratio_*``) is less disturbed by other jobs;
 - the peak resident memory of a 60 s simulated run in a fresh process (target < 300 MB);
 - the study speed-up of the local backend (key ``study``): the issue's 16-case single-axis
   sweep as whole ``pneumarm sweep`` commands with ``--workers 1`` and with every core, timed
@@ -77,13 +78,18 @@ def motor_twin(model_name: str) -> mujoco.MjModel:
 
 
 def steps_per_second(model: mujoco.MjModel, ctrl: np.ndarray, steps: int) -> float:
+    return _physics_rates(model, ctrl, steps)[0]
+
+
+def _physics_rates(model: mujoco.MjModel, ctrl: np.ndarray, steps: int) -> tuple[float, float]:
+    """Steps per second of wall time and of this process's CPU time."""
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, 0)
     data.ctrl[:] = ctrl
     mujoco.mj_step(model, data, nstep=100)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     mujoco.mj_step(model, data, nstep=steps)
-    return steps / (time.perf_counter() - start)
+    return steps / (time.perf_counter() - start), steps / (time.process_time() - cpu)
 
 
 def holding_controls(model_name: str, motor: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
@@ -151,8 +157,10 @@ def closed_loop_motion(motion: str, repeats: int) -> dict[str, float]:
             "real_time_factor_min": min(factors), "control_period_s": 1e-3}
 
 
-def _timed_closed_loop(model_name: str, compiled: bool, simulated: float) -> float:
-    """Real-time factor of ``Simulator.run`` alone (set-up untimed) on the model's benchmark motion.
+def _timed_closed_loop(model_name: str, compiled: bool, simulated: float) -> tuple[float, float]:
+    """Real-time factors (wall time, CPU time) of ``Simulator.run`` alone on the model's benchmark motion.
+
+    The set-up is not timed.
 
     single_axis: the 25 mm step from mid-stroke (as ``run_step``); mm2_arm: the start of
     ``pick_and_place`` with its cascade options and its contact monitor sampled every period (as
@@ -168,9 +176,9 @@ def _timed_closed_loop(model_name: str, compiled: bool, simulated: float) -> flo
             def step(t: float, ref: Reference) -> None:
                 ref.position[0] = MID_POSITION + 0.025 if t >= step_time - 1e-12 else MID_POSITION
 
-            started = time.perf_counter()
+            started, cpu = time.perf_counter(), time.process_time()
             sim.run(simulated, TimeReference(step), compiled=compiled)
-            return simulated / (time.perf_counter() - started)
+            return simulated / (time.perf_counter() - started), simulated / (time.process_time() - cpu)
     motion = prepare_motion(find_motion("pick_and_place"), model, RunSettings())
     with Simulator(model, PwmCascadeController(**cascade_options(model))) as sim:
         start = dict(zip(model.joints, (float(x) for x in sim.joint_positions())))
@@ -179,9 +187,9 @@ def _timed_closed_loop(model_name: str, compiled: bool, simulated: float) -> flo
         sim.reset(hold_preset=True, reference=dict(zip(model.joints, sim.reference.position)))
         contacts = ContactMonitor(model.model, [j for j in model.joints if j != model.gripper], model.gripper,
                                   motion.allow_contacts)
-        started = time.perf_counter()
+        started, cpu = time.perf_counter(), time.process_time()
         sim.run(simulated, reference, contacts=contacts, compiled=compiled)
-        return simulated / (time.perf_counter() - started)
+        return simulated / (time.perf_counter() - started), simulated / (time.process_time() - cpu)
 
 
 def closed_loop_against_physics(model_name: str, rounds: int, simulated: float) -> dict[str, float]:
@@ -192,16 +200,23 @@ def closed_loop_against_physics(model_name: str, rounds: int, simulated: float) 
     for compiled in (True, False):
         _timed_closed_loop(model_name, compiled, 0.05)  # compile / load the kernels
     physics, native, python = [], [], []
+    physics_cpu, native_cpu = [], []
     CallbackDispatcher.acquire()
     try:
         for _ in range(rounds):
-            physics.append(steps_per_second(pneumatic, duties, steps) * pneumatic.opt.timestep)
-            native.append(_timed_closed_loop(model_name, True, simulated))
-            python.append(_timed_closed_loop(model_name, False, simulated))
+            wall, cpu = _physics_rates(pneumatic, duties, steps)
+            physics.append(wall * pneumatic.opt.timestep)
+            physics_cpu.append(cpu * pneumatic.opt.timestep)
+            wall, cpu = _timed_closed_loop(model_name, True, simulated)
+            native.append(wall)
+            native_cpu.append(cpu)
+            python.append(_timed_closed_loop(model_name, False, simulated)[0])
     finally:
         CallbackDispatcher.release()
     native_ratio = [n / p for n, p in zip(native, physics)]
     python_ratio = [n / p for n, p in zip(python, physics)]
+    # The same ratio from this process's CPU time: less disturbed by other jobs on the cores.
+    cpu_ratio = [n / p for n, p in zip(native_cpu, physics_cpu)]
     return {"physics_real_time_factor_median": statistics.median(physics),
             "native_real_time_factor_median": statistics.median(native),
             "python_real_time_factor_median": statistics.median(python),
@@ -209,6 +224,8 @@ def closed_loop_against_physics(model_name: str, rounds: int, simulated: float) 
             "native_to_physics_ratio_min": min(native_ratio), "native_to_physics_ratio_max": max(native_ratio),
             "python_to_physics_ratio_median": statistics.median(python_ratio),
             "native_speedup_median": statistics.median(n / p for n, p in zip(native, python)),
+            "native_to_physics_cpu_ratio_median": statistics.median(cpu_ratio),
+            "native_to_physics_cpu_ratio_min": min(cpu_ratio), "native_to_physics_cpu_ratio_max": max(cpu_ratio),
             "ratio_rounds": rounds, "ratio_simulated_s": simulated}
 
 
@@ -350,7 +367,8 @@ def main() -> int:
               f"{ratios['physics_real_time_factor_median']:.1f}x "
               f"-> native/physics {ratios['native_to_physics_ratio_median']:.2f} (min "
               f"{ratios['native_to_physics_ratio_min']:.2f}; target >= 0.9), Python/physics "
-              f"{ratios['python_to_physics_ratio_median']:.2f}")
+              f"{ratios['python_to_physics_ratio_median']:.2f}; native/physics in CPU time "
+              f"{ratios['native_to_physics_cpu_ratio_median']:.2f}")
         loop.update(ratios)
         entry["closed_loop"] = loop
         report[name] = entry
