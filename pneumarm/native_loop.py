@@ -26,12 +26,13 @@ through the Python loop unchanged.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import glob
 import hashlib
 import os
 import types as pytypes
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from functools import cache
 from typing import TYPE_CHECKING, Any
@@ -122,9 +123,36 @@ def _library_candidates() -> list[str]:
     return names
 
 
+_USER_CALLBACKS = ("control", "passive", "sensor", "contactfilter", "time")
+"""MuJoCo's global callbacks a user may install; the library checks below run without them."""
+
+
+@contextlib.contextmanager
+def _without_user_callbacks() -> Iterator[None]:
+    """Uninstall the user's MuJoCo callbacks for a moment (restored after).
+
+    The checks compile and step small models of their own; MuJoCo refuses to compile a model
+    while a Python callback is installed, and a user's callback has no business with them.
+    """
+    installed = {name: getattr(mujoco, f"get_mjcb_{name}")() for name in _USER_CALLBACKS}
+    for name in _USER_CALLBACKS:
+        getattr(mujoco, f"set_mjcb_{name}")(None)
+    try:
+        yield
+    finally:
+        for name, callback in installed.items():
+            getattr(mujoco, f"set_mjcb_{name}")(callback)
+
+
 @cache
 def _library() -> Any:
-    """The MuJoCo library the ``mujoco`` package uses, as a ``ctypes`` library (None: not found).
+    """The MuJoCo library the ``mujoco`` package uses, as a ``ctypes`` library (None: not found)."""
+    with _without_user_callbacks():
+        return _verified_library()
+
+
+def _verified_library() -> Any:
+    """The first candidate library whose ``mj_step`` is the ``mujoco`` package's.
 
     Verified by stepping a small model through its ``mj_step`` and through ``mujoco.mj_step``
     and comparing the states bit for bit.
@@ -191,6 +219,12 @@ def mj_contact_force_address() -> int:
         return 0
     function.argtypes = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p)
     function.restype = None
+    with _without_user_callbacks():
+        return _verified_contact_force(function)
+
+
+def _verified_contact_force(function: Any) -> int:
+    """The address of ``function`` if it is the package's ``mj_contactForce`` (see the caller), else 0."""
     model = mujoco.MjModel.from_xml_string("""<mujoco><worldbody><geom type="plane" size="1 1 .1"/>
       <body pos="0 0 .1"><freejoint/><geom type="box" size=".1 .1 .1" mass="1"/></body></worldbody></mujoco>""")
     data = mujoco.MjData(model)

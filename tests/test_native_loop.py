@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import signal
 import threading
@@ -14,6 +15,7 @@ import pytest
 
 from controllers import OnOffController, PwmCascadeController, SlidingModeController
 from pneumarm import native_loop
+from pneumarm.contacts import ContactMonitor
 from pneumarm.control import Measurement, Plant, Reference
 from pneumarm.errors import ControllerError, ParameterError
 from pneumarm.models import PneumaticModel, load_model, replace_parameter
@@ -477,3 +479,23 @@ def test_run_step_takes_the_compiled_loop_bit_identically(start: str, monkeypatc
     assert native.metrics == python.metrics
     for x, y in zip(_final_state(python_sim), _final_state(sim)):
         np.testing.assert_array_equal(x, y)
+
+
+def test_a_users_control_callback_does_not_stop_the_library_checks(monkeypatch: pytest.MonkeyPatch) -> None:
+    import mujoco
+
+    for check in (native_loop._library, native_loop.mj_step_address, native_loop.mj_contact_force_address):
+        monkeypatch.setattr(native_loop, check.__name__, functools.cache(check.__wrapped__))  # checked afresh
+    calls: list[float] = []
+
+    def control(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        calls.append(data.time)
+
+    with Simulator("single_axis", PwmCascadeController()) as sim:
+        mujoco.set_mjcb_control(control)  # MuJoCo refuses to compile a model while this is installed
+        try:
+            sim.run(0.01, contacts=ContactMonitor(sim.model, ["extend"], None))
+            assert mujoco.get_mjcb_control() is control  # put back after the checks
+        finally:
+            mujoco.set_mjcb_control(None)
+        assert sim.native_periods == 10 and len(calls) >= 100  # it ran in every physics step

@@ -217,21 +217,35 @@ def test_in_memory_recordings_too_large_are_refused(single_axis: object) -> None
 
 # --- divergence -----------------------------------------------------------------------------------
 def poison_after(monkeypatch: pytest.MonkeyPatch, t_poison: float, cwd: Path) -> None:
-    """Make MuJoCo diverge for real: a NaN applied force once ``t_poison`` [s] is reached."""
+    """Make MuJoCo diverge for real: a NaN applied force from the first physics step at ``t_poison`` [s] on.
+
+    MuJoCo's control callback sets it inside ``mj_step``, so it acts in the compiled closed loop as
+    in the Python loop; each simulator installs the callback while it is open.
+    """
+    import mujoco
+
     monkeypatch.chdir(cwd)  # MuJoCo writes its warning to MUJOCO_LOG.TXT in the current folder
-    original = Simulator.step
+    opened, closed = Simulator.__init__, Simulator.close
 
-    def step(self: Simulator, reference: object = None) -> None:
-        if self.time >= t_poison:
-            self.data.qfrc_applied[0] = np.nan
-        original(self, reference)
+    def poison(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        if data.time >= t_poison:
+            data.qfrc_applied[0] = np.nan
 
-    monkeypatch.setattr(Simulator, "step", step)
+    def init(self: Simulator, *args: object, **kwargs: object) -> None:
+        opened(self, *args, **kwargs)  # type: ignore[arg-type]
+        mujoco.set_mjcb_control(poison)
+
+    def close(self: Simulator) -> None:
+        mujoco.set_mjcb_control(None)
+        closed(self)
+
+    monkeypatch.setattr(Simulator, "__init__", init)
+    monkeypatch.setattr(Simulator, "close", close)
 
 
 def test_diverged_run_writes_partial_results_then_raises(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                          tmp_path_factory: pytest.TempPathFactory) -> None:
-    poison_after(monkeypatch, 2.0005, tmp_path_factory.mktemp("cwd"))
+    poison_after(monkeypatch, 2.001 - 1e-7, tmp_path_factory.mktemp("cwd"))  # the period from 2.001 s fails
     expected = rf"health check 'MuJoCo warning' failed .*BADQACC.*; partial results in {tmp_path}$"
     with pytest.raises(SimulationError, match=expected):
         run_motion("step_25mm", tmp_path, progress=None)
@@ -245,7 +259,7 @@ def test_diverged_run_writes_partial_results_then_raises(tmp_path: Path, monkeyp
 
 
 def test_diverged_run_in_memory_carries_its_result(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    poison_after(monkeypatch, 1.0005, tmp_path)
+    poison_after(monkeypatch, 1.001 - 1e-7, tmp_path)
     with pytest.raises(SimulationError) as caught:
         run_motion("step_25mm", None, progress=None)
     result = caught.value.result  # type: ignore[attr-defined]
