@@ -96,7 +96,9 @@ class TimeReference:
     Wrap a ``(t, ref) -> None`` callable that reads nothing but ``t`` (and its own constants)
     and writes ``ref``: the native loop calls it for each period of a chunk before the chunk
     runs. A callable that reads the simulator's state must not be wrapped (it then runs
-    through the Python loop, once per period).
+    through the Python loop, once per period). A subclass may override :meth:`sample_many` to
+    fill a whole chunk at once (a call per period costs a few microseconds of Python), with
+    exactly the values the calls would give (e.g. :class:`pneumarm.scenarios.StepReference`).
     """
 
     def __init__(self, function: Callable[[float, Reference], None]) -> None:
@@ -106,7 +108,10 @@ class TimeReference:
         self.function(t, ref)
 
     def sample_many(self, times: np.ndarray, ref: Reference, out: tuple[np.ndarray, ...]) -> None:
-        """Fill the rows of ``out`` (position, velocity, acceleration, mode, force) for ``times``."""
+        """Fill the rows of ``out`` (position, velocity, acceleration, mode, force) for ``times``.
+
+        On entry every row holds ``ref`` as it was before the first of ``times``.
+        """
         for k, t in enumerate(times):
             self.function(float(t), ref)
             for row, source in zip(out, (ref.position, ref.velocity, ref.acceleration, ref.mode, ref.force)):

@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from pneumarm import _validate as v
 from pneumarm.control import Controller, Reference
 from pneumarm.gains import operating_pressure
@@ -20,12 +22,32 @@ from pneumarm.native_loop import TimeReference
 from pneumarm.recording import Recording
 from pneumarm.simulator import Simulator
 
-__all__ = ["MID_HOLD", "MID_POSITION", "StepResult", "run_step"]
+__all__ = ["MID_HOLD", "MID_POSITION", "StepReference", "StepResult", "run_step"]
 
 MID_POSITION = 0.1
 """Mid-stroke position of the single-axis testbed in [m]."""
 MID_HOLD = 0.5
 """Hold before the step in the mid protocol in [s]."""
+
+
+class StepReference(TimeReference):
+    """A position step of one joint: ``start`` [m] before ``step_time`` [s], ``target`` [m] from then on.
+
+    It depends on time only, and fills a whole chunk of the compiled loop's reference samples at
+    once (:meth:`sample_many`), with the comparison and the values of a call per period.
+    """
+
+    def __init__(self, joint: int, start: float, target: float, step_time: float) -> None:
+        self.joint, self.start, self.target, self.step_time = joint, start, target, step_time
+        super().__init__(self._fill)
+
+    def _fill(self, t: float, ref: Reference) -> None:
+        # The step lands on its own control period despite round-off in accumulated time.
+        ref.position[self.joint] = self.target if t >= self.step_time - 1e-12 else self.start
+
+    def sample_many(self, times: np.ndarray, ref: Reference, out: tuple[np.ndarray, ...]) -> None:
+        """Fill the stepped joint's positions in ``out[0]`` for ``times`` (its other rows hold ``ref``)."""
+        out[0][:, self.joint] = np.where(times >= self.step_time - 1e-12, self.target, self.start)
 
 
 @dataclass(frozen=True)
@@ -63,14 +85,9 @@ def run_step(controller: Controller, start: str, step: float, *, duration: float
     target = x0 + step
     with Simulator(model, controller, **simulator_options) as sim:
         sim.reset({joint: x0}, {joint: p0}, hold_preset=preset)
-        index = sim.joints.index(joint)
         step_time = sim.time + hold
-
-        def reference(t: float, ref: Reference) -> None:
-            ref.position[index] = target if t >= step_time - 1e-12 else x0
-
-        # The reference reads only t: the compiled closed loop may sample it ahead (native_loop).
-        recording = sim.run(hold + duration, TimeReference(reference))
+        # The reference reads only t: the compiled closed loop samples it ahead (native_loop).
+        recording = sim.run(hold + duration, StepReference(sim.joints.index(joint), x0, target, step_time))
     metrics = step_metrics(recording.times, recording.signal("position", joint), step_time, x0, target,
                            recording.signal("pressure", joint))
     return StepResult(start=start, step=step, step_time=step_time, recording=recording, metrics=metrics)

@@ -46,12 +46,10 @@ import numpy as np
 from controllers import PwmCascadeController
 from pneumarm.bridge import CallbackDispatcher
 from pneumarm.contacts import ContactMonitor
-from pneumarm.control import Reference
 from pneumarm.gains import hold_duty, operating_pressure
 from pneumarm.models import available_models, load_model
-from pneumarm.native_loop import TimeReference
 from pneumarm.run import MotionReference, RunSettings, cascade_options, find_motion, prepare_motion, run_motion
-from pneumarm.scenarios import MID_HOLD, MID_POSITION, run_step
+from pneumarm.scenarios import MID_HOLD, MID_POSITION, StepReference, run_step
 from pneumarm.simulator import Simulator
 from pneumarm.trajectory import Trajectory
 
@@ -171,13 +169,9 @@ def _timed_closed_loop(model_name: str, compiled: bool, simulated: float) -> tup
         params = model.parameters["extend"]
         with Simulator(model, PwmCascadeController()) as sim:
             sim.reset({"extend": MID_POSITION}, {"extend": operating_pressure(params)}, hold_preset=True)
-            step_time = sim.time + MID_HOLD
-
-            def step(t: float, ref: Reference) -> None:
-                ref.position[0] = MID_POSITION + 0.025 if t >= step_time - 1e-12 else MID_POSITION
-
+            step = StepReference(0, MID_POSITION, MID_POSITION + 0.025, sim.time + MID_HOLD)
             started, cpu = time.perf_counter(), time.process_time()
-            sim.run(simulated, TimeReference(step), compiled=compiled)
+            sim.run(simulated, step, compiled=compiled)
             return simulated / (time.perf_counter() - started), simulated / (time.process_time() - cpu)
     motion = prepare_motion(find_motion("pick_and_place"), model, RunSettings())
     with Simulator(model, PwmCascadeController(**cascade_options(model))) as sim:
