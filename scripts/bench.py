@@ -1,6 +1,6 @@
 """Speed and memory benchmarks, measured side by side in one run.
 
-    python scripts/bench.py [--json FILE] [--quick] [--study]
+    python scripts/bench.py [--json FILE] [--quick] [--study | --closed-loop]
 
 Prints, for each model (single_axis, mm2_arm):
 - physics steps per second with the pneumatic user actuators (native callbacks) against the
@@ -9,11 +9,13 @@ Prints, for each model (single_axis, mm2_arm):
   >= 0.8);
 - the closed-loop real-time factor with the controllers at 1 kHz: the single-axis 25 mm step
   response (target >= 20x) and the arm's default motion (target >= 10x), through ``run_step`` /
-  ``run_motion`` (keys ``closed_loop.real_time_factor_*``);
+  ``run_motion``, which take the compiled closed loop (keys ``closed_loop.real_time_factor_*``);
 - the closed loop run as compiled chunks (``pneumarm.simulation.native_loop``) and through the Python loop,
   each against the physics alone (same model, valves at fixed duties), timed in alternating
-  rounds over the same simulated time: ``closed_loop.native_to_physics_ratio_median`` (target
-  >= 0.9), ``closed_loop.python_real_time_factor_median`` and the ratios' medians;
+  rounds over the same simulated time, the arm with its contact monitor as in ``run_motion``:
+  ``closed_loop.native_to_physics_ratio_median`` (target >= 0.9), the Python loop's
+  ``closed_loop.python_real_time_factor_median`` and the ratios' medians; the same native ratio
+  from the process's CPU time (``native_to_physics_cpu_ratio_*``) is less disturbed by other jobs;
 - the peak resident memory of a 60 s simulated run in a fresh process (target < 300 MB);
 - the study speed-up of the local backend (key ``study``; ``--study``: only this): the
   16-case single-axis sweep as whole ``pneumarm sweep`` commands with ``--workers 1`` and with
@@ -47,7 +49,6 @@ from pneumarm_controllers import PwmCascadeController
 
 from pneumarm.actuator.bridge import CallbackDispatcher
 from pneumarm.control.gains import hold_duty, operating_pressure
-from pneumarm.control.protocol import Reference
 from pneumarm.experiment.run import (
     MotionReference,
     RunSettings,
@@ -56,10 +57,10 @@ from pneumarm.experiment.run import (
     prepare_motion,
     run_motion,
 )
-from pneumarm.experiment.scenarios import MID_HOLD, MID_POSITION, run_step
+from pneumarm.experiment.scenarios import MID_HOLD, MID_POSITION, StepReference, run_step
 from pneumarm.model.loader import available_models, load_model
 from pneumarm.motion.trajectory import Trajectory
-from pneumarm.simulation.native_loop import TimeReference
+from pneumarm.simulation.contacts import ContactMonitor
 from pneumarm.simulation.simulator import Simulator
 
 
@@ -85,13 +86,18 @@ def motor_twin(model_name: str) -> mujoco.MjModel:
 
 
 def steps_per_second(model: mujoco.MjModel, ctrl: np.ndarray, steps: int) -> float:
+    return _physics_rates(model, ctrl, steps)[0]
+
+
+def _physics_rates(model: mujoco.MjModel, ctrl: np.ndarray, steps: int) -> tuple[float, float]:
+    """Steps per second of wall time and of this process's CPU time."""
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, 0)
     data.ctrl[:] = ctrl
     mujoco.mj_step(model, data, nstep=100)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     mujoco.mj_step(model, data, nstep=steps)
-    return steps / (time.perf_counter() - start)
+    return steps / (time.perf_counter() - start), steps / (time.process_time() - cpu)
 
 
 def holding_controls(model_name: str, motor: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
@@ -159,35 +165,35 @@ def closed_loop_motion(motion: str, repeats: int) -> dict[str, float]:
             "real_time_factor_min": min(factors), "control_period_s": 1e-3}
 
 
-def _timed_closed_loop(model_name: str, compiled: bool, simulated: float) -> float:
-    """Real-time factor of ``Simulator.run`` alone (set-up untimed) on the model's benchmark motion.
+def _timed_closed_loop(model_name: str, compiled: bool, simulated: float) -> tuple[float, float]:
+    """Real-time factors (wall time, CPU time) of ``Simulator.run`` alone on the model's benchmark motion.
+
+    The set-up is not timed.
 
     single_axis: the 25 mm step from mid-stroke (as ``run_step``); mm2_arm: the start of
-    ``pick_and_place`` with its cascade options (as ``run_motion``, without the contact monitor,
-    which samples the simulator's state each period and so keeps ``run_motion`` on the Python loop).
+    ``pick_and_place`` with its cascade options and its contact monitor sampled every period (as
+    ``run_motion``).
     """
     model = load_model(model_name)
     if model_name == "single_axis":
         params = model.parameters["extend"]
         with Simulator(model, PwmCascadeController()) as sim:
             sim.reset({"extend": MID_POSITION}, {"extend": operating_pressure(params)}, hold_preset=True)
-            step_time = sim.time + MID_HOLD
-
-            def step(t: float, ref: Reference) -> None:
-                ref.position[0] = MID_POSITION + 0.025 if t >= step_time - 1e-12 else MID_POSITION
-
-            started = time.perf_counter()
-            sim.run(simulated, TimeReference(step), compiled=compiled)
-            return simulated / (time.perf_counter() - started)
+            step = StepReference(0, MID_POSITION, MID_POSITION + 0.025, sim.time + MID_HOLD)
+            started, cpu = time.perf_counter(), time.process_time()
+            sim.run(simulated, step, compiled=compiled)
+            return simulated / (time.perf_counter() - started), simulated / (time.process_time() - cpu)
     motion = prepare_motion(find_motion("pick_and_place"), model, RunSettings())
     with Simulator(model, PwmCascadeController(**cascade_options(model))) as sim:
         start = dict(zip(model.joints, (float(x) for x in sim.joint_positions())))
         reference = MotionReference(Trajectory(motion, start), model.joints, model.gripper)
         reference(0.0, sim.reference)
         sim.reset(hold_preset=True, reference=dict(zip(model.joints, sim.reference.position)))
-        started = time.perf_counter()
-        sim.run(simulated, reference, compiled=compiled)
-        return simulated / (time.perf_counter() - started)
+        contacts = ContactMonitor(model.model, [j for j in model.joints if j != model.gripper], model.gripper,
+                                  motion.allow_contacts)
+        started, cpu = time.perf_counter(), time.process_time()
+        sim.run(simulated, reference, contacts=contacts, compiled=compiled)
+        return simulated / (time.perf_counter() - started), simulated / (time.process_time() - cpu)
 
 
 def closed_loop_against_physics(model_name: str, rounds: int, simulated: float) -> dict[str, float]:
@@ -198,16 +204,23 @@ def closed_loop_against_physics(model_name: str, rounds: int, simulated: float) 
     for compiled in (True, False):
         _timed_closed_loop(model_name, compiled, 0.05)  # compile / load the kernels
     physics, native, python = [], [], []
+    physics_cpu, native_cpu = [], []
     CallbackDispatcher.acquire()
     try:
         for _ in range(rounds):
-            physics.append(steps_per_second(pneumatic, duties, steps) * pneumatic.opt.timestep)
-            native.append(_timed_closed_loop(model_name, True, simulated))
-            python.append(_timed_closed_loop(model_name, False, simulated))
+            wall, cpu = _physics_rates(pneumatic, duties, steps)
+            physics.append(wall * pneumatic.opt.timestep)
+            physics_cpu.append(cpu * pneumatic.opt.timestep)
+            wall, cpu = _timed_closed_loop(model_name, True, simulated)
+            native.append(wall)
+            native_cpu.append(cpu)
+            python.append(_timed_closed_loop(model_name, False, simulated)[0])
     finally:
         CallbackDispatcher.release()
     native_ratio = [n / p for n, p in zip(native, physics)]
     python_ratio = [n / p for n, p in zip(python, physics)]
+    # The same ratio from this process's CPU time: less disturbed by other jobs on the cores.
+    cpu_ratio = [n / p for n, p in zip(native_cpu, physics_cpu)]
     return {"physics_real_time_factor_median": statistics.median(physics),
             "native_real_time_factor_median": statistics.median(native),
             "python_real_time_factor_median": statistics.median(python),
@@ -215,6 +228,8 @@ def closed_loop_against_physics(model_name: str, rounds: int, simulated: float) 
             "native_to_physics_ratio_min": min(native_ratio), "native_to_physics_ratio_max": max(native_ratio),
             "python_to_physics_ratio_median": statistics.median(python_ratio),
             "native_speedup_median": statistics.median(n / p for n, p in zip(native, python)),
+            "native_to_physics_cpu_ratio_median": statistics.median(cpu_ratio),
+            "native_to_physics_cpu_ratio_min": min(cpu_ratio), "native_to_physics_cpu_ratio_max": max(cpu_ratio),
             "ratio_rounds": rounds, "ratio_simulated_s": simulated}
 
 
@@ -231,7 +246,8 @@ print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, recording.siz
 
 
 def peak_memory(model_name: str) -> dict[str, float]:
-    baseline = subprocess.run([sys.executable, "-c", "import resource, pneumarm.simulation.simulator, pneumarm_controllers;"
+    baseline = subprocess.run([sys.executable, "-c",
+                               "import resource, pneumarm.simulation.simulator, pneumarm_controllers;"
                                "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)"],
                               capture_output=True, text=True, check=True)
     out = subprocess.run([sys.executable, "-c", PEAK_MEMORY_CHILD, model_name], capture_output=True,
@@ -408,6 +424,8 @@ def main() -> int:
     parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     parser.add_argument("--quick", action="store_true", help="fewer rounds (smoke test)")
     parser.add_argument("--study", action="store_true", help="only the study speed-up (key study)")
+    parser.add_argument("--closed-loop", action="store_true",
+                        help="only the physics and closed-loop figures (no memory or study runs)")
     args = parser.parse_args()
     rounds, steps, repeats = (3, 20000, 2) if args.quick else (9, 100000, 5)
     report: dict[str, object] = {"mujoco_version": mujoco.__version__}
@@ -441,9 +459,13 @@ def main() -> int:
               f"{ratios['physics_real_time_factor_median']:.1f}x "
               f"-> native/physics {ratios['native_to_physics_ratio_median']:.2f} (min "
               f"{ratios['native_to_physics_ratio_min']:.2f}; target >= 0.9), Python/physics "
-              f"{ratios['python_to_physics_ratio_median']:.2f}")
+              f"{ratios['python_to_physics_ratio_median']:.2f}; native/physics in CPU time "
+              f"{ratios['native_to_physics_cpu_ratio_median']:.2f}")
         loop.update(ratios)
         entry["closed_loop"] = loop
+        report[name] = entry
+        if args.closed_loop:
+            continue
         memory = peak_memory(name)
         print(f"memory: 60 s simulated ({memory['samples']} samples recorded): peak RSS "
               f"{memory['peak_rss_MB']:.0f} MB (after imports {memory['import_rss_MB']:.0f} MB; target < 300 MB)")
@@ -462,10 +484,12 @@ def main() -> int:
                       f"{hour['peak_rss_MB']:.0f} MB; target < 450 MB")
                 entry["long_run_memory_1h"] = hour
         report[name] = entry
-    print("== study (16-case single-axis sweep, whole commands)")
-    study = study_speedup(2 if args.quick else 3)
-    print_study(study)
-    report["study"] = study
+    if not args.closed_loop:
+        print("== study (16-case single-axis sweep, whole commands)")
+        study = study_speedup(2 if args.quick else 3)
+        print_study(study)
+        report["study"] = study
+    report["load_average"] = os.getloadavg()
     if args.json:
         args.json.write_text(json.dumps(report, indent=2) + "\n")
         print(f"wrote {args.json}")

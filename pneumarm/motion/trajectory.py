@@ -24,10 +24,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pneumarm import _validate as v
+from pneumarm.control.protocol import MODE_FORCE, MODE_VENT, Reference
 from pneumarm.errors import ParameterError
 from pneumarm.motion.script import FaultStep, GripStep, Motion, MoveStep, ReleaseStep
 
-__all__ = ["Segment", "Trajectory", "minimum_jerk"]
+__all__ = ["MotionReference", "Segment", "Trajectory", "minimum_jerk"]
 
 GRIPPER_OPEN = "open"
 GRIPPER_GRIP = "grip"
@@ -288,3 +289,21 @@ class Trajectory:
 
 def _named(joints: tuple[str, ...], values: NDArray[np.float64]) -> Mapping[str, float]:
     return types.MappingProxyType({name: float(value) for name, value in zip(joints, values, strict=True)})
+
+
+class MotionReference:
+    """Fills a :class:`Reference` from a trajectory (and the gripper's grip/release commands)."""
+
+    def __init__(self, trajectory: Trajectory, joints: tuple[str, ...], gripper: str | None) -> None:
+        if trajectory.joints != joints:
+            raise ParameterError(f"trajectory joints {trajectory.joints} must equal {joints}")
+        self.trajectory = trajectory
+        self.gripper = joints.index(gripper) if gripper in joints else -1
+
+    def __call__(self, t: float, ref: Reference) -> None:
+        self.trajectory.sample_into(t, ref.position, ref.velocity, ref.acceleration)
+        if self.gripper >= 0:
+            mode, force = self.trajectory.gripper_command(t)
+            ref.mode[self.gripper] = MODE_FORCE if mode == "grip" else MODE_VENT
+            # The gripper joint is the finger opening: a grip force acts towards negative travel.
+            ref.force[self.gripper] = -force

@@ -1,34 +1,38 @@
 """The closed loop as compiled code: many control periods per call, bit-identical to the Python loop.
 
 :meth:`pneumarm.simulation.simulator.Simulator.run` hands whole chunks of control periods (up to
-:data:`CHUNK_PERIODS`) to :func:`_run_chunk`, a numba function that per period senses (A/D,
-noise, faults, filters, mass-matrix diagonal and bias forces), calls the controller's compiled
-kernel, checks its duties, latches the PWM duties at carrier starts, counts valve switchings,
-calls MuJoCo's C ``mj_step`` directly (the function of the library the ``mujoco`` package
-loaded; no Python in between), runs the health check and records the sample. The arithmetic is
-the Python path's own: the same numba kernels in the same order, so recordings are equal bit for
-bit (``tests/simulation/test_native_loop.py``).
+:data:`CHUNK_PERIODS`) to :func:`_run_chunk`, a numba function that per period samples the
+run's contact monitor (MuJoCo's contacts read at their struct offsets, the monitor's own rule
+:func:`pneumarm.simulation.contacts.is_expected`, the C ``mj_contactForce``), senses (A/D, noise, faults,
+filters, mass-matrix diagonal and bias forces), calls the controller's compiled kernel, checks
+its duties, latches the PWM duties at carrier starts, counts valve switchings, calls MuJoCo's C
+``mj_step`` directly (the function of the library the ``mujoco`` package loaded; no Python in
+between), runs the health check and records the sample. The arithmetic is the Python path's
+own: the same numba kernels in the same order, so recordings and contact events are equal bit
+for bit (``tests/simulation/test_native_loop.py``).
 
 Python still does, between chunks: the reference samples of the chunk (from a
-:class:`~pneumarm.experiment.run.MotionReference` vectorised over the chunk's times, or a
+:class:`~pneumarm.motion.trajectory.MotionReference` vectorised over the chunk's times, or a
 :class:`TimeReference`), the sensor noise draws (the same generators, in the same order), the
-scripted faults (chunks end at fault times), writing full recording chunks, progress and
-Ctrl-C (held while a chunk runs; the run stops after it with a valid partial recording).
+scripted faults (chunks end at fault times), merging the chunk's unexpected contacts into the
+monitor's events, writing full recording chunks, progress and Ctrl-C (held while a chunk runs;
+the run stops after it with a valid partial recording).
 
 A controller opts in with a method ``native_kernel()`` returning a :class:`NativeKernel`
 (``docs/native-loop.md``). Without it, or with an observer, or a reference callable that is
-not a :class:`TimeReference` (it may read the simulator's state each period, as the run's
-contact monitor does), the run goes through the Python loop unchanged.
+not a :class:`TimeReference` (it may read the simulator's state each period), the run goes
+through the Python loop unchanged.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import glob
 import hashlib
 import os
 import types as pytypes
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from functools import cache
 from typing import TYPE_CHECKING, Any
@@ -43,8 +47,10 @@ from numba.extending import intrinsic
 from pneumarm.actuator import struct_layout as _layout
 from pneumarm.control.protocol import MODE_FORCE, MODE_POSITION, MODE_VENT, Reference
 from pneumarm.errors import ControllerError, ParameterError, SimulationError
+from pneumarm.motion.trajectory import MotionReference
 from pneumarm.physics.pwm import count_valve_switches, latch_duties, valve_states
 from pneumarm.simulation import health
+from pneumarm.simulation.contacts import ContactMonitor, is_expected
 from pneumarm.simulation.sensors import _quantise_and_filter, _sensor_faults, gather
 
 if TYPE_CHECKING:
@@ -56,8 +62,12 @@ CHUNK_PERIODS = 500
 """Most control periods per compiled call (0.5 s at 1 kHz): Ctrl-C and progress wait at most
 this long, and the per-chunk Python work (references, noise, bookkeeping) is spread over it."""
 
+CONTACT_HITS = 4 * CHUNK_PERIODS
+"""Unexpected contacts a chunk holds before it hands them to the contact monitor (it ends early
+when full; the buffer grows if one state alone has more contacts)."""
+
 # Status codes of a chunk (result[0]).
-DONE, BAD_DUTY, UNHEALTHY, TIME_DRIFT = range(4)
+DONE, BAD_DUTY, UNHEALTHY, TIME_DRIFT, NO_ROOM = range(5)
 _COMMAND, _POSITION, _VELOCITY, _PRESSURE, _DUTY, _VALVE, _AIR = range(7)
 
 
@@ -88,7 +98,9 @@ class TimeReference:
     Wrap a ``(t, ref) -> None`` callable that reads nothing but ``t`` (and its own constants)
     and writes ``ref``: the native loop calls it for each period of a chunk before the chunk
     runs. A callable that reads the simulator's state must not be wrapped (it then runs
-    through the Python loop, once per period).
+    through the Python loop, once per period). A subclass may override :meth:`sample_many` to
+    fill a whole chunk at once (a call per period costs a few microseconds of Python), with
+    exactly the values the calls would give (e.g. :class:`pneumarm.experiment.scenarios.StepReference`).
     """
 
     def __init__(self, function: Callable[[float, Reference], None]) -> None:
@@ -98,7 +110,10 @@ class TimeReference:
         self.function(t, ref)
 
     def sample_many(self, times: np.ndarray, ref: Reference, out: tuple[np.ndarray, ...]) -> None:
-        """Fill the rows of ``out`` (position, velocity, acceleration, mode, force) for ``times``."""
+        """Fill the rows of ``out`` (position, velocity, acceleration, mode, force) for ``times``.
+
+        On entry every row holds ``ref`` as it was before the first of ``times``.
+        """
         for k, t in enumerate(times):
             self.function(float(t), ref)
             for row, source in zip(out, (ref.position, ref.velocity, ref.acceleration, ref.mode, ref.force)):
@@ -115,12 +130,39 @@ def _library_candidates() -> list[str]:
     return names
 
 
-@cache
-def mj_step_address() -> int:
-    """Address of the C ``mj_step`` of the MuJoCo library the ``mujoco`` package uses (0: none).
+_USER_CALLBACKS = ("control", "passive", "sensor", "contactfilter", "time")
+"""MuJoCo's global callbacks a user may install; the library checks below run without them."""
 
-    Verified by stepping a small model through it and through ``mujoco.mj_step`` and comparing
-    the states bit for bit.
+
+@contextlib.contextmanager
+def _without_user_callbacks() -> Iterator[None]:
+    """Uninstall the user's MuJoCo callbacks for a moment (restored after).
+
+    The checks compile and step small models of their own; MuJoCo refuses to compile a model
+    while a Python callback is installed, and a user's callback has no business with them.
+    """
+    installed = {name: getattr(mujoco, f"get_mjcb_{name}")() for name in _USER_CALLBACKS}
+    for name in _USER_CALLBACKS:
+        getattr(mujoco, f"set_mjcb_{name}")(None)
+    try:
+        yield
+    finally:
+        for name, callback in installed.items():
+            getattr(mujoco, f"set_mjcb_{name}")(callback)
+
+
+@cache
+def _library() -> Any:
+    """The MuJoCo library the ``mujoco`` package uses, as a ``ctypes`` library (None: not found)."""
+    with _without_user_callbacks():
+        return _verified_library()
+
+
+def _verified_library() -> Any:
+    """The first candidate library whose ``mj_step`` is the ``mujoco`` package's.
+
+    Verified by stepping a small model through its ``mj_step`` and through ``mujoco.mj_step``
+    and comparing the states bit for bit.
     """
     for path in _library_candidates():
         try:
@@ -141,12 +183,77 @@ def mj_step_address() -> int:
         mujoco.mj_step(model, theirs, nstep=50)
         same = np.array_equal(ours.qpos, theirs.qpos) and np.array_equal(ours.qvel, theirs.qvel)
         if same and ours.time == theirs.time:
-            return int(ctypes.cast(function, ctypes.c_void_p).value or 0)
-    return 0
+            return library
+    return None
 
 
-@intrinsic
-def _call_step(typingctx: Any, function: Any, model: Any, data: Any) -> Any:
+def _address(function: Any) -> int:
+    return int(ctypes.cast(function, ctypes.c_void_p).value or 0)
+
+
+@cache
+def mj_step_address() -> int:
+    """Address of the C ``mj_step`` of the MuJoCo library the ``mujoco`` package uses (0: none)."""
+    library = _library()
+    return _address(library.mj_step) if library is not None else 0
+
+
+@cache
+def contact_layout() -> np.ndarray:
+    """Byte offsets to read contacts natively.
+
+    [mjData.ncon, mjData.contact, sizeof(mjContact), mjContact.geom1, mjContact.geom2].
+    """
+    return np.array([_layout.field_offset("mjData", "ncon"), _layout.field_offset("mjData", "contact"),
+                     ctypes.sizeof(_layout._named_structure("mjContact")),
+                     _layout.field_offset("mjContact", "geom1"), _layout.field_offset("mjContact", "geom2")],
+                    dtype=np.int64)
+
+
+@cache
+def mj_contact_force_address() -> int:
+    """Address of the C ``mj_contactForce`` of that library (0: none, or contacts cannot be read).
+
+    Verified on a box resting on a plane: the contacts read at :func:`contact_layout` and the
+    forces computed through the address equal those of the ``mujoco`` package bit for bit.
+    """
+    library = _library()
+    if library is None:
+        return 0
+    try:
+        function = library.mj_contactForce
+    except AttributeError:
+        return 0
+    function.argtypes = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p)
+    function.restype = None
+    with _without_user_callbacks():
+        return _verified_contact_force(function)
+
+
+def _verified_contact_force(function: Any) -> int:
+    """The address of ``function`` if it is the package's ``mj_contactForce`` (see the caller), else 0."""
+    model = mujoco.MjModel.from_xml_string("""<mujoco><worldbody><geom type="plane" size="1 1 .1"/>
+      <body pos="0 0 .1"><freejoint/><geom type="box" size=".1 .1 .1" mass="1"/></body></worldbody></mujoco>""")
+    data = mujoco.MjData(model)
+    mujoco.mj_step(model, data, nstep=20)
+    ncon_at, contact_at, size, geom1_at, geom2_at = (int(x) for x in contact_layout())
+    ncon = ctypes.c_int.from_address(data._address + ncon_at).value
+    base = ctypes.c_void_p.from_address(data._address + contact_at).value or 0
+    if ncon != data.ncon or ncon < 1:
+        return 0
+    ours, theirs = np.zeros(6), np.zeros(6)
+    for i in range(ncon):
+        g1 = ctypes.c_int.from_address(base + i * size + geom1_at).value
+        g2 = ctypes.c_int.from_address(base + i * size + geom2_at).value
+        function(model._address, data._address, i, ours.ctypes.data)
+        mujoco.mj_contactForce(model, data, i, theirs)
+        contact = data.contact[i]
+        if (g1, g2) != (contact.geom1, contact.geom2) or not np.array_equal(ours, theirs) or not ours.any():
+            return 0
+    return _address(function)
+
+
+def _call_step_typing(typingctx: Any, function: Any, model: Any, data: Any) -> Any:
     """Call the C function ``void f(const mjModel*, mjData*)`` at address ``function``."""
     def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         pointer = ir.IntType(8).as_pointer()
@@ -155,6 +262,45 @@ def _call_step(typingctx: Any, function: Any, model: Any, data: Any) -> Any:
         builder.call(target, [builder.inttoptr(args[1], pointer), builder.inttoptr(args[2], pointer)])
         return context.get_dummy_value()
     return types.void(types.intp, types.intp, types.intp), codegen
+
+
+_call_step: Any = intrinsic(_call_step_typing)  # typed Any: mypy cannot see an intrinsic's call
+
+
+def _call_contact_force_typing(typingctx: Any, function: Any, model: Any, data: Any, index: Any, result: Any) -> Any:
+    """Call ``void mj_contactForce(const mjModel*, const mjData*, int id, mjtNum result[6])`` at ``function``."""
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        pointer = ir.IntType(8).as_pointer()
+        kind = ir.FunctionType(ir.VoidType(), [pointer, pointer, ir.IntType(32), pointer])
+        target = builder.inttoptr(args[0], kind.as_pointer())
+        builder.call(target, [builder.inttoptr(args[1], pointer), builder.inttoptr(args[2], pointer),
+                              builder.trunc(args[3], ir.IntType(32)), builder.inttoptr(args[4], pointer)])
+        return context.get_dummy_value()
+    return types.void(types.intp, types.intp, types.intp, types.intp, types.intp), codegen
+
+
+_call_contact_force: Any = intrinsic(_call_contact_force_typing)
+
+
+def _load_i32_typing(typingctx: Any, address: Any) -> Any:
+    """The C int at ``address``."""
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        value = builder.load(builder.inttoptr(args[0], ir.PointerType(ir.IntType(32))))
+        return builder.sext(value, ir.IntType(64))
+    return types.int64(types.intp), codegen
+
+
+_load_i32: Any = intrinsic(_load_i32_typing)
+
+
+def _load_i64_typing(typingctx: Any, address: Any) -> Any:
+    """The 64-bit integer (a pointer) at ``address``."""
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        return builder.load(builder.inttoptr(args[0], ir.PointerType(ir.IntType(64))))
+    return types.int64(types.intp), codegen
+
+
+_load_i64: Any = intrinsic(_load_i64_typing)
 
 
 # --- the chunk ------------------------------------------------------------------------------------
@@ -183,6 +329,38 @@ def _sense(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, mass: np.ndarray
                          steps[0], steps[1], steps[2])
     gather(mass, madr, inertia)
     gather(qfrc_bias, dof_index, bias_force)
+
+
+@njit(cache=True)
+def _scan_contacts(model: int, data: int, time: float, contacts: tuple[Any, ...]) -> bool:
+    """:meth:`pneumarm.simulation.contacts.ContactMonitor.sample` up to the events, appended to a buffer.
+
+    Each unexpected contact of the present state goes to the buffer: its geoms, the time [s] and
+    the magnitude of its normal force [N].
+
+    Returns False, and appends nothing, if the buffer has no room for every contact of the state
+    (``hits[1]`` = their number).
+    """
+    _, layout, function, geom_body, arm, finger, free, tool, xpos, site_xpos, force, geoms, values, hits = contacts
+    ncon = _load_i32(data + layout[0])
+    if hits[0] + ncon > geoms.shape[0]:
+        hits[1] = ncon
+        return False
+    base = _load_i64(data + layout[1])
+    for i in range(ncon):
+        address = base + i * layout[2]
+        g1 = _load_i32(address + layout[3])
+        g2 = _load_i32(address + layout[4])
+        if is_expected(geom_body[g1], geom_body[g2], arm, finger, free, tool, xpos, site_xpos):
+            continue
+        _call_contact_force(function, model, data, i, force.ctypes.data)
+        h = hits[0]
+        geoms[h, 0] = g1
+        geoms[h, 1] = g2
+        values[h, 0] = time
+        values[h, 1] = abs(force[0])
+        hits[0] = h + 1
+    return True
 
 
 _KERNEL: Any = None
@@ -222,11 +400,12 @@ def _chunk_template(key: str) -> Any:
                    sensing: tuple[Any, ...], draws: np.ndarray, fault_draws: np.ndarray, pwm: tuple[np.ndarray, ...],
                    counters: np.ndarray, settings: tuple[Any, ...], limits: tuple[np.ndarray, ...],
                    recording: tuple[np.ndarray, np.ndarray, np.ndarray], record: tuple[int, int, int, int],
-                   result: np.ndarray, failure: np.ndarray) -> None:
+                   contacts: tuple[Any, ...], result: np.ndarray, failure: np.ndarray) -> None:
         """Run up to ``periods`` control periods; see :meth:`pneumarm.simulation.simulator.Simulator.step`.
 
         ``counters`` = [tick, physics step, noise draws used, fault draws used]; ``result`` =
-        [status, periods done, samples written, index]; ``failure`` = [value, end time, health code].
+        [status, periods done, samples written, index]; ``failure`` = [value, end time, health code];
+        ``contacts``: see :func:`_scan_contacts` (its first item False: no contact monitor).
         """
         ref_x, ref_v, ref_a, ref_mode, ref_force = refs
         qpos, qvel, act, ctrl, mass, qfrc_bias, warnings, warnings_before = mujoco_arrays
@@ -247,6 +426,9 @@ def _chunk_template(key: str) -> Any:
         for k in range(periods):
             if clock[0] != times[k]:
                 result[0] = TIME_DRIFT
+                return
+            if contacts[0] and not _scan_contacts(model, data, clock[0], contacts):
+                result[0] = NO_ROOM
                 return
             row = -1
             if recording_on and (k_first + k) % every == 0:
@@ -292,7 +474,7 @@ def _chunk_template(key: str) -> Any:
                         ctrl[actuators[j]] = valve_duty[j]
                 count_valve_switches(clock[0], timestep, chunk, valve_duty, carrier, valve_state, switches)
                 for _ in range(chunk):
-                    _call_step(step_function, model, data)  # type: ignore[call-arg]  # an intrinsic
+                    _call_step(step_function, model, data)
                 counters[1] += chunk
                 remaining -= chunk
             counters[0] += 1
@@ -358,7 +540,7 @@ def _sample_trajectory(times: np.ndarray, starts: np.ndarray, rates: np.ndarray,
 
 
 class _MotionSampler:
-    """Vectorised samples of a :class:`pneumarm.experiment.run.MotionReference` (trajectory and gripper)."""
+    """Vectorised samples of a :class:`pneumarm.motion.trajectory.MotionReference` (trajectory and gripper)."""
 
     def __init__(self, reference: Any) -> None:
         trajectory = reference.trajectory
@@ -375,6 +557,8 @@ class _MotionSampler:
         self.grip_modes = np.array([MODE_FORCE if mode == "grip" else MODE_VENT for mode, _ in commands],
                                    dtype=np.int64)
         self.grip_forces = np.array([force for _, force in commands], dtype=float)
+        if not commands:  # never gripped: open all along (a command that is never reached)
+            self.grip_times, self.grip_modes, self.grip_forces = np.array([np.inf]), np.array([MODE_VENT]), np.zeros(1)
 
     def sample_many(self, times: np.ndarray, ref: Reference, out: tuple[np.ndarray, ...]) -> None:
         x, v, a, mode, force = out
@@ -392,8 +576,6 @@ def _sampler(reference: Any) -> Any:
     """An object with ``sample_many`` for ``reference``, or None if it cannot be sampled ahead."""
     if reference is None or isinstance(reference, TimeReference):
         return reference
-    from pneumarm.experiment.run import MotionReference
-
     if type(reference) is MotionReference:
         return _MotionSampler(reference)
     return None
@@ -404,10 +586,13 @@ def _sampler(reference: Any) -> Any:
 class NativeRun:
     """Runs a simulator's control periods in compiled chunks (built by :func:`plan`)."""
 
-    def __init__(self, sim: Simulator, sampler: Any, step_function: int) -> None:
+    def __init__(self, sim: Simulator, sampler: Any, step_function: int, monitor: ContactMonitor | None = None,
+                 contact_force: int = 0) -> None:
         self.sim = sim
         self.sampler = sampler
         self.step_function = step_function
+        self.monitor = monitor
+        self._contact_force = contact_force
         d, p = sim.data, sim.pneumatic
         self.clock = np.ctypeslib.as_array(
             (ctypes.c_double * 1).from_address(d._address + _layout.field_offset("mjData", "time")))
@@ -430,6 +615,32 @@ class NativeRun:
             np.zeros((CHUNK_PERIODS, n), dtype=np.int64), np.zeros((CHUNK_PERIODS, n)))
         self.times = np.zeros(CHUNK_PERIODS)
         self._no_draws = np.zeros((1, 3, n))
+        self.contacts = self._contact_buffers(CONTACT_HITS if monitor is not None else 0)
+
+    def _contact_buffers(self, capacity: int) -> tuple[Any, ...]:
+        """The contact monitor's part of the chunk's arguments, with room for ``capacity`` hits."""
+        d, monitor = self.sim.data, self.monitor
+        if monitor is None:  # the same types, so one compiled loop serves runs with and without
+            nothing = np.zeros(0, dtype=bool)
+            tables: tuple[Any, ...] = (np.zeros(0, dtype=np.int64), nothing, nothing, nothing, -1)
+        else:
+            tables = (monitor.geom_body, monitor.arm, monitor.finger, monitor.free, int(monitor.tool))
+        return (monitor is not None, contact_layout(), self._contact_force, *tables, d.xpos, d.site_xpos,
+                np.zeros(6), np.zeros((capacity, 2), dtype=np.int64), np.zeros((capacity, 2)),
+                np.zeros(2, dtype=np.int64))
+
+    def _hand_back_contacts(self, done: int) -> bool:
+        """Give the chunk's unexpected contacts to the monitor, in order; True if the buffer must grow."""
+        if self.monitor is None:
+            return False
+        geoms, values, hits = self.contacts[-3:]
+        for h in range(int(hits[0])):
+            self.monitor.add(int(geoms[h, 0]), int(geoms[h, 1]), float(values[h, 0]), float(values[h, 1]))
+        hits[0] = 0
+        if int(self.result[0]) == NO_ROOM and done == 0:  # one state has more contacts than the buffer holds
+            self.contacts = self._contact_buffers(max(2 * len(geoms), 2 * int(hits[1])))
+            return True
+        return False
 
     def period_times(self, periods: int) -> np.ndarray:
         """Start times of the next ``periods`` control periods as MuJoCo will accumulate them."""
@@ -442,7 +653,8 @@ class NativeRun:
 
         Returns:
             ``(periods done, samples written, status)`` with status "ok", "drift" (stop using the
-            native loop) or a raised error.
+            native loop), "room" (nothing done: the contact buffer was too small and has grown; call
+            again) or a raised error.
         """
         sim = self.sim
         times = self.period_times(periods)
@@ -493,12 +705,13 @@ class NativeRun:
         chunk_function(kernel.kernel)(self.step_function, sim.model._address, sim.data._address, kernel.state, periods,
                    times, refs, self.mujoco_arrays, self.clock, self.index, self.meas, sensing, draws, fault_draws,
                    pwm, self.counters, settings, self.limits, recording, (sampling, every, first, row),
-                   self.result, self.failure)
+                   self.contacts, self.result, self.failure)
         if kernel.finish is not None:
             kernel.finish()
         sim._tick = int(self.counters[0])
         sim._physics_step = int(self.counters[1])
         done, rows, status = int(self.result[1]), int(self.result[2]), int(self.result[0])
+        grow = self._hand_back_contacts(done)
         used, fault_used = int(self.counters[2]), int(self.counters[3])
         if noise_state is not None and used < sensed:  # stopped early: leave the generator where Python would
             sensors._rng.bit_generator.state = noise_state
@@ -510,7 +723,7 @@ class NativeRun:
                 sensors._fault_rng.standard_normal((fault_used, 3, n))
         if fault_used and sensors._fault_noisy:
             sensors._draws[:] = fault_draws[fault_used - 1]
-        last = done - 1 if status in (DONE, TIME_DRIFT) else done
+        last = done - 1 if status in (DONE, TIME_DRIFT, NO_ROOM) else done
         if last >= 0 and self.sampler is not None:
             for r, target in zip(refs, (ref.position, ref.velocity, ref.acceleration, ref.mode, ref.force)):
                 target[:] = r[min(last, periods - 1)]
@@ -526,7 +739,7 @@ class NativeRun:
             raise SimulationError(health.failure_message(int(self.failure[2]), int(self.result[3]),
                                                          float(self.failure[0]), float(self.clock[0]),
                                                          sim.health_limits, sim.model, sim.timestep, sim.warnings))
-        return done, rows, "drift" if status == TIME_DRIFT else "ok"
+        return done, rows, "drift" if status == TIME_DRIFT else "room" if grow else "ok"
 
 
 def _controller_error(sim: Simulator, joint: int, value: float) -> Exception:
@@ -535,7 +748,7 @@ def _controller_error(sim: Simulator, joint: int, value: float) -> Exception:
                            f"t = {sim.data.time:.6f} s: must be a finite number in [0, 1]")
 
 
-def plan(sim: Simulator, reference: Any, observer: Any) -> NativeRun | None:
+def plan(sim: Simulator, reference: Any, observer: Any, contacts: ContactMonitor | None = None) -> NativeRun | None:
     """A native driver for this run, or None when the run must go through the Python loop."""
     if observer is not None or not sim.native:
         return None
@@ -552,7 +765,8 @@ def plan(sim: Simulator, reference: Any, observer: Any) -> NativeRun | None:
     if reference is not None and sampler is None:
         return None
     address = mj_step_address()
-    if not address:
+    contact_force = mj_contact_force_address() if contacts is not None else 0
+    if not address or (contacts is not None and not contact_force):
         return None
-    return NativeRun(sim, sampler, address)
+    return NativeRun(sim, sampler, address, contacts, contact_force)
 

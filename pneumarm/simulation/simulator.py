@@ -30,6 +30,7 @@ from pneumarm.model.preflight import check_timestep
 from pneumarm.motion.script import FaultStep
 from pneumarm.physics.pwm import count_valve_switches, latch_duties, valve_states
 from pneumarm.simulation import health, native_loop
+from pneumarm.simulation.contacts import ContactMonitor
 from pneumarm.simulation.recording import SIGNALS, Recording, TimeseriesWriter, _sigint_held
 from pneumarm.simulation.sensors import SensorFrontEnd, SensorSettings, gather
 
@@ -425,7 +426,8 @@ class Simulator:
                                                          self.timestep, self.warnings))
 
     def run(self, duration: float, reference: ReferenceSource | None = None, *,
-            record: bool = True, record_period: float | None = None, record_to: str | Path | None = None,
+            contacts: ContactMonitor | None = None, record: bool = True, record_period: float | None = None,
+            record_to: str | Path | None = None,
             progress: Callable[[float, float], None] | None = None,
             observer: Observer | None = None, observer_period: float = 1.0 / 30.0,
             compiled: bool = True) -> Recording:
@@ -436,6 +438,8 @@ class Simulator:
                 :data:`MAX_CONTROL_PERIODS` of them.
             reference: Called each period to fill ``self.reference`` for the current time;
                 default: hold the reference set at reset.
+            contacts: Sampled at the start of each period, after the reference (the run's
+                unexpected contacts end up in ``contacts.events``).
             record: Keep time series (False: only an empty recording is returned).
             record_period: Time between samples in [s], an integer multiple of the control
                 period (default: every control period).
@@ -445,9 +449,10 @@ class Simulator:
             observer: Called every ``observer_period`` [s] of simulated time (e.g. a live view).
             compiled: Run chunks of control periods as compiled code (:mod:`pneumarm.simulation.native_loop`)
                 when the controller has a ``native_kernel`` and the reference is None, a
-                :class:`~pneumarm.experiment.run.MotionReference` or a
-                :class:`~pneumarm.simulation.native_loop.TimeReference`, and there is no observer; the
-                results are the same bit for bit. False: always the Python loop.
+                :class:`~pneumarm.motion.trajectory.MotionReference` or a
+                :class:`~pneumarm.simulation.native_loop.TimeReference`, and there is no observer (the
+                contact monitor is sampled inside the compiled loop); the results, and the
+                contact events, are the same bit for bit. False: always the Python loop.
 
         A KeyboardInterrupt stops the run early (``status`` "interrupted"), a
         :class:`SimulationError` too (``status`` "diverged", ``failure`` its message); either
@@ -474,7 +479,7 @@ class Simulator:
         observe_every = max(1, round(observer_period / self.control_period))
         ref = self.reference
         t_start = rec.start_time = rec.end_time = d.time
-        fast = native_loop.plan(self, reference, observer) if compiled else None
+        fast = native_loop.plan(self, reference, observer, contacts) if compiled else None
         self.native_periods = 0
         k = 0
         try:
@@ -490,7 +495,7 @@ class Simulator:
                             done, _, how = fast.chunk(k, min(ticks - k, native_loop.CHUNK_PERIODS), every,
                                                       rec, record)
                             k += done
-                        if how == "drift" or not done:  # continue in the Python loop
+                        if how == "drift" or (not done and how != "room"):  # continue in the Python loop
                             fast = None
                         if progress is not None and wallclock.monotonic() >= next_report:
                             progress(d.time - t_start, duration)
@@ -498,6 +503,8 @@ class Simulator:
                         continue
                     if reference is not None:
                         reference(d.time, ref)
+                    if contacts is not None:
+                        contacts.sample(d)
                     sample = record and k % every == 0
                     if sample:
                         i = rec.claim()
