@@ -52,21 +52,24 @@ import numpy as np
 from numba import njit
 
 from pneumarm import pneumatics as phys
-from pneumarm.bridge import (
+from pneumarm.activation import (
+    BIAS_K,
+    BIAS_KN,
     BIAS_P4,
+    BIAS_RC,
     DYN_D1,
     DYN_GAMMA,
     DYN_LREF,
     DYN_N,
     DYN_R,
     DYN_V0,
-    GAIN_EXH_A,
-    GAIN_FILL_A,
     GAIN_PS1,
     GAIN_TS,
-    _port_flow,
-    pack_parameters,
+    GAIN_VALVE,
+    GAIN_VALVE_FIRST,
+    VALVE_SLOTS,
 )
+from pneumarm.bridge import VALVE_MASS_FLOWS_MODELS, pack_parameters, valve_mass_flows
 from pneumarm.control import MODE_FORCE, MODE_VENT, Measurement, Plant, Reference
 from pneumarm.errors import ParameterError
 from pneumarm.native_loop import NativeKernel
@@ -110,8 +113,11 @@ def _sliding(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray
         t1 = phys.polytropic_temperature(p1, p4, ts, n)
         volume = max(phys.chamber_volume(gear * x[j], dyn[j, DYN_LREF], d1, dyn[j, DYN_V0]), 1e-3 * dyn[j, DYN_V0])
         mdot = (volume * (c[RATE_WEIGHT, j] * rate[j] - c[K_P, j] * (p1 - p_d)) / n + p1 * d1 * gear * v[j]) / (r * t1)
-        fill = _port_flow(gain[j], bias_rows[j], GAIN_FILL_A, ps1, ts, p1, t1, gamma)
-        exhaust = -_port_flow(gain[j], bias_rows[j], GAIN_EXH_A, p1, t1, p4, ts, gamma)
+        # Mean flow over a carrier at duty d: d fill + (1 - d) exhaust (the valve model's flows fully open / shut).
+        valve, code = gain[j, GAIN_VALVE_FIRST:GAIN_VALVE_FIRST + VALVE_SLOTS], gain[j, GAIN_VALVE]
+        gas = (gamma, bias_rows[j, BIAS_RC], bias_rows[j, BIAS_KN], bias_rows[j, BIAS_K])
+        fill = valve_mass_flows(code, 1.0, True, valve, ps1, ts, p1, t1, p4, ts, gas)[0]
+        exhaust = -valve_mass_flows(code, 0.0, False, valve, ps1, ts, p1, t1, p4, ts, gas)[1]
         span = fill - exhaust
         d = (mdot - exhaust) / span if span > 0.0 else 0.5
         duty[j] = min(max(d, 0.0), 1.0)
@@ -142,6 +148,13 @@ class SlidingModeController:
 
     def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
         n = len(plant.joints)
+        for joint in plant.joints:
+            model = type(plant.parameters[joint].valve)
+            if model not in VALVE_MASS_FLOWS_MODELS:
+                served = [m.kind for m in VALVE_MASS_FLOWS_MODELS]
+                raise ParameterError(f"SlidingModeController: joint {joint!r} has valve model {model.kind!r}: its "
+                                     f"compiled flow inversion serves {served} (those defined before pneumarm.bridge "
+                                     "was imported)")
         rows = [pack_parameters(plant.parameters[j], float(g), plant.parameters[j].atmospheric_pressure,
                                 plant.parameters[j].supply_temperature)
                 for j, g in zip(plant.joints, plant.gears)]

@@ -25,8 +25,11 @@ GIL); ``native=False`` installs Python callables that run the same kernel, for d
 
 from __future__ import annotations
 
+import hashlib
 import math
-import threading
+import types as pytypes
+from collections.abc import Callable
+from functools import cache
 from typing import Any
 
 import mujoco
@@ -37,31 +40,57 @@ from numba.extending import intrinsic
 
 from pneumarm import _layout
 from pneumarm import pneumatics as phys
-from pneumarm.activation import NET_MASS, SUPPLY_MASS, TEMPERATURE
+from pneumarm._hook import SharedInstall
+from pneumarm.activation import (
+    BIAS_D2,
+    BIAS_HA,
+    BIAS_K,
+    BIAS_KN,
+    BIAS_P4,
+    BIAS_PS2,
+    BIAS_RC,
+    BIAS_STICTION_EXCESS,
+    BIAS_STICTION_VELOCITY,
+    DYN_D1,
+    DYN_GAMMA,
+    DYN_LREF,
+    DYN_N,
+    DYN_P_REF,
+    DYN_R,
+    DYN_T_REF,
+    DYN_TAG,
+    DYN_THERMAL,
+    DYN_V0,
+    GAIN_PERIOD,
+    GAIN_PS1,
+    GAIN_TS,
+    GAIN_VALVE,
+    GAIN_VALVE_FIRST,
+    NET_MASS,
+    PNEUMATIC_TAG,
+    SUPPLY_MASS,
+    TEMPERATURE,
+    THERMAL_ENERGY,
+    THERMAL_POLYTROPIC,
+    VALVE_SLOTS,
+)
 from pneumarm.errors import ParameterError
-from pneumarm.parameters import ActuatorParameters, Iso6358Valve
+from pneumarm.parameters import ActuatorParameters
 from pneumarm.pwm import valve_is_open
+from pneumarm.valves import ValveModel
 
-__all__ = ["CallbackDispatcher", "PNEUMATIC_TAG", "actuator_derivatives", "pack_parameters"]
+__all__ = ["CallbackDispatcher", "PNEUMATIC_TAG", "actuator_bias", "actuator_derivatives", "derivatives_kernel",
+           "pack_parameters", "valve_mass_flows", "VALVE_MASS_FLOWS_MODELS"]
 
-PNEUMATIC_TAG = 7.3716e17
-"""Marker in ``actuator_dynprm[:, 0]`` that identifies a pneumarm actuator."""
-
-# Parameter slots. dynprm: chamber 1 and gas; gainprm: valve, supply, PWM; biasprm: chamber 2,
-# heat transfer, friction, flow constants.
-DYN_TAG, DYN_THERMAL, DYN_D1, DYN_V0, DYN_LREF, DYN_N, DYN_GAMMA, DYN_R, DYN_P_REF, DYN_T_REF = range(10)
-GAIN_VALVE, GAIN_FILL_A, GAIN_FILL_B, GAIN_FILL_C, GAIN_EXH_A, GAIN_EXH_B, GAIN_EXH_C, GAIN_PS1, \
-    GAIN_TS, GAIN_PERIOD = range(10)
-BIAS_D2, BIAS_PS2, BIAS_P4, BIAS_HA, BIAS_STICTION_EXCESS, BIAS_STICTION_VELOCITY, BIAS_RC, BIAS_KN, \
-    BIAS_K = range(9)
-# BIAS_RC, BIAS_KN, BIAS_K: r_c, k_n and K of eq 4, derived from gamma and R once at packing.
-THERMAL_POLYTROPIC, THERMAL_ENERGY = 0.0, 1.0
-VALVE_ORIFICE, VALVE_ISO6358 = 0.0, 1.0
+# The slot names are defined once in pneumarm.activation; they stay importable from here.
+_SLOTS = (BIAS_D2, BIAS_HA, BIAS_K, BIAS_KN, BIAS_P4, BIAS_PS2, BIAS_RC, BIAS_STICTION_EXCESS,
+          BIAS_STICTION_VELOCITY, DYN_D1, DYN_GAMMA, DYN_LREF, DYN_N, DYN_P_REF, DYN_R, DYN_T_REF, DYN_TAG,
+          DYN_THERMAL, DYN_V0, GAIN_PERIOD, GAIN_PS1, GAIN_TS, GAIN_VALVE, GAIN_VALVE_FIRST, THERMAL_POLYTROPIC)
 
 
 def pack_parameters(params: ActuatorParameters, gear: float, reference_pressure: float,
                     reference_temperature: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return (dynprm, gainprm, biasprm) rows for one actuator.
+    """Return (dynprm, gainprm, biasprm) rows for one actuator (slots: :mod:`pneumarm.activation`).
 
     Args:
         params: The actuator's parameters.
@@ -83,15 +112,8 @@ def pack_parameters(params: ActuatorParameters, gear: float, reference_pressure:
     dyn[DYN_R] = params.gas_constant
     dyn[DYN_P_REF] = reference_pressure
     dyn[DYN_T_REF] = reference_temperature
-    valve = params.valve
-    if isinstance(valve, Iso6358Valve):
-        gain[GAIN_VALVE] = VALVE_ISO6358
-        gain[GAIN_FILL_A:GAIN_FILL_C + 1] = (valve.fill_conductance, valve.fill_critical_ratio, 0.0)
-        gain[GAIN_EXH_A:GAIN_EXH_C + 1] = (valve.exhaust_conductance, valve.exhaust_critical_ratio, 0.0)
-    else:
-        gain[GAIN_VALVE] = VALVE_ORIFICE
-        gain[GAIN_FILL_A:GAIN_FILL_C + 1] = (valve.fill_area, *valve.fill_discharge)
-        gain[GAIN_EXH_A:GAIN_EXH_C + 1] = (valve.exhaust_area, *valve.exhaust_discharge)
+    gain[GAIN_VALVE] = params.valve.code()
+    gain[GAIN_VALVE_FIRST:GAIN_VALVE_FIRST + VALVE_SLOTS] = params.valve.packed()
     gain[GAIN_PS1] = params.supply_pressure
     gain[GAIN_TS] = params.supply_temperature
     gain[GAIN_PERIOD] = params.pwm_period
@@ -108,19 +130,69 @@ def pack_parameters(params: ActuatorParameters, gear: float, reference_pressure:
     return dyn, gain, bias
 
 
-@njit(cache=True)
-def _port_flow(gain: np.ndarray, bias: np.ndarray, first: int, p_a: float, t_a: float, p_b: float,
-               t_b: float, gamma: float) -> float:
-    if gain[GAIN_VALVE] == VALVE_ISO6358:
-        return phys.iso6358_mass_flow(p_a, t_a, p_b, t_b, gain[first], gain[first + 1])
-    return phys.orifice_mass_flow_of(p_a, t_a, p_b, t_b, gain[first], gain[first + 1], gain[first + 2],
-                                     gamma, bias[BIAS_RC], bias[BIAS_KN], bias[BIAS_K])
+# --- per-valve-model compilation ------------------------------------------------------------------
+#
+# The kernel reaches each valve model's flow law through module globals of a copy of a template
+# function (never an argument or a closure variable: numba's on-disk cache key of a function that
+# takes or closes over a dispatcher differs in every process). The copy's qualified name carries a
+# digest of the valve models it serves, so each set of models gets its own cache entry and the
+# shipped set compiles once per machine.
+
+def _function_key(function: Any) -> str:
+    """Module, name and bytecode of a (possibly compiled) function: an edited flow law gets a new key."""
+    py = getattr(function, "py_func", function)
+    code = py.__code__
+    digest = hashlib.sha256(code.co_code + repr(code.co_consts).encode()).hexdigest()[:16]
+    return f"{py.__module__}.{py.__qualname__}:{digest}"
 
 
-@njit(cache=True)
-def actuator_derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.ndarray,
-                         length: float, velocity: float, duty: float, time: float,
-                         act_dot: np.ndarray) -> None:
+def _specialise(template: Callable[..., Any], key: str, **names: Any) -> Any:
+    """``template`` with extra module globals ``names``, named after ``key``, compiled by ``@njit(cache=True)``."""
+    clone = pytypes.FunctionType(template.__code__, {**template.__globals__, **names}, template.__name__,
+                                 template.__defaults__, template.__closure__)
+    clone.__qualname__ = f"{template.__qualname__}_{hashlib.sha256(key.encode()).hexdigest()[:16]}"
+    return njit(cache=True)(clone)
+
+
+def _no_valve(code: float, command: float, is_open: bool, valve: np.ndarray, supply_pressure: float,
+              supply_temperature: float, chamber_pressure: float, chamber_temperature: float,
+              exhaust_pressure: float, exhaust_temperature: float,
+              gas: tuple[float, float, float, float]) -> tuple[float, float]:
+    # A valve model this kernel was not built for: NaN, which the health check reports.
+    return math.nan, math.nan
+
+
+def _valve_link(code: float, command: float, is_open: bool, valve: np.ndarray, supply_pressure: float,
+                supply_temperature: float, chamber_pressure: float, chamber_temperature: float,
+                exhaust_pressure: float, exhaust_temperature: float,
+                gas: tuple[float, float, float, float]) -> tuple[float, float]:
+    if code == _CODE:
+        return _FLOWS(command, is_open, valve, supply_pressure, supply_temperature, chamber_pressure,  # type: ignore[no-any-return]
+                      chamber_temperature, exhaust_pressure, exhaust_temperature, gas)
+    return _NEXT(code, command, is_open, valve, supply_pressure, supply_temperature, chamber_pressure,  # type: ignore[no-any-return]
+                 chamber_temperature, exhaust_pressure, exhaust_temperature, gas)
+
+
+_CODE: float = math.nan
+_FLOWS: Any = None
+_NEXT: Any = None
+"""Placeholders: each compiled link of the valve chain sees its own model under these names."""
+
+
+@cache
+def _valve_router(models: tuple[type[ValveModel], ...]) -> Any:
+    """``router(code, *mass_flows arguments)``: the ``mass_flows`` of the valve model with that code."""
+    router = _specialise(_no_valve, "none")
+    key = ""
+    for model in reversed(models):
+        key = f"{model.code()!r}={_function_key(model.mass_flows)};{key}"
+        router = _specialise(_valve_link, key, _CODE=model.code(), _FLOWS=model.mass_flows, _NEXT=router)
+    return router
+
+
+def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.ndarray,
+                 length: float, velocity: float, duty: float, time: float,
+                 act_dot: np.ndarray) -> None:
     """Write d(act)/dt of one pneumatic actuator into ``act_dot``.
 
     Args:
@@ -147,16 +219,17 @@ def actuator_derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, ac
     v0 = dyn[DYN_V0]
     volume = max(phys.chamber_volume(length, dyn[DYN_LREF], d1, v0), 1e-3 * v0)
     volume_rate = d1 * velocity
-    if valve_is_open(time, duty, gain[GAIN_PERIOD]):
-        mdot = _port_flow(gain, bias, GAIN_FILL_A, gain[GAIN_PS1], ts, p1, t1, gamma)
-        supply_flow = mdot
-    else:
-        mdot = -_port_flow(gain, bias, GAIN_EXH_A, p1, t1, bias[BIAS_P4], ts, gamma)
-        supply_flow = 0.0
+    is_open = valve_is_open(time, duty, gain[GAIN_PERIOD])
+    gas = (gamma, bias[BIAS_RC], bias[BIAS_KN], bias[BIAS_K])
+    valve = gain[GAIN_VALVE_FIRST:GAIN_VALVE_FIRST + VALVE_SLOTS]
+    # The exhaust takes the gas at the supply temperature (the ambient).
+    fill, exhaust = _VALVE_FLOWS(gain[GAIN_VALVE], duty, is_open, valve, gain[GAIN_PS1], ts, p1, t1, bias[BIAS_P4], ts,
+                                 gas)
+    mdot = fill - exhaust
     # Chamber 2 is held at ps2 by an accumulator at Ts: it takes ps2 dV2/(R Ts) as it grows.
     regulated_flow = -bias[BIAS_PS2] * bias[BIAS_D2] * velocity / (gas_constant * ts)
     act_dot[NET_MASS] = mdot
-    act_dot[SUPPLY_MASS] = supply_flow + regulated_flow
+    act_dot[SUPPLY_MASS] = fill + regulated_flow
     if energy:
         t_flow = ts if mdot > 0.0 else t1
         heat = bias[BIAS_HA] * (ts - t1)
@@ -168,6 +241,51 @@ def actuator_derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, ac
     else:
         act_dot[last] = phys.chamber_pressure_rate_polytropic(p1, t1, volume, volume_rate, mdot,
                                                               dyn[DYN_N], gas_constant)
+
+
+_VALVE_FLOWS: Any = None
+"""Placeholder: each compiled kernel sees the valve router of its valve models under this name."""
+
+
+def _models_key(models: tuple[type[ValveModel], ...]) -> str:
+    return ";".join(f"{m.code()!r}={_function_key(m.mass_flows)}" for m in models)
+
+
+@cache
+def derivatives_kernel(models: tuple[type[ValveModel], ...] | None = None) -> Any:
+    """The compiled ``derivatives(dyn, gain, bias, act, length, velocity, duty, time, act_dot)`` for ``models``.
+
+    Args:
+        models: The valve models it serves (default: every registered one,
+            :meth:`pneumarm.valves.ValveModel.registered`).
+    """
+    models = ValveModel.registered() if models is None else models
+    return _specialise(_derivatives, _models_key(models), _VALVE_FLOWS=_valve_router(models))
+
+
+def actuator_derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.ndarray,
+                         length: float, velocity: float, duty: float, time: float,
+                         act_dot: np.ndarray) -> None:
+    """Write d(act)/dt of one pneumatic actuator into ``act_dot`` (from Python; arguments as ``derivatives_kernel``'s).
+
+    Args:
+        dyn, gain, bias: The actuator's parameter rows (see :func:`pack_parameters`).
+        act: Its activation (layout: :mod:`pneumarm.activation`).
+        length: Actuator length gear*q in [m] or [rad].
+        velocity: Actuator velocity in [m/s] or [rad/s].
+        duty: PWM duty command in [0, 1].
+        time: Simulation time in [s] (sets the PWM carrier phase).
+        act_dot: Output, same layout as ``act``.
+    """
+    derivatives_kernel(ValveModel.registered())(dyn, gain, bias, act, length, velocity, duty, time, act_dot)
+
+
+VALVE_MASS_FLOWS_MODELS = ValveModel.registered()
+"""The valve models :data:`valve_mass_flows` serves."""
+valve_mass_flows = _valve_router(VALVE_MASS_FLOWS_MODELS)
+"""``valve_mass_flows(code, *mass_flows arguments) -> (fill, exhaust)`` for compiled callers (the
+sliding-mode controller): the valve models registered when this module is first imported, i.e.
+the shipped ones and any defined before; NaN for others."""
 
 
 @njit(cache=True)
@@ -240,11 +358,17 @@ def _verify_offsets() -> None:
     _layout.verify(model, data, _MODEL_FIELDS, _DATA_FIELDS)
 
 
-def _build_native() -> tuple[Any, Any, Any]:
-    """Compile the three cfunc callbacks with the struct offsets baked in as constants.
+_DERIVATIVES: Any = None
+"""Placeholder: each compiled ``act_dyn`` sees the kernel of its valve models under this name."""
+
+
+@cache
+def _build_native(models: tuple[type[ValveModel], ...]) -> tuple[Any, Any, Any]:
+    """Compile the three cfunc callbacks for ``models`` with the struct offsets baked in as constants.
 
     The closures capture only integers (the offsets), so numba's cache key is stable across
-    processes and a new MuJoCo layout (different offsets) gets its own cache entry.
+    processes and a new MuJoCo layout (different offsets) gets its own cache entry; the valve
+    models reach ``act_dyn`` as a global (see :func:`_specialise`).
     """
     _verify_offsets()
     off = _offsets()
@@ -254,7 +378,6 @@ def _build_native() -> tuple[Any, Any, Any]:
     d_length, d_velocity, d_time = off["d_actuator_length"], off["d_actuator_velocity"], off["d_time"]
     signature = types.float64(types.intp, types.intp, types.intc)
 
-    @cfunc(signature, nopython=True, cache=True)
     def act_dyn(m: int, d: int, i: int) -> float:
         dyn = _row(m, m_dyn, i, 10)
         if dyn[DYN_TAG] != PNEUMATIC_TAG:
@@ -264,9 +387,9 @@ def _build_native() -> tuple[Any, Any, Any]:
         act = carray(_f64_pointer(_load_i64(d + d_act) + 8 * adr), (num,))
         act_dot = carray(_f64_pointer(_load_i64(d + d_act_dot) + 8 * adr), (num,))
         time = carray(_f64_pointer(d + d_time), (1,))[0]
-        actuator_derivatives(dyn, _row(m, m_gain, i, 10), _row(m, m_bias, i, 10), act,
-                             _scalar(d, d_length, i), _scalar(d, d_velocity, i),
-                             _scalar(d, d_ctrl, i), time, act_dot)
+        _DERIVATIVES(dyn, _row(m, m_gain, i, 10), _row(m, m_bias, i, 10), act,
+                     _scalar(d, d_length, i), _scalar(d, d_velocity, i),
+                     _scalar(d, d_ctrl, i), time, act_dot)
         return 0.0
 
     @cfunc(signature, nopython=True, cache=True)
@@ -274,7 +397,7 @@ def _build_native() -> tuple[Any, Any, Any]:
         dyn = _row(m, m_dyn, i, 10)
         if dyn[DYN_TAG] != PNEUMATIC_TAG:
             return 0.0
-        return dyn[DYN_D1]
+        return dyn[DYN_D1]  # type: ignore[no-any-return]
 
     @cfunc(signature, nopython=True, cache=True)
     def act_bias(m: int, d: int, i: int) -> float:
@@ -283,7 +406,11 @@ def _build_native() -> tuple[Any, Any, Any]:
             return 0.0
         return actuator_bias(dyn, _row(m, m_bias, i, 10), _scalar(d, d_velocity, i))
 
-    return act_dyn, act_gain, act_bias
+    dyn_function = pytypes.FunctionType(act_dyn.__code__, {**act_dyn.__globals__,
+                                                           "_DERIVATIVES": derivatives_kernel(models)},
+                                        act_dyn.__name__, act_dyn.__defaults__, act_dyn.__closure__)
+    dyn_function.__qualname__ = f"act_dyn_{hashlib.sha256(_models_key(models).encode()).hexdigest()[:16]}"
+    return cfunc(signature, nopython=True, cache=True)(dyn_function), act_gain, act_bias
 
 
 def _python_callbacks() -> tuple[Any, Any, Any]:
@@ -313,19 +440,27 @@ def _python_callbacks() -> tuple[Any, Any, Any]:
     return act_dyn, act_gain, act_bias
 
 
+def _set_callbacks(callbacks: tuple[Any, Any, Any] | None) -> None:
+    dyn, gain, bias = callbacks if callbacks is not None else (None, None, None)
+    mujoco.set_mjcb_act_dyn(dyn)
+    mujoco.set_mjcb_act_gain(gain)
+    mujoco.set_mjcb_act_bias(bias)
+
+
 class CallbackDispatcher:
     """The process-global owner of MuJoCo's actuator callbacks.
 
     Simulators :meth:`acquire` it when they start and :meth:`release` it when they close; the
     callbacks are installed by the first user and removed by the last. Native and Python
-    callbacks cannot be mixed in one process at one time.
+    callbacks cannot be mixed in one process at one time. The native ``act_dyn`` serves the
+    valve models defined when it was built; a user that comes after a new valve model was
+    defined gets a kernel rebuilt for it.
     """
 
-    _lock = threading.Lock()
-    _users = 0
+    _install = SharedInstall()
     _native: bool | None = None
-    _compiled: tuple[Any, Any, Any] | None = None
-    _installed: tuple[Any, Any, Any] | None = None
+    _models: tuple[type[ValveModel], ...] = ()
+    _installed: list[tuple[Any, Any, Any]] = []  # every set installed since the first user: kept alive
 
     @classmethod
     def acquire(cls, native: bool = True) -> None:
@@ -334,43 +469,46 @@ class CallbackDispatcher:
         Raises:
             ParameterError: if callbacks of the other kind, or of another library, are installed.
         """
-        with cls._lock:
-            if cls._users == 0:
-                if mujoco.get_mjcb_act_dyn() is not None:
-                    raise ParameterError(
-                        "mjcb_act_dyn: another actuator callback is installed in this process; "
-                        "pneumarm needs exclusive use of the user-actuator callbacks")
-                if native:
-                    if cls._compiled is None:
-                        cls._compiled = _build_native()
-                    callbacks = tuple(c.ctypes for c in cls._compiled)
-                else:
-                    callbacks = _python_callbacks()
-                mujoco.set_mjcb_act_dyn(callbacks[0])
-                mujoco.set_mjcb_act_gain(callbacks[1])
-                mujoco.set_mjcb_act_bias(callbacks[2])
-                cls._installed = callbacks  # keep the objects alive while installed
-                cls._native = native
-            elif cls._native != native:
+        def install() -> None:
+            if mujoco.get_mjcb_act_dyn() is not None:
+                raise ParameterError(
+                    "mjcb_act_dyn: another actuator callback is installed in this process; "
+                    "pneumarm needs exclusive use of the user-actuator callbacks")
+            cls._native = native
+            cls._install_current()
+
+        def join() -> None:
+            if cls._native != native:
                 raise ParameterError(
                     f"native = {native!r}: must match the callbacks already installed "
                     f"(native = {cls._native!r}) while another simulator is open")
-            cls._users += 1
+            if native and cls._models != ValveModel.registered():
+                cls._install_current()  # a valve model defined since: the new kernel serves the old ones too
+
+        cls._install.acquire(install, join)
+
+    @classmethod
+    def _install_current(cls) -> None:
+        models = ValveModel.registered()
+        if cls._native:
+            callbacks: tuple[Any, Any, Any] = tuple(c.ctypes for c in _build_native(models))  # type: ignore[assignment]
+        else:
+            callbacks = _python_callbacks()
+        _set_callbacks(callbacks)
+        cls._installed.append(callbacks)
+        cls._models = models
 
     @classmethod
     def release(cls) -> None:
         """Remove the callbacks when the last user releases them."""
-        with cls._lock:
-            if cls._users == 0:
-                return
-            cls._users -= 1
-            if cls._users == 0:
-                mujoco.set_mjcb_act_dyn(None)
-                mujoco.set_mjcb_act_gain(None)
-                mujoco.set_mjcb_act_bias(None)
-                cls._installed = None
-                cls._native = None
+        def uninstall() -> None:
+            _set_callbacks(None)
+            cls._installed.clear()
+            cls._native = None
+            cls._models = ()
+
+        cls._install.release(uninstall)
 
     @classmethod
     def users(cls) -> int:
-        return cls._users
+        return cls._install.users

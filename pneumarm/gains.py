@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pneumarm import _validate as v
 from pneumarm import pneumatics as phys
 from pneumarm.errors import ParameterError
-from pneumarm.parameters import ActuatorParameters, Iso6358Valve
+from pneumarm.parameters import ActuatorParameters
 
 __all__ = ["CARRIER_PHASE_BUDGET", "CARRIER_SERIES", "SimplifiedModel", "hold_duty", "operating_pressure",
            "outer_loop_gains", "pressure_loop_gain", "simplified_model", "suggested_carrier_period",
@@ -108,22 +108,17 @@ def valve_flows(params: ActuatorParameters, pressure: float, temperature: float 
                 ) -> tuple[float, float]:
     """Mass flow into chamber 1 at ``pressure`` [Pa] with the valve open and closed, in [kg/s].
 
-    The second value is negative (exhausting) for pressures above atmosphere.
+    Open: the valve model's fill flow at command 1; closed: minus its exhaust flow at command 0
+    (:mod:`pneumarm.valves`). The second value is negative (exhausting) for pressures above
+    atmosphere; ``temperature`` is the chamber's in [K] (default: the supply's).
     """
     t1 = params.supply_temperature if temperature is None else temperature
-    ts, gamma, r = params.supply_temperature, params.heat_capacity_ratio, params.gas_constant
+    ts, p4 = params.supply_temperature, params.atmospheric_pressure
+    gas = (params.heat_capacity_ratio, params.gas_constant)
     valve = params.valve
-    if isinstance(valve, Iso6358Valve):
-        fill = phys.iso6358_mass_flow(params.supply_pressure, ts, pressure, t1,
-                                      valve.fill_conductance, valve.fill_critical_ratio)
-        out = -phys.iso6358_mass_flow(pressure, t1, params.atmospheric_pressure, ts,
-                                      valve.exhaust_conductance, valve.exhaust_critical_ratio)
-    else:
-        fill = phys.orifice_mass_flow(params.supply_pressure, ts, pressure, t1, valve.fill_area,
-                                      *valve.fill_discharge, gamma, r)
-        out = -phys.orifice_mass_flow(pressure, t1, params.atmospheric_pressure, ts,
-                                      valve.exhaust_area, *valve.exhaust_discharge, gamma, r)
-    return float(fill), float(out)
+    fill, _ = valve.flows(1.0, True, params.supply_pressure, ts, pressure, t1, p4, ts, *gas)
+    _, exhaust = valve.flows(0.0, False, params.supply_pressure, ts, pressure, t1, p4, ts, *gas)
+    return fill, -exhaust
 
 
 def hold_duty(params: ActuatorParameters, pressure: float) -> float:
@@ -198,7 +193,8 @@ def simplified_model(params: ActuatorParameters, position: float, pressure: floa
     ``gear`` is the actuator's gear (+1 or -1, the gripper's): V1 = V0 + D1 gear (q - q_ref).
 
     k1 comes from a central difference of the valve flow (relative step 1e-6), k2 from the flow
-    being proportional to the valve size (orifice area, or sonic conductance for ISO 6358 valves).
+    being proportional to the valve size (:meth:`pneumarm.valves.ValveModel.port_size`: the orifice
+    area, or the sonic conductance of an ISO 6358 valve).
     """
     p = operating_pressure(params) if pressure is None else float(pressure)
     volume = float(params.chamber_volume(position, gear))
@@ -210,9 +206,7 @@ def simplified_model(params: ActuatorParameters, position: float, pressure: floa
     fill, exhaust = valve_flows(params, p)
     k1_fill = -(fill_hi - fill_lo) / (2.0 * step)
     k1_exhaust = -(exhaust_hi - exhaust_lo) / (2.0 * step)
-    valve = params.valve
-    size_fill, size_exhaust = ((valve.fill_conductance, valve.exhaust_conductance)
-                               if isinstance(valve, Iso6358Valve) else (valve.fill_area, valve.exhaust_area))
+    size_fill, size_exhaust = params.valve.port_size("fill"), params.valve.port_size("exhaust")
     # mdot = -k1 p1 + k2 A_v at the operating point, with A_v = +size_fill or -size_exhaust.
     if size_fill <= 0.0 or size_exhaust <= 0.0:
         raise ParameterError("simplified_model: the valve has a plugged port; k2 is undefined")

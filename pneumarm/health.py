@@ -33,6 +33,8 @@ import mujoco
 import numpy as np
 from numba import njit
 
+from pneumarm._hook import SharedInstall
+
 __all__ = ["CHECKS", "LIMIT_TOLERANCE", "PRESSURE_TOLERANCE", "HealthLimits", "WarningLog",
            "check_duties", "check_state", "failure_message"]
 
@@ -253,8 +255,7 @@ class WarningLog:
     restores the handler that was there before. :meth:`drain` hands a thread's messages over.
     """
 
-    _lock = threading.Lock()
-    _users = 0
+    _install = SharedInstall()
     _previous: Callable[[str], None] | None = None
     _local = threading.local()
 
@@ -268,23 +269,21 @@ class WarningLog:
     @classmethod
     def acquire(cls) -> None:
         """Install the capturing handler if this is the first user."""
-        with cls._lock:
-            if cls._users == 0:
-                cls._previous = mujoco.get_mju_user_warning()
-                mujoco.set_mju_user_warning(cls._handler)
-                cls._local.messages = []  # nothing left over from an earlier session
-            cls._users += 1
+        def install() -> None:
+            cls._previous = mujoco.get_mju_user_warning()
+            mujoco.set_mju_user_warning(cls._handler)
+            cls._local.messages = []  # nothing left over from an earlier session
+
+        cls._install.acquire(install)
 
     @classmethod
     def release(cls) -> None:
         """Restore the previous handler when the last user releases it."""
-        with cls._lock:
-            if cls._users == 0:
-                return
-            cls._users -= 1
-            if cls._users == 0:
-                mujoco.set_mju_user_warning(cls._previous)
-                cls._previous = None
+        def uninstall() -> None:
+            mujoco.set_mju_user_warning(cls._previous)
+            cls._previous = None
+
+        cls._install.release(uninstall)
 
     @classmethod
     def drain(cls) -> list[str]:
@@ -297,4 +296,4 @@ class WarningLog:
 
     @classmethod
     def users(cls) -> int:
-        return cls._users
+        return cls._install.users

@@ -8,15 +8,20 @@ folder keeps them in ``pneumatics.toml``; :func:`load_parameter_file` reads that
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
+
+import numpy as np
+from numba import njit
 
 from pneumarm import _validate as v
 from pneumarm import activation
 from pneumarm import pneumatics as phys
 from pneumarm.errors import ParameterError
+from pneumarm.valves import ValveModel, valve_model
 
 __all__ = [
     "ActuatorParameters",
@@ -24,12 +29,30 @@ __all__ = [
     "Iso6358Valve",
     "OrificeValve",
     "ParameterFile",
+    "Valve",
     "load_parameter_file",
 ]
 
 
+@njit(cache=True)
+def _on_off_orifice_flows(command: float, is_open: bool, valve: np.ndarray, supply_pressure: float,
+                          supply_temperature: float, chamber_pressure: float, chamber_temperature: float,
+                          exhaust_pressure: float, exhaust_temperature: float,
+                          gas: tuple[float, float, float, float]) -> tuple[float, float]:
+    """(fill, exhaust) of :class:`OrificeValve` in [kg/s]: the open port flows, the other is shut."""
+    gamma, rc, kn, k = gas
+    p1, t1 = chamber_pressure, chamber_temperature
+    if is_open:
+        ps, ts = supply_pressure, supply_temperature
+        fill = phys.orifice_mass_flow_of(ps, ts, p1, t1, valve[0], valve[1], valve[2], gamma, rc, kn, k)
+        return fill, 0.0
+    p4, t4 = exhaust_pressure, exhaust_temperature
+    exhaust = phys.orifice_mass_flow_of(p1, t1, p4, t4, valve[3], valve[4], valve[5], gamma, rc, kn, k)
+    return 0.0, exhaust
+
+
 @dataclass(frozen=True, kw_only=True)
-class OrificeValve:
+class OrificeValve(ValveModel):
     """3-way on-off valve as two orifices (eq 4) with Cd = Ca - Cb (p_down/p_up).
 
     Attributes:
@@ -38,6 +61,9 @@ class OrificeValve:
         exhaust_area: Chamber-to-exhaust orifice area Av2 in [m^2] (0: plugged).
         exhaust_discharge: (Ca2, Cb2) of the exhaust port [-].
     """
+
+    kind: ClassVar[str] = "orifice"
+    mass_flows = staticmethod(_on_off_orifice_flows)
 
     fill_area: float
     fill_discharge: tuple[float, float]
@@ -57,9 +83,47 @@ class OrificeValve:
             cb = v.in_range(owner, f"{name}[1]", pair[1], 0.0, ca)
             object.__setattr__(self, name, (ca, cb))
 
+    def pack(self) -> tuple[float, ...]:
+        return (self.fill_area, *self.fill_discharge, self.exhaust_area, *self.exhaust_discharge)
+
+    def _port(self, port: str) -> tuple[float, tuple[float, float]]:
+        return (self.fill_area, self.fill_discharge) if port == "fill" else (self.exhaust_area, self.exhaust_discharge)
+
+    def port_size(self, port: str) -> float:
+        return self._port(port)[0]
+
+    def describe_port(self, port: str) -> str:
+        return f"{port}_area = {self.port_size(port):g} m^2"
+
+    def choked_flow_constant(self, port: str, gamma: float, gas_constant: float) -> float:
+        area, discharge = self._port(port)
+        return float(area * discharge[0] * phys.flow_constant(gamma, gas_constant))
+
+    def root_slope(self, port: str, gamma: float) -> float:
+        # N(1 - eps) ~ sqrt((gamma - 1)/gamma eps)/k_n, and Cd falls from Ca (choked, the r -> 0
+        # bound) to Ca - Cb at r = 1.
+        ca, cb = self._port(port)[1]
+        flow = math.sqrt((gamma - 1.0) / gamma) / phys.flow_normaliser(gamma, phys.critical_pressure_ratio(gamma))
+        return flow * (ca - cb) / ca
+
+    def critical_ratio(self, port: str, gamma: float) -> float:
+        return float(phys.critical_pressure_ratio(gamma))
+
+
+@njit(cache=True)
+def _on_off_iso6358_flows(command: float, is_open: bool, valve: np.ndarray, supply_pressure: float,
+                          supply_temperature: float, chamber_pressure: float, chamber_temperature: float,
+                          exhaust_pressure: float, exhaust_temperature: float,
+                          gas: tuple[float, float, float, float]) -> tuple[float, float]:
+    """(fill, exhaust) of :class:`Iso6358Valve` in [kg/s]: the open path flows, the other is shut."""
+    p1, t1 = chamber_pressure, chamber_temperature
+    if is_open:
+        return phys.iso6358_mass_flow(supply_pressure, supply_temperature, p1, t1, valve[0], valve[1]), 0.0
+    return 0.0, phys.iso6358_mass_flow(p1, t1, exhaust_pressure, exhaust_temperature, valve[2], valve[3])
+
 
 @dataclass(frozen=True, kw_only=True)
-class Iso6358Valve:
+class Iso6358Valve(ValveModel):
     """3-way on-off valve described by ISO 6358 datasheet values for each flow path.
 
     Attributes:
@@ -68,6 +132,9 @@ class Iso6358Valve:
         exhaust_conductance: Sonic conductance of chamber -> exhaust in [m^3/(s Pa)].
         exhaust_critical_ratio: Critical pressure ratio of chamber -> exhaust [-].
     """
+
+    kind: ClassVar[str] = "iso6358"
+    mass_flows = staticmethod(_on_off_iso6358_flows)
 
     fill_conductance: float
     fill_critical_ratio: float
@@ -82,8 +149,33 @@ class Iso6358Valve:
         v.in_range(owner, "exhaust_critical_ratio", self.exhaust_critical_ratio, 0.0, 1.0,
                    high_open=True)
 
+    def pack(self) -> tuple[float, ...]:
+        return (self.fill_conductance, self.fill_critical_ratio, self.exhaust_conductance,
+                self.exhaust_critical_ratio)
 
-Valve = OrificeValve | Iso6358Valve
+    def _port(self, port: str) -> tuple[float, float]:
+        return ((self.fill_conductance, self.fill_critical_ratio) if port == "fill"
+                else (self.exhaust_conductance, self.exhaust_critical_ratio))
+
+    def port_size(self, port: str) -> float:
+        return self._port(port)[0]
+
+    def describe_port(self, port: str) -> str:
+        return f"{port}_conductance = {self.port_size(port):g} m^3/(s Pa)"
+
+    def choked_flow_constant(self, port: str, gamma: float, gas_constant: float) -> float:
+        return self.port_size(port) * phys.STANDARD_DENSITY * math.sqrt(phys.STANDARD_TEMPERATURE)
+
+    def root_slope(self, port: str, gamma: float) -> float:
+        # sqrt(1 - x^2) ~ sqrt(2 eps/(1 - b)) near r = 1.
+        return math.sqrt(2.0 / (1.0 - self._port(port)[1]))
+
+    def critical_ratio(self, port: str, gamma: float) -> float:
+        return self._port(port)[1]
+
+
+Valve = ValveModel
+"""Any valve model (:mod:`pneumarm.valves`); the package ships :class:`OrificeValve` and :class:`Iso6358Valve`."""
 THERMAL_MODELS = ("polytropic", "energy")
 PWM_SAMPLINGS = ("latched", "natural")
 
@@ -186,8 +278,10 @@ class ActuatorParameters:
         if fs < fc:
             raise ParameterError(f"{owner}.stiction_friction = {fs!r}: must be >= coulomb_friction ({fc:g})")
         v.positive(owner, "stiction_velocity", self.stiction_velocity)
-        if not isinstance(self.valve, (OrificeValve, Iso6358Valve)):
-            raise ParameterError(f"{owner}.valve = {self.valve!r}: must be an OrificeValve or Iso6358Valve")
+        if not isinstance(self.valve, ValveModel):
+            models = ", ".join(m.__qualname__ for m in ValveModel.registered())
+            raise ParameterError(f"{owner}.valve = {self.valve!r}: must be a valve model ({models}; "
+                                 "pneumarm.valves.ValveModel)")
 
     @property
     def activation_size(self) -> int:
@@ -277,14 +371,14 @@ def _build(cls: Any, table: dict[str, Any], where: str) -> Any:
 def _valve(table: dict[str, Any], where: str) -> Valve:
     table = dict(table)
     model = table.pop("model", None)
-    if model == "orifice":
-        for key in ("fill_discharge", "exhaust_discharge"):
-            if key in table:
-                table[key] = tuple(table[key])
-        return _build(OrificeValve, table, where)  # type: ignore[no-any-return]
-    if model == "iso6358":
-        return _build(Iso6358Valve, table, where)  # type: ignore[no-any-return]
-    raise ParameterError(f"{where}.model = {model!r}: must be one of 'orifice', 'iso6358'")
+    try:
+        cls = valve_model(str(model)) if isinstance(model, str) else None
+    except ParameterError:
+        cls = None
+    if cls is None:
+        names = ", ".join(repr(m.kind) for m in ValveModel.registered())
+        raise ParameterError(f"{where}.model = {model!r}: must be one of {names}")
+    return _build(cls, table, where)  # type: ignore[no-any-return]
 
 
 def load_parameter_file(path: str | Path) -> ParameterFile:

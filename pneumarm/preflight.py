@@ -32,11 +32,10 @@ from typing import TYPE_CHECKING
 
 import mujoco
 
-from pneumarm import pneumatics as phys
 from pneumarm.errors import ParameterError
 from pneumarm.health import PRESSURE_TOLERANCE
 from pneumarm.joint_kind import JointKind
-from pneumarm.parameters import ActuatorParameters, Iso6358Valve
+from pneumarm.parameters import ActuatorParameters
 
 if TYPE_CHECKING:  # models imports this module
     from pneumarm.models import PneumaticModel
@@ -114,41 +113,6 @@ class StiffnessLimit:
     max_timestep: float
 
 
-def _port_constant(params: ActuatorParameters, port: str) -> float:
-    """c_port: choked mass flow = c_port p_up / sqrt(T_up), in [kg K^0.5/(s Pa)]."""
-    valve = params.valve
-    if isinstance(valve, Iso6358Valve):
-        conductance = valve.fill_conductance if port == "fill" else valve.exhaust_conductance
-        return conductance * phys.STANDARD_DENSITY * math.sqrt(phys.STANDARD_TEMPERATURE)
-    area, discharge = ((valve.fill_area, valve.fill_discharge) if port == "fill"
-                       else (valve.exhaust_area, valve.exhaust_discharge))
-    return area * discharge[0] * phys.flow_constant(params.heat_capacity_ratio, params.gas_constant)
-
-
-def _root_slope(params: ActuatorParameters, port: str) -> float:
-    """K of the flow near equal pressures relative to the choked flow: mdot/mdot_choked ~ k sqrt(eps) [-].
-
-    For the orifice N(1 - eps) ~ sqrt((gamma - 1)/gamma eps)/k_n and Cd falls from Ca (choked,
-    r -> 0 bound) to Ca - Cb at r = 1; for ISO 6358 sqrt(1 - x^2) ~ sqrt(2 eps/(1 - b)).
-    """
-    valve = params.valve
-    if isinstance(valve, Iso6358Valve):
-        b = valve.fill_critical_ratio if port == "fill" else valve.exhaust_critical_ratio
-        return math.sqrt(2.0 / (1.0 - b))
-    gamma = params.heat_capacity_ratio
-    ca, cb = valve.fill_discharge if port == "fill" else valve.exhaust_discharge
-    flow = math.sqrt((gamma - 1.0) / gamma) / phys.flow_normaliser(gamma, phys.critical_pressure_ratio(gamma))
-    return flow * (ca - cb) / ca
-
-
-def _critical_ratio(params: ActuatorParameters) -> float:
-    """Pressure ratio below which the fill port is choked [-]."""
-    valve = params.valve
-    if isinstance(valve, Iso6358Valve):
-        return valve.fill_critical_ratio
-    return phys.critical_pressure_ratio(params.heat_capacity_ratio)
-
-
 def stiffness_limit(params: ActuatorParameters, volume: float, integrator: str,
                     pressure_tolerance: float = PRESSURE_TOLERANCE) -> StiffnessLimit:
     """Largest time step for one chamber of smallest volume ``volume`` [m^3] (docs/physics.md).
@@ -167,21 +131,22 @@ def stiffness_limit(params: ActuatorParameters, volume: float, integrator: str,
     t_max = params.supply_temperature * (ps / p4) ** ((exponent - 1.0) / exponent)
     tolerance = pressure_tolerance * (ps - p4) * CHATTER_SHARE
     best: StiffnessLimit | None = None
+    valve = params.valve
     for port, p_eq in (("fill", ps), ("exhaust", p4)):
-        constant = _port_constant(params, port)
+        constant = valve.choked_flow_constant(port, params.heat_capacity_ratio, params.gas_constant)
         if constant <= 0.0:  # a plugged port never flows
             continue
         # Fill: dp/dt = n R T1 c p_s / (sqrt(Ts) V); exhaust: n R sqrt(T1) c p / V. Bound both by T_max.
         temperature_factor = t_max / math.sqrt(params.supply_temperature) if port == "fill" else math.sqrt(t_max)
         rate = exponent * params.gas_constant * temperature_factor * constant / volume
-        k = _root_slope(params, port)
+        k = valve.root_slope(port, params.heat_capacity_ratio)
         # Cd = Ca - Cb r can vanish at r = 1 (Ca = Cb): then the flow has no singular slope.
         chatter = math.sqrt(tolerance / (CHATTER_FACTOR[integrator] * k * k * p_eq)) if k > 0.0 else math.inf
         limit = min(LINEAR_LIMIT[integrator], chatter)
         if port == "fill" and integrator != "rk4":
             # A choked fill rises at the constant rate lambda p_s: an Euler step from just below
             # r_c p_s must not land beyond the supply by more than the tolerance share.
-            limit = min(limit, 1.0 - _critical_ratio(params) + tolerance / ps)
+            limit = min(limit, 1.0 - valve.critical_ratio("fill", params.heat_capacity_ratio) + tolerance / ps)
         limit /= rate
         if best is None or limit < best.max_timestep:
             best = StiffnessLimit(joint=params.joint, port=port, rate=rate, volume=volume, max_timestep=limit)
@@ -220,11 +185,7 @@ def check_timestep(pneumatic: PneumaticModel, model: mujoco.MjModel, timestep: f
                 other = f", or integrator = 'rk4' (stable up to {rk4:.3g} s)"
             else:
                 other = f" (rk4: {rk4:.3g} s)"
-        valve = params.valve
-        if isinstance(valve, Iso6358Valve):
-            area = f"{limit.port}_conductance = {getattr(valve, limit.port + '_conductance'):g} m^3/(s Pa)"
-        else:
-            area = f"{limit.port}_area = {getattr(valve, limit.port + '_area'):g} m^2"
+        area = params.valve.describe_port(limit.port)
         raise ParameterError(
             f"timestep = {timestep:g} s: too large for the chamber of joint {joint!r} with integrator "
             f"{integrator!r}: dead_volume = {params.dead_volume:g} m^3 (smallest volume on the stroke "
