@@ -35,8 +35,9 @@ from typing import Any
 import mujoco
 import numpy as np
 from llvmlite import ir
-from numba import carray, cfunc, njit, types
+from numba import cfunc, njit, types
 from numba.extending import intrinsic
+from numba.np.numpy_support import carray
 
 from pneumarm import _layout
 from pneumarm import pneumatics as phys
@@ -79,10 +80,11 @@ from pneumarm.parameters import ActuatorParameters
 from pneumarm.pwm import valve_is_open
 from pneumarm.valves import ValveModel
 
-__all__ = ["CallbackDispatcher", "PNEUMATIC_TAG", "actuator_bias", "actuator_derivatives", "derivatives_kernel",
-           "pack_parameters", "valve_mass_flows", "VALVE_MASS_FLOWS_MODELS"]
+__all__ = ["GAIN_PS1", "PNEUMATIC_TAG", "VALVE_MASS_FLOWS_MODELS", "CallbackDispatcher", "actuator_bias",
+           "actuator_derivatives", "derivatives_kernel", "pack_parameters", "valve_mass_flows"]
 
-# The slot names are defined once in pneumarm.activation; they stay importable from here.
+# The slot names are defined once in pneumarm.activation; they stay importable from here
+# (GAIN_PS1: the simulator's supply-pressure faults).
 _SLOTS = (BIAS_D2, BIAS_HA, BIAS_K, BIAS_KN, BIAS_P4, BIAS_PS2, BIAS_RC, BIAS_STICTION_EXCESS,
           BIAS_STICTION_VELOCITY, DYN_D1, DYN_GAMMA, DYN_LREF, DYN_N, DYN_P_REF, DYN_R, DYN_T_REF, DYN_TAG,
           DYN_THERMAL, DYN_V0, GAIN_PERIOD, GAIN_PS1, GAIN_TS, GAIN_VALVE, GAIN_VALVE_FIRST, THERMAL_POLYTROPIC)
@@ -306,27 +308,34 @@ _MODEL_FIELDS = ("actuator_dynprm", "actuator_gainprm", "actuator_biasprm", "act
 _DATA_FIELDS = ("act", "act_dot", "ctrl", "actuator_length", "actuator_velocity")
 
 
-@intrinsic
-def _f64_pointer(typingctx: Any, address: Any) -> Any:
+# The intrinsics are typed Any: called from compiled code with the address only, while their
+# Python signatures take numba's typing context first.
+
+def _f64_pointer_intrinsic(typingctx: Any, address: Any) -> Any:
     """Reinterpret an integer address as a float64 pointer."""
     def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         return builder.inttoptr(args[0], ir.PointerType(ir.DoubleType()))
-    return types.CPointer(types.float64)(types.intp), codegen
+    return types.CPointer(types.float64)(types.intp), codegen  # type: ignore[no-untyped-call]  # numba is untyped
 
 
-@intrinsic
-def _load_i64(typingctx: Any, address: Any) -> Any:
+def _load_i64_intrinsic(typingctx: Any, address: Any) -> Any:
+    """The int64 at an integer address."""
     def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         return builder.load(builder.inttoptr(args[0], ir.PointerType(ir.IntType(64))))
     return types.int64(types.intp), codegen
 
 
-@intrinsic
-def _load_i32(typingctx: Any, address: Any) -> Any:
+def _load_i32_intrinsic(typingctx: Any, address: Any) -> Any:
+    """The int32 at an integer address, widened to int64."""
     def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         value = builder.load(builder.inttoptr(args[0], ir.PointerType(ir.IntType(32))))
         return builder.sext(value, ir.IntType(64))
     return types.int64(types.intp), codegen
+
+
+_f64_pointer: Any = intrinsic(_f64_pointer_intrinsic)
+_load_i64: Any = intrinsic(_load_i64_intrinsic)
+_load_i32: Any = intrinsic(_load_i32_intrinsic)
 
 
 @njit(cache=True)
@@ -338,7 +347,8 @@ def _row(base: int, offset: int, index: int, width: int) -> Any:
 @njit(cache=True)
 def _scalar(base: int, offset: int, index: int) -> float:
     """Element ``index`` of the float64 array whose pointer is at ``base + offset``."""
-    return carray(_f64_pointer(_load_i64(base + offset) + 8 * index), (1,))[0]
+    value: float = carray(_f64_pointer(_load_i64(base + offset) + 8 * index), (1,))[0]
+    return value
 
 
 def _offsets() -> dict[str, int]:
@@ -392,14 +402,14 @@ def _build_native(models: tuple[type[ValveModel], ...]) -> tuple[Any, Any, Any]:
                      _scalar(d, d_ctrl, i), time, act_dot)
         return 0.0
 
-    @cfunc(signature, nopython=True, cache=True)
+    @cfunc(signature, cache=True)
     def act_gain(m: int, d: int, i: int) -> float:
         dyn = _row(m, m_dyn, i, 10)
         if dyn[DYN_TAG] != PNEUMATIC_TAG:
             return 0.0
         return dyn[DYN_D1]  # type: ignore[no-any-return]
 
-    @cfunc(signature, nopython=True, cache=True)
+    @cfunc(signature, cache=True)
     def act_bias(m: int, d: int, i: int) -> float:
         dyn = _row(m, m_dyn, i, 10)
         if dyn[DYN_TAG] != PNEUMATIC_TAG:
@@ -410,7 +420,7 @@ def _build_native(models: tuple[type[ValveModel], ...]) -> tuple[Any, Any, Any]:
                                                            "_DERIVATIVES": derivatives_kernel(models)},
                                         act_dyn.__name__, act_dyn.__defaults__, act_dyn.__closure__)
     dyn_function.__qualname__ = f"act_dyn_{hashlib.sha256(_models_key(models).encode()).hexdigest()[:16]}"
-    return cfunc(signature, nopython=True, cache=True)(dyn_function), act_gain, act_bias
+    return cfunc(signature, cache=True)(dyn_function), act_gain, act_bias
 
 
 def _python_callbacks() -> tuple[Any, Any, Any]:
@@ -491,7 +501,8 @@ class CallbackDispatcher:
     def _install_current(cls) -> None:
         models = ValveModel.registered()
         if cls._native:
-            callbacks: tuple[Any, Any, Any] = tuple(c.ctypes for c in _build_native(models))  # type: ignore[assignment]
+            dyn, gain, bias = _build_native(models)
+            callbacks: tuple[Any, Any, Any] = (dyn.ctypes, gain.ctypes, bias.ctypes)
         else:
             callbacks = _python_callbacks()
         _set_callbacks(callbacks)

@@ -18,7 +18,8 @@ import mujoco
 import numpy as np
 
 from pneumarm import activation
-from pneumarm.bridge import DYN_P_REF, DYN_T_REF, pack_parameters
+from pneumarm.activation import DYN_P_REF, DYN_T_REF
+from pneumarm.bridge import pack_parameters
 from pneumarm.errors import ParameterError
 from pneumarm.joint_kind import JointKind
 from pneumarm.motion import JointSpec
