@@ -36,11 +36,10 @@ def operating_pressure(params: ActuatorParameters, mean_friction: float = 0.0,
     """Chamber-1 pressure that balances chamber 2 at rest (eq 14) [Pa].
 
     p1_bar = [D2 p2 + (D1 - D2) p4 + F_d + F_ext] / D1 with ``mean_friction`` F_d [N] and an
-    ``external_force`` [N] (e.g. gravity) that chamber 1 must also carry.
+    ``external_force`` [N] (e.g. gravity) that chamber 1 must also carry: the root of eq 5's
+    force F(p1) = D1 p1 + F(0) (:meth:`ActuatorParameters.piston_force`) at F_d + F_ext.
     """
-    d1, d2 = params.controlled_displacement, params.regulated_displacement
-    return (d2 * params.regulated_pressure + (d1 - d2) * params.atmospheric_pressure
-            + mean_friction + external_force) / d1
+    return (mean_friction + external_force - params.piston_force(0.0)) / params.controlled_displacement
 
 
 def pressure_loop_gain(params: ActuatorParameters, position: float, pwm_band: float,

@@ -4,10 +4,10 @@ Two parts, both run on a scratch copy of the repository (the working tree is nev
 
 1. The known OCR errors of the paper (docs/physics.md "Corrections"), each applied as a source
    patch: every one must make the physics tests fail.
-2. cosmic-ray over ``pneumarm/pneumatics.py`` and the kernel functions of ``pneumarm/bridge.py``
-   (``pack_parameters``, ``_port_flow``, ``actuator_derivatives``, ``actuator_bias``): prints the
-   mutation score and every surviving mutant (docs/physics.md lists why each survivor is
-   equivalent).
+2. cosmic-ray over ``pneumarm/pneumatics.py``, the kernel functions of ``pneumarm/bridge.py``
+   (``pack_parameters``, ``_derivatives``, ``actuator_bias``) and the shipped valve models' flow
+   laws in ``pneumarm/parameters.py``: prints the mutation score and every surviving mutant
+   (docs/physics.md lists why each survivor is equivalent).
 
 The tests run with ``NUMBA_DISABLE_JIT=1`` (plain Python: no compilation per mutant) and only the
 fast physics selection (``tests/test_pneumatics.py``, ``tests/test_actuator_kernel.py``).
@@ -40,11 +40,14 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 TESTS = ("tests/test_actuator_kernel.py", "tests/test_pneumatics.py")  # the broadest first: -x stops early
-KERNEL = ("pack_parameters", "_port_flow", "actuator_derivatives", "actuator_bias")
-EXHAUST_CALL = "mdot = -_port_flow(gain, bias, GAIN_EXH_A, p1, t1, bias[BIAS_P4], ts, gamma)"
+KERNEL = ("pack_parameters", "_derivatives", "actuator_bias", "_on_off_orifice_flows", "_on_off_iso6358_flows")
+FLOW_LAWS = "pneumarm/parameters.py"  # the shipped valve models (pneumarm.valves protocol)
+EXHAUST_CALL = "exhaust = phys.orifice_mass_flow_of(p1, t1, p4, t4, valve[3], valve[4], valve[5], gamma, rc, kn, k)"
 # Cd2 as printed (ratio p1/p4) or with the supply (p1/ps1), applied to the exhaust only by
 # rescaling the correct flow with Cd_wrong / Cd_right.
-CD2_RIGHT = "(gain[GAIN_EXH_B] - gain[GAIN_EXH_C] * bias[BIAS_P4] / p1)"
+CD2_RIGHT = "(valve[4] - valve[5] * p4 / p1)"
+KERNEL_FLOW_CALL = "gain[GAIN_PS1], ts, p1, t1, bias[BIAS_P4], ts,"
+NET_FLOW = "mdot = fill - exhaust"
 
 
 @dataclass(frozen=True)
@@ -60,28 +63,24 @@ class Patch:
 OCR_ERRORS = (
     Patch("Cd without the Cb term", "pneumarm/pneumatics.py",
           "cd = discharge_a - discharge_b * ratio", "cd = discharge_a"),
-    Patch("Cd2 = Ca2 - Cb2 p1/p4 (as printed)", "pneumarm/bridge.py", EXHAUST_CALL,
-          EXHAUST_CALL + " * (gain[GAIN_EXH_B] - gain[GAIN_EXH_C] * p1 / bias[BIAS_P4]) / " + CD2_RIGHT),
-    Patch("Cd2 = Ca2 - Cb2 p1/ps1", "pneumarm/bridge.py", EXHAUST_CALL,
-          EXHAUST_CALL + " * (gain[GAIN_EXH_B] - gain[GAIN_EXH_C] * p1 / gain[GAIN_PS1]) / " + CD2_RIGHT),
-    Patch("Ts instead of T1 upstream on the exhaust", "pneumarm/bridge.py", EXHAUST_CALL,
-          EXHAUST_CALL.replace("p1, t1, bias[BIAS_P4]", "p1, ts, bias[BIAS_P4]")),
+    Patch("Cd2 = Ca2 - Cb2 p1/p4 (as printed)", FLOW_LAWS, EXHAUST_CALL,
+          EXHAUST_CALL + " * (valve[4] - valve[5] * p1 / p4) / " + CD2_RIGHT),
+    Patch("Cd2 = Ca2 - Cb2 p1/ps1", FLOW_LAWS, EXHAUST_CALL,
+          EXHAUST_CALL + " * (valve[4] - valve[5] * p1 / supply_pressure) / " + CD2_RIGHT),
+    Patch("Ts instead of T1 upstream on the exhaust", FLOW_LAWS, EXHAUST_CALL,
+          EXHAUST_CALL.replace("p1, t1, p4", "p1, t4, p4")),
     Patch("g inside K", "pneumarm/pneumatics.py", "return math.sqrt(gamma / gas_constant",
           "return math.sqrt(9.80665 * gamma / gas_constant"),
     Patch("N(r) without 1/k_n", "pneumarm/pneumatics.py", "return math.sqrt(max(s, 0.0)) / normaliser",
           "return math.sqrt(max(s, 0.0))"),
     Patch("N(r) times k_n (as printed)", "pneumarm/pneumatics.py", "return math.sqrt(max(s, 0.0)) / normaliser",
           "return math.sqrt(max(s, 0.0)) * normaliser"),
-    Patch("exhaust not choking", "pneumarm/bridge.py",
-          "gamma, bias[BIAS_RC], bias[BIAS_KN], bias[BIAS_K])",
-          "gamma, bias[BIAS_RC] if first == GAIN_FILL_A else 0.0, bias[BIAS_KN], bias[BIAS_K])"),
-    Patch("fill with 1/sqrt(T10) instead of 1/sqrt(Ts)", "pneumarm/bridge.py",
-          "mdot = _port_flow(gain, bias, GAIN_FILL_A, gain[GAIN_PS1], ts, p1, t1, gamma)",
-          "mdot = _port_flow(gain, bias, GAIN_FILL_A, gain[GAIN_PS1], dyn[DYN_T_REF], p1, t1, gamma)"),
-    Patch("fill times sqrt(T10) (as printed)", "pneumarm/bridge.py",
-          "mdot = _port_flow(gain, bias, GAIN_FILL_A, gain[GAIN_PS1], ts, p1, t1, gamma)",
-          "mdot = _port_flow(gain, bias, GAIN_FILL_A, gain[GAIN_PS1], ts, p1, t1, gamma)"
-          " * math.sqrt(ts) * math.sqrt(dyn[DYN_T_REF])"),
+    Patch("exhaust not choking", FLOW_LAWS, EXHAUST_CALL,
+          EXHAUST_CALL.replace("gamma, rc, kn, k)", "gamma, 0.0, kn, k)")),
+    Patch("fill with 1/sqrt(T10) instead of 1/sqrt(Ts)", "pneumarm/bridge.py", KERNEL_FLOW_CALL,
+          KERNEL_FLOW_CALL.replace("gain[GAIN_PS1], ts,", "gain[GAIN_PS1], dyn[DYN_T_REF],")),
+    Patch("fill times sqrt(T10) (as printed)", "pneumarm/bridge.py", NET_FLOW,
+          "mdot = fill * math.sqrt(ts) * math.sqrt(dyn[DYN_T_REF]) - exhaust"),
 )
 
 
@@ -147,7 +146,7 @@ def cosmic_ray(folder: Path, limit: int | None = None, shard: tuple[int, int] = 
     config = folder / "cosmic-ray.toml"
     config.write_text(
         "[cosmic-ray]\n"
-        'module-path = ["pneumarm/pneumatics.py", "pneumarm/bridge.py"]\n'
+        f'module-path = ["pneumarm/pneumatics.py", "pneumarm/bridge.py", "{FLOW_LAWS}"]\n'
         "timeout = 60.0\n"
         "excluded-modules = []\n"
         f"test-command = {json.dumps(' '.join(test_command()))}\n"
@@ -202,7 +201,7 @@ def cosmic_ray(folder: Path, limit: int | None = None, shard: tuple[int, int] = 
 
 
 def _in_scope(spec: Any) -> bool:
-    """The physics module, and the bridge's kernel functions (not its ctypes plumbing or dispatcher)."""
+    """The physics module, the bridge's kernel functions (not its ctypes plumbing or dispatcher), the flow laws."""
     if Path(str(spec.module_path)).name == "pneumatics.py":
         return True
     return (spec.definition_name or "").split(".")[-1] in KERNEL

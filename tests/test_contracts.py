@@ -111,3 +111,51 @@ def test_joint_kinds_are_an_enum_that_reads_as_the_text() -> None:
         JointKind.of_mujoco(int(mujoco.mjtJoint.mjJNT_FREE))
     with pytest.raises(ParameterError, match="joint kind = 'ball'"):
         display_unit("ball")
+
+
+def test_the_parameter_slots_are_where_the_kernel_reads_them(single_axis: PneumaticModel) -> None:
+    from pneumarm.bridge import pack_parameters
+
+    params = single_axis.parameters["extend"]
+    dyn, gain, bias = pack_parameters(params, -1.0, 2.0e5, 300.0)
+    assert dyn[activation.DYN_TAG] == activation.PNEUMATIC_TAG
+    assert (dyn[activation.DYN_D1], dyn[activation.DYN_V0]) == (params.controlled_displacement, params.dead_volume)
+    assert dyn[activation.DYN_LREF] == -params.reference_position
+    assert (dyn[activation.DYN_P_REF], dyn[activation.DYN_T_REF]) == (2.0e5, 300.0)
+    assert gain[activation.GAIN_VALVE] == params.valve.code()
+    valve_slots = gain[activation.GAIN_VALVE_FIRST:activation.GAIN_VALVE_FIRST + activation.VALVE_SLOTS]
+    assert np.array_equal(valve_slots, params.valve.packed())
+    assert (gain[activation.GAIN_PS1], gain[activation.GAIN_TS], gain[activation.GAIN_PERIOD]) == (
+        params.supply_pressure, params.supply_temperature, params.pwm_period)
+    assert (bias[activation.BIAS_D2], bias[activation.BIAS_PS2], bias[activation.BIAS_P4]) == (
+        params.regulated_displacement, params.regulated_pressure, params.atmospheric_pressure)
+    assert activation.GAIN_PERIOD < 10  # MuJoCo's mjNGAIN
+
+
+def test_the_gain_design_sees_the_chamber_volume_of_a_reversed_gear() -> None:
+    """The gripper's chamber 1 grows as q falls (gear -1): the gain design and the kernel agree on V1."""
+    from pneumarm import pneumatics as phys
+    from pneumarm.gains import pressure_loop_gain, simplified_model
+
+    arm = load_model("mm2_arm")
+    j = arm.joints.index("gripper")
+    gear = float(arm.gears[j])
+    assert gear == -1.0
+    params, aid = arm.parameters["gripper"], int(arm.actuator_ids[j])
+    dyn = arm.model.actuator_dynprm[aid]
+    low, high = arm.model.jnt_range[int(arm.joint_ids[j])]
+    for q in (low, 0.5 * (low + high), high):
+        kernel = phys.chamber_volume(gear * q, dyn[activation.DYN_LREF], dyn[activation.DYN_D1], dyn[activation.DYN_V0])
+        assert simplified_model(params, q, gear=gear).volume == pytest.approx(kernel, rel=1e-12)
+    # The volume grows towards the closed end (low q) and the inner loop is slower in the larger chamber.
+    assert simplified_model(params, low, gear=gear).volume > simplified_model(params, high, gear=gear).volume
+    band = arm.cascades["gripper"].pwm_band if "gripper" in arm.cascades else 3.0e4
+    assert pressure_loop_gain(params, low, band, gear=gear) < pressure_loop_gain(params, high, band, gear=gear)
+
+
+def test_the_operating_pressure_is_where_eq_5_carries_the_load(single_axis: PneumaticModel) -> None:
+    from pneumarm.gains import operating_pressure
+
+    params = single_axis.parameters["extend"]
+    for load in (0.0, 25.0, -10.0):
+        assert params.piston_force(operating_pressure(params, external_force=load)) == pytest.approx(load, abs=1e-9)
