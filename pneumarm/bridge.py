@@ -7,9 +7,11 @@ integrated by MuJoCo's own integrator (Euler, RK4, implicitfast)::
     act = [m_net, m_supply, (T1,) p1]       (slots defined in pneumarm.activation)
 
 ``ctrl`` is the PWM duty of the valve. The ``mjcb_act_dyn`` callback evaluates the valve state
-(PWM carrier against the duty at ``d.time``), the valve mass flow and the chamber ODE and writes
-``act_dot``; the gain callback returns D1 and the bias callback -D1 p4 - D2 (ps2 - p4) (plus the
-stiction excess, see below), so MuJoCo's actuator force is ``gain * p1 + bias`` = eq 5.
+(PWM carrier against the duty at ``d.time``), the valve mass flow (the actuator's valve model,
+:mod:`pneumarm.valves`; the kernel is compiled for every valve model defined, see
+:func:`derivatives_kernel`) and the chamber ODE and writes ``act_dot``; the gain callback returns
+D1 and the bias callback -D1 p4 - D2 (ps2 - p4) (plus the stiction excess, see below), so
+MuJoCo's actuator force is ``gain * p1 + bias`` = eq 5.
 
 Every parameter is read from the model the callback is handed (``actuator_dynprm``,
 ``actuator_gainprm``, ``actuator_biasprm``), tagged so that foreign user actuators are left

@@ -222,7 +222,8 @@ class ActuatorParameters:
         coulomb_friction: Sliding friction Fc in [N] or [N m].
         stiction_friction: Break-away friction Fs >= Fc in [N] or [N m].
         stiction_velocity: Speed below which the stiction excess Fs - Fc fades in [m/s] or [rad/s].
-        valve: The valve model.
+        valve: The valve model (a :class:`pneumarm.valves.ValveModel`: OrificeValve, Iso6358Valve or
+            one defined elsewhere).
     """
 
     joint: str
