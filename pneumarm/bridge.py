@@ -158,6 +158,20 @@ def _specialise(template: Callable[..., Any], key: str, **names: Any) -> Any:
     return njit(cache=True)(clone)
 
 
+def _placeholder(*args: Any) -> Any:
+    raise RuntimeError("a template of pneumarm.bridge was called without its valve models (_specialise)")
+
+
+# The names a template's compiled copies see as their own globals (set by _specialise): a link of
+# the valve chain its model's code, flow law and the next link; the kernel its valve chain; act_dyn
+# its kernel.
+_CODE = math.nan
+_FLOWS: Callable[..., tuple[float, float]] = _placeholder
+_NEXT: Callable[..., tuple[float, float]] = _placeholder
+_VALVE_FLOWS: Callable[..., tuple[float, float]] = _placeholder
+_DERIVATIVES: Callable[..., None] = _placeholder
+
+
 def _no_valve(code: float, command: float, is_open: bool, valve: np.ndarray, supply_pressure: float,
               supply_temperature: float, chamber_pressure: float, chamber_temperature: float,
               exhaust_pressure: float, exhaust_temperature: float,
@@ -171,16 +185,12 @@ def _valve_link(code: float, command: float, is_open: bool, valve: np.ndarray, s
                 exhaust_pressure: float, exhaust_temperature: float,
                 gas: tuple[float, float, float, float]) -> tuple[float, float]:
     if code == _CODE:
-        return _FLOWS(command, is_open, valve, supply_pressure, supply_temperature, chamber_pressure,  # type: ignore[no-any-return]
+        return _FLOWS(command, is_open, valve, supply_pressure, supply_temperature, chamber_pressure,
                       chamber_temperature, exhaust_pressure, exhaust_temperature, gas)
-    return _NEXT(code, command, is_open, valve, supply_pressure, supply_temperature, chamber_pressure,  # type: ignore[no-any-return]
+    return _NEXT(code, command, is_open, valve, supply_pressure, supply_temperature, chamber_pressure,
                  chamber_temperature, exhaust_pressure, exhaust_temperature, gas)
 
 
-_CODE: float = math.nan
-_FLOWS: Any = None
-_NEXT: Any = None
-"""Placeholders: each compiled link of the valve chain sees its own model under these names."""
 
 
 @cache
@@ -247,8 +257,6 @@ def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.nd
                                                               dyn[DYN_N], gas_constant)
 
 
-_VALVE_FLOWS: Any = None
-"""Placeholder: each compiled kernel sees the valve router of its valve models under this name."""
 
 
 def _models_key(models: tuple[type[ValveModel], ...]) -> str:
@@ -370,8 +378,6 @@ def _verify_offsets() -> None:
     _layout.verify(model, data, _MODEL_FIELDS, _DATA_FIELDS)
 
 
-_DERIVATIVES: Any = None
-"""Placeholder: each compiled ``act_dyn`` sees the kernel of its valve models under this name."""
 
 
 @cache
