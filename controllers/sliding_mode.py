@@ -67,7 +67,6 @@ from pneumarm.activation import (
     GAIN_TS,
     GAIN_VALVE,
     GAIN_VALVE_FIRST,
-    VALVE_SLOTS,
 )
 from pneumarm.bridge import VALVE_MASS_FLOWS_MODELS, pack_parameters, valve_mass_flows
 from pneumarm.control import MODE_FORCE, MODE_VENT, Measurement, Plant, Reference
@@ -114,7 +113,9 @@ def _sliding(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray
         volume = max(phys.chamber_volume(gear * x[j], dyn[j, DYN_LREF], d1, dyn[j, DYN_V0]), 1e-3 * dyn[j, DYN_V0])
         mdot = (volume * (c[RATE_WEIGHT, j] * rate[j] - c[K_P, j] * (p1 - p_d)) / n + p1 * d1 * gear * v[j]) / (r * t1)
         # Mean flow over a carrier at duty d: d fill + (1 - d) exhaust (the valve model's flows fully open / shut).
-        valve, code = gain[j, GAIN_VALVE_FIRST:GAIN_VALVE_FIRST + VALVE_SLOTS], gain[j, GAIN_VALVE]
+        first, code = GAIN_VALVE_FIRST, gain[j, GAIN_VALVE]
+        valve = (gain[j, first], gain[j, first + 1], gain[j, first + 2], gain[j, first + 3], gain[j, first + 4],
+                 gain[j, first + 5])
         gas = (gamma, bias_rows[j, BIAS_RC], bias_rows[j, BIAS_KN], bias_rows[j, BIAS_K])
         fill = valve_mass_flows(code, 1.0, True, valve, ps1, ts, p1, t1, p4, ts, gas)[0]
         exhaust = -valve_mass_flows(code, 0.0, False, valve, ps1, ts, p1, t1, p4, ts, gas)[1]

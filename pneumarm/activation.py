@@ -57,7 +57,8 @@ DYN_TAG, DYN_THERMAL, DYN_D1, DYN_V0, DYN_LREF, DYN_N, DYN_GAMMA, DYN_R, DYN_P_R
 GAIN_VALVE = 0
 GAIN_VALVE_FIRST = 1
 VALVE_SLOTS = 6
-"""Number of gainprm slots a valve model may fill with its own parameters."""
+"""Number of gainprm slots a valve model may fill with its own parameters (the kernel hands them
+to the model's flow law as a tuple of this length)."""
 GAIN_PS1, GAIN_TS, GAIN_PERIOD = range(GAIN_VALVE_FIRST + VALVE_SLOTS, GAIN_VALVE_FIRST + VALVE_SLOTS + 3)
 # biasprm: D2 [m^3/m], ps2 [Pa], p4 [Pa], h A [W/K], Fs - Fc [N], v_s [m/s], and r_c, k_n, K of
 # eq 4 (derived from gamma and R once at packing).

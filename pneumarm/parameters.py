@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
-import numpy as np
 from numba import njit
 
 from pneumarm import _validate as v
@@ -35,7 +34,7 @@ __all__ = [
 
 
 @njit(cache=True)
-def _on_off_orifice_flows(command: float, is_open: bool, valve: np.ndarray, supply_pressure: float,
+def _on_off_orifice_flows(command: float, is_open: bool, valve: tuple[float, ...], supply_pressure: float,
                           supply_temperature: float, chamber_pressure: float, chamber_temperature: float,
                           exhaust_pressure: float, exhaust_temperature: float,
                           gas: tuple[float, float, float, float]) -> tuple[float, float]:
@@ -111,7 +110,7 @@ class OrificeValve(ValveModel):
 
 
 @njit(cache=True)
-def _on_off_iso6358_flows(command: float, is_open: bool, valve: np.ndarray, supply_pressure: float,
+def _on_off_iso6358_flows(command: float, is_open: bool, valve: tuple[float, ...], supply_pressure: float,
                           supply_temperature: float, chamber_pressure: float, chamber_temperature: float,
                           exhaust_pressure: float, exhaust_temperature: float,
                           gas: tuple[float, float, float, float]) -> tuple[float, float]:

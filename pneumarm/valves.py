@@ -13,7 +13,8 @@ It provides:
 
   ``command`` is the duty in [0, 1] the valve sees, ``is_open`` the PWM state at this instant
   (:func:`pneumarm.pwm.valve_is_open`; an on-off valve follows it, a proportional valve may use
-  the command instead), ``valve`` the model's own packed slots (:meth:`ValveModel.pack`),
+  the command instead), ``valve`` the model's own packed slots (:meth:`ValveModel.pack`, as a
+  tuple of ``VALVE_SLOTS`` floats),
   pressures in [Pa] absolute, temperatures in [K] and ``gas`` the flow constants
   (gamma, r_c, k_n, K) of :func:`flow_constants`. ``fill`` is the mass flow from the supply into
   chamber 1 and ``exhaust`` from chamber 1 to the exhaust, both in [kg/s] (negative for reverse
@@ -115,7 +116,7 @@ class ValveModel:
         raise NotImplementedError
 
     def packed(self) -> np.ndarray:
-        """:meth:`pack` as the ``valve`` array ``mass_flows`` receives (zero-padded to ``VALVE_SLOTS``).
+        """:meth:`pack` as the gainprm slots hold it (zero-padded to ``VALVE_SLOTS``).
 
         Raises:
             ParameterError: if :meth:`pack` returns more than ``VALVE_SLOTS`` values.
@@ -132,7 +133,8 @@ class ValveModel:
               chamber_pressure: float, chamber_temperature: float, exhaust_pressure: float,
               exhaust_temperature: float, gamma: float, gas_constant: float) -> tuple[float, float]:
         """``mass_flows`` evaluated from Python: (fill, exhaust) in [kg/s] (arguments as in the module docstring)."""
-        fill, exhaust = type(self).mass_flows(command, is_open, self.packed(), supply_pressure, supply_temperature,
+        valve = tuple(float(x) for x in self.packed())
+        fill, exhaust = type(self).mass_flows(command, is_open, valve, supply_pressure, supply_temperature,
                                               chamber_pressure, chamber_temperature, exhaust_pressure,
                                               exhaust_temperature, flow_constants(gamma, gas_constant))
         return float(fill), float(exhaust)

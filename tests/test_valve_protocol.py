@@ -29,7 +29,7 @@ from pneumarm.valves import ValveModel, valve_model
 
 
 @njit
-def _proportional_flows(command: float, is_open: bool, valve: np.ndarray, supply_pressure: float,
+def _proportional_flows(command: float, is_open: bool, valve: tuple[float, ...], supply_pressure: float,
                         supply_temperature: float, chamber_pressure: float, chamber_temperature: float,
                         exhaust_pressure: float, exhaust_temperature: float,
                         gas: tuple[float, float, float, float]) -> tuple[float, float]:
