@@ -4,13 +4,13 @@ Two parts, both run on a scratch copy of the repository (the working tree is nev
 
 1. The known OCR errors of the paper (docs/physics.md "Corrections"), each applied as a source
    patch: every one must make the physics tests fail.
-2. cosmic-ray over ``pneumarm/pneumatics.py``, the kernel functions of ``pneumarm/bridge.py``
+2. cosmic-ray over ``pneumarm/physics/pneumatics.py``, the kernel functions of ``pneumarm/actuator/bridge.py``
    (``pack_parameters``, ``_derivatives``, ``actuator_bias``) and the shipped valve models' flow
-   laws in ``pneumarm/parameters.py``: prints the mutation score and every surviving mutant
+   laws in ``pneumarm/actuator/parameters.py``: prints the mutation score and every surviving mutant
    (docs/physics.md lists why each survivor is equivalent).
 
 The tests run with ``NUMBA_DISABLE_JIT=1`` (plain Python: no compilation per mutant) and only the
-fast physics selection (``tests/test_pneumatics.py``, ``tests/test_actuator_kernel.py``).
+fast physics selection (``tests/physics/test_pneumatics.py``, ``tests/actuator/test_actuator_kernel.py``).
 
 Usage::
 
@@ -39,9 +39,9 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
-TESTS = ("tests/test_actuator_kernel.py", "tests/test_pneumatics.py")  # the broadest first: -x stops early
+TESTS = ("tests/actuator/test_actuator_kernel.py", "tests/physics/test_pneumatics.py")  # the broadest first: -x stops early
 KERNEL = ("pack_parameters", "_derivatives", "actuator_bias", "_on_off_orifice_flows", "_on_off_iso6358_flows")
-FLOW_LAWS = "pneumarm/parameters.py"  # the shipped valve models (pneumarm.valves protocol)
+FLOW_LAWS = "pneumarm/actuator/parameters.py"  # the shipped valve models (pneumarm.actuator.valves protocol)
 EXHAUST_CALL = "exhaust = phys.orifice_mass_flow_of(p1, t1, p4, t4, valve[3], valve[4], valve[5], gamma, rc, kn, k)"
 # Cd2 as printed (ratio p1/p4) or with the supply (p1/ps1), applied to the exhaust only by
 # rescaling the correct flow with Cd_wrong / Cd_right.
@@ -61,7 +61,7 @@ class Patch:
 
 
 OCR_ERRORS = (
-    Patch("Cd without the Cb term", "pneumarm/pneumatics.py",
+    Patch("Cd without the Cb term", "pneumarm/physics/pneumatics.py",
           "cd = discharge_a - discharge_b * ratio", "cd = discharge_a"),
     Patch("Cd2 = Ca2 - Cb2 p1/p4 (as printed)", FLOW_LAWS, EXHAUST_CALL,
           EXHAUST_CALL + " * (valve[4] - valve[5] * p1 / p4) / " + CD2_RIGHT),
@@ -69,17 +69,17 @@ OCR_ERRORS = (
           EXHAUST_CALL + " * (valve[4] - valve[5] * p1 / supply_pressure) / " + CD2_RIGHT),
     Patch("Ts instead of T1 upstream on the exhaust", FLOW_LAWS, EXHAUST_CALL,
           EXHAUST_CALL.replace("p1, t1, p4", "p1, t4, p4")),
-    Patch("g inside K", "pneumarm/pneumatics.py", "return math.sqrt(gamma / gas_constant",
+    Patch("g inside K", "pneumarm/physics/pneumatics.py", "return math.sqrt(gamma / gas_constant",
           "return math.sqrt(9.80665 * gamma / gas_constant"),
-    Patch("N(r) without 1/k_n", "pneumarm/pneumatics.py", "return math.sqrt(max(s, 0.0)) / normaliser",
+    Patch("N(r) without 1/k_n", "pneumarm/physics/pneumatics.py", "return math.sqrt(max(s, 0.0)) / normaliser",
           "return math.sqrt(max(s, 0.0))"),
-    Patch("N(r) times k_n (as printed)", "pneumarm/pneumatics.py", "return math.sqrt(max(s, 0.0)) / normaliser",
+    Patch("N(r) times k_n (as printed)", "pneumarm/physics/pneumatics.py", "return math.sqrt(max(s, 0.0)) / normaliser",
           "return math.sqrt(max(s, 0.0)) * normaliser"),
     Patch("exhaust not choking", FLOW_LAWS, EXHAUST_CALL,
           EXHAUST_CALL.replace("gamma, rc, kn, k)", "gamma, 0.0, kn, k)")),
-    Patch("fill with 1/sqrt(T10) instead of 1/sqrt(Ts)", "pneumarm/bridge.py", KERNEL_FLOW_CALL,
+    Patch("fill with 1/sqrt(T10) instead of 1/sqrt(Ts)", "pneumarm/actuator/bridge.py", KERNEL_FLOW_CALL,
           KERNEL_FLOW_CALL.replace("gain[GAIN_PS1], ts,", "gain[GAIN_PS1], dyn[DYN_T_REF],")),
-    Patch("fill times sqrt(T10) (as printed)", "pneumarm/bridge.py", NET_FLOW,
+    Patch("fill times sqrt(T10) (as printed)", "pneumarm/actuator/bridge.py", NET_FLOW,
           "mdot = fill * math.sqrt(ts) * math.sqrt(dyn[DYN_T_REF]) - exhaust"),
 )
 
@@ -146,7 +146,7 @@ def cosmic_ray(folder: Path, limit: int | None = None, shard: tuple[int, int] = 
     config = folder / "cosmic-ray.toml"
     config.write_text(
         "[cosmic-ray]\n"
-        f'module-path = ["pneumarm/pneumatics.py", "pneumarm/bridge.py", "{FLOW_LAWS}"]\n'
+        f'module-path = ["pneumarm/physics/pneumatics.py", "pneumarm/actuator/bridge.py", "{FLOW_LAWS}"]\n'
         "timeout = 60.0\n"
         "excluded-modules = []\n"
         f"test-command = {json.dumps(' '.join(test_command()))}\n"

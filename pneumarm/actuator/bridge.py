@@ -1,0 +1,539 @@
+"""Pneumatic actuators as MuJoCo user actuators: parameter packing and the actuator callbacks.
+
+A pneumatic actuator is a MuJoCo ``<general>`` actuator with ``dyntype``, ``gaintype`` and
+``biastype`` set to ``user``. Its chamber state lives in the actuator's activation and is
+integrated by MuJoCo's own integrator (Euler, RK4, implicitfast)::
+
+    act = [m_net, m_supply, (T1,) p1]       (slots defined in pneumarm.actuator.activation)
+
+``ctrl`` is the PWM duty of the valve. The ``mjcb_act_dyn`` callback evaluates the valve state
+(PWM carrier against the duty at ``d.time``), the valve mass flow (the actuator's valve model,
+:mod:`pneumarm.actuator.valves`; the kernel is compiled for every valve model defined, see
+:func:`derivatives_kernel`) and the chamber ODE and writes ``act_dot``; the gain callback returns
+D1 and the bias callback -D1 p4 - D2 (ps2 - p4) (plus the stiction excess, see below), so
+MuJoCo's actuator force is ``gain * p1 + bias`` = eq 5.
+
+Every parameter is read from the model the callback is handed (``actuator_dynprm``,
+``actuator_gainprm``, ``actuator_biasprm``), tagged so that foreign user actuators are left
+alone; one process-global dispatcher therefore serves any number of models correctly.
+
+Friction: MuJoCo's joint ``frictionloss`` (set to the stiction Fs) gives exact stick-slip in
+the constraint solver, for coupled multibody joints too. When Fs > Fc the bias adds
+(Fs - Fc) tanh(v / v_s) along the motion, so sliding friction is Fc and break-away is Fs.
+
+The callbacks are numba ``cfunc``s reached through ctypes function pointers (native speed, no
+GIL); ``native=False`` installs Python callables that run the same kernel, for debugging.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import types as pytypes
+from collections.abc import Callable
+from functools import cache
+from typing import Any
+
+import mujoco
+import numpy as np
+from llvmlite import ir
+from numba import cfunc, njit, types
+from numba.extending import intrinsic
+from numba.np.numpy_support import carray
+
+from pneumarm._hook import SharedInstall
+from pneumarm.actuator import struct_layout as _layout
+from pneumarm.actuator.activation import (
+    BIAS_D2,
+    BIAS_HA,
+    BIAS_K,
+    BIAS_KN,
+    BIAS_P4,
+    BIAS_PS2,
+    BIAS_RC,
+    BIAS_STICTION_EXCESS,
+    BIAS_STICTION_VELOCITY,
+    DYN_D1,
+    DYN_GAMMA,
+    DYN_LREF,
+    DYN_N,
+    DYN_P_REF,
+    DYN_R,
+    DYN_T_REF,
+    DYN_TAG,
+    DYN_THERMAL,
+    DYN_V0,
+    GAIN_PERIOD,
+    GAIN_PS1,
+    GAIN_TS,
+    GAIN_VALVE,
+    GAIN_VALVE_FIRST,
+    NET_MASS,
+    PNEUMATIC_TAG,
+    SUPPLY_MASS,
+    TEMPERATURE,
+    THERMAL_ENERGY,
+    THERMAL_POLYTROPIC,
+    VALVE_SLOTS,
+)
+from pneumarm.actuator.parameters import ActuatorParameters
+from pneumarm.actuator.valves import ValveModel
+from pneumarm.errors import ParameterError
+from pneumarm.physics import pneumatics as phys
+from pneumarm.physics.pwm import valve_is_open
+
+__all__ = ["GAIN_PS1", "PNEUMATIC_TAG", "VALVE_MASS_FLOWS_MODELS", "CallbackDispatcher", "actuator_bias",
+           "actuator_derivatives", "derivatives_kernel", "pack_parameters", "valve_mass_flows"]
+
+# The slot names are defined once in pneumarm.actuator.activation; they stay importable from here
+# (GAIN_PS1: the simulator's supply-pressure faults).
+_SLOTS = (BIAS_D2, BIAS_HA, BIAS_K, BIAS_KN, BIAS_P4, BIAS_PS2, BIAS_RC, BIAS_STICTION_EXCESS,
+          BIAS_STICTION_VELOCITY, DYN_D1, DYN_GAMMA, DYN_LREF, DYN_N, DYN_P_REF, DYN_R, DYN_T_REF, DYN_TAG,
+          DYN_THERMAL, DYN_V0, GAIN_PERIOD, GAIN_PS1, GAIN_TS, GAIN_VALVE, GAIN_VALVE_FIRST, THERMAL_POLYTROPIC)
+
+
+def pack_parameters(params: ActuatorParameters, gear: float, reference_pressure: float,
+                    reference_temperature: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return (dynprm, gainprm, biasprm) rows for one actuator (slots: :mod:`pneumarm.actuator.activation`).
+
+    Args:
+        params: The actuator's parameters.
+        gear: The actuator's transmission gear (+1 or -1): chamber-1 volume grows with
+            ``gear * q``.
+        reference_pressure: p10 of the polytropic law (the initial chamber pressure) in [Pa].
+        reference_temperature: T10 of the polytropic law in [K].
+    """
+    dyn = np.zeros(10)
+    gain = np.zeros(10)
+    bias = np.zeros(10)
+    dyn[DYN_TAG] = PNEUMATIC_TAG
+    dyn[DYN_THERMAL] = THERMAL_ENERGY if params.thermal_model == "energy" else THERMAL_POLYTROPIC
+    dyn[DYN_D1] = params.controlled_displacement
+    dyn[DYN_V0] = params.dead_volume
+    dyn[DYN_LREF] = gear * params.reference_position
+    dyn[DYN_N] = params.polytropic_exponent
+    dyn[DYN_GAMMA] = params.heat_capacity_ratio
+    dyn[DYN_R] = params.gas_constant
+    dyn[DYN_P_REF] = reference_pressure
+    dyn[DYN_T_REF] = reference_temperature
+    gain[GAIN_VALVE] = params.valve.code()
+    gain[GAIN_VALVE_FIRST:GAIN_VALVE_FIRST + VALVE_SLOTS] = params.valve.packed()
+    gain[GAIN_PS1] = params.supply_pressure
+    gain[GAIN_TS] = params.supply_temperature
+    gain[GAIN_PERIOD] = params.pwm_period
+    bias[BIAS_D2] = params.regulated_displacement
+    bias[BIAS_PS2] = params.regulated_pressure
+    bias[BIAS_P4] = params.atmospheric_pressure
+    bias[BIAS_HA] = params.wall_heat_conductance
+    bias[BIAS_STICTION_EXCESS] = params.stiction_friction - params.coulomb_friction
+    bias[BIAS_STICTION_VELOCITY] = params.stiction_velocity
+    rc = phys.critical_pressure_ratio(params.heat_capacity_ratio)
+    bias[BIAS_RC] = rc
+    bias[BIAS_KN] = phys.flow_normaliser(params.heat_capacity_ratio, rc)
+    bias[BIAS_K] = phys.flow_constant(params.heat_capacity_ratio, params.gas_constant)
+    return dyn, gain, bias
+
+
+# --- per-valve-model compilation ------------------------------------------------------------------
+#
+# The kernel reaches each valve model's flow law through module globals of a copy of a template
+# function (never an argument or a closure variable: numba's on-disk cache key of a function that
+# takes or closes over a dispatcher differs in every process). The copy's qualified name carries a
+# digest of the valve models it serves, so each set of models gets its own cache entry and the
+# shipped set compiles once per machine.
+
+def _function_key(function: Any) -> str:
+    """Module, name and bytecode of a (possibly compiled) function: an edited flow law gets a new key."""
+    py = getattr(function, "py_func", function)
+    code = py.__code__
+    digest = hashlib.sha256(code.co_code + repr(code.co_consts).encode()).hexdigest()[:16]
+    return f"{py.__module__}.{py.__qualname__}:{digest}"
+
+
+def _specialise(template: Callable[..., Any], key: str, inline: bool = False, **names: Any) -> Any:
+    """``template`` with extra module globals ``names``, named after ``key``, compiled by ``@njit(cache=True)``.
+
+    ``inline``: inline it into its callers in numba's IR (the valve chain: the kernel then calls
+    each flow law as directly as a hand-written branch; measured 10 % faster than LLVM's linking).
+    """
+    clone = pytypes.FunctionType(template.__code__, {**template.__globals__, **names}, template.__name__,
+                                 template.__defaults__, template.__closure__)
+    clone.__qualname__ = f"{template.__qualname__}_{hashlib.sha256(key.encode()).hexdigest()[:16]}"
+    return njit(cache=True, inline="always" if inline else "never")(clone)
+
+
+def _placeholder(*args: Any) -> Any:
+    raise RuntimeError("a template of pneumarm.actuator.bridge was called without its valve models (_specialise)")
+
+
+# The names a template's compiled copies see as their own globals (set by _specialise): a link of
+# the valve chain its model's code, flow law and the next link; the kernel its valve chain; act_dyn
+# its kernel.
+_CODE = math.nan
+_FLOWS: Callable[..., tuple[float, float]] = _placeholder
+_NEXT: Callable[..., tuple[float, float]] = _placeholder
+_VALVE_FLOWS: Callable[..., tuple[float, float]] = _placeholder
+_DERIVATIVES: Callable[..., None] = _placeholder
+
+
+def _no_valve(code: float, command: float, is_open: bool, valve: tuple[float, ...], supply_pressure: float,
+              supply_temperature: float, chamber_pressure: float, chamber_temperature: float,
+              exhaust_pressure: float, exhaust_temperature: float,
+              gas: tuple[float, float, float, float]) -> tuple[float, float]:
+    # A valve model this kernel was not built for: NaN, which the health check reports.
+    return math.nan, math.nan
+
+
+def _valve_link(code: float, command: float, is_open: bool, valve: tuple[float, ...], supply_pressure: float,
+                supply_temperature: float, chamber_pressure: float, chamber_temperature: float,
+                exhaust_pressure: float, exhaust_temperature: float,
+                gas: tuple[float, float, float, float]) -> tuple[float, float]:
+    if code == _CODE:
+        return _FLOWS(command, is_open, valve, supply_pressure, supply_temperature, chamber_pressure,
+                      chamber_temperature, exhaust_pressure, exhaust_temperature, gas)
+    return _NEXT(code, command, is_open, valve, supply_pressure, supply_temperature, chamber_pressure,
+                 chamber_temperature, exhaust_pressure, exhaust_temperature, gas)
+
+
+
+
+@cache
+def _valve_router(models: tuple[type[ValveModel], ...]) -> Any:
+    """``router(code, *mass_flows arguments)``: the ``mass_flows`` of the valve model with that code."""
+    router = _specialise(_no_valve, "none", True)
+    key = ""
+    for model in reversed(models):
+        key = f"{model.code()!r}={_function_key(model.mass_flows)};{key}"
+        router = _specialise(_valve_link, key, True, _CODE=model.code(), _FLOWS=model.mass_flows, _NEXT=router)
+    return router
+
+
+def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.ndarray,
+                 length: float, velocity: float, duty: float, time: float,
+                 act_dot: np.ndarray) -> None:
+    """Write d(act)/dt of one pneumatic actuator into ``act_dot``.
+
+    Args:
+        dyn, gain, bias: The actuator's parameter rows (see :func:`pack_parameters`).
+        act: Its activation (layout: :mod:`pneumarm.actuator.activation`).
+        length: Actuator length gear*q in [m] or [rad].
+        velocity: Actuator velocity in [m/s] or [rad/s].
+        duty: PWM duty command in [0, 1].
+        time: Simulation time in [s] (sets the PWM carrier phase).
+        act_dot: Output, same layout as ``act``.
+    """
+    energy = dyn[DYN_THERMAL] == THERMAL_ENERGY
+    last = act.shape[0] - 1
+    # RK4 stages may probe beyond the physical range: keep the gas law defined.
+    p1 = max(act[last], 1.0)
+    gamma = dyn[DYN_GAMMA]
+    gas_constant = dyn[DYN_R]
+    ts = gain[GAIN_TS]
+    if energy:
+        t1 = max(act[TEMPERATURE], 1.0)
+    else:
+        t1 = phys.polytropic_temperature(p1, dyn[DYN_P_REF], dyn[DYN_T_REF], dyn[DYN_N])
+    d1 = dyn[DYN_D1]
+    v0 = dyn[DYN_V0]
+    volume = max(phys.chamber_volume(length, dyn[DYN_LREF], d1, v0), 1e-3 * v0)
+    volume_rate = d1 * velocity
+    is_open = valve_is_open(time, duty, gain[GAIN_PERIOD])
+    gas = (gamma, bias[BIAS_RC], bias[BIAS_KN], bias[BIAS_K])
+    # A tuple of the VALVE_SLOTS (6) slots, not a slice: no reference counting per call.
+    first = GAIN_VALVE_FIRST
+    valve = (gain[first], gain[first + 1], gain[first + 2], gain[first + 3], gain[first + 4], gain[first + 5])
+    # The exhaust takes the gas at the supply temperature (the ambient).
+    fill, exhaust = _VALVE_FLOWS(gain[GAIN_VALVE], duty, is_open, valve, gain[GAIN_PS1], ts, p1, t1, bias[BIAS_P4], ts,
+                                 gas)
+    mdot = fill - exhaust
+    # Chamber 2 is held at ps2 by an accumulator at Ts: it takes ps2 dV2/(R Ts) as it grows.
+    regulated_flow = -bias[BIAS_PS2] * bias[BIAS_D2] * velocity / (gas_constant * ts)
+    act_dot[NET_MASS] = mdot
+    act_dot[SUPPLY_MASS] = fill + regulated_flow
+    if energy:
+        t_flow = ts if mdot > 0.0 else t1
+        heat = bias[BIAS_HA] * (ts - t1)
+        p_dot = phys.chamber_pressure_rate_energy(p1, volume, volume_rate, t_flow, mdot, heat,
+                                                  gamma, gas_constant)
+        act_dot[TEMPERATURE] = phys.chamber_temperature_rate_energy(p1, t1, volume, volume_rate, p_dot, mdot,
+                                                          gas_constant)
+        act_dot[last] = p_dot
+    else:
+        act_dot[last] = phys.chamber_pressure_rate_polytropic(p1, t1, volume, volume_rate, mdot,
+                                                              dyn[DYN_N], gas_constant)
+
+
+
+
+def _models_key(models: tuple[type[ValveModel], ...]) -> str:
+    return ";".join(f"{m.code()!r}={_function_key(m.mass_flows)}" for m in models)
+
+
+@cache
+def derivatives_kernel(models: tuple[type[ValveModel], ...] | None = None) -> Any:
+    """The compiled ``derivatives(dyn, gain, bias, act, length, velocity, duty, time, act_dot)`` for ``models``.
+
+    Args:
+        models: The valve models it serves (default: every registered one,
+            :meth:`pneumarm.actuator.valves.ValveModel.registered`).
+    """
+    models = ValveModel.registered() if models is None else models
+    return _specialise(_derivatives, _models_key(models), _VALVE_FLOWS=_valve_router(models))
+
+
+def actuator_derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.ndarray,
+                         length: float, velocity: float, duty: float, time: float,
+                         act_dot: np.ndarray) -> None:
+    """Write d(act)/dt of one pneumatic actuator into ``act_dot`` (from Python; arguments as ``derivatives_kernel``'s).
+
+    Args:
+        dyn, gain, bias: The actuator's parameter rows (see :func:`pack_parameters`).
+        act: Its activation (layout: :mod:`pneumarm.actuator.activation`).
+        length: Actuator length gear*q in [m] or [rad].
+        velocity: Actuator velocity in [m/s] or [rad/s].
+        duty: PWM duty command in [0, 1].
+        time: Simulation time in [s] (sets the PWM carrier phase).
+        act_dot: Output, same layout as ``act``.
+    """
+    derivatives_kernel(ValveModel.registered())(dyn, gain, bias, act, length, velocity, duty, time, act_dot)
+
+
+VALVE_MASS_FLOWS_MODELS = ValveModel.registered()
+"""The valve models :data:`valve_mass_flows` serves."""
+valve_mass_flows = _valve_router(VALVE_MASS_FLOWS_MODELS)
+"""``valve_mass_flows(code, *mass_flows arguments) -> (fill, exhaust)`` for compiled callers (the
+sliding-mode controller): the valve models registered when this module is first imported, i.e.
+the shipped ones and any defined before; NaN for others."""
+
+
+@njit(cache=True)
+def actuator_bias(dyn: np.ndarray, bias: np.ndarray, velocity: float) -> float:
+    """Force offset -D1 p4 - D2 (ps2 - p4) + (Fs - Fc) tanh(v/v_s) [N] or [N m]."""
+    # Eq 5 at p1 = 0: MuJoCo adds gain * p1 = D1 p1 (pneumatics.piston_force, defined once).
+    offset = phys.piston_force(0.0, bias[BIAS_PS2], bias[BIAS_P4], dyn[DYN_D1], bias[BIAS_D2])
+    excess = bias[BIAS_STICTION_EXCESS]
+    if excess > 0.0:
+        offset += excess * math.tanh(velocity / bias[BIAS_STICTION_VELOCITY])
+    return offset
+
+
+# --- native access to mjModel / mjData -------------------------------------------------------
+
+_MODEL_FIELDS = ("actuator_dynprm", "actuator_gainprm", "actuator_biasprm", "actuator_actadr",
+                 "actuator_actnum")
+_DATA_FIELDS = ("act", "act_dot", "ctrl", "actuator_length", "actuator_velocity")
+
+
+# The intrinsics are typed Any: called from compiled code with the address only, while their
+# Python signatures take numba's typing context first.
+
+def _f64_pointer_intrinsic(typingctx: Any, address: Any) -> Any:
+    """Reinterpret an integer address as a float64 pointer."""
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        return builder.inttoptr(args[0], ir.PointerType(ir.DoubleType()))
+    return types.CPointer(types.float64)(types.intp), codegen  # type: ignore[no-untyped-call]  # numba is untyped
+
+
+def _load_i64_intrinsic(typingctx: Any, address: Any) -> Any:
+    """The int64 at an integer address."""
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        return builder.load(builder.inttoptr(args[0], ir.PointerType(ir.IntType(64))))
+    return types.int64(types.intp), codegen
+
+
+def _load_i32_intrinsic(typingctx: Any, address: Any) -> Any:
+    """The int32 at an integer address, widened to int64."""
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        value = builder.load(builder.inttoptr(args[0], ir.PointerType(ir.IntType(32))))
+        return builder.sext(value, ir.IntType(64))
+    return types.int64(types.intp), codegen
+
+
+_f64_pointer: Any = intrinsic(_f64_pointer_intrinsic)
+_load_i64: Any = intrinsic(_load_i64_intrinsic)
+_load_i32: Any = intrinsic(_load_i32_intrinsic)
+
+
+@njit(cache=True)
+def _row(base: int, offset: int, index: int, width: int) -> Any:
+    """Row ``index`` of the (n, width) float64 array whose pointer is at ``base + offset``."""
+    return carray(_f64_pointer(_load_i64(base + offset) + 8 * width * index), (width,))
+
+
+@njit(cache=True)
+def _scalar(base: int, offset: int, index: int) -> float:
+    """Element ``index`` of the float64 array whose pointer is at ``base + offset``."""
+    value: float = carray(_f64_pointer(_load_i64(base + offset) + 8 * index), (1,))[0]
+    return value
+
+
+def _offsets() -> dict[str, int]:
+    names = {f"m_{n}": _layout.field_offset("mjModel", n) for n in _MODEL_FIELDS}
+    names.update({f"d_{n}": _layout.field_offset("mjData", n) for n in _DATA_FIELDS})
+    names["d_time"] = _layout.field_offset("mjData", "time")
+    return names
+
+
+def _verify_offsets() -> None:
+    xml = """<mujoco><worldbody><body><joint name="j" type="slide"/><geom size=".1" mass="1"/>
+      </body></worldbody><actuator><general joint="j" dyntype="user" gaintype="user"
+      biastype="user" actdim="3"/></actuator></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    data.time = 1.25
+    _layout.verify(model, data, _MODEL_FIELDS, _DATA_FIELDS)
+
+
+
+
+@cache
+def _build_native(models: tuple[type[ValveModel], ...]) -> tuple[Any, Any, Any]:
+    """Compile the three cfunc callbacks for ``models`` with the struct offsets baked in as constants.
+
+    The closures capture only integers (the offsets), so numba's cache key is stable across
+    processes and a new MuJoCo layout (different offsets) gets its own cache entry; the valve
+    models reach ``act_dyn`` as a global (see :func:`_specialise`).
+    """
+    _verify_offsets()
+    off = _offsets()
+    m_dyn, m_gain, m_bias = off["m_actuator_dynprm"], off["m_actuator_gainprm"], off["m_actuator_biasprm"]
+    m_actadr, m_actnum = off["m_actuator_actadr"], off["m_actuator_actnum"]
+    d_act, d_act_dot, d_ctrl = off["d_act"], off["d_act_dot"], off["d_ctrl"]
+    d_length, d_velocity, d_time = off["d_actuator_length"], off["d_actuator_velocity"], off["d_time"]
+    signature = types.float64(types.intp, types.intp, types.intc)
+
+    def act_dyn(m: int, d: int, i: int) -> float:
+        dyn = _row(m, m_dyn, i, 10)
+        if dyn[DYN_TAG] != PNEUMATIC_TAG:
+            return 0.0
+        adr = _load_i32(_load_i64(m + m_actadr) + 4 * i)
+        num = _load_i32(_load_i64(m + m_actnum) + 4 * i)
+        act = carray(_f64_pointer(_load_i64(d + d_act) + 8 * adr), (num,))
+        act_dot = carray(_f64_pointer(_load_i64(d + d_act_dot) + 8 * adr), (num,))
+        time = carray(_f64_pointer(d + d_time), (1,))[0]
+        _DERIVATIVES(dyn, _row(m, m_gain, i, 10), _row(m, m_bias, i, 10), act,
+                     _scalar(d, d_length, i), _scalar(d, d_velocity, i),
+                     _scalar(d, d_ctrl, i), time, act_dot)
+        return 0.0
+
+    @cfunc(signature, cache=True)
+    def act_gain(m: int, d: int, i: int) -> float:
+        dyn = _row(m, m_dyn, i, 10)
+        if dyn[DYN_TAG] != PNEUMATIC_TAG:
+            return 0.0
+        return dyn[DYN_D1]  # type: ignore[no-any-return]
+
+    @cfunc(signature, cache=True)
+    def act_bias(m: int, d: int, i: int) -> float:
+        dyn = _row(m, m_dyn, i, 10)
+        if dyn[DYN_TAG] != PNEUMATIC_TAG:
+            return 0.0
+        return actuator_bias(dyn, _row(m, m_bias, i, 10), _scalar(d, d_velocity, i))
+
+    dyn_function = pytypes.FunctionType(act_dyn.__code__, {**act_dyn.__globals__,
+                                                           "_DERIVATIVES": derivatives_kernel(models)},
+                                        act_dyn.__name__, act_dyn.__defaults__, act_dyn.__closure__)
+    dyn_function.__qualname__ = f"act_dyn_{hashlib.sha256(_models_key(models).encode()).hexdigest()[:16]}"
+    return cfunc(signature, cache=True)(dyn_function), act_gain, act_bias
+
+
+def _python_callbacks() -> tuple[Any, Any, Any]:
+    """The same kernel as Python callables (slow; for debugging with pdb or prints)."""
+    def act_dyn(m: Any, d: Any, i: int) -> float:
+        if m.actuator_dynprm[i, DYN_TAG] != PNEUMATIC_TAG:
+            return 0.0
+        adr, num = m.actuator_actadr[i], m.actuator_actnum[i]
+        act_dot = np.zeros(num)
+        actuator_derivatives(m.actuator_dynprm[i], m.actuator_gainprm[i], m.actuator_biasprm[i],
+                             d.act[adr:adr + num].copy(), d.actuator_length[i],
+                             d.actuator_velocity[i], d.ctrl[i], d.time, act_dot)
+        d.act_dot[adr:adr + num] = act_dot
+        return 0.0
+
+    def act_gain(m: Any, d: Any, i: int) -> float:
+        if m.actuator_dynprm[i, DYN_TAG] != PNEUMATIC_TAG:
+            return 0.0
+        return float(m.actuator_dynprm[i, DYN_D1])
+
+    def act_bias(m: Any, d: Any, i: int) -> float:
+        if m.actuator_dynprm[i, DYN_TAG] != PNEUMATIC_TAG:
+            return 0.0
+        return float(actuator_bias(m.actuator_dynprm[i], m.actuator_biasprm[i],
+                                   d.actuator_velocity[i]))
+
+    return act_dyn, act_gain, act_bias
+
+
+def _set_callbacks(callbacks: tuple[Any, Any, Any] | None) -> None:
+    dyn, gain, bias = callbacks if callbacks is not None else (None, None, None)
+    mujoco.set_mjcb_act_dyn(dyn)
+    mujoco.set_mjcb_act_gain(gain)
+    mujoco.set_mjcb_act_bias(bias)
+
+
+class CallbackDispatcher:
+    """The process-global owner of MuJoCo's actuator callbacks.
+
+    Simulators :meth:`acquire` it when they start and :meth:`release` it when they close; the
+    callbacks are installed by the first user and removed by the last. Native and Python
+    callbacks cannot be mixed in one process at one time. The native ``act_dyn`` serves the
+    valve models defined when it was built; a user that comes after a new valve model was
+    defined gets a kernel rebuilt for it.
+    """
+
+    _install = SharedInstall()
+    _native: bool | None = None
+    _models: tuple[type[ValveModel], ...] = ()
+    _installed: list[tuple[Any, Any, Any]] = []  # every set installed since the first user: kept alive
+
+    @classmethod
+    def acquire(cls, native: bool = True) -> None:
+        """Install the callbacks if this is the first user.
+
+        Raises:
+            ParameterError: if callbacks of the other kind, or of another library, are installed.
+        """
+        def install() -> None:
+            if mujoco.get_mjcb_act_dyn() is not None:
+                raise ParameterError(
+                    "mjcb_act_dyn: another actuator callback is installed in this process; "
+                    "pneumarm needs exclusive use of the user-actuator callbacks")
+            cls._native = native
+            cls._install_current()
+
+        def join() -> None:
+            if cls._native != native:
+                raise ParameterError(
+                    f"native = {native!r}: must match the callbacks already installed "
+                    f"(native = {cls._native!r}) while another simulator is open")
+            if native and cls._models != ValveModel.registered():
+                cls._install_current()  # a valve model defined since: the new kernel serves the old ones too
+
+        cls._install.acquire(install, join)
+
+    @classmethod
+    def _install_current(cls) -> None:
+        models = ValveModel.registered()
+        if cls._native:
+            dyn, gain, bias = _build_native(models)
+            callbacks: tuple[Any, Any, Any] = (dyn.ctypes, gain.ctypes, bias.ctypes)
+        else:
+            callbacks = _python_callbacks()
+        _set_callbacks(callbacks)
+        cls._installed.append(callbacks)
+        cls._models = models
+
+    @classmethod
+    def release(cls) -> None:
+        """Remove the callbacks when the last user releases them."""
+        def uninstall() -> None:
+            _set_callbacks(None)
+            cls._installed.clear()
+            cls._native = None
+            cls._models = ()
+
+        cls._install.release(uninstall)
+
+    @classmethod
+    def users(cls) -> int:
+        return cls._install.users
