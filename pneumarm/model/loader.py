@@ -18,7 +18,8 @@ import mujoco
 import numpy as np
 
 from pneumarm.actuator import activation
-from pneumarm.actuator.bridge import DYN_P_REF, DYN_T_REF, pack_parameters
+from pneumarm.actuator.activation import DYN_P_REF, DYN_T_REF
+from pneumarm.actuator.bridge import pack_parameters
 from pneumarm.actuator.parameters import ActuatorParameters, CascadeSettings, ParameterFile, load_parameter_file
 from pneumarm.errors import ParameterError
 from pneumarm.model.joint_kind import JointKind, JointSpec

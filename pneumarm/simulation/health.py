@@ -33,6 +33,9 @@ import mujoco
 import numpy as np
 from numba import njit
 
+from pneumarm._hook import SharedInstall
+from pneumarm.actuator.parameters import PRESSURE_TOLERANCE
+
 __all__ = ["CHECKS", "LIMIT_TOLERANCE", "PRESSURE_TOLERANCE", "HealthLimits", "WarningLog",
            "check_duties", "check_state", "failure_message"]
 
@@ -43,12 +46,6 @@ CHECKS = ("ok", "non-finite qpos", "non-finite qvel", "non-finite act", "MuJoCo 
           "joint past its limit")
 """Name of each check, indexed by the code :func:`check_state` returns."""
 
-PRESSURE_TOLERANCE = 0.10
-"""Allowed excursion of a chamber pressure beyond [p_atm, p_supply], as a fraction of
-p_supply - p_atm [-]. Compressing a chamber while its valve feeds it (or expanding it while it
-exhausts) moves the pressure past the port's pressure until the reverse flow catches up; on the
-shipped models and motions this reaches 2.0 % of the span (the gripper opening in
-``coordinated``; docs/physics.md, "Health checks")."""
 
 LIMIT_TOLERANCE = {"slide": 5e-3, "hinge": math.radians(3.0)}
 """Allowed penetration of a joint past its range: 5 mm (slide), 3 deg (hinge). MuJoCo's joint
@@ -253,8 +250,7 @@ class WarningLog:
     restores the handler that was there before. :meth:`drain` hands a thread's messages over.
     """
 
-    _lock = threading.Lock()
-    _users = 0
+    _install = SharedInstall()
     _previous: Callable[[str], None] | None = None
     _local = threading.local()
 
@@ -268,23 +264,21 @@ class WarningLog:
     @classmethod
     def acquire(cls) -> None:
         """Install the capturing handler if this is the first user."""
-        with cls._lock:
-            if cls._users == 0:
-                cls._previous = mujoco.get_mju_user_warning()
-                mujoco.set_mju_user_warning(cls._handler)
-                cls._local.messages = []  # nothing left over from an earlier session
-            cls._users += 1
+        def install() -> None:
+            cls._previous = mujoco.get_mju_user_warning()
+            mujoco.set_mju_user_warning(cls._handler)
+            cls._local.messages = []  # nothing left over from an earlier session
+
+        cls._install.acquire(install)
 
     @classmethod
     def release(cls) -> None:
         """Restore the previous handler when the last user releases it."""
-        with cls._lock:
-            if cls._users == 0:
-                return
-            cls._users -= 1
-            if cls._users == 0:
-                mujoco.set_mju_user_warning(cls._previous)
-                cls._previous = None
+        def uninstall() -> None:
+            mujoco.set_mju_user_warning(cls._previous)
+            cls._previous = None
+
+        cls._install.release(uninstall)
 
     @classmethod
     def drain(cls) -> list[str]:
@@ -297,4 +291,4 @@ class WarningLog:
 
     @classmethod
     def users(cls) -> int:
-        return cls._users
+        return cls._install.users
