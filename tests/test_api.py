@@ -15,7 +15,7 @@ def test_every_public_name_exists() -> None:
 
 
 def test_core_runs_without_viewer_or_plotting() -> None:
-    code = ("import sys, pneumarm; from controllers import PwmCascadeController; "
+    code = ("import sys, pneumarm; from pneumarm_controllers import PwmCascadeController; "
             "pneumarm.run_step(PwmCascadeController(), 'mid', 0.01, duration=0.2); "
             "bad = [m for m in ('meshcat', 'matplotlib', 'pneumarm.adapters.viewer', 'yourdfpy') if m in sys.modules]; "
             "print(bad); sys.exit(1 if bad else 0)")

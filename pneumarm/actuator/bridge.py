@@ -36,9 +36,7 @@ from typing import Any
 
 import mujoco
 import numpy as np
-from llvmlite import ir
 from numba import cfunc, njit, types
-from numba.extending import intrinsic
 from numba.np.numpy_support import carray
 
 from pneumarm._hook import SharedInstall
@@ -77,6 +75,9 @@ from pneumarm.actuator.activation import (
     VALVE_SLOTS,
 )
 from pneumarm.actuator.parameters import ActuatorParameters
+from pneumarm.actuator.struct_layout import f64_pointer as _f64_pointer
+from pneumarm.actuator.struct_layout import load_i32 as _load_i32
+from pneumarm.actuator.struct_layout import load_i64 as _load_i64
 from pneumarm.actuator.valves import ValveModel
 from pneumarm.errors import ParameterError
 from pneumarm.physics import pneumatics as phys
@@ -324,34 +325,6 @@ _MODEL_FIELDS = ("actuator_dynprm", "actuator_gainprm", "actuator_biasprm", "act
 _DATA_FIELDS = ("act", "act_dot", "ctrl", "actuator_length", "actuator_velocity")
 
 
-# The intrinsics are typed Any: called from compiled code with the address only, while their
-# Python signatures take numba's typing context first.
-
-def _f64_pointer_intrinsic(typingctx: Any, address: Any) -> Any:
-    """Reinterpret an integer address as a float64 pointer."""
-    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
-        return builder.inttoptr(args[0], ir.PointerType(ir.DoubleType()))
-    return types.CPointer(types.float64)(types.intp), codegen  # type: ignore[no-untyped-call]  # numba is untyped
-
-
-def _load_i64_intrinsic(typingctx: Any, address: Any) -> Any:
-    """The int64 at an integer address."""
-    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
-        return builder.load(builder.inttoptr(args[0], ir.PointerType(ir.IntType(64))))
-    return types.int64(types.intp), codegen
-
-
-def _load_i32_intrinsic(typingctx: Any, address: Any) -> Any:
-    """The int32 at an integer address, widened to int64."""
-    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
-        value = builder.load(builder.inttoptr(args[0], ir.PointerType(ir.IntType(32))))
-        return builder.sext(value, ir.IntType(64))
-    return types.int64(types.intp), codegen
-
-
-_f64_pointer: Any = intrinsic(_f64_pointer_intrinsic)
-_load_i64: Any = intrinsic(_load_i64_intrinsic)
-_load_i32: Any = intrinsic(_load_i32_intrinsic)
 
 
 @njit(cache=True)

@@ -14,7 +14,10 @@ from functools import cache
 from typing import Any
 
 import mujoco
+from llvmlite import ir
 from mujoco.introspect import ast_nodes, structs
+from numba import types
+from numba.extending import intrinsic
 
 _SCALARS: dict[str, Any] = {
     "mjtNum": ctypes.c_double,
@@ -93,3 +96,34 @@ def verify(model: mujoco.MjModel, data: mujoco.MjData, model_fields: tuple[str, 
     time = ctypes.c_double.from_address(data._address + field_offset("mjData", "time")).value
     if time != data.time:
         raise RuntimeError(f"mjData.time: offset check failed for mujoco {mujoco.__version__}")
+
+
+# Raw loads for compiled code that reads mjModel/mjData fields at these offsets (the actuator
+# callbacks, the compiled loop). The intrinsics are typed Any: called from compiled code with the
+# address only, while their Python signatures take numba's typing context first.
+
+def _f64_pointer_intrinsic(typingctx: Any, address: Any) -> Any:
+    """Reinterpret an integer address as a float64 pointer."""
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        return builder.inttoptr(args[0], ir.PointerType(ir.DoubleType()))
+    return types.CPointer(types.float64)(types.intp), codegen  # type: ignore[no-untyped-call]  # numba is untyped
+
+
+def _load_i64_intrinsic(typingctx: Any, address: Any) -> Any:
+    """The int64 at an integer address."""
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        return builder.load(builder.inttoptr(args[0], ir.PointerType(ir.IntType(64))))
+    return types.int64(types.intp), codegen
+
+
+def _load_i32_intrinsic(typingctx: Any, address: Any) -> Any:
+    """The int32 at an integer address, widened to int64."""
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        value = builder.load(builder.inttoptr(args[0], ir.PointerType(ir.IntType(32))))
+        return builder.sext(value, ir.IntType(64))
+    return types.int64(types.intp), codegen
+
+
+f64_pointer: Any = intrinsic(_f64_pointer_intrinsic)
+load_i64: Any = intrinsic(_load_i64_intrinsic)
+load_i32: Any = intrinsic(_load_i32_intrinsic)

@@ -45,6 +45,8 @@ from numba.core.dispatcher import Dispatcher
 from numba.extending import intrinsic
 
 from pneumarm.actuator import struct_layout as _layout
+from pneumarm.actuator.struct_layout import load_i32 as _load_i32
+from pneumarm.actuator.struct_layout import load_i64 as _load_i64
 from pneumarm.control.protocol import MODE_FORCE, MODE_POSITION, MODE_VENT, Reference
 from pneumarm.errors import ControllerError, ParameterError, SimulationError
 from pneumarm.motion.trajectory import MotionReference
@@ -282,25 +284,8 @@ def _call_contact_force_typing(typingctx: Any, function: Any, model: Any, data: 
 _call_contact_force: Any = intrinsic(_call_contact_force_typing)
 
 
-def _load_i32_typing(typingctx: Any, address: Any) -> Any:
-    """The C int at ``address``."""
-    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
-        value = builder.load(builder.inttoptr(args[0], ir.PointerType(ir.IntType(32))))
-        return builder.sext(value, ir.IntType(64))
-    return types.int64(types.intp), codegen
 
 
-_load_i32: Any = intrinsic(_load_i32_typing)
-
-
-def _load_i64_typing(typingctx: Any, address: Any) -> Any:
-    """The 64-bit integer (a pointer) at ``address``."""
-    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
-        return builder.load(builder.inttoptr(args[0], ir.PointerType(ir.IntType(64))))
-    return types.int64(types.intp), codegen
-
-
-_load_i64: Any = intrinsic(_load_i64_typing)
 
 
 # --- the chunk ------------------------------------------------------------------------------------
