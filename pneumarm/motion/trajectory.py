@@ -28,7 +28,7 @@ from pneumarm.control.protocol import MODE_FORCE, MODE_VENT, Reference
 from pneumarm.errors import ParameterError
 from pneumarm.motion.script import FaultStep, GripStep, Motion, MoveStep, ReleaseStep
 
-__all__ = ["MotionReference", "Segment", "Trajectory", "minimum_jerk"]
+__all__ = ["MotionReference", "Segment", "Trajectory", "minimum_jerk", "minimum_jerk_profile"]
 
 GRIPPER_OPEN = "open"
 GRIPPER_GRIP = "grip"
@@ -37,7 +37,7 @@ GRIPPER_GRIP = "grip"
 _S = TypeVar("_S", float, np.ndarray)
 
 
-def _profile(s: _S) -> tuple[_S, _S, _S]:
+def minimum_jerk_profile(s: _S) -> tuple[_S, _S, _S]:
     """Normalised minimum-jerk profile 10 s^3 - 15 s^4 + 6 s^5 and its first two derivatives in s."""
     s2 = s * s
     return (s2 * s * (10.0 + s * (-15.0 + 6.0 * s)),
@@ -71,7 +71,7 @@ def minimum_jerk(t: ArrayLike, duration: float, x0: ArrayLike, x1: ArrayLike) ->
     s = np.clip(np.asarray(t, dtype=float) / duration, 0.0, 1.0)
     start = np.asarray(x0, dtype=float)
     dx = np.asarray(x1, dtype=float) - start
-    p, dp, ddp = _profile(s)
+    p, dp, ddp = minimum_jerk_profile(s)
     x = start + dx * p
     velocity = dx * dp / duration
     acceleration = dx * ddp / duration**2
@@ -255,7 +255,7 @@ class Trajectory:
             out_a.fill(0.0)
             return
         rate = self._inverse_durations[k]
-        p, dp, ddp = _profile((t - self._t_starts[k]) * rate)
+        p, dp, ddp = minimum_jerk_profile((t - self._t_starts[k]) * rate)
         change = self._change[k]
         np.multiply(change, p, out=out_x)
         out_x += self._begin[k]

@@ -49,7 +49,7 @@ from pneumarm.actuator.struct_layout import load_i32 as _load_i32
 from pneumarm.actuator.struct_layout import load_i64 as _load_i64
 from pneumarm.control.protocol import MODE_FORCE, MODE_POSITION, MODE_VENT, Reference
 from pneumarm.errors import ControllerError, ParameterError, SimulationError
-from pneumarm.motion.trajectory import MotionReference
+from pneumarm.motion.trajectory import MotionReference, minimum_jerk_profile
 from pneumarm.physics.pwm import count_valve_switches, latch_duties, valve_states
 from pneumarm.simulation import health
 from pneumarm.simulation.contacts import ContactMonitor, is_expected
@@ -496,6 +496,9 @@ def _accumulate(start: float, timestep: float, substeps: int, out: np.ndarray) -
 
 # --- references ---------------------------------------------------------------------------------
 
+_jerk_profile: Any = njit(cache=True, inline="always")(minimum_jerk_profile)  # the one definition
+
+
 @njit(cache=True)
 def _sample_trajectory(times: np.ndarray, starts: np.ndarray, rates: np.ndarray, begin: np.ndarray,
                        change: np.ndarray, initial: np.ndarray, final: np.ndarray, duration: float,
@@ -512,10 +515,7 @@ def _sample_trajectory(times: np.ndarray, starts: np.ndarray, rates: np.ndarray,
             continue
         rate = rates[segment]
         s = (t - starts[segment]) * rate
-        s2 = s * s
-        p = s2 * s * (10.0 + s * (-15.0 + 6.0 * s))
-        dp = s2 * (30.0 + s * (-60.0 + 30.0 * s))
-        ddp = s * (60.0 + s * (-180.0 + 120.0 * s))
+        p, dp, ddp = _jerk_profile(s)
         velocity_scale = dp * rate
         acceleration_scale = ddp * rate * rate
         for j in range(out_x.shape[1]):
