@@ -58,7 +58,7 @@ from pneumarm.experiment.run import (
     run_motion,
 )
 from pneumarm.experiment.scenarios import MID_HOLD, MID_POSITION, StepReference, run_step
-from pneumarm.model.loader import available_models, load_model
+from pneumarm.model.loader import available_models, load_model, mjcf_path
 from pneumarm.motion.trajectory import Trajectory
 from pneumarm.simulation.contacts import ContactMonitor
 from pneumarm.simulation.simulator import Simulator
@@ -67,9 +67,7 @@ from pneumarm.simulation.simulator import Simulator
 def motor_twin(model_name: str) -> mujoco.MjModel:
     """The model with each pneumatic actuator replaced by a plain motor on the same joint."""
     pneumatic = load_model(model_name)
-    folder = pneumatic.folder
-    path = folder / "scene.xml" if (folder / "scene.xml").is_file() else folder / f"{model_name}.xml"
-    spec = mujoco.MjSpec.from_file(str(path))
+    spec = mujoco.MjSpec.from_file(str(mjcf_path(pneumatic.folder)))
     for actuator in spec.actuators:
         actuator.dyntype = mujoco.mjtDyn.mjDYN_NONE
         actuator.gaintype = mujoco.mjtGain.mjGAIN_FIXED
