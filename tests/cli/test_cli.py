@@ -110,11 +110,13 @@ def test_interrupted_run_leaves_a_valid_partial_result(tmp_path: Path) -> None:
 def test_sigint_to_the_cli_leaves_a_valid_partial_result(tmp_path: Path) -> None:
     process = subprocess.Popen([sys.executable, "-m", "pneumarm.cli", "run", "step_25mm", "--out", str(tmp_path),
                                 "--set", "settle_time=600"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    deadline = time.monotonic() + 60
+    # Interrupt once the closed loop is running (its first progress line), not during start-up:
+    # on a fresh install compiling the kernels may take longer than any fixed delay.
+    deadline = time.monotonic() + 120
     output = b""
-    while b"running" not in output and time.monotonic() < deadline:
+    while b"s simulated" not in output and time.monotonic() < deadline:
         output += process.stdout.readline()
-    time.sleep(2.0)
+    time.sleep(1.0)
     process.send_signal(signal.SIGINT)
     process.communicate(timeout=60)
     assert process.returncode == 130
