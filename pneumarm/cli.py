@@ -607,7 +607,18 @@ def main(argv: list[str] | None = None) -> int:
         except KeyboardInterrupt:
             print("pneumarm: interrupted" + _by(received.signal_number), file=sys.stderr)
             code = EXIT_INTERRUPTED
+        except BrokenPipeError:
+            # The reader went away (`pneumarm list | head`): stop quietly, as cat does. Python
+            # would otherwise report the pipe again when it flushes stdout at exit.
+            _silence_stdout()
+            return 141  # 128 + SIGPIPE, the shell's code for a closed pipe
     return exit_code(received) if code == EXIT_INTERRUPTED else code
+
+
+def _silence_stdout() -> None:
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
 
 
 def _by(signal_number: int | None) -> str:

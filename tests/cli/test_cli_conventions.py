@@ -110,3 +110,18 @@ def test_reproduce_progress_is_logged(monkeypatch: pytest.MonkeyPatch, capsys: p
         assert capsys.readouterr() == ("", "")
     finally:
         configure_logging(0)
+
+
+def test_output_into_a_closed_pipe_stops_quietly() -> None:
+    # `pneumarm list --parameters mm2_arm | head -1`: the reader closes the pipe after one line.
+    import subprocess
+    import sys
+
+    reader = subprocess.Popen(["head", "-c", "1"], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL)
+    writer = subprocess.run([sys.executable, "-m", "pneumarm", "list", "--parameters", "mm2_arm", "--json"],
+                            stdout=reader.stdin, stderr=subprocess.PIPE, text=True, timeout=120)
+    assert reader.stdin is not None
+    reader.stdin.close()
+    reader.wait(timeout=30)
+    assert "Traceback" not in writer.stderr and "BrokenPipe" not in writer.stderr, writer.stderr
+    assert writer.returncode in (0, 141)
