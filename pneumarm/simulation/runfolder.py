@@ -68,7 +68,14 @@ class RunFolder:
         Raises:
             ParameterError: as :meth:`open`.
         """
-        cls.open(path, overwrite=overwrite, remove_earlier=False).close()
+        folder = Path(path)
+        # The folders this check creates: removed again (if still empty), so a command refused
+        # later (a bad parameter, a bad motion) leaves no empty output folder behind.
+        created = [p for p in (folder, *folder.parents) if not p.exists()]
+        cls.open(folder, overwrite=overwrite, remove_earlier=False).close()
+        for made in created:  # deepest first; rmdir refuses a folder that holds anything
+            with contextlib.suppress(OSError):
+                made.rmdir()
 
     @classmethod
     def open(cls, path: str | Path, *, overwrite: bool = False, remove_earlier: bool = True) -> RunFolder:

@@ -70,6 +70,17 @@ def test_output_under_a_file_fails_before_loading_the_model(tmp_path: Path, no_m
     assert "exists and is not a folder" in capsys.readouterr().err
 
 
+def test_a_refused_run_leaves_no_output_folder_behind(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "new" / "run"
+    assert main(["run", "step_25mm", "--out", str(out), "--set", "extend.dead_volume=-1"]) == 2
+    assert "dead_volume" in capsys.readouterr().err
+    assert not (tmp_path / "new").exists()  # neither the folder nor the parent the check made
+    existing = tmp_path / "mine"
+    existing.mkdir()
+    assert main(["run", "step_25mm", "--out", str(existing), "--set", "extend.dead_volume=-1"]) == 2
+    assert existing.is_dir()  # a folder the user made stays
+
+
 def test_used_folder_is_refused_and_overwrite_removes_only_run_files(tmp_path: Path, no_simulation: None,
                                                                      capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "run"
@@ -309,7 +320,7 @@ def test_absurd_durations_are_refused_with_the_maximum(tmp_path: Path, duration:
     assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
     assert f"duration = {float(duration)!r} s: must be <= 1e+06 s (1e+09 control periods of 0.001 s)" in \
         capsys.readouterr().err
-    assert list((tmp_path / "out").iterdir()) == []  # refused before anything is written
+    assert not (tmp_path / "out").exists()  # refused before anything is written
     assert main(["run", "step_25mm", "--out", str(tmp_path / "out"), "--set", f"settle_time={duration}"]) == 2
     assert "must be <= 1e+06 s" in capsys.readouterr().err
 
