@@ -54,9 +54,12 @@ VELOCITY_WINDOW = 5e-3
 """Width in [s] of the centred difference that gives the imposed velocity in ``pressure`` mode
 (a 1 kHz logger's position noise divided by one period would swamp it)."""
 
-_GUARD = 1e-9
+_GUARD = 1e-3
 """Fraction of a control period by which a grid time may fall short of a sample's time and still
-take that sample (times accumulated as k*dt land a few ulp off)."""
+take that sample. A run's times are accumulated step by step (d.time += dt), so they drift from
+k*dt by rounding: 1e-12 s after 2.6 s of 0.1 ms steps (that much already moved one latched duty
+of step_25mm by a carrier period under a guard of 1e-9 periods), up to ~1e-6 s after 1000 s.
+1e-3 of a period (1 us at 1 kHz) covers that and is far below any logger's own timing."""
 
 
 @dataclass(frozen=True, kw_only=True)

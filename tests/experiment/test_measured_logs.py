@@ -209,6 +209,29 @@ def test_compare_of_a_run_folder_against_itself_gives_zero_residuals(tmp_path, c
     assert json.loads((tmp_path / "other" / "comparison.json").read_text())["pressure_rms_pa"] > 1e3
 
 
+def test_the_shipped_step_motion_replays_its_own_run_exactly(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """10.5 s of 0.1 ms steps: a run's accumulated times drift from k*dt (1e-12 s by 2.6 s), which
+    must not move a logged duty onto the wrong side of a carrier start."""
+    run = tmp_path / "run"
+    assert main(["-q", "run", "step_25mm", "--out", str(run)]) == 0
+    log = read_log(run, load_model("single_axis"))
+    grid = np.arange(log.time.size) * 1e-3
+    assert np.max(log.time - log.time[0] - grid) > 1e-12  # the drift this guards against is there
+    assert main(["-q", "compare", str(run), "--out", str(tmp_path / "cmp"), "--no-plots"]) == 0
+    result = json.loads((tmp_path / "cmp" / "comparison.json").read_text())
+    assert result["position_rms_m"] == 0.0 and result["pressure_rms_pa"] == 0.0
+
+
+@pytest.mark.slow
+def test_the_arm_replays_its_own_pick_and_place_exactly(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    run = tmp_path / "run"
+    assert main(["-q", "run", "pick_and_place", "--out", str(run)]) == 0
+    assert main(["-q", "compare", str(run), "--out", str(tmp_path / "cmp"), "--no-plots"]) == 0
+    result = json.loads((tmp_path / "cmp" / "comparison.json").read_text())
+    assert result["position_rms_m"] == 0.0 and result["position_rms_rad"] == 0.0
+    assert result["pressure_rms_pa"] == 0.0
+
+
 @pytest.fixture(scope="module")
 def altered(shipped: PneumaticModel) -> PneumaticModel:
     """The single axis with dead volume +20 %, friction +30 %, fill area -15 %, exhaust area +15 %."""
