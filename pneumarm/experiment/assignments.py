@@ -8,6 +8,7 @@ the controller's options, sensors, the run's settings and body masses.
 
 from __future__ import annotations
 
+import logging
 from typing import TYPE_CHECKING, Any
 
 from pneumarm.errors import ParameterError
@@ -17,6 +18,8 @@ if TYPE_CHECKING:
     from pneumarm.model.loader import PneumaticModel
 
 __all__ = ["CONTROLLER_OPTIONS", "controller_options", "number_or_text", "parse_assignments", "parse_options"]
+
+_LOG = logging.getLogger(__name__)  # under the CLI's "pneumarm" logger: -v shows each change
 
 
 CONTROLLER_OPTIONS = ("friction_feedforward", "model_feedforward", "inertia_feedforward", "bias_feedforward",
@@ -118,6 +121,7 @@ def parse_assignments(assignments: list[str], model: PneumaticModel, controller:
                 continue
             raise _unknown(key, known, model, controller, settable)
         value = parse_text(text, target.kind, key, len(target.value) if isinstance(target.value, tuple) else 2)
+        _LOG.debug("--set %s = %r (was %r)", key, value, target.value)
         if target.section == "actuator":
             joint_changes.setdefault(str(target.joint), {})[target.field] = value
         elif target.section == "all_joints":  # a model-wide choice: set it on every joint

@@ -11,6 +11,8 @@ parameters into the compiled model.
 from __future__ import annotations
 
 import dataclasses
+import logging
+import time
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +29,8 @@ from pneumarm.errors import ParameterError
 from pneumarm.model.joint_kind import JointKind, JointSpec
 from pneumarm.model.mjcf import describe_mujoco_error, mjcf_path
 from pneumarm.model.preflight import check_stroke_volumes
+
+_LOG = logging.getLogger(__name__)  # a child of the CLI's "pneumarm" logger: -v shows it
 
 __all__ = ["PneumaticModel", "available_models", "load_model", "mjcf_path", "model_folder", "models_root",
            "replace_parameter",
@@ -191,7 +195,11 @@ def _compile_spec(mjcf: Path, parameters: dict[str, ActuatorParameters]) -> mujo
 def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters],
                cascades: dict[str, CascadeSettings], extra: dict[str, object]) -> PneumaticModel:
     mjcf = mjcf_path(folder)
+    started = time.perf_counter()
     model = _compile(mjcf, parameters)
+    _LOG.debug("model %s: compiled %s in %.0f ms (%d pneumatic joints, %d actuators, time step %g s, %s)", name,
+               mjcf, 1e3 * (time.perf_counter() - started), len(parameters), model.nu, model.opt.timestep,
+               mujoco.mjtIntegrator(model.opt.integrator).name)
     user = mujoco.mjtDyn.mjDYN_USER
     rows = []
     for joint, params in parameters.items():

@@ -30,6 +30,7 @@ import contextlib
 import ctypes
 import glob
 import hashlib
+import logging
 import os
 import types as pytypes
 from collections.abc import Callable, Iterator
@@ -54,6 +55,8 @@ from pneumarm.physics.pwm import count_valve_switches, latch_duties, valve_state
 from pneumarm.simulation import health
 from pneumarm.simulation.contacts import ContactMonitor, is_expected
 from pneumarm.simulation.sensors import SensorFrontEnd, _quantise_and_filter, _sensor_faults, gather
+
+_LOG = logging.getLogger(__name__)  # -v shows which loop a run takes and why
 
 if TYPE_CHECKING:
     from pneumarm.model.loader import PneumaticModel
@@ -791,24 +794,31 @@ def _controller_error(sim: SimulatorState, joint: int, value: float) -> Exceptio
 
 def plan(sim: SimulatorState, reference: Any, observer: Any,
          contacts: ContactMonitor | None = None) -> NativeRun | None:
-    """A native driver for this run, or None when the run must go through the Python loop."""
+    """A native driver for this run, or None when the run must go through the Python loop (logged at debug level)."""
+    name = getattr(sim.controller, "name", type(sim.controller).__name__)
+
+    def python_loop(reason: str) -> NativeRun | None:
+        _LOG.debug("closed loop: Python (%s)", reason)
+        return None
+
     if observer is not None or not sim.native:
-        return None
+        return python_loop("an observer watches the run" if observer is not None else "native = False")
     if not callable(getattr(sim.controller, "native_kernel", None)):
-        return None
+        return python_loop(f"controller {name!r} has no native_kernel()")
     kernel = sim.controller.native_kernel()  # type: ignore[attr-defined]
     if kernel is None:
-        return None
+        return python_loop(f"controller {name!r} returned no native kernel for these settings")
     if not isinstance(kernel, NativeKernel) or not isinstance(kernel.kernel, Dispatcher):
-        raise ParameterError(f"controller {getattr(sim.controller, 'name', type(sim.controller).__name__)!r}: "
+        raise ParameterError(f"controller {name!r}: "
                              f"native_kernel() = {kernel!r}: must return a NativeKernel whose kernel is a numba "
                              "@njit function (docs/native-loop.md), or None")
     sampler = _sampler(reference)
     if reference is not None and sampler is None:
-        return None
+        return python_loop(f"the reference {type(reference).__name__} cannot be sampled natively")
     address = mj_step_address()
     contact_force = mj_contact_force_address() if contacts is not None else 0
     if not address or (contacts is not None and not contact_force):
-        return None
+        return python_loop("MuJoCo's C entry points were not found")
+    _LOG.debug("closed loop: compiled (controller %r)", name)
     return NativeRun(sim, sampler, address, contacts, contact_force)
 

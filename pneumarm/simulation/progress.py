@@ -28,6 +28,16 @@ class _CurrentStderr(logging.StreamHandler):  # type: ignore[type-arg]
         super().emit(record)
 
 
+class _Plain(logging.Formatter):
+    """The message alone; a debug message is marked ``debug [module]:`` so -v output tells them apart."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        message = super().format(record)
+        if record.levelno <= logging.DEBUG:
+            return f"debug [{record.name.removeprefix('pneumarm.')}]: {message}"
+        return message
+
+
 def configure_logging(verbosity: int = 0) -> None:
     """Send pneumarm's messages to stderr: level INFO, WARNING at ``verbosity`` < 0, DEBUG at > 0.
 
@@ -37,7 +47,7 @@ def configure_logging(verbosity: int = 0) -> None:
     for handler in [h for h in LOGGER.handlers if isinstance(h, _CurrentStderr)]:
         LOGGER.removeHandler(handler)
     handler = _CurrentStderr()
-    handler.setFormatter(logging.Formatter("%(message)s"))
+    handler.setFormatter(_Plain())
     LOGGER.addHandler(handler)
     LOGGER.setLevel(level)
 

@@ -66,6 +66,21 @@ def test_quiet_silences_progress_and_verbose_enables_debug(tmp_path: Path,
         configure_logging(0)
 
 
+def test_verbose_tells_the_model_the_changes_and_the_loop(tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    try:
+        assert main(["-v", "run", "step_25mm", "--out", str(tmp_path / "v"), "--set", "settle_time=0",
+                     "--set", "extend.dead_volume=2.1e-5"]) == 0
+        err = capsys.readouterr().err
+        assert re.search(r"debug \[model.loader\]: model single_axis: compiled .*single_axis.xml", err)
+        assert "debug [experiment.assignments]: --set extend.dead_volume = 2.1e-05 (was 2e-05)" in err
+        assert "debug [simulation.native_loop]: closed loop: compiled (controller 'pwm_cascade')" in err
+        assert main(["run", "step_25mm", "--out", str(tmp_path / "n"), "--set", "settle_time=0"]) == 0
+        assert "debug" not in capsys.readouterr().err
+    finally:
+        configure_logging(0)
+
+
 def test_progress_off_a_terminal_is_plain_lines_reaching_100_percent(monkeypatch: pytest.MonkeyPatch) -> None:
     stream = io.StringIO()  # not a terminal
     monkeypatch.setattr("sys.stderr", stream)
