@@ -5,16 +5,20 @@ A pneumatic actuator keeps its chamber state in its ``data.act`` slice (``actdim
     polytropic (eq 3):    [m_net (kg), m_supply (kg), p1 (Pa)]                 actdim 3
     energy balance:       [m_net (kg), m_supply (kg), T1 (K), p1 (Pa)]         actdim 4
     + leakage:            [m_net, m_supply, (T1,) m_seal (kg), m_vent (kg), p1]   actdim + 2
+    + valve dynamics:     [..., (leakage,) x (-), command (-), pending (s), p1]    actdim + 3
 
 m_net is the net mass into chamber 1, m_supply the mass drawn from the supplies (air use),
 T1 the chamber temperature and p1 the chamber pressure, always last: MuJoCo's actuator force is
 gain * (the actuator's last activation) + bias. A feature that needs states of its own inserts
 a block between the base slots and p1 (so the base slots keep their places and a model without
 the feature keeps its actdim): leakage inserts the mass passed across the piston seal into
-chamber 2 (m_seal) and the mass vented from chamber 1 to atmosphere (m_vent). The block's first
-slot is packed into the actuator's user row (``USER_LEAK_ACT``), so the kernel needs no layout
-arithmetic and later blocks (a valve's spool position, a tube's line state, chamber 2's
-pressure) can follow in any combination.
+chamber 2 (m_seal) and the mass vented from chamber 1 to atmosphere (m_vent); valve dynamics
+inserts, after it, the spool state (:mod:`pneumarm.physics.spool`): the opening x (1 fill, 0
+exhaust position), the command the spool follows and how long the valve's command has differed
+from it. Each block's first
+slot is packed into the actuator's user row (``USER_LEAK_ACT``, ``USER_VALVE_DYN_ACT``), so the
+kernel needs no layout arithmetic and later blocks (a tube's line state, chamber 2's pressure)
+can follow in any combination.
 The kernel (:mod:`pneumarm.actuator.bridge`), the model loader (:mod:`pneumarm.model.loader`), the simulator's reset and
 :attr:`pneumarm.actuator.parameters.ActuatorParameters.activation_size` all read these constants.
 
@@ -36,7 +40,10 @@ so the kernel tests one slot per feature and a feature at its neutral setting ru
     1-4     leakage             law (0 off, 1 laminar, 2 orifice), seal and vent sizes, act slot
     5-13    friction            law (0 off, 1 varying), break-away, sliding, excess, v_s, delta,
                                 viscous b, pressure coefficients of chambers 1 and 2
-    14-31   free                (valve dynamics, tubes, a shared supply, chamber-2 dynamics)
+    14-20   valve dynamics      law (0 off, 1 linear, 2 lag), opening and closing dead times,
+                                opening and closing travel times, closed-port leakage, act slot
+    21      reserved            (valve dynamics)
+    22-31   free                (a shared supply, valve circuits)
 """
 
 from __future__ import annotations
@@ -50,7 +57,11 @@ __all__ = ["BIAS_D2", "BIAS_HA", "BIAS_K", "BIAS_KN", "BIAS_P4", "BIAS_PS2", "BI
            "USER_FRICTION_BREAKAWAY", "USER_FRICTION_DELTA", "USER_FRICTION_EXCESS", "USER_FRICTION_P1",
            "USER_FRICTION_P2", "USER_FRICTION_SLIDING", "USER_FRICTION_VELOCITY", "USER_FRICTION_VISCOUS",
            "USER_LAYOUT", "USER_LEAK", "USER_LEAK_ACT", "USER_LEAK_SEAL", "USER_LEAK_VENT", "USER_SIZE", "USER_TAG",
-           "VALVE_SLOTS", "VENT_MASS", "activation_size", "leakage_slot", "pressure_slot"]
+           "SPOOL_COMMAND", "SPOOL_OPENING", "SPOOL_PENDING", "USER_VALVE_DYN", "USER_VALVE_DYN_ACT",
+           "USER_VALVE_DYN_CLOSE_DEAD", "USER_VALVE_DYN_CLOSE_TRAVEL", "USER_VALVE_DYN_LEAK",
+           "USER_VALVE_DYN_OPEN_DEAD", "USER_VALVE_DYN_OPEN_TRAVEL", "VALVE_DYNAMICS_LAG", "VALVE_DYNAMICS_LINEAR",
+           "VALVE_DYNAMICS_OFF", "VALVE_DYNAMICS_SLOTS",
+           "VALVE_SLOTS", "VENT_MASS", "activation_size", "leakage_slot", "pressure_slot", "valve_dynamics_slot"]
 
 NET_MASS = 0
 """Slot of the net mass into chamber 1 [kg]."""
@@ -70,19 +81,36 @@ VENT_MASS = 1
 """Offset in the leakage block of the mass vented from chamber 1 to atmosphere [kg]."""
 
 
-def activation_size(thermal_model: str, leakage: bool = False) -> int:
-    """``actdim`` of an actuator with ``thermal_model`` ("polytropic" or "energy") and optionally leakage."""
-    return _SIZES[thermal_model] + (LEAKAGE_SLOTS if leakage else 0)
+VALVE_DYNAMICS_SLOTS = 3
+"""Size of the valve-dynamics block inserted before p1 (after the leakage block) when it is on."""
+SPOOL_OPENING = 0
+"""Offset in the valve-dynamics block of the spool opening x in [0, 1] (1: fill position, 0: exhaust)."""
+SPOOL_COMMAND = 1
+"""Offset of the command the spool moves towards (1 fill, 0 exhaust; the valve's command once it
+has held for the dead time)."""
+SPOOL_PENDING = 2
+"""Offset of the time the valve's command has differed from the spool's command [s] (0: they agree)."""
 
 
-def pressure_slot(thermal_model: str, leakage: bool = False) -> int:
+def activation_size(thermal_model: str, leakage: bool = False, valve_dynamics: bool = False) -> int:
+    """``actdim`` of an actuator with ``thermal_model`` ("polytropic" or "energy") and its extension blocks."""
+    return (_SIZES[thermal_model] + (LEAKAGE_SLOTS if leakage else 0)
+            + (VALVE_DYNAMICS_SLOTS if valve_dynamics else 0))
+
+
+def pressure_slot(thermal_model: str, leakage: bool = False, valve_dynamics: bool = False) -> int:
     """Slot of the chamber-1 pressure p1 [Pa]: the last one."""
-    return activation_size(thermal_model, leakage) - 1
+    return activation_size(thermal_model, leakage, valve_dynamics) - 1
 
 
 def leakage_slot(thermal_model: str) -> int:
     """First slot of the leakage block: where p1 sits without it."""
     return _SIZES[thermal_model] - 1
+
+
+def valve_dynamics_slot(thermal_model: str, leakage: bool = False) -> int:
+    """First slot of the valve-dynamics block: after the base slots and the leakage block."""
+    return _SIZES[thermal_model] - 1 + (LEAKAGE_SLOTS if leakage else 0)
 
 
 PNEUMATIC_TAG = 7.3716e17
@@ -124,3 +152,9 @@ LEAKAGE_OFF, LEAKAGE_LAMINAR, LEAKAGE_ORIFICE = 0.0, 1.0, 2.0
 (USER_FRICTION, USER_FRICTION_BREAKAWAY, USER_FRICTION_SLIDING, USER_FRICTION_EXCESS, USER_FRICTION_VELOCITY,
  USER_FRICTION_DELTA, USER_FRICTION_VISCOUS, USER_FRICTION_P1, USER_FRICTION_P2) = range(5, 14)
 FRICTION_OFF, FRICTION_VARYING = 0.0, 1.0
+# Valve dynamics: law, opening and closing dead times [s], opening and closing travel times [s]
+# (linear: a full stroke; lag: the time constant), closed-port leakage [-] (a closed port passes
+# this fraction of its open flow), first act slot of the block. Slot 21 is kept for it.
+(USER_VALVE_DYN, USER_VALVE_DYN_OPEN_DEAD, USER_VALVE_DYN_CLOSE_DEAD, USER_VALVE_DYN_OPEN_TRAVEL,
+ USER_VALVE_DYN_CLOSE_TRAVEL, USER_VALVE_DYN_LEAK, USER_VALVE_DYN_ACT) = range(14, 21)
+VALVE_DYNAMICS_OFF, VALVE_DYNAMICS_LINEAR, VALVE_DYNAMICS_LAG = 0.0, 1.0, 2.0

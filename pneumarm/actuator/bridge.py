@@ -81,6 +81,9 @@ from pneumarm.actuator.activation import (
     NET_MASS,
     PNEUMATIC_TAG,
     SEAL_MASS,
+    SPOOL_COMMAND,
+    SPOOL_OPENING,
+    SPOOL_PENDING,
     SUPPLY_MASS,
     TEMPERATURE,
     THERMAL_ENERGY,
@@ -101,6 +104,16 @@ from pneumarm.actuator.activation import (
     USER_LEAK_VENT,
     USER_SIZE,
     USER_TAG,
+    USER_VALVE_DYN,
+    USER_VALVE_DYN_ACT,
+    USER_VALVE_DYN_CLOSE_DEAD,
+    USER_VALVE_DYN_CLOSE_TRAVEL,
+    USER_VALVE_DYN_LEAK,
+    USER_VALVE_DYN_OPEN_DEAD,
+    USER_VALVE_DYN_OPEN_TRAVEL,
+    VALVE_DYNAMICS_LAG,
+    VALVE_DYNAMICS_LINEAR,
+    VALVE_DYNAMICS_OFF,
     VALVE_SLOTS,
     VENT_MASS,
 )
@@ -111,6 +124,7 @@ from pneumarm.actuator.struct_layout import load_i64 as _load_i64
 from pneumarm.actuator.valves import ValveModel
 from pneumarm.errors import ParameterError
 from pneumarm.physics import pneumatics as phys
+from pneumarm.physics import spool
 from pneumarm.physics.pwm import open_fraction, valve_is_open
 
 __all__ = ["GAIN_PS1", "PNEUMATIC_TAG", "VALVE_MASS_FLOWS_MODELS", "CallbackDispatcher", "actuator_bias",
@@ -173,7 +187,7 @@ def pack_parameters(params: ActuatorParameters, gear: float, reference_pressure:
 def pack_user(params: ActuatorParameters) -> np.ndarray:
     """Return the actuator's user row (``actuator_user``, :data:`pneumarm.actuator.activation.USER_SIZE` slots).
 
-    Every extension (leakage, varying friction) is off, code 0, unless the parameters turn it on;
+    Every extension (leakage, varying friction, valve dynamics) is off, code 0, unless the parameters turn it on;
     the slots are defined in :mod:`pneumarm.actuator.activation`.
     """
     user = np.zeros(USER_SIZE)
@@ -196,6 +210,15 @@ def pack_user(params: ActuatorParameters) -> np.ndarray:
         user[USER_FRICTION_VISCOUS] = s * friction.viscous
         user[USER_FRICTION_P1] = s * friction.pressure_coefficient
         user[USER_FRICTION_P2] = s * friction.regulated_pressure_coefficient
+    dynamics = params.valve_dynamics
+    if dynamics.active:
+        user[USER_VALVE_DYN] = VALVE_DYNAMICS_LAG if dynamics.law == "lag" else VALVE_DYNAMICS_LINEAR
+        user[USER_VALVE_DYN_OPEN_DEAD] = dynamics.opening_dead_time
+        user[USER_VALVE_DYN_CLOSE_DEAD] = dynamics.closing_dead_time
+        user[USER_VALVE_DYN_OPEN_TRAVEL] = dynamics.opening_time
+        user[USER_VALVE_DYN_CLOSE_TRAVEL] = dynamics.closing_time
+        user[USER_VALVE_DYN_LEAK] = dynamics.closed_leakage
+        user[USER_VALVE_DYN_ACT] = activation.valve_dynamics_slot(params.thermal_model, params.leakage.active)
     return user
 
 
@@ -323,6 +346,54 @@ def _leak_flows(user: np.ndarray, p1: float, t1: float, p2: float, t2: float, p4
             phys.orifice_mass_flow_of(p1, t1, p4, t4, vent_size, 1.0, 0.0, gamma, rc, kn, k))
 
 
+@njit(cache=True)
+def _port_weights(opened: float, leak: float) -> tuple[float, float, float]:
+    """Weights of the valve's pure states (fill port open, exhaust port open, both shut) in the rates [-].
+
+    ``opened`` in [0, 1] is the fill port's share of the step (exact PWM edges) or of its full
+    size (valve dynamics), the exhaust port's the rest; a closed port keeps ``leak`` of its size.
+    The flows are proportional to the port size, so the blend is exact (docs/physics.md,
+    "Valve dynamics"); with leaks the shares sum to 1 + leak, and the shut state takes the excess.
+    """
+    if leak == 0.0:
+        return opened, 1.0 - opened, 0.0
+    fill = leak + (1.0 - leak) * opened
+    exhaust = leak + (1.0 - leak) * (1.0 - opened)
+    return fill, exhaust, 1.0 - fill - exhaust
+
+
+@njit(cache=True)
+def _spool_opening(user: np.ndarray, act: np.ndarray, act_dot: np.ndarray, time: float, timestep: float,
+                   duty: float, period: float, exact: bool) -> float:
+    """The spool's mean opening over the step [-]; writes the rates of the valve-dynamics block.
+
+    The block moves by a discrete update, (new - old)/timestep: MuJoCo's Euler-family
+    integrators hold act_dot over the step, so the step ends at the new state (RK4 is refused).
+    """
+    block = int(user[USER_VALVE_DYN_ACT])
+    raw_opening, raw_command, raw_pending = (act[block + SPOOL_OPENING], act[block + SPOOL_COMMAND],
+                                             act[block + SPOOL_PENDING])
+    # The integrated state carries rounding of a few ulp: read it back to its exact values.
+    opening = min(max(raw_opening, 0.0), 1.0)
+    if opening < 1e-12:
+        opening = 0.0
+    elif opening > 1.0 - 1e-12:
+        opening = 1.0
+    command = 1.0 if raw_command > 0.5 else 0.0
+    pending = max(raw_pending, 0.0)
+    opening, command, pending, mean = spool.advance(
+        opening, command, pending, time, timestep, duty, period, exact, user[USER_VALVE_DYN],
+        user[USER_VALVE_DYN_OPEN_DEAD], user[USER_VALVE_DYN_CLOSE_DEAD], user[USER_VALVE_DYN_OPEN_TRAVEL],
+        user[USER_VALVE_DYN_CLOSE_TRAVEL])
+    if timestep > 0.0:
+        act_dot[block + SPOOL_OPENING] = (opening - raw_opening) / timestep
+        act_dot[block + SPOOL_COMMAND] = (command - raw_command) / timestep
+        act_dot[block + SPOOL_PENDING] = (pending - raw_pending) / timestep
+    else:
+        act_dot[block + SPOOL_OPENING] = act_dot[block + SPOOL_COMMAND] = act_dot[block + SPOOL_PENDING] = 0.0
+    return mean
+
+
 def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.ndarray,
                  length: float, velocity: float, duty: float, time: float, timestep: float,
                  act_dot: np.ndarray, user: np.ndarray) -> None:
@@ -371,25 +442,32 @@ def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.nd
         block = int(user[USER_LEAK_ACT])
         act_dot[block + SEAL_MASS] = seal
         act_dot[block + VENT_MASS] = vent
+    leak_port = 0.0
+    if user.shape[0] >= USER_SIZE and user[USER_TAG] == USER_LAYOUT and user[USER_VALVE_DYN] != VALVE_DYNAMICS_OFF:
+        # Valve dynamics: the spool's mean opening over the step replaces the valve's command.
+        opened = _spool_opening(user, act, act_dot, time, timestep, duty, gain[GAIN_PERIOD],
+                                bias[BIAS_PWM_EDGES] == EDGES_EXACT)
+        leak_port = user[USER_VALVE_DYN_LEAK]
+    # Euler holds act_dot over the step, so a step in which the valve is open for a fraction of
+    # the time, or partly open, takes the blend of the rates of its pure port states.
+    weights = _port_weights(opened, leak_port)
     net = supply = t_dot = p_dot = 0.0
-    # An edge inside the step (0 < opened < 1): Euler holds act_dot over the step, so its exact
-    # value is the time average of the open and the exhausting rates at the step's state; the
-    # second pass (the exhausting one) runs only then.
-    for position in range(2 if 0.0 < opened < 1.0 else 1):
-        is_open = opened > 0.0 and position == 0
-        # The exhaust takes the gas at the supply temperature (the ambient).
-        fill, exhaust = _VALVE_FLOWS(gain[GAIN_VALVE], duty, is_open, valve,
-                                     gain[GAIN_PS1], ts, p1, t1, bias[BIAS_P4], ts, gas)
+    for position in range(3):
+        weight = weights[position]
+        if weight == 0.0:
+            continue
+        if position == 2:  # both ports shut: no valve flow
+            fill = exhaust = 0.0
+        else:
+            # The exhaust takes the gas at the supply temperature (the ambient).
+            fill, exhaust = _VALVE_FLOWS(gain[GAIN_VALVE], duty, position == 0, valve,
+                                         gain[GAIN_PS1], ts, p1, t1, bias[BIAS_P4], ts, gas)
         rates = _chamber_rates(fill, exhaust, seal, vent, leaking, p1, t1, volume, volume_rate, velocity, energy,
                                dyn, gain, bias)
-        if position == 0:
-            net, supply, t_dot, p_dot = rates
-        else:
-            shut = 1.0 - opened
-            net = opened * net + shut * rates[0]
-            supply = opened * supply + shut * rates[1]
-            t_dot = opened * t_dot + shut * rates[2]
-            p_dot = opened * p_dot + shut * rates[3]
+        net += weight * rates[0]
+        supply += weight * rates[1]
+        t_dot += weight * rates[2]
+        p_dot += weight * rates[3]
     act_dot[NET_MASS] = net
     act_dot[SUPPLY_MASS] = supply
     if energy:

@@ -32,6 +32,7 @@ __all__ = [
     "PRESSURE_TOLERANCE",
     "ParameterFile",
     "Valve",
+    "ValveDynamics",
     "load_parameter_file",
 ]
 
@@ -245,6 +246,59 @@ class Leakage:
         return self.seal > 0.0 or self.atmosphere > 0.0
 
 
+TRAVEL_LAWS = ("linear", "lag")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ValveDynamics:
+    """The valve's spool in motion: dead times, travel and closed-port leakage (docs/physics.md, "Valve dynamics").
+
+    A change of the valve's command moves the spool only once the command has held for the dead
+    time of its direction (a shorter pulse passes no air); the spool then travels by ``law``:
+    "linear", a constant-speed stroke (a full stroke takes the travel time; a reversal
+    mid-travel turns back from where it is), or "lag", a first-order lag whose time constant is
+    the travel time. At an opening x the valve passes x times its open flows plus (1 - x) times
+    its exhausting ones (exact for the shipped valve models, whose flows are proportional to the
+    port size), and a closed port passes ``closed_leakage`` times its open flow. Every field at
+    zero (the default) is the instant valve of the paper, bit for bit.
+
+    Attributes:
+        opening_dead_time: Dead time before the spool moves towards the fill position [s].
+        closing_dead_time: Dead time before it moves towards the exhaust position [s].
+        opening_time: Travel time of the opening stroke [s] (lag: its time constant).
+        closing_time: Travel time of the closing stroke [s] (lag: its time constant).
+        law: "linear" or "lag".
+        closed_leakage: Share of its full size a closed port keeps open, in [0, 1) [-].
+    """
+
+    opening_dead_time: float = field(default=0.0, metadata=v.spec(
+        "s", "dead time before the spool moves to the fill position", label="opening dead time",
+        low=0.0, high=1.0))
+    closing_dead_time: float = field(default=0.0, metadata=v.spec(
+        "s", "dead time before the spool moves to the exhaust position", label="closing dead time",
+        low=0.0, high=1.0))
+    opening_time: float = field(default=0.0, metadata=v.spec(
+        "s", "travel time of the opening stroke (lag: its time constant)", label="opening travel time",
+        low=0.0, high=1.0))
+    closing_time: float = field(default=0.0, metadata=v.spec(
+        "s", "travel time of the closing stroke (lag: its time constant)", label="closing travel time",
+        low=0.0, high=1.0))
+    law: str = field(default="linear", metadata=v.spec(
+        "-", "travel law: linear (constant-speed stroke) or lag (first order)", choices=TRAVEL_LAWS))
+    closed_leakage: float = field(default=0.0, metadata=v.spec(
+        "-", "share of its full size a closed valve port keeps open", label="closed-port leakage",
+        low=0.0, high=1.0, high_open=True))
+
+    def __post_init__(self) -> None:
+        v.check_declared(self, "ValveDynamics")
+
+    @property
+    def active(self) -> bool:
+        """True if the valve is not the instant, tight valve of the paper."""
+        return (self.opening_dead_time > 0.0 or self.closing_dead_time > 0.0 or self.opening_time > 0.0
+                or self.closing_time > 0.0 or self.closed_leakage > 0.0)
+
+
 @dataclass(frozen=True, kw_only=True)
 class Friction:
     """Friction beyond the constant Coulomb/stiction pair (docs/physics.md, "Friction that varies").
@@ -342,6 +396,8 @@ class ActuatorParameters:
             one defined elsewhere).
         leakage: Seal and vent leakage of chamber 1 (:class:`Leakage`; default none).
         friction: The friction law beyond the constant pair (:class:`Friction`; default today's).
+        valve_dynamics: The valve's dead times, travel and closed-port leakage
+            (:class:`ValveDynamics`; default the instant valve).
     """
 
     joint: str = field(metadata=v.spec(doc="MJCF joint name", settable=False))
@@ -392,6 +448,7 @@ class ActuatorParameters:
     valve: Valve
     leakage: Leakage = field(default_factory=Leakage)
     friction: Friction = field(default_factory=Friction)
+    valve_dynamics: ValveDynamics = field(default_factory=ValveDynamics)
 
     def __post_init__(self) -> None:
         owner = f"ActuatorParameters[{self.joint}]"
@@ -406,11 +463,13 @@ class ActuatorParameters:
             raise ParameterError(f"{owner}.leakage = {self.leakage!r}: must be a Leakage")
         if not isinstance(self.friction, Friction):
             raise ParameterError(f"{owner}.friction = {self.friction!r}: must be a Friction")
+        if not isinstance(self.valve_dynamics, ValveDynamics):
+            raise ParameterError(f"{owner}.valve_dynamics = {self.valve_dynamics!r}: must be a ValveDynamics")
 
     @property
     def activation_size(self) -> int:
         """Number of MuJoCo activation elements (actdim) this actuator needs (:mod:`pneumarm.actuator.activation`)."""
-        return activation.activation_size(self.thermal_model, self.leakage.active)
+        return activation.activation_size(self.thermal_model, self.leakage.active, self.valve_dynamics.active)
 
     def chamber_volume(self, position: Any, gear: float = 1.0) -> Any:
         """Chamber-1 volume V1 = V0 + D1 gear (q - q_ref) in [m^3] (the one definition of the gear convention).
@@ -523,7 +582,7 @@ def load_parameter_file(path: str | Path) -> ParameterFile:
         if "valve" not in table:
             raise ParameterError(f"{where}: missing [actuators.{joint}.valve] table")
         valve = _valve(table.pop("valve"), f"{where}.valve")
-        for name, cls in (("leakage", Leakage), ("friction", Friction)):
+        for name, cls in (("leakage", Leakage), ("friction", Friction), ("valve_dynamics", ValveDynamics)):
             if name in table:
                 if not isinstance(table[name], dict):
                     raise ParameterError(f"{where}.{name} = {table[name]!r}: must be a "

@@ -142,7 +142,8 @@ def _compile(mjcf: Path, parameters: dict[str, ActuatorParameters]) -> mujoco.Mj
     """Compile ``mjcf`` through ``mujoco.MjSpec`` with the pneumatic actuators' extension room.
 
     The MJCF declares no pneumarm specifics beyond the base actdim: the user rows
-    (``nuser_actuator``) and the activation blocks of the extensions (leakage) are added here.
+    (``nuser_actuator``) and the activation blocks of the extensions (leakage, valve dynamics)
+    are added here.
     A model without extensions compiles to exactly what ``MjModel.from_xml_path`` gives.
     """
     if not mjcf.is_file():
@@ -161,7 +162,7 @@ def _compile_spec(mjcf: Path, parameters: dict[str, ActuatorParameters]) -> mujo
     for joint, params in parameters.items():
         actuator = spec.actuator(joint)
         # Only a declared base actdim grows; anything else is reported by _configure's check.
-        if actuator is not None and params.leakage.active \
+        if actuator is not None and params.activation_size != activation.activation_size(params.thermal_model) \
                 and actuator.actdim == activation.activation_size(params.thermal_model):
             grown[joint] = params.activation_size
     if not grown:

@@ -231,6 +231,9 @@ class Simulator:
             if params.leakage.active:
                 block = start + activation.leakage_slot(params.thermal_model)
                 d.act[block:block + activation.LEAKAGE_SLOTS] = 0.0
+            if params.valve_dynamics.active:  # the valve de-energised and at rest in its exhaust position
+                block = start + activation.valve_dynamics_slot(params.thermal_model, params.leakage.active)
+                d.act[block:block + activation.VALVE_DYNAMICS_SLOTS] = 0.0
             if params.thermal_model == "energy":
                 d.act[start + activation.TEMPERATURE] = params.supply_temperature
             p.set_reference_state(joint, float(d.act[adr]), params.supply_temperature)
@@ -597,7 +600,7 @@ def _record_state(row: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, act: np.n
 
 
 def _check_pwm_edges(pneumatic: PneumaticModel, integrator: str) -> None:
-    """Refuse exact PWM edges with RK4: its stages do not hold one act_dot over the step.
+    """Refuse exact PWM edges and valve dynamics with RK4: its stages do not hold one act_dot over the step.
 
     The kernel sees only a stage's time, and RK4's last stage (t + dt) and the next step's first
     (also t + dt) stand for different parts of time, so no open fraction is right for both.
@@ -605,6 +608,11 @@ def _check_pwm_edges(pneumatic: PneumaticModel, integrator: str) -> None:
     if integrator != "rk4":
         return
     for joint in pneumatic.joints:
+        if pneumatic.parameters[joint].valve_dynamics.active:
+            raise ParameterError(
+                f"ActuatorParameters[{joint}].valve_dynamics: the spool moves by one update per step, which "
+                f"needs an integrator that holds the activation rate over the step (euler, implicit, "
+                f"implicitfast), not {integrator!r} (docs/physics.md, \"Valve dynamics\")")
         if pneumatic.parameters[joint].pwm_edges == "exact":
             raise ParameterError(
                 f"ActuatorParameters[{joint}].pwm_edges = 'exact': needs an integrator that holds the "
