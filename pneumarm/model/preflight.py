@@ -6,8 +6,10 @@ checks every field); these checks look at how they combine with the model and th
 - :func:`check_stroke_volumes`: chamber 1 keeps a positive volume V0 + D1 gear (q - q_ref) over
   the whole joint range, so the gas law stays defined wherever the joint can go.
 - :func:`check_timestep`: the fastest chamber time constant (smallest volume, largest port, plus
-  the leaks' decay rate, :func:`leak_rate`) against the time step and the stability and accuracy
-  limit of the integrator.
+  the leaks' decay rate, :func:`leak_rate`, and a closed port's leakage with valve dynamics)
+  against the time step and the stability and accuracy limit of the integrator. A valve held
+  part-open is never stiffer than fully open (its rate is the ports' blend), so the fully open
+  ports cover valve dynamics.
 
 The derivation of the stiffness limit is in docs/physics.md ("Stiffness of the chamber"). In
 short, for a chamber of volume V behind a port whose choked mass flow is ``c_port p_up /
@@ -154,13 +156,22 @@ def stiffness_limit(params: ActuatorParameters, volume: float, integrator: str,
     if leak > 0.0:
         limit = LINEAR_LIMIT[integrator] / leak
         best = StiffnessLimit(joint=params.joint, port="leakage", rate=leak, volume=volume, max_timestep=limit)
-    for port, p_eq in (("fill", ps), ("exhaust", p4)):
+    ports = {}
+    for port in ("fill", "exhaust"):
         constant = valve.choked_flow_constant(port, params.heat_capacity_ratio, params.gas_constant)
-        if constant <= 0.0:  # a plugged port never flows
-            continue
         # Fill: dp/dt = n R T1 c p_s / (sqrt(Ts) V); exhaust: n R sqrt(T1) c p / V. Bound both by T_max.
         temperature_factor = t_max / math.sqrt(params.supply_temperature) if port == "fill" else math.sqrt(t_max)
-        rate = exponent * params.gas_constant * temperature_factor * constant / volume + leak
+        ports[port] = (constant, exponent * params.gas_constant * temperature_factor * constant / volume)
+    # A moving spool (valve dynamics) opens the ports by x and 1 - x, so its rate x lambda_fill +
+    # (1 - x) lambda_exhaust never exceeds a fully open port's; a closed port that leaks adds its
+    # share eps of its own rate to the open one's (the rate is linear in x: the ends are the worst).
+    closed_leakage = params.valve_dynamics.closed_leakage
+    for port, p_eq in (("fill", ps), ("exhaust", p4)):
+        constant, port_rate = ports[port]
+        if constant <= 0.0:  # a plugged port never flows
+            continue
+        shut_rate = ports["exhaust" if port == "fill" else "fill"][1]
+        rate = port_rate + closed_leakage * shut_rate + leak
         k = valve.root_slope(port, params.heat_capacity_ratio)
         # Cd = Ca - Cb r can vanish at r = 1 (Ca = Cb): then the flow has no singular slope.
         chatter = math.sqrt(tolerance / (CHATTER_FACTOR[integrator] * k * k * p_eq)) if k > 0.0 else math.inf
@@ -230,6 +241,8 @@ def check_timestep(pneumatic: PneumaticJoints, model: mujoco.MjModel, timestep: 
             area = leaks
         else:
             area = params.valve.describe_port(limit.port) + (f" with {leaks}" if leakage.active else "")
+            if params.valve_dynamics.closed_leakage > 0.0:
+                area += f" and valve_dynamics.closed_leakage = {params.valve_dynamics.closed_leakage:g}"
         raise ParameterError(
             f"timestep = {timestep:g} s: too large for the chamber of joint {joint!r} with integrator "
             f"{integrator!r}: dead_volume = {params.dead_volume:g} m^3 (smallest volume on the stroke "
