@@ -6,7 +6,7 @@ Prints, for each model (single_axis, mm2_arm):
 - physics steps per second with the pneumatic user actuators (native callbacks) against the
   same model with plain MuJoCo <motor> actuators and no callbacks, same time step and state,
   timed in alternating rounds (median of the rounds; the machine is noisy) -> ratio (target
-  >= 0.8); the same with every physics extension on (leakage, varying friction; keys
+  >= 0.8); the same with every physics extension on (leakage, varying friction, valve dynamics; keys
   ``physics.features_*``, target >= 0.8);
 - the closed-loop real-time factor with the controllers at 1 kHz: the single-axis 25 mm step
   response (target >= 20x) and the arm's default motion (target >= 10x), through ``run_step`` /
@@ -58,7 +58,7 @@ import numpy as np
 from pneumarm_controllers import PwmCascadeController
 
 from pneumarm.actuator.bridge import CallbackDispatcher
-from pneumarm.actuator.parameters import Friction, Leakage
+from pneumarm.actuator.parameters import Friction, Leakage, ValveDynamics
 from pneumarm.control.gains import hold_duty, operating_pressure
 from pneumarm.experiment.run import (
     MotionReference,
@@ -161,14 +161,17 @@ def physics_ratio(model_name: str, rounds: int, steps: int) -> dict[str, float]:
 
 def with_every_feature(pneumatic: PneumaticModel) -> PneumaticModel:
     """The model with every physics extension on at typical values: seal and vent leaks, Stribeck,
-    viscous and pressure-dependent friction with a per-run scale (docs/physics.md)."""
+    viscous and pressure-dependent friction with a per-run scale, valve dynamics (5 ms dead time and
+    3 ms travel each way, a closed port leaking 0.1 %) (docs/physics.md)."""
     changes = {}
     for joint, params in pneumatic.parameters.items():
         fc = params.coulomb_friction
         changes[joint] = dataclasses.replace(
             params, leakage=Leakage(seal=3e-13, atmosphere=3e-13),
             friction=Friction(law="stribeck", viscous=fc / 1.0, pressure_coefficient=0.1 * fc / 1e5,
-                              regulated_pressure_coefficient=0.1 * fc / 1e5, scale=1.1))
+                              regulated_pressure_coefficient=0.1 * fc / 1e5, scale=1.1),
+            valve_dynamics=ValveDynamics(opening_dead_time=5e-3, closing_dead_time=5e-3, opening_time=3e-3,
+                                         closing_time=3e-3, closed_leakage=1e-3))
     return pneumatic.with_parameters(**changes)
 
 

@@ -1,7 +1,7 @@
 """``--params FILE.toml``: a fragment of a ``pneumatics.toml`` applied over a model's parameters.
 
 A fragment has the shape of a model's ``pneumatics.toml`` with any subset of its keys:
-``[actuators.<joint>]`` tables with their nested ``valve``, ``leakage`` and ``friction`` tables,
+``[actuators.<joint>]`` tables with their nested ``valve``, ``leakage``, ``friction`` and ``valve_dynamics`` tables,
 and ``[controllers.<joint>]`` tables; ``schema = 1`` may be given. Each value becomes the
 ``--set`` assignment of its path (``extend.valve.fill_area=...``,
 ``controller.extend.natural_frequency=...``; docs/parameters.md), so it goes through the same
