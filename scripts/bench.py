@@ -161,8 +161,10 @@ def physics_ratio(model_name: str, rounds: int, steps: int) -> dict[str, float]:
 
 def with_every_feature(pneumatic: PneumaticModel) -> PneumaticModel:
     """The model with every physics extension on at typical values: seal and vent leaks, Stribeck,
-    viscous and pressure-dependent friction with a per-run scale, valve dynamics (5 ms dead time and
-    3 ms travel each way, a closed port leaking 0.1 %) (docs/physics.md)."""
+    viscous and pressure-dependent friction with a per-run scale, valve dynamics of a fast valve (0.5 ms
+    dead time and 0.5 ms travel each way, the Matrix 821 class, a closed port leaking 0.1 %; slower
+    valves on the arm's 5 ms carriers never open at the holding duties, which changes the motion
+    timed, docs/physics.md "Valve dynamics")."""
     changes = {}
     for joint, params in pneumatic.parameters.items():
         fc = params.coulomb_friction
@@ -170,8 +172,8 @@ def with_every_feature(pneumatic: PneumaticModel) -> PneumaticModel:
             params, leakage=Leakage(seal=3e-13, atmosphere=3e-13),
             friction=Friction(law="stribeck", viscous=fc / 1.0, pressure_coefficient=0.1 * fc / 1e5,
                               regulated_pressure_coefficient=0.1 * fc / 1e5, scale=1.1),
-            valve_dynamics=ValveDynamics(opening_dead_time=5e-3, closing_dead_time=5e-3, opening_time=3e-3,
-                                         closing_time=3e-3, closed_leakage=1e-3))
+            valve_dynamics=ValveDynamics(opening_dead_time=5e-4, closing_dead_time=5e-4, opening_time=5e-4,
+                                         closing_time=5e-4, closed_leakage=1e-3))
     return pneumatic.with_parameters(**changes)
 
 

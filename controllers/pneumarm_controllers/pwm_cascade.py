@@ -39,6 +39,19 @@ at the pressure limits and while the valve is saturated in the direction it woul
 release restores the estimate held before the grip. It carries a payload (or any constant load
 the model does not know) without the integral hunting of stick-slip: inside the dead band it
 holds its value.
+
+``dead_time_compensation=True`` (beyond the paper) tells the cascade its valves' dynamics
+(``[actuators.<joint>.valve_dynamics]``, docs/physics.md "Valve dynamics"): a pulse shorter than
+the opening dead time never moves the spool, a gap shorter than the closing dead time never
+closes it, and a pulse that moves it delivers an open time shifted by a constant lead (from the
+dead-time and travel asymmetry). At each carrier start the duty is turned into the pulse that
+delivers the wanted open time (the lead added); an open time the valve cannot deliver in one
+period (below the shortest pulse, or a gap below the shortest gap) is rounded to the nearest one
+it can, and the difference is carried into the next period (error diffusion: the mean open time
+follows the duty). A carrier too short for any pulse (the arm's 5 ms against a 5 ms dead time)
+gets runs of whole open periods, each run at least as long as the shortest that moves the spool,
+and exhausting runs at least as long as the shortest that closes it. Between carrier starts the duty holds, so latched and natural sampling see
+the same pulses. Joints without valve dynamics are not touched.
 """
 
 from __future__ import annotations
@@ -50,10 +63,11 @@ from typing import TypeAlias
 import numpy as np
 from numba import njit
 
-from pneumarm.actuator.parameters import CascadeSettings
+from pneumarm.actuator.parameters import ActuatorParameters, CascadeSettings
 from pneumarm.control.gains import hold_duty, outer_loop_gains
 from pneumarm.control.protocol import MODE_FORCE, MODE_VENT, Measurement, Plant, Reference
 from pneumarm.errors import ParameterError
+from pneumarm.physics import spool
 from pneumarm.simulation.native_loop import NativeKernel
 
 __all__ = ["PwmCascadeController"]
@@ -61,6 +75,133 @@ __all__ = ["PwmCascadeController"]
 
 # Rows of the per-joint constant table handed to the kernel (one array: fewer call arguments).
 K_X, K_V, K_I, BAND, ALPHA_FC, DELTA, GEAR, F0, D1, P_LOW, P_HIGH, SATURATION, LOAD_RATE, LOAD_LIMIT = range(14)
+# Rows of the dead-time compensation's table: on, carrier period [s], open time of the shortest and
+# of the longest pulse one period holds [s] (longest < shortest: no pulse fits, whole periods
+# only), the lead a pulse needs [s], the shortest run of open periods, its open time [s], and the
+# shortest run of exhausting periods, the longest part of a period that ends an open run [s].
+(COMP_ON, COMP_PERIOD, COMP_SHORTEST, COMP_LONGEST, COMP_LEAD, COMP_RUN_OPEN, COMP_RUN_DELIVERED,
+ COMP_RUN_SHUT, COMP_TAIL) = range(9)
+_CARRIER_GUARD = 1e-6
+"""Fraction of a carrier period within which a control instant counts as the carrier's start."""
+MARGIN = 0.05
+"""Share of the carrier period a pulse and a gap keep beyond the dead times (the physics step
+places the command's edges on its grid, which shortens a gap by up to one step)."""
+
+
+def delivered_open_time(params: ActuatorParameters, width: float) -> float:
+    """The fill port's open time [s] (integral of the spool opening) of one isolated pulse of ``width`` [s].
+
+    The joint's ``valve_dynamics`` set the spool law (pneumarm.physics.spool, integrated in closed form).
+    """
+    dynamics = params.valve_dynamics
+    law = spool.LAW_LAG if dynamics.law == "lag" else spool.LAW_LINEAR
+    times = (dynamics.opening_dead_time, dynamics.closing_dead_time, dynamics.opening_time, dynamics.closing_time)
+    # One period long enough for the pulse, the closing dead time and ten closing strokes.
+    period = width + times[1] + 10.0 * times[3] + 1e-3
+    state = (0.0, 0.0, 0.0)
+    total, time, step = 0.0, 0.0, period / 4096.0
+    for _ in range(4096):
+        *state, mean = spool.advance(*state, time, step, width / period, period, True, law, *times)
+        total += mean * step
+        time += step
+    return total
+
+
+def dead_time_table(parameters: Sequence[ActuatorParameters]) -> np.ndarray:
+    """The compensation's constants (rows COMP_*) for each joint's parameters (off without valve dynamics)."""
+    table = np.zeros((9, len(parameters)))
+    for j, params in enumerate(parameters):
+        dynamics = params.valve_dynamics
+        if not dynamics.active:
+            continue
+        period = params.pwm_period
+        margin = MARGIN * period
+        opening, closing = dynamics.opening_dead_time + margin, dynamics.closing_dead_time + margin
+        # The lead of a full stroke: a pulse of width w delivers w - lead.
+        reference = opening + dynamics.opening_time + dynamics.closing_time + 1e-3
+        lead = reference - delivered_open_time(params, reference)
+        run_open = math.floor(opening / period) + 1
+        table[COMP_ON, j] = 1.0
+        table[COMP_PERIOD, j] = period
+        table[COMP_SHORTEST, j] = delivered_open_time(params, opening)
+        table[COMP_LONGEST, j] = delivered_open_time(params, period - closing) if period - closing > opening else -1.0
+        table[COMP_LEAD, j] = lead
+        table[COMP_RUN_OPEN, j] = run_open
+        table[COMP_RUN_DELIVERED, j] = delivered_open_time(params, run_open * period)
+        table[COMP_RUN_SHUT, j] = math.floor(closing / period) + 1
+        table[COMP_TAIL, j] = period - closing
+    return table
+
+
+@njit(cache=True)
+def _compensate_dead_time(time: float, duty: np.ndarray, table: np.ndarray, carry: np.ndarray,
+                          held: np.ndarray, run: np.ndarray) -> None:
+    """Turn each compensated joint's duty into the pulse that delivers its open time (module doc).
+
+    ``carry``: open time wanted and not yet delivered [s]; ``held``: the duty of this period;
+    ``run``: periods since the valve's command last changed (whole-period mode).
+    """
+    for j in range(duty.shape[0]):
+        if table[COMP_ON, j] <= 0.0:
+            continue
+        period = table[COMP_PERIOD, j]
+        phase = time / period
+        if abs(phase - math.floor(phase + 0.5)) > _CARRIER_GUARD:
+            duty[j] = held[j]  # between carrier starts: the pulse of this period holds
+            continue
+        want = duty[j] * period + carry[j]
+        shortest, longest, lead = table[COMP_SHORTEST, j], table[COMP_LONGEST, j], table[COMP_LEAD, j]
+        if longest < shortest:
+            # No pulse fits one period: runs of whole open periods, each at least the shortest
+            # that moves the spool, ended by a part of a period short enough to leave the gap
+            # that closes it (``tail``), and exhausting runs at least the shortest that closes it.
+            tail = table[COMP_TAIL, j]
+            is_open = held[j] >= 1.0
+            committed = run[j] < (table[COMP_RUN_OPEN, j] if is_open else table[COMP_RUN_SHUT, j])
+            if committed:
+                command = held[j]
+                run[j] += 1.0
+            elif is_open:
+                if want >= period - 0.5 * (period - max(tail, 0.0)):
+                    command = 1.0  # the run goes on for a whole period
+                    want -= period
+                    run[j] += 1.0
+                elif tail > 0.0 and want > 0.0:
+                    width = min(want, tail)  # the run ends inside this period
+                    command = width / period
+                    want -= width
+                    run[j] = table[COMP_RUN_SHUT, j]  # its gap closes the spool within the period
+                else:
+                    command = 0.0
+                    run[j] = 1.0
+            elif want >= 0.5 * table[COMP_RUN_DELIVERED, j]:
+                command = 1.0  # a new open run: it delivers its shortest run's open time
+                want -= table[COMP_RUN_DELIVERED, j]
+                run[j] = 1.0
+            else:
+                command = 0.0
+                run[j] += 1.0
+            carry[j] = min(max(want, -2.0 * table[COMP_RUN_DELIVERED, j]), 2.0 * table[COMP_RUN_DELIVERED, j])
+            held[j] = command
+            duty[j] = command
+            continue
+        if want < shortest:
+            deliver = shortest if want >= 0.5 * shortest else 0.0
+        elif want <= longest:
+            deliver = want
+        elif want < period:
+            deliver = period if want >= 0.5 * (longest + period) else longest
+        else:
+            deliver = period
+        carry[j] = min(max(want - deliver, -period), period)
+        if deliver <= 0.0:
+            command = 0.0
+        elif deliver >= period:
+            command = 1.0
+        else:
+            command = min(max((deliver + lead) / period, 0.0), 1.0)
+        held[j] = command
+        duty[j] = command
 
 
 @njit(cache=True)
@@ -130,7 +271,7 @@ class PwmCascadeController:
                  friction_feedforward: bool = True, model_feedforward: bool = True,
                  inertia_feedforward: bool | None = None, bias_feedforward: bool | None = None,
                  inertia: dict[str, float] | None = None, saturation_handling: bool = False,
-                 load_compensation: bool | Sequence[str] = False) -> None:
+                 load_compensation: bool | Sequence[str] = False, dead_time_compensation: bool = False) -> None:
         """Create the controller.
 
         Args:
@@ -148,6 +289,9 @@ class PwmCascadeController:
             load_compensation: Estimate an unmodelled load (a payload) by integrating the position
                 error outside the eq-18 dead band (beyond the paper; module doc): True for every
                 joint, or the names of the joints that use it.
+            dead_time_compensation: Deliver the duty's open time through valves with known
+                dynamics (``valve_dynamics``): the lead, the shortest pulse and gap, error
+                diffusion (beyond the paper; module doc).
         """
         self.settings = settings
         self.friction_feedforward = friction_feedforward
@@ -164,6 +308,10 @@ class PwmCascadeController:
                                  "true, false or a list of joint names")
         self.load_compensation: bool | tuple[str, ...] = (
             load_compensation if isinstance(load_compensation, bool) else tuple(load_compensation))
+        if not isinstance(dead_time_compensation, bool):
+            raise ParameterError(f"PwmCascadeController.dead_time_compensation = {dead_time_compensation!r}: must "
+                                 "be true or false")
+        self.dead_time_compensation = dead_time_compensation
 
     def filter_cutoffs(self, plant: Plant) -> dict[str, float]:
         """Cut-off f_s in [Hz] of the paper's first-order velocity and pressure filters, by joint.
@@ -219,6 +367,10 @@ class PwmCascadeController:
         self._load_before_grip = self.load.copy()
         self._gripping = bool(np.any(reference.mode == MODE_FORCE))
         self.integral = np.zeros(len(plant.joints))
+        self.dead_times = dead_time_table(prm) if self.dead_time_compensation else np.zeros((9, len(prm)))
+        self.carry = np.zeros(len(plant.joints))
+        self.held = np.zeros(len(plant.joints))
+        self.run_length = np.full(len(plant.joints), 1e9)  # the valve at rest: free to open
         self._override = np.array([self.inertia_override.get(j, math.nan) for j in plant.joints])
         self._any_override = bool(np.any(~np.isnan(self._override)))
         self._inertia = np.where(np.isnan(self._override), measurement.inertia, self._override)
@@ -251,6 +403,8 @@ class PwmCascadeController:
         _cascade(reference.position, reference.velocity, reference.acceleration, reference.mode,
                  reference.force, measurement.position, measurement.velocity, measurement.pressure,
                  inertia, bias, self.constants, self.period, self.integral, duty, self.load)
+        if self.dead_time_compensation:
+            _compensate_dead_time(time, duty, self.dead_times, self.carry, self.held, self.run_length)
 
     def native_kernel(self) -> NativeKernel:
         """The compiled form of :meth:`compute` for the native loop (``docs/native-loop.md``).
@@ -260,20 +414,21 @@ class PwmCascadeController:
         """
         flags = np.array([1.0 if self.load_compensation else 0.0, 1.0 if self._gripping else 0.0,
                           1.0 if self.bias_feedforward else 0.0, 1.0 if self.inertia_feedforward else 0.0,
-                          1.0 if self._any_override else 0.0])
+                          1.0 if self._any_override else 0.0, 1.0 if self.dead_time_compensation else 0.0])
 
         def finish() -> None:
             self._gripping = bool(flags[1])
 
         state = (self.constants, self.period, self.integral, self.load, self._load_before_grip, self._inertia,
-                 self._bias, self._override, flags)
+                 self._bias, self._override, flags, self.dead_times, self.carry, self.held, self.run_length)
         return NativeKernel(_cascade_native, state, finish)
 
 
 CascadeState: TypeAlias = tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                               np.ndarray, np.ndarray]
+                               np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 """The native kernel's state: constants, control period [s], integral, load, load before the grip,
-inertia, bias force, inertia override and the flags (see :meth:`PwmCascadeController.native_kernel`)."""
+inertia, bias force, inertia override, the flags, and the dead-time compensation's table, carried
+open time, held duty and run length (see :meth:`PwmCascadeController.native_kernel`)."""
 
 
 @njit(cache=True)
@@ -282,7 +437,8 @@ def _cascade_native(time: float, x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarr
                     velocity_raw: np.ndarray, pressure_raw: np.ndarray, inertia_measured: np.ndarray,
                     bias_measured: np.ndarray, duty: np.ndarray, state: CascadeState) -> None:
     """:meth:`PwmCascadeController.compute` over arrays (the native loop's kernel)."""
-    constants, period, integral, load, load_before, inertia, bias, override, flags = state
+    (constants, period, integral, load, load_before, inertia, bias, override, flags, dead_times, carry, held,
+     run_length) = state
     if flags[0] > 0.0:
         gripping = 0.0
         for j in range(mode.shape[0]):
@@ -305,3 +461,5 @@ def _cascade_native(time: float, x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarr
             inertia_used = inertia_measured
     _cascade(x_d, v_d, a_d, mode, force, position, velocity, pressure, inertia_used, bias_used, constants, period,
              integral, duty, load)
+    if flags[5] > 0.0:
+        _compensate_dead_time(time, duty, dead_times, carry, held, run_length)
