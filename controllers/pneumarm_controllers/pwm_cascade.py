@@ -49,9 +49,10 @@ delivers the wanted open time (the lead added); an open time the valve cannot de
 period (below the shortest pulse, or a gap below the shortest gap) is rounded to the nearest one
 it can, and the difference is carried into the next period (error diffusion: the mean open time
 follows the duty). A carrier too short for any pulse (the arm's 5 ms against a 5 ms dead time)
-gets runs of whole open periods, each run at least as long as the shortest that moves the spool,
-and exhausting runs at least as long as the shortest that closes it. Between carrier starts the duty holds, so latched and natural sampling see
-the same pulses. Joints without valve dynamics are not touched.
+gets runs of whole open periods, each run at least as long as the shortest that moves the spool
+and ended by a part of a period that leaves the gap that closes it, and exhausting runs at least
+as long as the shortest that closes it. Between carrier starts the duty holds, so latched and
+natural sampling see the same pulses. Joints without valve dynamics are not touched.
 """
 
 from __future__ import annotations
