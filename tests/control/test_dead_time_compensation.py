@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -118,3 +120,20 @@ def test_joints_without_valve_dynamics_are_untouched(single_axis: PneumaticModel
         assert np.array_equal(on[key], off[key], equal_nan=True), key
     with pytest.raises(ParameterError, match="dead_time_compensation = 'yes'"):
         PwmCascadeController(dead_time_compensation="yes")  # type: ignore[arg-type]
+
+
+@pytest.mark.slow
+def test_pick_and_place_passes_its_check_with_slow_valves_only_when_compensated(tmp_path: Path) -> None:
+    """5 ms dead time and 3 ms travel on every valve of the arm (docs/physics.md, "Valve dynamics")."""
+    from pneumarm.cli import main
+
+    sets = [f"--set={j}.valve_dynamics.{field}={value}" for j in load_model("mm2_arm").joints
+            for field, value in (("opening_dead_time", 5e-3), ("closing_dead_time", 5e-3), ("opening_time", 3e-3),
+                                 ("closing_time", 3e-3))]
+    results = {}
+    for compensated in (False, True):
+        out = tmp_path / str(compensated)
+        options = ["--controller-option", "dead_time_compensation=true"] if compensated else []
+        main(["run", "pick_and_place", "--out", str(out), "--check", "-q", *sets, *options])
+        results[compensated] = json.loads((out / "summary.json").read_text())["check"]["passed"]
+    assert results == {False: False, True: True}
