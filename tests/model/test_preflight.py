@@ -39,7 +39,7 @@ BAD_SETS = [
      r"'friction_feedforward' is not an option of controller 'on_off'; its options: dead_band, velocity_lead"),
     (["--set", "controller.velocity_lead=0.1"],
      r"'velocity_lead' is not an option of controller 'pwm_cascade'; its options: bias_feedforward, "
-     r"friction_feedforward, inertia_feedforward, model_feedforward"),
+     r"dead_time_compensation, friction_feedforward, inertia_feedforward, model_feedforward"),
     (["--set", "timestep=fast"], r"--set timestep='fast': must be a number"),
     (["--controller", "on_off", "--set", "controller.dead_band=wide"],
      r"controller.dead_band='wide': must be a number"),
