@@ -99,10 +99,11 @@ def delivered_open_time(params: ActuatorParameters, width: float) -> float:
     times = (dynamics.opening_dead_time, dynamics.closing_dead_time, dynamics.opening_time, dynamics.closing_time)
     # One period long enough for the pulse, the closing dead time and ten closing strokes.
     period = width + times[1] + 10.0 * times[3] + 1e-3
-    state = (0.0, 0.0, 0.0)
+    opening = command = pending = 0.0
     total, time, step = 0.0, 0.0, period / 4096.0
     for _ in range(4096):
-        *state, mean = spool.advance(*state, time, step, width / period, period, True, law, *times)
+        opening, command, pending, mean = spool.advance(opening, command, pending, time, step, width / period,
+                                                        period, True, law, *times)
         total += mean * step
         time += step
     return total
