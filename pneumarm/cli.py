@@ -448,6 +448,60 @@ def _compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _identify(args: argparse.Namespace) -> int:
+    from pneumarm.experiment.measured_log import parse_columns, read_log
+    from pneumarm.model.loader import load_model
+    from pneumarm.study.identification import IDENTIFICATION_FILE, identify, parse_fit, write_identification
+
+    name = args.model
+    if name is None:  # a run folder names its model
+        summary = Path(args.log) / "summary.json"
+        if not summary.is_file():
+            raise ParameterError(f"{args.log}: --model is required (only a pneumarm run folder names its model)")
+        import json
+
+        name = json.loads(summary.read_text(encoding="utf-8")).get("model")
+    folder = Path(args.out)
+    if folder.exists() and not folder.is_dir():
+        raise ParameterError(f"output folder {str(folder)!r}: is a file")
+    if (folder / IDENTIFICATION_FILE).exists() and not args.overwrite:
+        raise ParameterError(f"output folder {str(folder)!r}: holds an earlier {IDENTIFICATION_FILE}; pass "
+                             "--overwrite to replace it, or choose another folder")
+    base = load_model(name)
+    fixed = _assignments(args, base, args.controller)
+    model = parse_assignments(fixed, base, args.controller)[0]
+    fit = parse_fit(args.fit, model, args.controller)
+    log = read_log(args.log, model, parse_columns(args.columns or []), max_gap=args.max_gap)
+    noise = {k: x for k, x in (("position", args.position_noise), ("pressure", args.pressure_noise)) if x is not None}
+    stream = io.StringIO() if args.verbosity < 0 else None
+    result = identify(log, name, fit, assignments=fixed, mode=args.mode, controller=args.controller,
+                      controller_options=parse_options(args.controller_option or []), noise=noise,
+                      starts=args.starts, seed=args.seed, workers=args.workers, stream=stream)
+    files: list[str] = []
+    if not args.no_plots:
+        from pneumarm.adapters.comparison_plots import plot_identification
+
+        folder.mkdir(parents=True, exist_ok=True)
+        files = [p.name for p in plot_identification(log, result.replays["before"], result.replays["after"], model,
+                                                     folder)]
+    content = write_identification(result, model, folder, files=files)
+    width = max(len(k) for k in content["parameters"])
+    print(f"{'value':>{width + 14}}  {'95 % interval':^27}  nominal")
+    for key, entry in content["parameters"].items():
+        lo, hi = entry["ci95"]
+        interval = "not determined" if lo is None else f"[{lo:.5g}, {hi:.5g}]"
+        print(f"{key:<{width}} {entry['value']:13.6g}  {interval:^27}  {entry['initial']:.6g} {entry['unit']}")
+    for label, figures in (("nominal", content["before"]), ("fitted", content["fit"])):
+        x_rms, p_rms = figures["position_rms_m"], figures["pressure_rms_pa"]
+        print(f"{label}: position RMS {'n/a' if x_rms is None else f'{x_rms * 1e3:.3f} mm'}, chamber-1 pressure RMS "
+              f"{'n/a' if p_rms is None else f'{p_rms / 1e3:.2f} kPa'} ({result.replays['after'].mode} replay)")
+    for warning in content["warnings"]:
+        print(f"warning: {warning}", file=sys.stderr)
+    print(f"wrote {folder / IDENTIFICATION_FILE}, {folder / 'identified.toml'} (apply with --params) and "
+          f"{len(files)} plot(s); {result.evaluations} replays")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="pneumarm", description=__doc__, epilog=EXIT_CODES,
                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -579,6 +633,39 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("--no-plots", action="store_true", help="write no plots")
     compare.add_argument("--overwrite", action="store_true", help="replace an earlier comparison in --out")
     compare.set_defaults(func=_compare)
+    ident = sub.add_parser("identify", help="fit a model's parameters to a measured log (grey-box least squares)",
+                           epilog="method, output files and a walk-through: docs/calibration.md")
+    ident.add_argument("log", help="CSV or Parquet log, or a pneumarm run folder")
+    ident.add_argument("--model", help="model name or folder (default: the model a run folder names)")
+    ident.add_argument("--fit", action="append", required=True, metavar="KEY[=LO:HI][,KEY...]",
+                       help="keys to fit (any number-valued --set key), with optional bounds (default: nominal "
+                            "/2 to x2); KEY+KEY shares one value, e.g. "
+                            "extend.coulomb_friction+extend.stiction_friction")
+    ident.add_argument("--set", action="append", metavar="PARAM=VALUE", help="fixed parameter (as for run)")
+    ident.add_argument("--params", action="append", metavar="FILE.toml",
+                       help="pneumatics.toml fragment applied before --set (as for run)")
+    ident.add_argument("--mode", default="pressure,open", metavar="MODE[,MODE...]",
+                       help="replay mode of the fit, or stages run in turn, each from the last one's result: "
+                            "pressure (measured position imposed; residuals of p1), open, closed (residuals of "
+                            "position and p1) (default: %(default)s)")
+    ident.add_argument("--controller", default="pwm_cascade", help="controller of a closed-loop replay")
+    ident.add_argument("--controller-option", action="append", metavar="NAME=VALUE",
+                       help="keyword option of the controller's constructor")
+    ident.add_argument("--columns", action="append", metavar="NAME=COLUMN[:UNIT]",
+                       help="map a column of another name or unit, e.g. time_s=t:ms, p1_pa=P1:bar_gauge")
+    ident.add_argument("--max-gap", type=float, default=0.1, metavar="SECONDS",
+                       help="longest stretch without a sample accepted (default: %(default)s)")
+    ident.add_argument("--position-noise", type=float, metavar="M",
+                       help="position noise level weighting its residuals [m or rad] (default: estimated from the log)")
+    ident.add_argument("--pressure-noise", type=float, metavar="PA",
+                       help="pressure noise level weighting its residuals [Pa] (default: estimated from the log)")
+    ident.add_argument("--starts", type=int, default=6, help="start points screened (default: %(default)s)")
+    ident.add_argument("--seed", type=int, default=0, help="seed of the start points (default: %(default)s)")
+    ident.add_argument("--workers", type=int, help="parallel replays (default: every core)")
+    ident.add_argument("--out", required=True, help="output folder (identification.json, identified.toml, plots)")
+    ident.add_argument("--no-plots", action="store_true", help="write no plots")
+    ident.add_argument("--overwrite", action="store_true", help="replace an earlier identification in --out")
+    ident.set_defaults(func=_identify)
     for command in sub.choices.values():  # -q/-v after the subcommand too (no default: the top level's stays)
         _loudness_options(command, _AFTER, argparse.SUPPRESS)
     return parser

@@ -310,7 +310,8 @@ def hold_duty(axis: Axis, p1: float) -> float:
 
 def simulate(axis: Axis, start: str, step: float, *, duration: float = 2.5, control_period: float = 1e-3,
              reading: Reading = Reading(), rtol: float = 1e-10, reference_pressure: float | None = None,
-             latch_delay: int = 0, pulse_step: float | None = None) -> dict[str, np.ndarray]:
+             latch_delay: int = 0, pulse_step: float | None = None,
+             schedule: tuple[tuple[float, float], ...] | None = None) -> dict[str, np.ndarray]:
     """Run one step; return per-control-period samples at the period starts (before the controller runs).
 
     Args:
@@ -319,6 +320,8 @@ def simulate(axis: Axis, start: str, step: float, *, duration: float = 2.5, cont
             (0: the duty computed from the samples at the carrier start).
         pulse_step: Round each pulse width up to a whole number of these steps in [s], as a
             simulator does whose valve is switched only at its physics steps (None: exact widths).
+        schedule: (time [s], command [m]) pairs from the run's start, in order: the command is
+            the last one whose time has come (None: the protocol's single step after the hold).
     """
     if start == "end":
         x0, p0, hold, preset = 0.0, axis.p4, 0.0, None
@@ -339,6 +342,8 @@ def simulate(axis: Axis, start: str, step: float, *, duration: float = 2.5, cont
         t = k * control_period
         x, v, p1 = (float(c) for c in plant.y[:3])
         x_d = x0 if t < hold - 1e-12 else x0 + step
+        if schedule is not None:
+            x_d = next((x for ts, x in reversed(schedule) if t >= ts - 1e-12), x0)
         duty, state = cascade.compute(x_d, x, v, p1)
         duties = [*duties[1:], duty]
         if not axis.pwm_latched or k % carrier == 0:
@@ -447,11 +452,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--timestep", type=float, default=None, help="pneumarm's physics step [s] (--compare)")
     parser.add_argument("--window", type=float, default=0.1, help="comparison window from the step [s]")
     parser.add_argument("--trace", type=Path, help="write the reference's samples to this .csv")
+    parser.add_argument("--log", type=Path,
+                        help="write a measured log (pneumarm compare/identify format: time_s, duty, position_m, "
+                             "p1_pa, command_m) of a run from rest at mid-stroke to this .csv, --duration after "
+                             "its last step")
+    parser.add_argument("--steps", default="0:0.1,0.3:0.125,1.0:0.1", metavar="T:X,...",
+                        help="--log: the command schedule, time [s] : position [m] pairs (default: %(default)s)")
+    parser.add_argument("--axis", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a field of the axis (SI), e.g. av1=1.7e-6 v10=2.4e-5 fc=23.1 fs=23.1")
     args = parser.parse_args(argv)
     reading = Reading(filter=args.filter, anti_windup=args.anti_windup, filter_start=args.filter_start,
                       integrate_first=args.integrate_first, limit_command=args.limit_command)
+    fields: dict[str, Any] = {}
+    for item in args.axis:
+        name, _, value = item.partition("=")
+        fields[name] = float(value)
+    if args.log:
+        return _write_log(args, reading, fields)
     for omega in args.natural_frequency:
-        overrides: dict[str, Any] = {"natural_frequency": omega, "pwm_latched": args.pwm == "latched"}
+        overrides: dict[str, Any] = {"natural_frequency": omega, "pwm_latched": args.pwm == "latched", **fields}
         if args.polytropic_exponent is not None:
             overrides["n"] = args.polytropic_exponent
         axis = Axis.load(MODEL, **overrides)
@@ -472,6 +491,23 @@ def main(argv: list[str] | None = None) -> int:
             print(f"pneumarm  {args.start} {args.step * 1e3:+g} mm omega_n {omega:g}: "
                   + ", ".join(f"{k} {v:.4g}" for k, v in mo.items()))
             _compare(run, other, args.window)
+    return 0
+
+
+def _write_log(args: argparse.Namespace, reading: Reading, fields: dict[str, Any]) -> int:
+    """``--log``: a 1 kHz log of the ``--steps`` schedule from rest at mid-stroke (exact values, no noise)."""
+    schedule = tuple((float(t), float(x)) for t, x in (pair.split(":") for pair in args.steps.split(",")))
+    overrides: dict[str, Any] = {"natural_frequency": args.natural_frequency[0], "pwm_latched": args.pwm == "latched",
+                                 **fields}
+    axis = Axis.load(MODEL, **overrides)
+    duration = schedule[-1][0] + args.duration  # --duration: the time after the last step
+    run = simulate(axis, "mid", 0.0, duration=duration - MID_HOLD, reading=reading, rtol=args.rtol,
+                   schedule=schedule)
+    command = [next((x for ts, x in reversed(schedule) if t >= ts - 1e-12), MID_POSITION) for t in run["t"]]
+    np.savetxt(args.log, np.column_stack([run["t"], run["duty"], run["x"], run["p1"], command]), delimiter=",",
+               header="time_s,duty,position_m,p1_pa,command_m", comments="", fmt="%.17g")
+    print(f"wrote {args.log}: {run['t'].size} samples, {duration:g} s; axis "
+          + ", ".join(f"{k} {getattr(axis, k):.6g}" for k in ("av1", "av2", "v10", "fc", "fs")))
     return 0
 
 
