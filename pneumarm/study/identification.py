@@ -324,6 +324,9 @@ class Identification:
         cost: Final sum of squared weighted residuals / 2.
         residuals: Number of residuals N.
         log: The log's source; model: the model's name; assignments: the fixed ``--set`` items.
+        stages: Per stage (mode): its mode, values at its end, cost and evaluations.
+        initial_offsets: Fitted offsets of the replay's initial state from the log's first
+            sample, ``{"<joint>.position": [m or rad], "<joint>.p1": [Pa]}``.
         replays: The replays with the nominal and fitted values (for plots; not in the JSON).
     """
 
@@ -427,7 +430,7 @@ def _figures(job: _Job, replay: Replay, model: Any) -> dict[str, float | None]:
 
 
 def identify(log: MeasuredLog, model: str, fit: Sequence[FitKey], *, assignments: Sequence[str] = (),
-             mode: str | Sequence[str] = "pressure", controller: str = "pwm_cascade",
+             mode: str | Sequence[str] = "pressure,open", controller: str = "pwm_cascade",
              controller_options: Mapping[str, Any] | None = None,
              noise: Mapping[str, float] | None = None, starts: int = 6, refine: int = 1, seed: int = 0,
              max_evaluations: int = 60, initial_state: bool = True, workers: int | None = None,
@@ -441,7 +444,10 @@ def identify(log: MeasuredLog, model: str, fit: Sequence[FitKey], *, assignments
         assignments: Fixed ``--set`` items applied before the fitted ones (``--params`` files'
             items, then ``--set``).
         mode: Replay mode: ``pressure`` (the measured position imposed; residuals of p1 only),
-            ``open`` or ``closed`` (residuals of position and p1).
+            ``open`` or ``closed`` (residuals of position and p1); or stages, a comma-separated
+            text or a sequence, each started from the last one's result (the first from the
+            spread of start points). Default ``pressure,open``: the valve and volume
+            parameters without the open loop's drift, then everything against position too.
         controller: Controller of a closed-loop replay (name or import path).
         controller_options: Its keyword options.
         noise: Noise levels ``{"position": [m or rad], "pressure": [Pa]}`` weighting the
@@ -637,10 +643,12 @@ def identification_json(result: Identification, files: Sequence[str] = ()) -> di
             "parameters": parameters,
             "correlation": {"keys": [k.name for k in result.fit], "matrix": matrix},
             "fit": dict(result.after), "before": dict(result.before),
+            "initial_state": dict(result.initial_offsets),
             "weighting": {"position": {j: x for j, x in result.noise["position"].items()},
                           "pressure": {j: x for j, x in result.noise["p1"].items()},
                           "estimated": result.noise_estimated,
                           "rule": "residual / noise level at each valid sample; position not in pressure mode"},
+            "stages": [dict(stage) for stage in result.stages],
             "residuals": result.residuals, "cost": result.cost, "evaluations": result.evaluations,
             "starts": [{"values": list(p), "sum_of_squares": s} for p, s in result.starts],
             "warnings": list(result.warnings), "files": [IDENTIFICATION_FILE, IDENTIFIED_FILE, *files]}

@@ -7,6 +7,7 @@ from __future__ import annotations
 import io
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -210,3 +211,39 @@ def test_intervals_are_honest_over_seeded_repeats(clean, tmp_path, shipped) -> N
     print("largest relative error:", {k: max(abs(e) for e in v) for k, v in errors.items()})
     assert all(count >= 16 for count in inside.values()), inside
     assert all(max(abs(e) for e in errors[k]) < (0.10 if k == FRICTION else 0.05) for k in errors)
+
+
+SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "reference_step.py"
+
+
+@pytest.mark.slow
+def test_a_log_of_the_independent_reference_implementation_is_identified(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """scripts/reference_step.py (the same physics written again with scipy's solve_ivp, no pneumarm
+    code) makes the log: the fit recovers its parameters within the issue's tolerances."""
+    import subprocess
+    import sys
+
+    clean = tmp_path / "reference.csv"
+    fields = {"av1": TRUTH["extend.valve.fill_area"], "av2": TRUTH["extend.valve.exhaust_area"],
+              "v10": TRUTH["extend.dead_volume"], "fc": TRUTH["extend.coulomb_friction"],
+              "fs": TRUTH["extend.stiction_friction"]}
+    subprocess.run([sys.executable, str(SCRIPT), "--log", str(clean), "--natural-frequency", "15", "--duration", "0.6",
+                    *[f"--axis={k}={v!r}" for k, v in fields.items()]], check=True, capture_output=True)
+    path = tmp_path / "reference_noisy.csv"
+    logged(pd.read_csv(clean).assign(valve=0.0), seed=5).to_csv(path, index=False)
+    truth = [f"--set={k}={v!r}" for k, v in TRUTH.items()]
+    assert main(["compare", str(path), "--model", "single_axis", *truth, "--out", str(tmp_path / "cmp"),
+                 "--no-plots"]) == 0
+    compared = json.loads((tmp_path / "cmp" / "comparison.json").read_text())
+    assert compared["pressure_rms_pa"] < 5e3
+    out = tmp_path / "fit"
+    assert main(["-q", "identify", str(path), "--model", "single_axis", "--fit", ALL, "--out", str(out),
+                 "--no-plots", "--workers", "2"]) == 0
+    result = json.loads((out / "identification.json").read_text())
+    errors = {key: result["parameters"][key]["value"] / TRUTH[key.split("+")[0]] - 1.0 for key in result["parameters"]}
+    print("reference log: compare with the true values", compared["pressure_rms_pa"], "Pa;", "errors", errors,
+          "fit", result["fit"])
+    for key, tolerance in (("extend.valve.fill_area", 0.10), ("extend.valve.exhaust_area", 0.10),
+                           ("extend.dead_volume", 0.15), (FRICTION, 0.15)):
+        assert abs(errors[key]) < tolerance, (key, errors)
+    assert result["fit"]["pressure_rms_pa"] < 6e3
