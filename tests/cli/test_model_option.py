@@ -14,7 +14,8 @@ from pneumarm.simulation.progress import configure_logging
 
 SUBCOMMAND_ARGS = {"demo": [], "run": ["step_25mm"], "view": ["step_25mm"], "list": [], "reproduce": [],
                    "sweep": ["step:mid:0.025", "--out", "x"], "replay": ["runs/x"],
-                   "compare": ["runs/x", "--out", "y"]}
+                   "compare": ["runs/x", "--out", "y"],
+                   "identify": ["runs/x", "--fit", "extend.dead_volume", "--out", "y"]}
 
 
 @pytest.fixture(autouse=True)

@@ -161,6 +161,25 @@ def test_a_parameter_the_replay_does_not_use_is_flagged_as_undetermined(shipped,
     assert all(math.isnan(x) for x in result.interval("controller.extend.natural_frequency"))
 
 
+def test_a_closed_loop_fit_replays_the_command_through_the_controller(shipped, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """The plumbing of mode "closed": the log's command through the cascade, the best start kept.
+
+    Its cost is no basis for a fit (docs/calibration.md): a log of the shipped axis with the exhaust
+    area +15 % (5.12e-6 m^2) costs 2.8e3 there, 3.6e3 at 5.125e-6 and 1.1e5 at 5.1e-6 and 5.2e-6
+    alike (a duty decision that flips changes the rest of the log): this checks the wiring only.
+    """
+    area = TRUTH["extend.valve.exhaust_area"]
+    path = tmp_path / "steps.csv"
+    made = make_log(parse_assignments([f"extend.valve.exhaust_area={area!r}"], shipped)[0], noise=False)
+    logged(made, seed=6).iloc[:1000].to_csv(path, index=False)  # the step out
+    log = read_log(path, shipped)
+    fit = parse_fit(["extend.valve.exhaust_area=5.11e-6:5.13e-6"], shipped)
+    result = identify(log, "single_axis", fit, mode="closed", workers=1, starts=3, stream=io.StringIO())
+    assert result.mode == "closed" and "command" in result.replays["after"].signals  # a closed-loop replay
+    assert abs(result.value("extend.valve.exhaust_area") / area - 1.0) < 2e-3
+    assert result.after["pressure_rms_pa"] < 1.5 * PRESSURE_NOISE
+
+
 @pytest.mark.parametrize(("items", "message"), [
     (["extend.valve.fill_aera"], r"'extend.valve.fill_aera' is no parameter .* did you mean extend.valve.fill_area"),
     (["extend.valve.fill_area=3e-6:1e-6"], r"bounds must be LO:HI, two finite numbers with LO < HI"),
@@ -174,6 +193,19 @@ def test_a_parameter_the_replay_does_not_use_is_flagged_as_undetermined(shipped,
 def test_bad_fit_items_are_refused(shipped, items, message) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(ParameterError, match=message):
         parse_fit(items, shipped)
+
+
+def test_the_cli_exits_2_on_a_bad_fit_naming_the_key(clean, tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    path = tmp_path / "steps.csv"
+    logged(clean, seed=1).iloc[:300].to_csv(path, index=False)
+    out = tmp_path / "fit"
+    assert main(["identify", str(path), "--model", "single_axis", "--fit", "extend.valve.fill_aera",
+                 "--out", str(out)]) == 2
+    assert "did you mean extend.valve.fill_area" in capsys.readouterr().err
+    assert main(["identify", str(path), "--model", "single_axis", "--fit", "extend.dead_volume", "--mode",
+                 "pressure,sideways", "--out", str(out)]) == 2
+    assert "sideways" in capsys.readouterr().err
+    assert not (out / "identification.json").exists()
 
 
 def test_default_bounds_and_shared_values(shipped) -> None:  # type: ignore[no-untyped-def]
