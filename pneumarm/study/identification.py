@@ -689,7 +689,7 @@ def fragment_text(result: Identification, model: PneumaticModel) -> str:
     if elsewhere:
         lines.append(f"# not in a fragment, apply with --set: {' '.join(elsewhere)}")
     lines.append("schema = 1")
-    for heading, entries in tables.items():
+    for heading, entries in sorted(tables.items()):  # a table before its nested ones
         lines.append("")
         lines.append(f"[{heading}]")
         for name, value in entries.items():
