@@ -208,6 +208,26 @@ def test_the_cli_exits_2_on_a_bad_fit_naming_the_key(clean, tmp_path, capsys) ->
     assert not (out / "identification.json").exists()
 
 
+def test_params_and_set_are_held_fixed_and_named_in_the_fragment(clean, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    path = tmp_path / "steps.csv"
+    logged(clean, seed=7).to_csv(path, index=False)
+    known = tmp_path / "known.toml"
+    known.write_text(f"[actuators.extend]\ndead_volume = {TRUTH['extend.dead_volume']!r}\n")
+    out = tmp_path / "fit"
+    assert main(["-q", "identify", str(path), "--model", "single_axis", "--params", str(known),
+                 "--set", "extend.coulomb_friction=23.1", "--set", "extend.stiction_friction=23.1",
+                 "--fit", "extend.valve.fill_area,extend.valve.exhaust_area", "--mode", "pressure", "--starts", "1",
+                 "--out", str(out), "--no-plots", "--workers", "1"]) == 0
+    result = json.loads((out / "identification.json").read_text())
+    assert result["set"] == ["extend.dead_volume=2.4e-05", "extend.coulomb_friction=23.1",
+                             "extend.stiction_friction=23.1"]
+    for key in ("extend.valve.fill_area", "extend.valve.exhaust_area"):
+        assert abs(result["parameters"][key]["value"] / TRUTH[key] - 1.0) < 0.01
+    fragment = (out / "identified.toml").read_text()
+    assert "# fitted with these fixed: extend.dead_volume=2.4e-05" in fragment
+    assert "dead_volume =" not in fragment  # only the fitted values
+
+
 def test_default_bounds_and_shared_values(shipped) -> None:  # type: ignore[no-untyped-def]
     (area, friction) = parse_fit([f"extend.valve.fill_area,{FRICTION}=5:40"], shipped)
     assert area == FitKey(keys=("extend.valve.fill_area",), low=1e-6, high=4e-6, initial=2e-6, unit="m^2")
