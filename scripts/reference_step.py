@@ -11,6 +11,12 @@ model's ``pneumatics.toml`` (with ``tomllib``), so both sides simulate the same 
     python scripts/reference_step.py --start end --step 0.025 --natural-frequency 30
     python scripts/reference_step.py --start end --natural-frequency 30 --compare
     python scripts/reference_step.py --start end --natural-frequency 30 40 --limit-command
+    python scripts/reference_step.py --log steps.csv --natural-frequency 15 --duration 0.6 --axis av1=1.7e-6
+
+``--log`` writes a measured log (``time_s, duty, position_m, p1_pa, command_m`` every control
+period, exact values) of the ``--steps`` command schedule from rest at mid-stroke, for
+``pneumarm compare`` and ``pneumarm identify`` (docs/calibration.md); ``--axis FIELD=VALUE``
+changes a field of the axis (``av1``, ``av2``, ``v10``, ``fc``, ``fs``, ...) from the model's value.
 
 ``--compare`` also runs pneumarm's ``run_step`` on the same case (pneumarm must be importable) and
 prints both metrics, the largest differences over the first ``--window`` seconds and the first
