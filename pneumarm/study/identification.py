@@ -507,7 +507,7 @@ def identify(log: MeasuredLog, model: str, fit: Sequence[FitKey], *, assignments
     for job in jobs:
         if not _blocks(job):
             raise ParameterError(f"log {log.source!r}: mode {job.mode!r} fits the chamber-1 pressure; the log has "
-                                 "no p1_pa")
+                                 "no p1_pa (--mode open fits the position alone)")
     job = jobs[-1]
     nominal_model, nominal = _replay(job, tuple(k.initial for k in fit))  # refuses bad input before the pool starts
     scale = np.array([k.scale for k in fit])
