@@ -18,13 +18,17 @@ from pneumarm.errors import ParameterError
 from pneumarm_controllers.on_off import OnOffController
 from pneumarm_controllers.pwm_cascade import PwmCascadeController
 from pneumarm_controllers.sliding_mode import SlidingModeController
+from pneumarm_controllers.two_pressure import HoldController, TwoPressureCascadeController
 
-__all__ = ["CONTROLLERS", "OnOffController", "PwmCascadeController", "SlidingModeController", "make_controller"]
+__all__ = ["CONTROLLERS", "HoldController", "OnOffController", "TwoPressureCascadeController",
+           "PwmCascadeController", "SlidingModeController", "make_controller"]
 
 CONTROLLERS: dict[str, type[Controller]] = {
     PwmCascadeController.name: PwmCascadeController,
     OnOffController.name: OnOffController,
     SlidingModeController.name: SlidingModeController,
+    TwoPressureCascadeController.name: TwoPressureCascadeController,
+    HoldController.name: HoldController,
 }
 
 

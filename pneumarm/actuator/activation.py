@@ -36,7 +36,20 @@ so the kernel tests one slot per feature and a feature at its neutral setting ru
     1-4     leakage             law (0 off, 1 laminar, 2 orifice), seal and vent sizes, act slot
     5-13    friction            law (0 off, 1 varying), break-away, sliding, excess, v_s, delta,
                                 viscous b, pressure coefficients of chambers 1 and 2
-    14-31   free                (valve dynamics, tubes, a shared supply, chamber-2 dynamics)
+    14-25   free                (valve dynamics, tubes, a shared supply)
+    26-31   circuit             the chamber's valve circuit (0: the paper's), its valve's rest
+                                position, the proportional spool's bandwidth, overlap, leakage and
+                                act slot
+
+A joint whose circuit gives chamber 2 its own pressure (every circuit but the paper's) gets a
+second pneumatic actuator on the same joint with the opposite gear, ``<joint>.chamber2``
+(:data:`CHAMBER2_SUFFIX`), with the same activation layout: its p is p2. Each chamber
+actuator's ``ctrl`` is then a signed valve command u in [-1, 1]: the PWM keeps the valve in its
+commanded position for |u| of the carrier period (u > 0: chamber to supply, u < 0: chamber to
+exhaust) and at its rest position for the remainder (``USER_CIRCUIT_REST``: exhaust, as the
+paper's 3-way valve, or closed, as a closed-centre 5/3 or a 2/2 pair). A proportional spool
+(``USER_CIRCUIT_BANDWIDTH`` > 0) has a spool-position state x in [-1, 1] (one slot before p1)
+that follows u with a first-order lag.
 """
 
 from __future__ import annotations
@@ -50,7 +63,10 @@ __all__ = ["BIAS_D2", "BIAS_HA", "BIAS_K", "BIAS_KN", "BIAS_P4", "BIAS_PS2", "BI
            "USER_FRICTION_BREAKAWAY", "USER_FRICTION_DELTA", "USER_FRICTION_EXCESS", "USER_FRICTION_P1",
            "USER_FRICTION_P2", "USER_FRICTION_SLIDING", "USER_FRICTION_VELOCITY", "USER_FRICTION_VISCOUS",
            "USER_LAYOUT", "USER_LEAK", "USER_LEAK_ACT", "USER_LEAK_SEAL", "USER_LEAK_VENT", "USER_SIZE", "USER_TAG",
-           "VALVE_SLOTS", "VENT_MASS", "activation_size", "leakage_slot", "pressure_slot"]
+           "VALVE_SLOTS", "VENT_MASS", "activation_size", "leakage_slot", "pressure_slot",
+           "CHAMBER2_SUFFIX", "CIRCUIT_CODES", "CIRCUIT_PAPER", "REST_CLOSED", "REST_EXHAUST", "SPOOL_SLOTS",
+           "USER_CIRCUIT", "USER_CIRCUIT_ACT", "USER_CIRCUIT_BANDWIDTH", "USER_CIRCUIT_LEAKAGE",
+           "USER_CIRCUIT_OVERLAP", "USER_CIRCUIT_REST", "spool_slot"]
 
 NET_MASS = 0
 """Slot of the net mass into chamber 1 [kg]."""
@@ -70,13 +86,22 @@ VENT_MASS = 1
 """Offset in the leakage block of the mass vented from chamber 1 to atmosphere [kg]."""
 
 
-def activation_size(thermal_model: str, leakage: bool = False) -> int:
-    """``actdim`` of an actuator with ``thermal_model`` ("polytropic" or "energy") and optionally leakage."""
-    return _SIZES[thermal_model] + (LEAKAGE_SLOTS if leakage else 0)
+SPOOL_SLOTS = 1
+"""Size of the proportional spool's block (its position x in [-1, 1]), inserted just before p1."""
 
 
-def pressure_slot(thermal_model: str, leakage: bool = False) -> int:
-    """Slot of the chamber-1 pressure p1 [Pa]: the last one."""
+def activation_size(thermal_model: str, leakage: bool = False, spool: bool = False) -> int:
+    """``actdim`` of an actuator with ``thermal_model`` ("polytropic" or "energy"), optionally leakage and a spool."""
+    return _SIZES[thermal_model] + (LEAKAGE_SLOTS if leakage else 0) + (SPOOL_SLOTS if spool else 0)
+
+
+def pressure_slot(thermal_model: str, leakage: bool = False, spool: bool = False) -> int:
+    """Slot of the chamber pressure p1 [Pa]: the last one."""
+    return activation_size(thermal_model, leakage, spool) - 1
+
+
+def spool_slot(thermal_model: str, leakage: bool = False) -> int:
+    """Slot of the proportional spool's position x: just before p (after the leakage block, if any)."""
     return activation_size(thermal_model, leakage) - 1
 
 
@@ -124,3 +149,19 @@ LEAKAGE_OFF, LEAKAGE_LAMINAR, LEAKAGE_ORIFICE = 0.0, 1.0, 2.0
 (USER_FRICTION, USER_FRICTION_BREAKAWAY, USER_FRICTION_SLIDING, USER_FRICTION_EXCESS, USER_FRICTION_VELOCITY,
  USER_FRICTION_DELTA, USER_FRICTION_VISCOUS, USER_FRICTION_P1, USER_FRICTION_P2) = range(5, 14)
 FRICTION_OFF, FRICTION_VARYING = 0.0, 1.0
+
+# Circuit (slots 26-31): the chamber's circuit code (CIRCUIT_CODES; 0: the paper's, every other
+# slot then unused), its valve's rest position while the PWM is off (REST_*), the proportional
+# spool's bandwidth f_b [Hz] (0: an on-off valve), its overlap [-] (the fraction of the stroke
+# that passes no air), its leakage [-] (the fraction of the full opening that stays open at the
+# centre) and the act slot of its position x.
+(USER_CIRCUIT, USER_CIRCUIT_REST, USER_CIRCUIT_BANDWIDTH, USER_CIRCUIT_OVERLAP, USER_CIRCUIT_LEAKAGE,
+ USER_CIRCUIT_ACT) = range(26, 32)
+CIRCUIT_PAPER = 0.0
+CIRCUIT_CODES = {"paper": CIRCUIT_PAPER, "two_3way": 1.0, "closed_center_53": 2.0, "four_22": 3.0,
+                 "proportional_53": 4.0}
+"""Codes of the valve circuits in ``actuator_user[:, USER_CIRCUIT]``."""
+REST_EXHAUST, REST_CLOSED = 0.0, 1.0
+"""Codes of a valve's rest position (its PWM off): chamber to exhaust, or every port closed."""
+CHAMBER2_SUFFIX = ".chamber2"
+"""Name suffix of the actuator of chamber 2 a circuit with two pressures adds to a joint."""

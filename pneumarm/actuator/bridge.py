@@ -56,6 +56,8 @@ from pneumarm.actuator.activation import (
     BIAS_RC,
     BIAS_STICTION_EXCESS,
     BIAS_STICTION_VELOCITY,
+    CIRCUIT_CODES,
+    CIRCUIT_PAPER,
     DYN_D1,
     DYN_GAMMA,
     DYN_LREF,
@@ -80,11 +82,19 @@ from pneumarm.actuator.activation import (
     LEAKAGE_ORIFICE,
     NET_MASS,
     PNEUMATIC_TAG,
+    REST_CLOSED,
+    REST_EXHAUST,
     SEAL_MASS,
     SUPPLY_MASS,
     TEMPERATURE,
     THERMAL_ENERGY,
     THERMAL_POLYTROPIC,
+    USER_CIRCUIT,
+    USER_CIRCUIT_ACT,
+    USER_CIRCUIT_BANDWIDTH,
+    USER_CIRCUIT_LEAKAGE,
+    USER_CIRCUIT_OVERLAP,
+    USER_CIRCUIT_REST,
     USER_FRICTION,
     USER_FRICTION_BREAKAWAY,
     USER_FRICTION_DELTA,
@@ -196,6 +206,15 @@ def pack_user(params: ActuatorParameters) -> np.ndarray:
         user[USER_FRICTION_VISCOUS] = s * friction.viscous
         user[USER_FRICTION_P1] = s * friction.pressure_coefficient
         user[USER_FRICTION_P2] = s * friction.regulated_pressure_coefficient
+    circuit = params.circuit
+    if circuit.two_pressures:
+        user[USER_CIRCUIT] = CIRCUIT_CODES[circuit.kind]
+        user[USER_CIRCUIT_REST] = REST_CLOSED if circuit.rest_closed else REST_EXHAUST
+        if circuit.proportional:
+            user[USER_CIRCUIT_BANDWIDTH] = circuit.spool_bandwidth
+            user[USER_CIRCUIT_OVERLAP] = circuit.overlap
+            user[USER_CIRCUIT_LEAKAGE] = circuit.leakage
+            user[USER_CIRCUIT_ACT] = activation.spool_slot(params.thermal_model, params.leakage.active)
     return user
 
 
@@ -323,6 +342,52 @@ def _leak_flows(user: np.ndarray, p1: float, t1: float, p2: float, t2: float, p4
             phys.orifice_mass_flow_of(p1, t1, p4, t4, vent_size, 1.0, 0.0, gamma, rc, kn, k))
 
 
+PORT_FILL, PORT_VENT, PORT_CLOSED, PORT_BOTH = 0, 1, 2, 3
+"""A valve's positions as one chamber sees them: to supply, to exhaust, closed, and a proportional
+spool's opening (both paths at once, each scaled)."""
+
+
+@njit(cache=True)
+def _valve_positions(command: float, time: float, timestep: float, period: float, exact: bool,
+                     user: np.ndarray, act: np.ndarray, act_dot: np.ndarray) -> tuple[float, int, int, float, float]:
+    """Where one chamber's valve is during the step [time, time + timestep] ([s]) for its command.
+
+    Returns ``(opened, on, rest, fill_scale, vent_scale)``: the valve spends the fraction
+    ``opened`` [-] of the step in port position ``on`` and the rest in ``rest`` (``PORT_*``);
+    ``PORT_BOTH`` (a proportional spool) opens the fill path by ``fill_scale`` and the vent path
+    by ``vent_scale`` of their full openings [-].
+
+    The paper's circuit (user row's circuit code 0): ``command`` is the duty in [0, 1]; open
+    (fill) for it, exhausting for the rest. Other circuits: ``command`` is the signed opening
+    u in [-1, 1], PWM'd by |u| (u > 0 fill, u < 0 vent), at the rest position (exhaust or closed)
+    while the PWM is off; a proportional spool integrates its position x towards u
+    (dx/dt = 2 pi f_b (u - x), written to ``act_dot``) and opens by it (docs/physics.md,
+    "Valve circuits"). ``exact``: the open fraction of the step (``pwm_edges = "exact"``), else
+    the state at ``time``.
+    """
+    on, rest, level = PORT_FILL, PORT_VENT, command
+    if user.shape[0] >= USER_SIZE and user[USER_TAG] == USER_LAYOUT and user[USER_CIRCUIT] != CIRCUIT_PAPER:
+        bandwidth = user[USER_CIRCUIT_BANDWIDTH]
+        if bandwidth > 0.0:
+            slot = int(user[USER_CIRCUIT_ACT])
+            x = min(max(act[slot], -1.0), 1.0)  # RK4 stages may probe beyond the stroke
+            act_dot[slot] = 2.0 * math.pi * bandwidth * (min(max(command, -1.0), 1.0) - x)
+            overlap, leakage = user[USER_CIRCUIT_OVERLAP], user[USER_CIRCUIT_LEAKAGE]
+            # The area grows in proportion to the opening beyond the overlap; the centre leaks.
+            opening = min(max((abs(x) - overlap) / (1.0 - overlap), 0.0), 1.0)
+            fill_scale = leakage + (1.0 - leakage) * (opening if x > 0.0 else 0.0)
+            vent_scale = leakage + (1.0 - leakage) * (opening if x < 0.0 else 0.0)
+            return 1.0, PORT_BOTH, PORT_BOTH, fill_scale, vent_scale
+        on = PORT_FILL if command > 0.0 else PORT_VENT
+        rest = PORT_CLOSED if user[USER_CIRCUIT_REST] == REST_CLOSED else PORT_VENT
+        level = abs(command)
+    if exact:
+        opened = open_fraction(time, timestep, level, period)
+    else:
+        opened = 1.0 if valve_is_open(time, level, period) else 0.0
+    return opened, on, rest, 1.0, 1.0
+
+
 def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.ndarray,
                  length: float, velocity: float, duty: float, time: float, timestep: float,
                  act_dot: np.ndarray, user: np.ndarray) -> None:
@@ -354,10 +419,10 @@ def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.nd
     v0 = dyn[DYN_V0]
     volume = max(phys.chamber_volume(length, dyn[DYN_LREF], d1, v0), 1e-3 * v0)
     volume_rate = d1 * velocity
-    if bias[BIAS_PWM_EDGES] == EDGES_EXACT:
-        opened = open_fraction(time, timestep, duty, gain[GAIN_PERIOD])
-    else:
-        opened = 1.0 if valve_is_open(time, duty, gain[GAIN_PERIOD]) else 0.0
+    # The valve's positions over the step: `opened` of it in position `on`, the rest in `rest`.
+    opened, on, rest, fill_scale, vent_scale = _valve_positions(duty, time, timestep, gain[GAIN_PERIOD],
+                                                                bias[BIAS_PWM_EDGES] == EDGES_EXACT, user, act,
+                                                                act_dot)
     gas = (gamma, bias[BIAS_RC], bias[BIAS_KN], bias[BIAS_K])
     # A tuple of the VALVE_SLOTS (6) slots, not a slice: no reference counting per call.
     first = GAIN_VALVE_FIRST
@@ -376,10 +441,18 @@ def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.nd
     # value is the time average of the open and the exhausting rates at the step's state; the
     # second pass (the exhausting one) runs only then.
     for position in range(2 if 0.0 < opened < 1.0 else 1):
-        is_open = opened > 0.0 and position == 0
+        port = on if opened > 0.0 and position == 0 else rest
         # The exhaust takes the gas at the supply temperature (the ambient).
-        fill, exhaust = _VALVE_FLOWS(gain[GAIN_VALVE], duty, is_open, valve,
-                                     gain[GAIN_PS1], ts, p1, t1, bias[BIAS_P4], ts, gas)
+        if port == PORT_CLOSED:
+            fill = exhaust = 0.0
+        elif port == PORT_BOTH:  # a proportional spool: both paths at once, each scaled by its opening
+            fill = fill_scale * _VALVE_FLOWS(gain[GAIN_VALVE], 1.0, True, valve, gain[GAIN_PS1], ts, p1, t1,
+                                             bias[BIAS_P4], ts, gas)[0]
+            exhaust = vent_scale * _VALVE_FLOWS(gain[GAIN_VALVE], 1.0, False, valve, gain[GAIN_PS1], ts, p1, t1,
+                                                bias[BIAS_P4], ts, gas)[1]
+        else:
+            fill, exhaust = _VALVE_FLOWS(gain[GAIN_VALVE], abs(duty), port == PORT_FILL, valve,
+                                         gain[GAIN_PS1], ts, p1, t1, bias[BIAS_P4], ts, gas)
         rates = _chamber_rates(fill, exhaust, seal, vent, leaking, p1, t1, volume, volume_rate, velocity, energy,
                                dyn, gain, bias)
         if position == 0:

@@ -80,7 +80,8 @@ def field_paths(obj: Any, prefix: str = "") -> list[FieldPath]:
     """Every settable field of dataclass instance ``obj`` and of the dataclasses inside it, in field order.
 
     A tuple field is listed as a whole and by element (``<path>.0``, ...). Fields declared with
-    ``settable=False`` and ``init=False`` fields are left out.
+    ``settable=False`` and ``init=False`` fields are left out, and so is an undeclared field
+    holding None (an optional table not given, e.g. ``circuit.valve``).
     """
     found: list[FieldPath] = []
     for field in dataclasses.fields(obj):
@@ -88,6 +89,8 @@ def field_paths(obj: Any, prefix: str = "") -> list[FieldPath]:
         if not field.init or (spec is not None and not spec.settable):
             continue
         value = getattr(obj, field.name)
+        if value is None and spec is None:  # an optional table the file does not give (a chamber-2 valve)
+            continue
         path = f"{prefix}{field.name}"
         if dataclasses.is_dataclass(value) and not isinstance(value, type):
             found.extend(field_paths(value, path + "."))

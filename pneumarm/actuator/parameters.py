@@ -24,7 +24,9 @@ from pneumarm.physics import pneumatics as phys
 
 __all__ = [
     "ActuatorParameters",
+    "CIRCUITS",
     "CascadeSettings",
+    "Circuit",
     "Friction",
     "Iso6358Valve",
     "Leakage",
@@ -297,6 +299,89 @@ class Friction:
         return self.law == "stribeck"
 
 
+CIRCUITS = ("paper", "two_3way", "closed_center_53", "four_22", "proportional_53")
+"""The valve circuits of a joint (docs/physics.md, "Valve circuits")."""
+RESTS_CLOSED = ("closed_center_53", "four_22", "proportional_53")
+"""Circuits whose valves close every port of a chamber while their PWM is off (a closed centre)."""
+TIED_CIRCUITS = ("closed_center_53", "proportional_53")
+"""Circuits with one spool on both chambers: chamber 2's command is the negative of chamber 1's."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Circuit:
+    """The valves of a joint and, beyond the paper's circuit, its chamber 2 (docs/physics.md, "Valve circuits").
+
+    ``paper`` (the default, today's model bit for bit): a 3-way valve on chamber 1, chamber 2 held
+    at ``regulated_pressure``. Every other circuit gives chamber 2 its own pressure state:
+    ``two_3way`` (a 3-way valve per chamber, Shen & Goldfarb 2006), ``closed_center_53`` (one
+    5/3 closed-centre valve: chamber 1 to supply and chamber 2 to exhaust, all closed, or the
+    reverse), ``four_22`` (a fill and a vent 2/2 valve per chamber, Hodgson et al.) and
+    ``proportional_53`` (a servo spool whose opening follows the command, Richer & Hurmuzlu 2000).
+
+    Attributes:
+        kind: One of :data:`CIRCUITS`.
+        dead_volume: Chamber-2 volume at its reference position in [m^3] (0: chamber 1's dead volume).
+        reference_position: Joint position where chamber 2 holds only its dead volume, in [m] or
+            [rad] (None: the end of the joint's range opposite chamber 1's reference position).
+        initial_pressure: Chamber-2 pressure at reset in [Pa] (None: ``regulated_pressure``).
+        valve: Chamber 2's valve (its port law; None: the same as chamber 1's).
+        spool_bandwidth: Bandwidth f_b of the proportional spool's first-order lag in [Hz]
+            (``proportional_53`` only).
+        overlap: Fraction of the spool stroke around the centre that passes no air [-]
+            (``proportional_53`` only).
+        leakage: Fraction of the full opening that stays open on every path at the centre [-]
+            (``proportional_53`` only).
+    """
+
+    kind: str = field(default="paper", metadata=v.spec(
+        "-", "valve circuit of the joint (paper: chamber 2 regulated)", choices=CIRCUITS))
+    dead_volume: float = field(default=0.0, metadata=v.spec(
+        "m^3", "chamber-2 volume at its reference position (0: chamber 1's dead volume)",
+        label="chamber-2 dead volume", low=0.0))
+    reference_position: float | None = field(default=None, metadata=v.spec(
+        "{q}", "joint position where chamber 2 holds only its dead volume (None: the range's far end)"))
+    initial_pressure: float | None = field(default=None, metadata=v.spec(
+        "Pa", "chamber-2 pressure at reset (None: regulated_pressure)", low=0.0, low_open=True))
+    valve: ValveModel | None = None
+    spool_bandwidth: float = field(default=100.0, metadata=v.spec(
+        "Hz", "bandwidth of the proportional spool's first-order lag", label="spool bandwidth f_b",
+        low=0.0, low_open=True))
+    overlap: float = field(default=0.0, metadata=v.spec(
+        "-", "fraction of the spool stroke that passes no air", label="spool overlap", low=0.0, high=1.0,
+        high_open=True))
+    leakage: float = field(default=0.0, metadata=v.spec(
+        "-", "fraction of the full opening open on every path at the centre", label="spool leakage",
+        low=0.0, high=1.0, high_open=True))
+
+    def __post_init__(self) -> None:
+        v.check_declared(self, "Circuit")
+        if self.valve is not None and not isinstance(self.valve, ValveModel):
+            raise ParameterError(f"Circuit.valve = {self.valve!r}: must be a valve model or None")
+        if self.kind != "proportional_53" and (self.overlap or self.leakage):
+            raise ParameterError(f"Circuit.kind = {self.kind!r}: overlap and leakage must be 0 (they belong to "
+                                 f"proportional_53); given {self.overlap!r}, {self.leakage!r}")
+
+    @property
+    def two_pressures(self) -> bool:
+        """True if chamber 2 has its own pressure state (every circuit but the paper's)."""
+        return self.kind != "paper"
+
+    @property
+    def rest_closed(self) -> bool:
+        """True if the valves close the chamber while their PWM is off (else they exhaust it)."""
+        return self.kind in RESTS_CLOSED
+
+    @property
+    def tied(self) -> bool:
+        """True if one spool serves both chambers (chamber 2's command is -u1)."""
+        return self.kind in TIED_CIRCUITS
+
+    @property
+    def proportional(self) -> bool:
+        """True for the servo spool (a spool-position state)."""
+        return self.kind == "proportional_53"
+
+
 @dataclass(frozen=True, kw_only=True)
 class ActuatorParameters:
     """One pneumatic joint in the paper's topology (Fig 1).
@@ -342,6 +427,7 @@ class ActuatorParameters:
             one defined elsewhere).
         leakage: Seal and vent leakage of chamber 1 (:class:`Leakage`; default none).
         friction: The friction law beyond the constant pair (:class:`Friction`; default today's).
+        circuit: The joint's valve circuit (:class:`Circuit`; default the paper's).
     """
 
     joint: str = field(metadata=v.spec(doc="MJCF joint name", settable=False))
@@ -392,6 +478,7 @@ class ActuatorParameters:
     valve: Valve
     leakage: Leakage = field(default_factory=Leakage)
     friction: Friction = field(default_factory=Friction)
+    circuit: Circuit = field(default_factory=Circuit)
 
     def __post_init__(self) -> None:
         owner = f"ActuatorParameters[{self.joint}]"
@@ -406,11 +493,66 @@ class ActuatorParameters:
             raise ParameterError(f"{owner}.leakage = {self.leakage!r}: must be a Leakage")
         if not isinstance(self.friction, Friction):
             raise ParameterError(f"{owner}.friction = {self.friction!r}: must be a Friction")
+        if not isinstance(self.circuit, Circuit):
+            raise ParameterError(f"{owner}.circuit = {self.circuit!r}: must be a Circuit")
+        if self.circuit.two_pressures:
+            # Both act on chamber 2 as an accumulator at ps2; with chamber 2 a state they would
+            # need a coupling between the two chambers' actuators that is not modelled.
+            if self.leakage.seal > 0.0:
+                raise ParameterError(f"{owner}.leakage.seal = {self.leakage.seal!r}: must be 0 with circuit "
+                                     f"{self.circuit.kind!r} (the seal leak into a chamber-2 state is not modelled)")
+            if self.friction.regulated_pressure_coefficient > 0.0:
+                raise ParameterError(f"{owner}.friction.regulated_pressure_coefficient = "
+                                     f"{self.friction.regulated_pressure_coefficient!r}: must be 0 with circuit "
+                                     f"{self.circuit.kind!r} (it reads the regulated pressure)")
+            if self.circuit.initial_pressure is not None and not (
+                    0.5 * self.atmospheric_pressure <= self.circuit.initial_pressure <= 2.0 * self.supply_pressure):
+                raise ParameterError(f"{owner}.circuit.initial_pressure = {self.circuit.initial_pressure!r} Pa: "
+                                     f"must be in [{0.5 * self.atmospheric_pressure:g}, "
+                                     f"{2.0 * self.supply_pressure:g}] Pa")
 
     @property
     def activation_size(self) -> int:
         """Number of MuJoCo activation elements (actdim) this actuator needs (:mod:`pneumarm.actuator.activation`)."""
-        return activation.activation_size(self.thermal_model, self.leakage.active)
+        return activation.activation_size(self.thermal_model, self.leakage.active, self.circuit.proportional)
+
+    @property
+    def chamber2_valve(self) -> Valve:
+        """Chamber 2's valve: the circuit's, else chamber 1's."""
+        return self.circuit.valve if self.circuit.valve is not None else self.valve
+
+    @property
+    def chamber2_initial_pressure(self) -> float:
+        """Chamber-2 pressure at reset in [Pa] (two-pressure circuits)."""
+        initial = self.circuit.initial_pressure
+        return self.regulated_pressure if initial is None else initial
+
+    def chamber1(self) -> ActuatorParameters:
+        """What chamber 1's actuator packs: with two pressures, no regulated chamber (D2 = 0)."""
+        if not self.circuit.two_pressures:
+            return self
+        return dataclasses.replace(self, regulated_displacement=0.0)
+
+    def chamber2(self, reference_position: float) -> ActuatorParameters:
+        """Chamber 2 of a two-pressure circuit as an actuator of its own (on the opposite gear).
+
+        Args:
+            reference_position: Joint position where chamber 2 holds only its dead volume, in
+                [m] or [rad] (the circuit's, or the range end the loader resolves).
+
+        It has chamber 2's displacement, dead volume and valve, no regulated chamber, and no
+        friction or leakage (the joint's friction acts once, through chamber 1's actuator).
+        """
+        circuit = self.circuit
+        if self.regulated_displacement <= 0.0:
+            raise ParameterError(f"ActuatorParameters[{self.joint}].regulated_displacement = "
+                                 f"{self.regulated_displacement!r}: must be > 0 with circuit {circuit.kind!r} "
+                                 "(chamber 2 is a chamber of its own)")
+        return dataclasses.replace(
+            self, joint=self.joint + activation.CHAMBER2_SUFFIX, controlled_displacement=self.regulated_displacement,
+            regulated_displacement=0.0, dead_volume=circuit.dead_volume or self.dead_volume,
+            reference_position=reference_position, valve=self.chamber2_valve, coulomb_friction=0.0,
+            stiction_friction=0.0, leakage=Leakage(), friction=Friction())
 
     def chamber_volume(self, position: Any, gear: float = 1.0) -> Any:
         """Chamber-1 volume V1 = V0 + D1 gear (q - q_ref) in [m^3] (the one definition of the gear convention).
@@ -523,12 +665,18 @@ def load_parameter_file(path: str | Path) -> ParameterFile:
         if "valve" not in table:
             raise ParameterError(f"{where}: missing [actuators.{joint}.valve] table")
         valve = _valve(table.pop("valve"), f"{where}.valve")
-        for name, cls in (("leakage", Leakage), ("friction", Friction)):
+        for name, cls in (("leakage", Leakage), ("friction", Friction), ("circuit", Circuit)):
             if name in table:
                 if not isinstance(table[name], dict):
                     raise ParameterError(f"{where}.{name} = {table[name]!r}: must be a "
                                          f"[actuators.{joint}.{name}] table")
-                table[name] = _build(cls, dict(table[name]), f"{where}.{name}")
+                entries = dict(table[name])
+                if name == "circuit" and "valve" in entries:
+                    if not isinstance(entries["valve"], dict):
+                        raise ParameterError(f"{where}.circuit.valve = {entries['valve']!r}: must be a "
+                                             f"[actuators.{joint}.circuit.valve] table")
+                    entries["valve"] = _valve(entries["valve"], f"{where}.circuit.valve")
+                table[name] = _build(cls, entries, f"{where}.{name}")
         actuators[joint] = _build(ActuatorParameters, {**table, "joint": joint, "valve": valve}, where)
     cascades = {joint: _build(CascadeSettings, dict(table), f"{path}: [controllers.{joint}]")
                 for joint, table in document.get("controllers", {}).items()}

@@ -4,11 +4,28 @@ The simulator calls :meth:`Controller.compute` once per control period with the 
 filtered) measurements and the reference, and applies the returned PWM duties to the valves.
 Any object with this shape works; ``controllers/`` holds the shipped ones. All arrays are
 ordered like :attr:`Plant.joints`, in joint coordinates (m or rad, N or N m).
+
+Every valve of a joint (docs/controllers.md, "Commanding every valve"): a controller that sets
+the class attribute ``valve_commands = True`` is handed, instead of the duty vector, a command
+array of shape (joints, 2): column 0 commands chamber 1's valve, column 1 chamber 2's, as the
+joint's circuit (:attr:`Plant.circuits`, :data:`COMMAND_RANGES`) reads them:
+
+- ``paper``: column 0 the duty in [0, 1] of chamber 1's 3-way valve (column 1 unused);
+- ``two_3way``: the duties in [0, 1] of the two 3-way valves;
+- ``closed_center_53``: column 0 the signed spool command u in [-1, 1], PWM'd by |u|
+  (u > 0: chamber 1 to supply and chamber 2 to exhaust; u < 0 the reverse; closed while the PWM
+  is off); column 1 unused;
+- ``four_22``: per chamber a signed command in [-1, 1] (> 0: its fill 2/2 valve pulses, < 0:
+  its vent valve; both closed while the PWM is off);
+- ``proportional_53``: column 0 the spool opening in [-1, 1] it follows (no PWM).
+
+A controller without the attribute (every controller written before circuits existed) keeps
+writing one duty per joint and runs on the paper's circuit only.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -17,7 +34,8 @@ from pneumarm import _validate as v
 from pneumarm.actuator.parameters import ActuatorParameters, CascadeSettings
 from pneumarm.errors import ParameterError
 
-__all__ = ["Controller", "Measurement", "NO_FILTER", "Plant", "Reference", "MODE_POSITION", "MODE_FORCE", "MODE_VENT",
+__all__ = ["CHAMBER2_COMMANDED", "COMMAND_RANGES", "Controller", "Measurement", "commands_valves",
+           "NO_FILTER", "Plant", "Reference", "MODE_POSITION", "MODE_FORCE", "MODE_VENT",
            "filter_cutoffs"]
 
 MODE_POSITION = 0
@@ -26,6 +44,18 @@ MODE_FORCE = 1
 """Hold the chamber pressure that gives ``Reference.force`` (a gripper closing by pressure)."""
 MODE_VENT = 2
 """Exhaust chamber 1 (a gripper opening under its regulated chamber)."""
+
+
+COMMAND_RANGES = {"paper": (0.0, 1.0), "two_3way": (0.0, 1.0), "closed_center_53": (-1.0, 1.0),
+                  "four_22": (-1.0, 1.0), "proportional_53": (-1.0, 1.0)}
+"""Range of each valve command of a joint by circuit (the module docstring)."""
+CHAMBER2_COMMANDED = ("two_3way", "four_22")
+"""Circuits whose chamber-2 valve takes its own command (column 1); the others tie it to column 0."""
+
+
+def commands_valves(controller: object) -> bool:
+    """True if ``controller`` commands every valve of a joint (``valve_commands = True``)."""
+    return getattr(controller, "valve_commands", False) is True
 
 
 @dataclass(frozen=True)
@@ -39,6 +69,9 @@ class Plant:
         gears: +1 or -1 per joint: the pneumatic force on the joint is gear * F_actuator.
         control_period: Controller sample period in [s].
         joint_kinds: "slide" or "hinge" per joint.
+        circuits: The valve circuit per joint (``paper`` where not given).
+        chamber2_reference: Position per joint where chamber 2 holds only its dead volume, in
+            [m] or [rad] (NaN for the paper's regulated chamber 2).
     """
 
     joints: tuple[str, ...]
@@ -47,6 +80,12 @@ class Plant:
     gears: np.ndarray
     control_period: float
     joint_kinds: tuple[str, ...]
+    circuits: tuple[str, ...] = ()
+    chamber2_reference: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def circuit(self, j: int) -> str:
+        """The circuit of joint number ``j``."""
+        return self.circuits[j] if j < len(self.circuits) else "paper"
 
 
 @dataclass
@@ -62,6 +101,9 @@ class Measurement:
         inertia: Diagonal of MuJoCo's joint-space mass matrix at this configuration, in [kg] or
             [kg m^2] (for the inertia estimate m_a').
         bias_force: MuJoCo's bias forces (gravity, Coriolis) on each joint in [N] or [N m].
+        pressure2: Filtered chamber-2 pressures in [Pa] (the regulated pressure where chamber 2 is
+            regulated; the filter is chamber 1's).
+        pressure2_raw: Unfiltered sampled chamber-2 pressures in [Pa].
     """
 
     position: np.ndarray
@@ -71,6 +113,8 @@ class Measurement:
     pressure_raw: np.ndarray
     inertia: np.ndarray
     bias_force: np.ndarray
+    pressure2: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    pressure2_raw: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass
@@ -121,7 +165,10 @@ class Controller(Protocol):
 
     def compute(self, time: float, reference: Reference, measurement: Measurement,
                 duty: np.ndarray) -> None:
-        """Write the PWM duty in [0, 1] of each joint's valve into ``duty``."""
+        """Write the PWM duty in [0, 1] of each joint's valve into ``duty``.
+
+        With ``valve_commands = True``: ``duty`` is the (joints, 2) command array of the module docstring.
+        """
 
 
 NO_FILTER = 1e9

@@ -68,6 +68,20 @@ def valve_report(rec: Recording, model: PneumaticModel) -> dict[str, dict[str, d
     out: dict[str, dict[str, dict[str, Any]]] = {}
     for i, joint in enumerate(rec.joints):
         rated = float(model.parameters[joint].valve.rated_cycles) if joint in model.parameters else None
+        named = {key.split(".", 1)[1]: value for key, value in rec.valve_switches.items()
+                 if key.split(".", 1)[0] == joint}
+        if named:  # a circuit with several valves (or a servo spool) on this joint
+            params = model.parameters[joint]
+            out[joint] = {}
+            for name, (switches, peak) in named.items():
+                valve = params.chamber2_valve if name.startswith("chamber2") else params.valve
+                rated = float(valve.rated_cycles)
+                life = life_hours(switches, duration, rated)
+                out[joint][name] = {
+                    "switches": switches, "mean_switch_rate_per_s": switches / duration if duration > 0 else 0.0,
+                    "peak_switch_rate_per_s": peak, "peak_window_s": SWITCH_WINDOW,
+                    "rated_cycles": rated, "life_h": life if np.isfinite(life) else None}
+            continue
         switches = int(rec.switches[i])
         life = life_hours(switches, duration, rated) if rated is not None else float("inf")
         out[joint] = {"valve": {

@@ -28,7 +28,8 @@ from pneumarm.model.joint_kind import JointKind, JointSpec
 from pneumarm.model.mjcf import describe_mujoco_error, mjcf_path
 from pneumarm.model.preflight import check_stroke_volumes
 
-__all__ = ["PneumaticModel", "available_models", "load_model", "mjcf_path", "model_folder", "models_root",
+__all__ = ["PneumaticModel", "available_models", "chamber2_reference",
+           "load_model", "mjcf_path", "model_folder", "models_root",
            "replace_parameter",
            "with_body_masses"]
 
@@ -82,6 +83,12 @@ class PneumaticModel:
         gears: Actuator gear (+1 or -1) by joint order.
         joint_kinds: "slide" or "hinge" by joint order.
         extra: Other top-level entries of pneumatics.toml (e.g. ``gripper``).
+        circuits: The valve circuit by joint order (``paper`` unless ``[actuators.<joint>.circuit]`` says).
+        chamber2_parameters: Chamber 2's actuator parameters by joint, for the circuits with two
+            pressures (:meth:`ActuatorParameters.chamber2`).
+        chamber2_actuator_ids, chamber2_pressure_addresses, chamber2_mass_addresses: Chamber 2's
+            actuator, the index of p2 and of its supply-mass integral in ``data.act``, by joint
+            order; -1 where chamber 2 is regulated (the paper's circuit).
     """
 
     name: str
@@ -99,6 +106,17 @@ class PneumaticModel:
     gears: np.ndarray
     joint_kinds: tuple[JointKind, ...]
     extra: dict[str, object]
+    circuits: tuple[str, ...] = ()
+    chamber2_parameters: dict[str, ActuatorParameters] = dataclasses.field(default_factory=dict)
+    chamber2_actuator_ids: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    chamber2_pressure_addresses: np.ndarray = dataclasses.field(
+        default_factory=lambda: np.zeros(0, dtype=np.int64))
+    chamber2_mass_addresses: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+
+    @property
+    def two_pressures(self) -> bool:
+        """True if any joint's circuit gives chamber 2 a pressure state."""
+        return bool(np.any(self.chamber2_actuator_ids >= 0))
 
     def joint_limits(self, joint: str) -> tuple[float, float]:
         """Range of ``joint`` in [m] or [rad]."""
@@ -132,6 +150,15 @@ class PneumaticModel:
         self.model.actuator_dynprm[i, DYN_P_REF] = pressure
         self.model.actuator_dynprm[i, DYN_T_REF] = temperature
 
+    def set_chamber2_reference_state(self, joint: str, pressure: float, temperature: float) -> None:
+        """Set (p20, T20) of the polytropic law of ``joint``'s chamber 2 ([Pa], [K]; two-pressure circuits)."""
+        i = self.chamber2_actuator_ids[self.joints.index(joint)]
+        if i < 0:
+            raise ParameterError(f"joint {joint!r}: circuit {self.parameters[joint].circuit.kind!r} has no "
+                                 "chamber-2 state")
+        self.model.actuator_dynprm[i, DYN_P_REF] = pressure
+        self.model.actuator_dynprm[i, DYN_T_REF] = temperature
+
     def with_parameters(self, **changes: ActuatorParameters) -> PneumaticModel:
         """A freshly compiled copy with some joints' parameters replaced."""
         parameters = {**self.parameters, **changes}
@@ -149,8 +176,52 @@ def _compile(mjcf: Path, parameters: dict[str, ActuatorParameters]) -> mujoco.Mj
         raise ParameterError(f"{mjcf}: no such MJCF file")
     try:
         return _compile_spec(mjcf, parameters)
+    except ParameterError:
+        raise
     except ValueError as error:  # MuJoCo's parse and compile errors: file, line, element
         raise ParameterError(describe_mujoco_error(mjcf, error)) from None
+
+
+def chamber2_reference(model: mujoco.MjModel, joint_id: int, params: ActuatorParameters) -> float:
+    """Where chamber 2 of ``params``' joint holds only its dead volume, in [m] or [rad].
+
+    The circuit's ``reference_position``, else the end of the joint's range farther from chamber
+    1's reference position (chamber 2 is smallest where chamber 1 is largest).
+
+    Raises:
+        ParameterError: for an unlimited joint without ``circuit.reference_position``.
+    """
+    given = params.circuit.reference_position
+    if given is not None:
+        return float(given)
+    if not model.jnt_limited[joint_id]:
+        raise ParameterError(f"ActuatorParameters[{params.joint}].circuit.reference_position: required for the "
+                             f"unlimited joint {params.joint!r} (circuit {params.circuit.kind!r})")
+    low, high = (float(x) for x in model.jnt_range[joint_id])
+    q_ref = params.reference_position
+    return high if abs(high - q_ref) >= abs(low - q_ref) else low
+
+
+def _chamber2_parameters(model: mujoco.MjModel, parameters: dict[str, ActuatorParameters]
+                         ) -> dict[str, ActuatorParameters]:
+    """Chamber 2's actuator parameters by joint, for the joints whose circuit has two pressures."""
+    out = {}
+    for joint, params in parameters.items():
+        if params.circuit.two_pressures:
+            jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, joint)
+            if jid < 0:
+                raise ParameterError(f"ActuatorParameters[{joint}]: the MJCF has no joint {joint!r}")
+            out[joint] = params.chamber2(chamber2_reference(model, jid, params))
+    return out
+
+
+def _chamber2_act(params: ActuatorParameters) -> np.ndarray:
+    """A keyframe's act block of chamber 2's actuator: zero masses, (T2 = Ts,) spool centred, p2 at reset."""
+    act = np.zeros(params.activation_size)
+    if params.thermal_model == "energy":
+        act[activation.TEMPERATURE] = params.supply_temperature
+    act[-1] = params.chamber2_initial_pressure
+    return act
 
 
 def _compile_spec(mjcf: Path, parameters: dict[str, ActuatorParameters]) -> mujoco.MjModel:
@@ -161,20 +232,41 @@ def _compile_spec(mjcf: Path, parameters: dict[str, ActuatorParameters]) -> mujo
     for joint, params in parameters.items():
         actuator = spec.actuator(joint)
         # Only a declared base actdim grows; anything else is reported by _configure's check.
-        if actuator is not None and params.leakage.active \
+        if actuator is not None and params.activation_size != activation.activation_size(params.thermal_model) \
                 and actuator.actdim == activation.activation_size(params.thermal_model):
             grown[joint] = params.activation_size
-    if not grown:
+    two = [joint for joint, params in parameters.items() if params.circuit.two_pressures]
+    if not grown and not two:
         return spec.compile()
     # The keyframes' act vectors follow the actuator order: move each actuator's values to its
-    # new address, p1 to its new last slot, and start the inserted blocks at zero.
+    # new address, p1 to its new last slot, and start the inserted blocks at zero; chamber 2's
+    # actuators come last, so their blocks are appended.
     before = spec.compile()
+    chambers2 = _chamber2_parameters(before, parameters)
     sizes = before.actuator_actnum.copy()
     for joint, size in grown.items():
         spec.actuator(joint).actdim = size
         sizes[mujoco.mj_name2id(before, mujoco.mjtObj.mjOBJ_ACTUATOR, joint)] = size
+    appended = []
+    for joint in two:
+        first = spec.actuator(joint)
+        if first is None:
+            continue  # reported by _configure
+        first.ctrlrange = np.array([-1.0, 1.0])  # a signed valve command
+        second = spec.add_actuator(name=joint + activation.CHAMBER2_SUFFIX, target=joint,
+                                   trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        second.dyntype = mujoco.mjtDyn.mjDYN_USER
+        second.gaintype = mujoco.mjtGain.mjGAIN_USER
+        second.biastype = mujoco.mjtBias.mjBIAS_USER
+        second.actdim = chambers2[joint].activation_size
+        second.gear = -np.asarray(first.gear)
+        second.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        second.ctrlrange = np.array([-1.0, 1.0])
+        appended.append(_chamber2_act(chambers2[joint]))
     addresses = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     for k, key in enumerate(spec.keys):
+        if len(key.ctrl) > 0:
+            key.ctrl = np.concatenate([np.asarray(key.ctrl), np.zeros(len(appended))])
         if len(key.act) == 0:
             continue
         act = np.zeros(int(sizes.sum()))
@@ -184,7 +276,7 @@ def _compile_spec(mjcf: Path, parameters: dict[str, ActuatorParameters]) -> mujo
                 old = before.key_act[k, start:start + count]
                 act[addresses[i]:addresses[i] + count - 1] = old[:-1]
                 act[addresses[i] + sizes[i] - 1] = old[-1]
-        key.act = act
+        key.act = np.concatenate([act, *appended])
     return spec.compile()
 
 
@@ -194,6 +286,8 @@ def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters
     model = _compile(mjcf, parameters)
     user = mujoco.mjtDyn.mjDYN_USER
     rows = []
+    chambers2: dict[str, ActuatorParameters] = {}
+    second_ids: dict[str, int] = {}
     for joint, params in parameters.items():
         aid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, joint)
         where = f"{mjcf.name}: actuator {joint!r}"
@@ -214,9 +308,20 @@ def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters
         if gear not in (1.0, -1.0):
             raise ParameterError(f"{where}: gear = {gear!r}: must be 1 or -1")
         check_stroke_volumes(model, jid, params, gear)
-        dyn, gain, bias = pack_parameters(params, gear, params.atmospheric_pressure, params.supply_temperature)
+        dyn, gain, bias = pack_parameters(params.chamber1(), gear, params.atmospheric_pressure,
+                                          params.supply_temperature)
         model.actuator_dynprm[aid], model.actuator_gainprm[aid], model.actuator_biasprm[aid] = dyn, gain, bias
         model.actuator_user[aid, :activation.USER_SIZE] = pack_user(params)
+        if params.circuit.two_pressures:
+            second = params.chamber2(chamber2_reference(model, jid, params))
+            chambers2[joint] = second
+            aid2 = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, second.joint)
+            check_stroke_volumes(model, jid, second, -gear)
+            dyn, gain, bias = pack_parameters(second, -gear, second.chamber2_initial_pressure,
+                                              second.supply_temperature)
+            model.actuator_dynprm[aid2], model.actuator_gainprm[aid2], model.actuator_biasprm[aid2] = dyn, gain, bias
+            model.actuator_user[aid2, :activation.USER_SIZE] = pack_user(second)
+            second_ids[joint] = aid2
         # The break-away level: MuJoCo's stick-slip holds up to s Fs (the per-run friction scale s).
         model.dof_frictionloss[model.jnt_dofadr[jid]] = params.friction.scale * params.stiction_friction
         rows.append((aid, jid, joint))
@@ -227,6 +332,9 @@ def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters
     act_start = model.actuator_actadr[aids].astype(np.int64)
     act_end = act_start + np.array([parameters[j].activation_size - 1 for j in joints], dtype=np.int64)
     kinds = tuple(JointKind.of_mujoco(int(model.jnt_type[j]), f"{mjcf.name}: joint of actuator") for j in jids)
+    aids2 = np.array([second_ids.get(j, -1) for j in joints], dtype=np.int64)
+    start2 = np.where(aids2 >= 0, model.actuator_actadr[np.maximum(aids2, 0)], -1).astype(np.int64)
+    end2 = np.where(aids2 >= 0, start2 + model.actuator_actnum[np.maximum(aids2, 0)] - 1, -1).astype(np.int64)
     return PneumaticModel(
         name=name, folder=folder, model=model, joints=joints,
         parameters={j: parameters[j] for j in joints}, cascades=cascades,
@@ -234,7 +342,10 @@ def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters
         qpos_addresses=model.jnt_qposadr[jids].astype(np.int64),
         dof_addresses=model.jnt_dofadr[jids].astype(np.int64),
         pressure_addresses=act_end, mass_addresses=act_start + activation.SUPPLY_MASS,
-        gears=model.actuator_gear[aids, 0].copy(), joint_kinds=kinds, extra=extra)
+        gears=model.actuator_gear[aids, 0].copy(), joint_kinds=kinds, extra=extra,
+        circuits=tuple(parameters[j].circuit.kind for j in joints), chamber2_parameters=chambers2,
+        chamber2_actuator_ids=aids2, chamber2_pressure_addresses=end2,
+        chamber2_mass_addresses=np.where(aids2 >= 0, start2 + activation.SUPPLY_MASS, -1).astype(np.int64))
 
 
 def load_model(name: str | Path, **overrides: ActuatorParameters) -> PneumaticModel:

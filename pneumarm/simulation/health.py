@@ -185,8 +185,14 @@ class HealthLimits:
             units.append("m" if kind == "slide" else "rad")
         tolerance = np.array([LIMIT_TOLERANCE["slide" if u == "m" else "hinge"] for u in units])
         low_a, high_a = np.array(low, dtype=float), np.array(high, dtype=float)
-        return cls(chambers=tuple(pneumatic.joints),
-                   pressure_index=np.asarray(pneumatic.pressure_addresses, dtype=np.int64),
+        chambers, pressure_index = list(pneumatic.joints), list(pneumatic.pressure_addresses)
+        for j, address in enumerate(getattr(pneumatic, "chamber2_pressure_addresses", ())):
+            if address >= 0:  # a chamber 2 with its own pressure: the same bounds as chamber 1
+                chambers.append(pneumatic.joints[j] + ".chamber2")
+                pressure_index.append(int(address))
+                p4, ps, slack = (np.append(a, a[j]) for a in (p4, ps, slack))
+        return cls(chambers=tuple(chambers),
+                   pressure_index=np.asarray(pressure_index, dtype=np.int64),
                    pressure_low=p4 - slack, pressure_high=ps + slack, atmospheric=p4, supply=ps,
                    limited_joints=tuple(names), limit_index=np.array(index, dtype=np.int64),
                    limit_low=low_a - tolerance, limit_high=high_a + tolerance,

@@ -794,6 +794,8 @@ def plan(sim: SimulatorState, reference: Any, observer: Any,
     """A native driver for this run, or None when the run must go through the Python loop."""
     if observer is not None or not sim.native:
         return None
+    if not getattr(sim, "_one_valve_per_joint", True) or getattr(sim, "valve_commands", False):
+        return None  # valve circuits beyond the paper's run in the Python loop (docs/native-loop.md)
     if not callable(getattr(sim.controller, "native_kernel", None)):
         return None
     kernel = sim.controller.native_kernel()  # type: ignore[attr-defined]

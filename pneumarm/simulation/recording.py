@@ -170,6 +170,9 @@ class Recording:
         self.switches = np.zeros(len(self.joints), dtype=np.int64)
         self.start_switches = np.zeros(len(self.joints), dtype=np.int64)
         self.peak_switch_rate = np.zeros(len(self.joints))
+        self.valve_switches: dict[str, tuple[int, float]] = {}
+        """Per valve ("<joint>.<valve>") of a circuit beyond the paper's: (switches, peak rate [1/s]); empty
+        when every joint has the paper's one valve (then ``switches`` is per valve)."""
         self.switch_log: SwitchLog | None = None
         self.start_time = 0.0
         self.end_time = 0.0
@@ -464,6 +467,7 @@ class Recording:
         out.status, out.failure = self.status, self.failure
         out.switches, out.start_switches = self.switches.copy(), self.start_switches.copy()
         out.peak_switch_rate = self.peak_switch_rate.copy()
+        out.valve_switches = dict(self.valve_switches)
         out.start_time, out.end_time = self.start_time, self.end_time
         out.record_period = None
         if self.path is None:

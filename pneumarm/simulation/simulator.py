@@ -23,7 +23,17 @@ from numba import njit
 from pneumarm import _validate as v
 from pneumarm.actuator import activation
 from pneumarm.actuator.bridge import GAIN_PS1, CallbackDispatcher
-from pneumarm.control.protocol import MODE_POSITION, Controller, Measurement, Plant, Reference, filter_cutoffs
+from pneumarm.control.protocol import (
+    CHAMBER2_COMMANDED,
+    COMMAND_RANGES,
+    MODE_POSITION,
+    Controller,
+    Measurement,
+    Plant,
+    Reference,
+    commands_valves,
+    filter_cutoffs,
+)
 from pneumarm.errors import ControllerError, ParameterError, SimulationError
 from pneumarm.model.loader import PneumaticModel, load_model
 from pneumarm.model.preflight import check_timestep
@@ -33,7 +43,7 @@ from pneumarm.simulation import health, native_loop
 from pneumarm.simulation.contacts import ContactMonitor
 from pneumarm.simulation.interrupts import held
 from pneumarm.simulation.recording import SIGNALS, Recording, TimeseriesWriter
-from pneumarm.simulation.sensors import SensorFrontEnd, SensorSettings, gather
+from pneumarm.simulation.sensors import SensorFrontEnd, SensorSettings, gather, low_pass_coefficient
 from pneumarm.simulation.valve_life import SwitchLog
 
 __all__ = ["INTEGRATORS", "MAX_CONTROL_PERIODS", "Simulator", "control_periods"]
@@ -114,28 +124,49 @@ class Simulator:
         self.native = native
         p = self.pneumatic
         self.joints = p.joints
+        circuits = p.circuits or tuple("paper" for _ in p.joints)
+        references2 = np.array([p.chamber2_parameters[j].reference_position if j in p.chamber2_parameters
+                                else math.nan for j in p.joints])
         self.plant = Plant(joints=p.joints, parameters=p.parameters, cascades=p.cascades,
-                           gears=p.gears, control_period=control_period, joint_kinds=p.joint_kinds)
+                           gears=p.gears, control_period=control_period, joint_kinds=p.joint_kinds,
+                           circuits=circuits, chamber2_reference=references2)
         n = len(p.joints)
+        self.valve_commands = commands_valves(controller)
+        if not self.valve_commands:
+            for joint, circuit in zip(p.joints, circuits):
+                if circuit != "paper":
+                    raise ParameterError(
+                        f"controller {getattr(controller, 'name', type(controller).__name__)!r} writes one duty per "
+                        f"joint (the paper's circuit); joint {joint!r} has circuit {circuit!r}: use a controller "
+                        "that commands every valve (valve_commands = True, docs/controllers.md)")
         # The filters belong to the controller (the paper's Fig 3): it declares their cut-offs.
         self.sensors = SensorFrontEnd(sensors or SensorSettings(), filter_cutoffs(controller, self.plant),
                                       control_period)
-        self.measurement = Measurement(*(np.zeros(n) for _ in range(7)))
+        self.measurement = Measurement(*(np.zeros(n) for _ in range(9)))
         self.reference = Reference.hold(np.zeros(n))
         self.duty = np.zeros(n)
+        # Every valve command of every joint (valve_commands controllers): (joints, 2).
+        self.command = np.zeros((n, 2))
+        self._setup_chambers(control_period)
         # The controller writes ``duty``; ``valve_duty`` is what each valve sees now (latched:
         # read at its last carrier start) and ``applied_duty`` what it saw at the start of the
         # last control period (recorded, with the valve state it implies).
-        self.valve_duty = np.zeros(n)
         self.applied_duty = np.zeros(n)
-        self._periods = np.array([p.parameters[j].pwm_period for j in p.joints])
-        self._carrier_steps = np.array([carrier_steps[j] for j in p.joints], dtype=np.int64)
-        self._latched = np.array([p.parameters[j].pwm_sampling == "latched" for j in p.joints])
-        self._exact_edges = np.array([p.parameters[j].pwm_edges == "exact" for j in p.joints])
-        self._valve_state = np.zeros(n, dtype=bool)
-        self._switches = np.zeros(n, dtype=np.int64)
+        # Per chamber actuator (chamber 1 of every joint, then chamber 2 of the two-pressure ones).
+        owners = [*range(n), *self._chamber2_joints]
+        self._periods = np.array([p.parameters[p.joints[j]].pwm_period for j in owners])
+        self._carrier_steps = np.array([carrier_steps[p.joints[j]] for j in owners], dtype=np.int64)
+        self._latched = np.array([p.parameters[p.joints[j]].pwm_sampling == "latched" for j in owners])
+        self._exact_edges = np.array([p.parameters[p.joints[j]].pwm_edges == "exact" for j in owners])
+        self.valve_duty = np.zeros(len(owners))
+        # Per valve (valve_names): what it switches on, from the chamber commands.
+        self._valve_periods = self._periods[self._valve_source]
+        self._valve_exact = self._exact_edges[self._valve_source]
+        self._valve_level = np.zeros(len(self._valve_source))
+        self._valve_state = np.zeros(len(self._valve_source), dtype=bool)
+        self._switches = np.zeros(len(self._valve_source), dtype=np.int64)
         self._madr = _diagonal_addresses(self.model, p.dof_addresses)
-        self._contiguous = bool(np.array_equal(p.actuator_ids, np.arange(n)))
+        self._contiguous = bool(np.array_equal(self._chamber_ids, np.arange(len(owners))))
         self.data = mujoco.MjData(self.model)
         self.health_limits = health.HealthLimits.of(self.pneumatic, pressure_tolerance)
         self._warning_counts = self.data.warning.number  # a live view of d.warning[i].number
@@ -161,6 +192,38 @@ class Simulator:
         except BaseException:
             self.close()
             raise
+
+    def _setup_chambers(self, control_period: float) -> None:
+        """The chamber actuators, the valves and their commands of each joint's circuit (docs/physics.md)."""
+        p = self.pneumatic
+        n = len(p.joints)
+        ids2 = p.chamber2_actuator_ids if len(p.chamber2_actuator_ids) else np.full(n, -1, dtype=np.int64)
+        self._chamber2_joints = [j for j in range(n) if ids2[j] >= 0]
+        self._chamber_ids = np.concatenate([p.actuator_ids, ids2[self._chamber2_joints]]).astype(np.int64)
+        self._tied = np.array([p.parameters[p.joints[j]].circuit.tied for j in self._chamber2_joints], dtype=bool)
+        self._chamber_command = np.zeros(len(self._chamber_ids))
+        names, source, how = [], [], []
+        for j, joint in enumerate(p.joints):
+            second = n + self._chamber2_joints.index(j) if j in self._chamber2_joints else -1
+            for name, chamber, level in _VALVES[self.plant.circuit(j)]:
+                names.append((joint, name))
+                source.append(j if chamber == 0 else second)
+                how.append(level)
+        self.valve_names: tuple[tuple[str, str], ...] = tuple(names)
+        """(joint, valve) of every valve, in the order of the per-valve switch counts."""
+        self._valve_source = np.array(source, dtype=np.int64)
+        self._valve_how = np.array(how, dtype=np.int64)
+        self._valve_joint = np.array([p.joints.index(joint) for joint, _ in names], dtype=np.int64)
+        # The paper's circuit everywhere: each valve sees its chamber's duty as it is.
+        self._one_valve_per_joint = bool(np.array_equal(self._valve_source, np.arange(n))
+                                         and not np.any(self._valve_how))
+        cutoffs = filter_cutoffs(self.controller, self.plant)
+        self._p2_coefficient = np.array([low_pass_coefficient(c, control_period) for c in cutoffs])
+        self._p2_regulated = np.array([p.parameters[j].regulated_pressure for j in p.joints])
+        self._p2_address = np.array(p.chamber2_pressure_addresses if len(p.chamber2_pressure_addresses)
+                                    else np.full(n, -1), dtype=np.int64)
+        self._mass2_address = np.array(p.chamber2_mass_addresses if len(p.chamber2_mass_addresses)
+                                       else np.full(n, -1), dtype=np.int64)
 
     # --- lifecycle ---------------------------------------------------------------------------
     def close(self) -> None:
@@ -233,9 +296,22 @@ class Simulator:
                 d.act[block:block + activation.LEAKAGE_SLOTS] = 0.0
             if params.thermal_model == "energy":
                 d.act[start + activation.TEMPERATURE] = params.supply_temperature
+            if params.circuit.proportional:
+                d.act[start + activation.spool_slot(params.thermal_model, params.leakage.active)] = 0.0
             p.set_reference_state(joint, float(d.act[adr]), params.supply_temperature)
+            if j in self._chamber2_joints:
+                adr2 = int(p.chamber2_pressure_addresses[j])
+                second = p.chamber2_parameters[joint]
+                start2 = adr2 - (second.activation_size - 1)
+                d.act[start2:adr2] = 0.0  # masses and the spool
+                if key < 0 or not m.key_act[key].any():
+                    d.act[adr2] = second.chamber2_initial_pressure
+                if second.thermal_model == "energy":
+                    d.act[start2 + activation.TEMPERATURE] = second.supply_temperature
+                p.set_chamber2_reference_state(joint, float(d.act[adr2]), second.supply_temperature)
         d.ctrl[:] = 0.0
         self.valve_duty[:] = 0.0
+        self.command[:] = 0.0
         self.applied_duty[:] = 0.0
         self._clear_faults()
         mujoco.mj_forward(m, d)
@@ -351,13 +427,27 @@ class Simulator:
         """True chamber-1 pressures in [Pa]."""
         return np.array(self.data.act[self.pneumatic.pressure_addresses])
 
+    def chamber2_pressures(self) -> np.ndarray:
+        """True chamber-2 pressures in [Pa] (the regulated pressure where chamber 2 is regulated)."""
+        return np.where(self._p2_address >= 0, self.data.act[np.maximum(self._p2_address, 0)], self._p2_regulated)
+
     def air_consumed(self) -> np.ndarray:
-        """Mass drawn from the supplies since reset, per joint, in [kg]."""
-        return np.array(self.data.act[self.pneumatic.mass_addresses])
+        """Mass drawn from the supplies since reset, per joint (both chambers), in [kg]."""
+        air = np.array(self.data.act[self.pneumatic.mass_addresses])
+        for j in self._chamber2_joints:
+            air[j] += self.data.act[self._mass2_address[j]]
+        return air
 
     @property
     def switches(self) -> np.ndarray:
-        """Valve switch count per joint since reset."""
+        """Valve switch count per joint (all its valves) since reset."""
+        if self._one_valve_per_joint:
+            return self._switches.copy()
+        return np.bincount(self._valve_joint, self._switches, len(self.joints)).astype(np.int64)
+
+    @property
+    def valve_switches(self) -> np.ndarray:
+        """Switch count per valve (:attr:`valve_names`) since reset."""
         return self._switches.copy()
 
     # --- stepping ------------------------------------------------------------------------------
@@ -371,6 +461,14 @@ class Simulator:
                                 p.pressure_addresses, meas)
         gather(d.M, self._madr, meas.inertia)
         gather(d.qfrc_bias, p.dof_addresses, meas.bias_force)
+        if initial:
+            meas.pressure2_raw[:] = self._p2_regulated
+            meas.pressure2[:] = self._p2_regulated
+        for j in self._chamber2_joints:
+            sample = float(d.act[self._p2_address[j]])
+            meas.pressure2_raw[j] = sample
+            meas.pressure2[j] = sample if initial else meas.pressure2[j] + self._p2_coefficient[j] * (
+                sample - meas.pressure2[j])
 
     def step(self, reference: Reference | None = None) -> None:
         """Advance one control period: sense, control, apply the duties, integrate, check health.
@@ -392,13 +490,19 @@ class Simulator:
             self._apply_due_faults()
         if self._tick:
             self._sense()
-        self.controller.compute(d.time, self.reference, self.measurement, self.duty)
-        bad = health.check_duties(self.duty)
-        if bad >= 0:
-            raise ControllerError(
-                f"controller {getattr(self.controller, 'name', type(self.controller).__name__)!r} returned duty = "
-                f"{float(self.duty[bad])!r} for joint {self.joints[bad]!r} at t = {d.time:.6f} s: must be a finite "
-                "number in [0, 1]")
+        if self.valve_commands:
+            self.controller.compute(d.time, self.reference, self.measurement, self.command)
+            self._check_commands()
+            commanded = self._chamber_command
+        else:
+            self.controller.compute(d.time, self.reference, self.measurement, self.duty)
+            commanded = self.duty
+            bad = health.check_duties(self.duty)
+            if bad >= 0:
+                raise ControllerError(
+                    f"controller {getattr(self.controller, 'name', type(self.controller).__name__)!r} returned "
+                    f"duty = {float(self.duty[bad])!r} for joint {self.joints[bad]!r} at t = {d.time:.6f} s: must "
+                    "be a finite number in [0, 1]")
         time_before = d.time
         # data.ctrl holds the duty the valve sees. With latched sampling it changes only at a
         # carrier start, so the physics steps are split there; between writes it is constant,
@@ -406,17 +510,23 @@ class Simulator:
         remaining = self.substeps
         while remaining:
             chunk = min(remaining, latch_duties(self._physics_step, self._carrier_steps, self._latched,
-                                                self.duty, self.valve_duty))
+                                                commanded, self.valve_duty))
+            n = len(self.joints)
             if self._any_stuck:  # a stuck valve ignores the modulator; the recording shows what it sees
-                np.copyto(self.valve_duty, self._stuck, where=self._stuck >= 0.0)
+                np.copyto(self.valve_duty[:n], self._stuck, where=self._stuck >= 0.0)
             if remaining == self.substeps:
-                self.applied_duty[:] = self.valve_duty
+                self.applied_duty[:] = self.valve_duty[:n]
             if self._contiguous:
                 d.ctrl[: len(self.valve_duty)] = self.valve_duty
             else:
-                d.ctrl[self.pneumatic.actuator_ids] = self.valve_duty
-            count_valve_switches(d.time, self.timestep, chunk, self.valve_duty, self._periods,
-                                 self._valve_state, self._switches, self._exact_edges)
+                d.ctrl[self._chamber_ids] = self.valve_duty
+            if self._one_valve_per_joint:
+                count_valve_switches(d.time, self.timestep, chunk, self.valve_duty, self._periods,
+                                     self._valve_state, self._switches, self._exact_edges)
+            else:
+                _valve_levels(self.valve_duty, self._valve_source, self._valve_how, self._valve_level)
+                count_valve_switches(d.time, self.timestep, chunk, self._valve_level, self._valve_periods,
+                                     self._valve_state, self._switches, self._valve_exact)
             mujoco.mj_step(self.model, d, nstep=chunk)
             self._physics_step += chunk
             remaining -= chunk
@@ -431,6 +541,23 @@ class Simulator:
             self.warnings.extend(health.WarningLog.drain())
             raise SimulationError(health.failure_message(code, index, value, d.time, h, self.model,
                                                          self.timestep, self.warnings))
+
+    def _check_commands(self) -> None:
+        """Refuse a valve command outside its circuit's range; fill the chamber commands from the valid ones."""
+        command, n = self.command, len(self.joints)
+        for j in range(n):
+            circuit = self.plant.circuit(j)
+            low, high = COMMAND_RANGES[circuit]
+            for column in (0, 1) if circuit in CHAMBER2_COMMANDED else (0,):
+                value = float(command[j, column])
+                if not low <= value <= high:  # NaN fails too
+                    raise ControllerError(
+                        f"controller {getattr(self.controller, 'name', type(self.controller).__name__)!r} returned "
+                        f"command[{j}, {column}] = {value!r} for joint {self.joints[j]!r} (circuit {circuit!r}) at "
+                        f"t = {self.data.time:.6f} s: must be a finite number in [{low:g}, {high:g}]")
+        self._chamber_command[:n] = command[:, 0]
+        for k, j in enumerate(self._chamber2_joints):
+            self._chamber_command[n + k] = -command[j, 0] if self._tied[k] else command[j, 1]
 
     def run(self, duration: float, reference: ReferenceSource | None = None, *,
             contacts: ContactMonitor | None = None, record: bool = True, record_period: float | None = None,
@@ -523,6 +650,8 @@ class Simulator:
                         row = rec._data[i]
                         _record_state(row, d.qpos, d.qvel, d.act, ref.position, ref.mode, p.qpos_addresses,
                                       p.dof_addresses, p.pressure_addresses, p.mass_addresses)
+                        for j in self._chamber2_joints:  # the joint's air: both chambers'
+                            row[_AIR, j] += d.act[self._mass2_address[j]]
                     self.step(ref)
                     rec.end_time = d.time
                     log.period_done(k, self._switches)
@@ -544,8 +673,18 @@ class Simulator:
         except BaseException:
             rec.abandon()
             raise
-        rec.switches = self._switches - rec.start_switches
-        rec.peak_switch_rate = log.peak_rate(rec.switches, rec.end_time - rec.start_time)
+        per_valve = self._switches - rec.start_switches
+        peaks = log.peak_rate(per_valve, rec.end_time - rec.start_time)
+        if self._one_valve_per_joint:
+            rec.switches, rec.peak_switch_rate = per_valve, peaks
+        else:
+            n = len(self.joints)
+            rec.start_switches = np.bincount(self._valve_joint, rec.start_switches, n).astype(np.int64)
+            rec.switches = np.bincount(self._valve_joint, per_valve, n).astype(np.int64)
+            rec.peak_switch_rate = np.array([max((peaks[i] for i in range(len(peaks)) if self._valve_joint[i] == j),
+                                                 default=0.0) for j in range(n)])
+            rec.valve_switches = {f"{joint}.{name}": (int(per_valve[i]), float(peaks[i]))
+                                  for i, (joint, name) in enumerate(self.valve_names)}
         rec.switch_log = None  # its rows are no longer needed
         try:
             rec.finish()
@@ -553,6 +692,34 @@ class Simulator:
             rec.abandon()
             raise
         return rec
+
+
+# The valves of each circuit: (name, chamber 0 or 1, what it switches on: _LEVEL |u|, _FILL max(u, 0),
+# _VENT max(-u, 0), _SERVO never: a proportional spool moves continuously).
+_LEVEL, _FILL, _VENT, _SERVO = 0, 1, 2, 3
+_VALVES = {
+    "paper": (("valve", 0, _LEVEL),),
+    "two_3way": (("chamber1", 0, _LEVEL), ("chamber2", 1, _LEVEL)),
+    "closed_center_53": (("spool", 0, _LEVEL),),
+    "four_22": (("chamber1_fill", 0, _FILL), ("chamber1_vent", 0, _VENT), ("chamber2_fill", 1, _FILL),
+                ("chamber2_vent", 1, _VENT)),
+    "proportional_53": (("servo", 0, _SERVO),),
+}
+
+
+@njit(cache=True)
+def _valve_levels(chamber_duty: np.ndarray, source: np.ndarray, how: np.ndarray, level: np.ndarray) -> None:
+    """The PWM level each valve switches on, from the signed commands its chambers see."""
+    for i in range(source.shape[0]):
+        u = chamber_duty[source[i]]
+        if how[i] == _LEVEL:
+            level[i] = abs(u)
+        elif how[i] == _FILL:
+            level[i] = max(u, 0.0)
+        elif how[i] == _VENT:
+            level[i] = max(-u, 0.0)
+        else:
+            level[i] = 0.0
 
 
 MAX_CONTROL_PERIODS = 10**9

@@ -100,6 +100,8 @@ def test_every_file_key_is_listed() -> None:
 # friction table's extra terms act with law = "stribeck" (Friction refuses them under "tanh").
 COMPANIONS = {field: "friction.law=stribeck" for field in
               ("friction.viscous", "friction.pressure_coefficient", "friction.regulated_pressure_coefficient")}
+# The proportional spool's overlap and leakage act with circuit.kind = "proportional_53".
+COMPANIONS.update({field: "circuit.kind=proportional_53" for field in ("circuit.overlap", "circuit.leakage")})
 
 
 @pytest.mark.parametrize(("name", "key"), ALL_KEYS, ids=[f"{n}:{k}" for n, k in ALL_KEYS])

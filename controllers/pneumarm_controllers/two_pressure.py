@@ -1,0 +1,187 @@
+"""Controllers that command both chambers: the two-pressure cascade and a low-switching hold.
+
+Both command every valve of a joint (``valve_commands = True``, :mod:`pneumarm.control.protocol`)
+and serve every circuit (docs/physics.md, "Valve circuits").
+
+:class:`TwoPressureCascadeController` is the cascade "varying two pressures" the paper argues
+against (section 3.2.2): the paper's outer loop (eq 17, with the eq-18 friction feedforward)
+gives the joint force F, and the inner loop is a PI on the force the two chambers make,
+expressed in chamber-1 pressure units::
+
+    F_a = gear F                                     (actuator force command)
+    e_p = (F_a - D1 (p1 - p4) + D2 (p2 - p4)) / D1   (pressure-difference error) [Pa]
+    s = (e_p + k_i integral(e_p)) / h                (signed valve command, h the PWM band)
+    s_m = (p_m - (p1 + p2)/2) / h                    (mean-pressure command, p_m = (ps1 + p4)/2)
+
+and the valves get, per circuit: ``paper`` duty 1/2 + s/2 (with p2 = ps2 this is the paper's
+cascade exactly); ``two_3way`` duties 1/2 + (s + s_m)/2 and 1/2 + (-s + s_m)/2 (each 3-way
+valve, Shen & Goldfarb 2006); ``closed_center_53`` and ``proportional_53`` the spool command s;
+``four_22`` s + s_m on chamber 1 and -s + s_m on chamber 2 (independent valves also hold the
+mean pressure). Every command is clipped to its range, with conditional integration.
+
+:class:`HoldController` adds a dead-band hold with re-engagement to that cascade: once a joint
+whose reference is at rest is within ``hold_band`` of it and slower than ``hold_speed``, its
+valves close (command 0: a closed centre traps the air, so the joint holds without switching)
+and the integrator freezes; it re-engages when the error leaves ``release_band`` or the
+reference moves. It is the "hold" mode of the multi-mode four-valve scheme of S. Hodgson,
+M. Q. Le, M. Tavakoli and M. T. Pham, "Improved tracking and switching performance of an
+electro-pneumatic positioning system", Mechatronics 22(1), 2012, reduced to its switching rule
+(the modes in between are the cascade's PWM). The hold needs a circuit that can close a chamber
+(``closed_center_53``, ``four_22``, ``proportional_53``); on a 3-way valve it keeps the cascade.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pneumarm import _validate as v
+from pneumarm.actuator.parameters import CascadeSettings
+from pneumarm.control.gains import outer_loop_gains
+from pneumarm.control.protocol import MODE_FORCE, MODE_VENT, Measurement, Plant, Reference
+from pneumarm.errors import ParameterError
+
+__all__ = ["HoldController", "TwoPressureCascadeController"]
+
+_CLOSING = ("closed_center_53", "four_22", "proportional_53")
+
+
+class TwoPressureCascadeController:
+    """The paper's outer loop on a pressure-difference (two-chamber force) inner loop."""
+
+    name = "two_pressure_cascade"
+    valve_commands = True
+    SETTINGS = CascadeSettings
+    """Per-joint settings: the model's ``[controllers.<joint>]`` tables (the paper cascade's)."""
+
+    def __init__(self, settings: dict[str, CascadeSettings] | None = None, *,
+                 friction_feedforward: bool = True, mean_pressure: float | None = None) -> None:
+        """Create the controller.
+
+        Args:
+            settings: Per-joint settings (default: the model's shipped ``[controllers.*]``).
+            friction_feedforward: Use eq 18 (False: alpha = 0).
+            mean_pressure: Target of the mean chamber pressure p_m in [Pa] (two_3way and four_22;
+                None: (ps1 + p4) / 2 of each joint).
+        """
+        self.settings = settings
+        self.friction_feedforward = friction_feedforward
+        self.mean_pressure = None if mean_pressure is None else v.positive(
+            "TwoPressureCascadeController", "mean_pressure", mean_pressure)
+
+    def filter_cutoffs(self, plant: Plant) -> dict[str, float]:
+        """Cut-off f_s in [Hz] of the velocity and pressure filters, by joint (the cascade's)."""
+        settings = self.settings if self.settings is not None else plant.cascades
+        return {j: settings[j].filter_cutoff for j in plant.joints if j in settings}
+
+    def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
+        settings = self.settings if self.settings is not None else plant.cascades
+        missing = [j for j in plant.joints if j not in settings]
+        if missing:
+            raise ParameterError(f"{type(self).__name__}.settings: no settings for joints {missing}")
+        s = [settings[j] for j in plant.joints]
+        prm = [plant.parameters[j] for j in plant.joints]
+        gains = [outer_loop_gains(c.natural_frequency, c.damping_ratio) for c in s]
+        self.k_x = np.array([g[0] for g in gains])
+        self.k_v = np.array([g[1] for g in gains])
+        self.k_i = np.array([c.integral_gain for c in s])
+        self.band = np.array([c.pwm_band for c in s])
+        self.alpha_fc = np.array([(c.friction_feedforward_scale if self.friction_feedforward else 0.0)
+                                  * q.coulomb_friction for c, q in zip(s, prm)])
+        self.delta = np.array([c.friction_feedforward_threshold for c in s])
+        self.gear = np.asarray(plant.gears, dtype=float)
+        self.d1 = np.array([q.controlled_displacement for q in prm])
+        self.d2 = np.array([q.regulated_displacement for q in prm])
+        self.p4 = np.array([q.atmospheric_pressure for q in prm])
+        self.mean = np.array([self.mean_pressure if self.mean_pressure is not None
+                              else 0.5 * (q.supply_pressure + q.atmospheric_pressure) for q in prm])
+        self.circuits = tuple(plant.circuit(j) for j in range(len(plant.joints)))
+        self.period = plant.control_period
+        self.integral = np.zeros(len(plant.joints))
+        self.bias = measurement.bias_force.copy()
+
+    def _signed(self, j: int, reference: Reference, m: Measurement, bias: float) -> tuple[float, float]:
+        """(s, s_m) of joint ``j``: the pressure-difference and the mean-pressure commands [-]."""
+        if reference.mode[j] == MODE_FORCE:
+            force = reference.force[j]
+        else:
+            e = reference.position[j] - m.position[j]
+            friction = self.alpha_fc[j] * np.sign(e) if abs(e) > self.delta[j] else 0.0
+            force = m.inertia[j] * (reference.acceleration[j] + self.k_v[j] * (reference.velocity[j] - m.velocity[j])
+                                    + self.k_x[j] * e) + friction + bias
+        made = self.d1[j] * (m.pressure[j] - self.p4[j]) - self.d2[j] * (m.pressure2[j] - self.p4[j])
+        e_p = (self.gear[j] * force - made) / self.d1[j]
+        s = (e_p + self.k_i[j] * self.integral[j]) / self.band[j]
+        if not ((s >= 1.0 and e_p > 0.0) or (s <= -1.0 and e_p < 0.0)):
+            self.integral[j] += e_p * self.period
+        s_m = (self.mean[j] - 0.5 * (m.pressure[j] + m.pressure2[j])) / self.band[j]
+        return s, s_m
+
+    def compute(self, time: float, reference: Reference, measurement: Measurement, command: np.ndarray) -> None:
+        for j, circuit in enumerate(self.circuits):
+            if reference.mode[j] == MODE_VENT:
+                self.integral[j] = 0.0
+                command[j, 0] = 0.0 if circuit in ("paper", "two_3way") else -1.0
+                command[j, 1] = 0.0 if circuit == "two_3way" else 1.0
+                continue
+            s, s_m = self._signed(j, reference, measurement, measurement.bias_force[j])
+            _write(command, j, circuit, s, s_m)
+
+
+def _write(command: np.ndarray, j: int, circuit: str, s: float, s_m: float) -> None:
+    """Joint ``j``'s valve commands for the signed difference command ``s`` and mean command ``s_m``."""
+    if circuit == "paper":
+        command[j, 0] = min(max(0.5 + 0.5 * s, 0.0), 1.0)
+    elif circuit == "two_3way":
+        command[j, 0] = min(max(0.5 + 0.5 * (s + s_m), 0.0), 1.0)
+        command[j, 1] = min(max(0.5 + 0.5 * (-s + s_m), 0.0), 1.0)
+    elif circuit == "four_22":
+        command[j, 0] = min(max(s + s_m, -1.0), 1.0)
+        command[j, 1] = min(max(-s + s_m, -1.0), 1.0)
+    else:  # one spool on both chambers
+        command[j, 0] = min(max(s, -1.0), 1.0)
+
+
+class HoldController(TwoPressureCascadeController):
+    """The two-pressure cascade with a dead-band hold: valves closed in tolerance, re-engaged outside a band."""
+
+    name = "hold"
+
+    def __init__(self, settings: dict[str, CascadeSettings] | None = None, *, friction_feedforward: bool = True,
+                 mean_pressure: float | None = None, hold_band: float = 1e-3, release_band: float = 3e-3,
+                 hold_speed: float = 5e-3) -> None:
+        """Create the controller.
+
+        Args:
+            settings, friction_feedforward, mean_pressure: As :class:`TwoPressureCascadeController`.
+            hold_band: |e| below which a joint at rest closes its valves, in [m] or [rad].
+            release_band: |e| above which a holding joint re-engages, in [m] or [rad] (>= hold_band).
+            hold_speed: |v| below which a joint may start holding, in [m/s] or [rad/s].
+        """
+        super().__init__(settings, friction_feedforward=friction_feedforward, mean_pressure=mean_pressure)
+        self.hold_band = v.positive("HoldController", "hold_band", hold_band)
+        self.release_band = v.positive("HoldController", "release_band", release_band)
+        if release_band < hold_band:
+            raise ParameterError(f"HoldController.release_band = {release_band!r}: must be >= hold_band "
+                                 f"({hold_band!r})")
+        self.hold_speed = v.positive("HoldController", "hold_speed", hold_speed)
+
+    def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
+        super().reset(plant, measurement, reference, hold_preset)
+        self.holding = np.zeros(len(plant.joints), dtype=bool)
+
+    def compute(self, time: float, reference: Reference, measurement: Measurement, command: np.ndarray) -> None:
+        before = self.integral.copy()
+        super().compute(time, reference, measurement, command)
+        for j, circuit in enumerate(self.circuits):
+            if circuit not in _CLOSING or reference.mode[j] != 0:
+                self.holding[j] = False
+                continue
+            e = abs(reference.position[j] - measurement.position[j])
+            at_rest = reference.velocity[j] == 0.0 and reference.acceleration[j] == 0.0
+            if self.holding[j]:
+                self.holding[j] = at_rest and e <= self.release_band
+            else:
+                self.holding[j] = at_rest and e < self.hold_band and abs(measurement.velocity[j]) < self.hold_speed
+            if self.holding[j]:
+                command[j, 0] = command[j, 1] = 0.0
+                self.integral[j] = before[j]  # frozen while holding
