@@ -215,7 +215,8 @@ class Simulator:
         self._valve_how = np.array(how, dtype=np.int64)
         self._valve_joint = np.array([p.joints.index(joint) for joint, _ in names], dtype=np.int64)
         # The paper's circuit everywhere: each valve sees its chamber's duty as it is.
-        self._one_valve_per_joint = bool(np.array_equal(self._valve_source, np.arange(n))
+        self._one_valve_per_joint = bool(not self._chamber2_joints
+                                         and np.array_equal(self._valve_source, np.arange(n))
                                          and not np.any(self._valve_how))
         cutoffs = filter_cutoffs(self.controller, self.plant)
         self._p2_coefficient = np.array([low_pass_coefficient(c, control_period) for c in cutoffs])

@@ -209,3 +209,21 @@ def test_two_3way_with_chamber_2_at_the_regulated_pressure_is_the_paper_model(si
     # The paper's supply draw includes the regulator feeding chamber 2 as it grows (here it shrinks).
     regulated = -params.regulated_pressure * params.regulated_displacement * 0.3 / (params.gas_constant * 293.15)
     assert supply == pytest.approx(dot_t[1] + regulated, rel=1e-12)
+
+
+def test_every_valve_of_a_circuit_counts_its_own_switches(single_axis: PneumaticModel) -> None:
+    """A 5/3 spool switches on |u| either way; four 2/2 valves each on their own side of the command."""
+    counts = {}
+    for kind, value in (("closed_center_53", 0.5), ("closed_center_53", -0.5), ("four_22", 0.5),
+                        ("four_22", -0.5), ("two_3way", 0.5)):
+        with Simulator(with_circuit(single_axis, kind), RandomCommands(value=value)) as sim:
+            rec = sim.run(0.2, record=False)
+            counts[kind, value] = {name: (n, round(peak, 9)) for name, (n, peak) in rec.valve_switches.items()}
+            assert rec.switches[0] == sum(n for n, _ in rec.valve_switches.values())
+    # 0.2 s of a 20 ms carrier at half duty: 10 pulses, 20 switches (the run starts closed).
+    # (a run shorter than the 1 s window: its peak rate is its mean, 100 per second)
+    assert counts["closed_center_53", 0.5] == counts["closed_center_53", -0.5] == {"extend.spool": (20, 100.0)}
+    assert counts["four_22", 0.5]["extend.chamber1_fill"][0] == 20 == counts["four_22", 0.5]["extend.chamber2_fill"][0]
+    assert counts["four_22", 0.5]["extend.chamber1_vent"][0] == 0 == counts["four_22", -0.5]["extend.chamber1_fill"][0]
+    assert counts["four_22", -0.5]["extend.chamber1_vent"][0] == 20
+    assert set(counts["two_3way", 0.5]) == {"extend.chamber1", "extend.chamber2"}
