@@ -227,3 +227,22 @@ def test_every_valve_of_a_circuit_counts_its_own_switches(single_axis: Pneumatic
     assert counts["four_22", 0.5]["extend.chamber1_vent"][0] == 0 == counts["four_22", -0.5]["extend.chamber1_fill"][0]
     assert counts["four_22", -0.5]["extend.chamber1_vent"][0] == 20
     assert set(counts["two_3way", 0.5]) == {"extend.chamber1", "extend.chamber2"}
+
+
+def test_the_paper_circuit_given_explicitly_is_the_default_bit_for_bit(single_axis: PneumaticModel) -> None:
+    """`kind = "paper"` writes no circuit slot and adds no actuator: the same model and the same run."""
+    from test_bridge import ConstantDuty
+    explicit = with_circuit(single_axis, "paper")
+    for name in ("actuator_dynprm", "actuator_gainprm", "actuator_biasprm", "actuator_user", "key_act",
+                 "actuator_ctrlrange"):
+        assert np.array_equal(getattr(explicit.model, name), getattr(single_axis.model, name)), name
+    assert not np.any(single_axis.model.actuator_user[:, activation.USER_CIRCUIT:activation.USER_CIRCUIT_ACT + 1])
+    runs = []
+    for model in (single_axis, explicit):
+        with Simulator(model, ConstantDuty(random_seed=5)) as sim:
+            sim.reset({"extend": 0.05})
+            rec = sim.run(0.4, record=False)
+            runs.append((sim.data.qpos.copy(), sim.data.act.copy(), rec.switches.copy(), rec.valve_switches))
+    for a, b in zip(*runs, strict=True):
+        assert np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b
+    assert runs[0][3] == {}  # one valve per joint: the per-joint counts are the per-valve ones
