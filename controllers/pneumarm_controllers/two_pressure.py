@@ -23,9 +23,11 @@ mean pressure). Every command is clipped to its range, with conditional integrat
 whose reference is at rest is within ``hold_band`` of it and slower than ``hold_speed``, its
 valves close (command 0: a closed centre traps the air, so the joint holds without switching)
 and the integrator freezes; it re-engages when the error leaves ``release_band`` or the
-reference moves. It is the "hold" mode of the multi-mode four-valve scheme of S. Hodgson,
+reference moves; a joint in force mode (a gripper gripping) holds once its pressure-difference
+error is within ``force_hold_band`` and re-engages outside ``force_release_band``. It is the
+"hold" idea (every valve closed) of the seven-mode four-valve sliding controller of S. Hodgson,
 M. Q. Le, M. Tavakoli and M. T. Pham, "Improved tracking and switching performance of an
-electro-pneumatic positioning system", Mechatronics 22(1), 2012, reduced to its switching rule
+electro-pneumatic positioning system", Mechatronics 22(1), 2012, reduced to a dead-band rule
 (the modes in between are the cascade's PWM). The hold needs a circuit that can close a chamber
 (``closed_center_53``, ``four_22``, ``proportional_53``); on a 3-way valve it keeps the cascade.
 """
@@ -97,6 +99,7 @@ class TwoPressureCascadeController:
         self.circuits = tuple(plant.circuit(j) for j in range(len(plant.joints)))
         self.period = plant.control_period
         self.integral = np.zeros(len(plant.joints))
+        self.error = np.zeros(len(plant.joints))  # the last pressure-difference error e_p [Pa]
         self.bias = measurement.bias_force.copy()
 
     def _signed(self, j: int, reference: Reference, m: Measurement, bias: float) -> tuple[float, float]:
@@ -110,6 +113,7 @@ class TwoPressureCascadeController:
                                     + self.k_x[j] * e) + friction + bias
         made = self.d1[j] * (m.pressure[j] - self.p4[j]) - self.d2[j] * (m.pressure2[j] - self.p4[j])
         e_p = (self.gear[j] * force - made) / self.d1[j]
+        self.error[j] = e_p
         s = (e_p + self.k_i[j] * self.integral[j]) / self.band[j]
         if not ((s >= 1.0 and e_p > 0.0) or (s <= -1.0 and e_p < 0.0)):
             self.integral[j] += e_p * self.period
@@ -147,15 +151,19 @@ class HoldController(TwoPressureCascadeController):
     name = "hold"
 
     def __init__(self, settings: dict[str, CascadeSettings] | None = None, *, friction_feedforward: bool = True,
-                 mean_pressure: float | None = None, hold_band: float = 1e-3, release_band: float = 3e-3,
-                 hold_speed: float = 5e-3) -> None:
+                 mean_pressure: float | None = None, hold_band: float = 2e-4, release_band: float = 4e-4,
+                 hold_speed: float = 5e-3, force_hold_band: float = 2e3, force_release_band: float = 6e3) -> None:
         """Create the controller.
 
         Args:
             settings, friction_feedforward, mean_pressure: As :class:`TwoPressureCascadeController`.
-            hold_band: |e| below which a joint at rest closes its valves, in [m] or [rad].
+            hold_band: |e| below which a joint at rest closes its valves, in [m] or [rad] (default
+                0.2 mm: within the arm's 0.5 mm and 0.2 deg = 3.5 mrad tolerances).
             release_band: |e| above which a holding joint re-engages, in [m] or [rad] (>= hold_band).
             hold_speed: |v| below which a joint may start holding, in [m/s] or [rad/s].
+            force_hold_band: |e_p| below which a joint in force mode (a gripper gripping) closes
+                its valves, in [Pa].
+            force_release_band: |e_p| above which it re-engages, in [Pa] (>= force_hold_band).
         """
         super().__init__(settings, friction_feedforward=friction_feedforward, mean_pressure=mean_pressure)
         self.hold_band = v.positive("HoldController", "hold_band", hold_band)
@@ -164,6 +172,11 @@ class HoldController(TwoPressureCascadeController):
             raise ParameterError(f"HoldController.release_band = {release_band!r}: must be >= hold_band "
                                  f"({hold_band!r})")
         self.hold_speed = v.positive("HoldController", "hold_speed", hold_speed)
+        self.force_hold_band = v.positive("HoldController", "force_hold_band", force_hold_band)
+        self.force_release_band = v.positive("HoldController", "force_release_band", force_release_band)
+        if force_release_band < force_hold_band:
+            raise ParameterError(f"HoldController.force_release_band = {force_release_band!r}: must be >= "
+                                 f"force_hold_band ({force_hold_band!r})")
 
     def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
         super().reset(plant, measurement, reference, hold_preset)
@@ -173,15 +186,20 @@ class HoldController(TwoPressureCascadeController):
         before = self.integral.copy()
         super().compute(time, reference, measurement, command)
         for j, circuit in enumerate(self.circuits):
-            if circuit not in _CLOSING or reference.mode[j] != 0:
+            if circuit not in _CLOSING or reference.mode[j] == MODE_VENT:
                 self.holding[j] = False
                 continue
-            e = abs(reference.position[j] - measurement.position[j])
-            at_rest = reference.velocity[j] == 0.0 and reference.acceleration[j] == 0.0
-            if self.holding[j]:
-                self.holding[j] = at_rest and e <= self.release_band
+            if reference.mode[j] == MODE_FORCE:  # hold the grip force's pressure difference
+                e_p = abs(self.error[j])
+                self.holding[j] = e_p <= self.force_release_band if self.holding[j] else e_p < self.force_hold_band
             else:
-                self.holding[j] = at_rest and e < self.hold_band and abs(measurement.velocity[j]) < self.hold_speed
+                e = abs(reference.position[j] - measurement.position[j])
+                at_rest = reference.velocity[j] == 0.0 and reference.acceleration[j] == 0.0
+                if self.holding[j]:
+                    self.holding[j] = at_rest and e <= self.release_band
+                else:
+                    self.holding[j] = (at_rest and e < self.hold_band
+                                       and abs(measurement.velocity[j]) < self.hold_speed)
             if self.holding[j]:
                 command[j, 0] = command[j, 1] = 0.0
                 self.integral[j] = before[j]  # frozen while holding

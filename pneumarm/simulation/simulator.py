@@ -113,6 +113,7 @@ class Simulator:
         v.in_range("Simulator", "pressure_tolerance", pressure_tolerance, 0.0, 1.0, low_open=True)
         check_timestep(self.pneumatic, self.model, self.timestep, self.integrator, pressure_tolerance)
         _check_pwm_edges(self.pneumatic, self.integrator)
+        _check_spools(self.pneumatic, self.timestep)
         v.positive("Simulator", "control_period", control_period)
         self.substeps = v.integer_multiple("Simulator", "control_period", control_period,
                                            "timestep", self.timestep)
@@ -778,6 +779,20 @@ def _check_pwm_edges(pneumatic: PneumaticModel, integrator: str) -> None:
                 f"ActuatorParameters[{joint}].pwm_edges = 'exact': needs an integrator that holds the "
                 f"activation rate over the step (euler, implicit, implicitfast), not {integrator!r}; "
                 "use pwm_edges = 'step' with rk4 (docs/physics.md, \"Exact PWM edges\")")
+
+
+def _check_spools(pneumatic: PneumaticModel, timestep: float) -> None:
+    """Refuse a time step over which a proportional spool's lag would overshoot its command.
+
+    Euler advances x by 2 pi f_b dt (u - x): a factor above 1 steps past u (and above 2 diverges).
+    """
+    for joint in pneumatic.joints:
+        circuit = pneumatic.parameters[joint].circuit
+        if circuit.proportional and 2.0 * math.pi * circuit.spool_bandwidth * timestep > 1.0:
+            raise ParameterError(
+                f"ActuatorParameters[{joint}].circuit.spool_bandwidth = {circuit.spool_bandwidth!r} Hz: with the "
+                f"time step {timestep:g} s it must be <= {1.0 / (2.0 * math.pi * timestep):g} Hz "
+                "(2 pi f_b dt <= 1, so the spool's Euler step does not overshoot its command); or shorten the step")
 
 
 def _diagonal_addresses(model: mujoco.MjModel, dofs: np.ndarray) -> np.ndarray:

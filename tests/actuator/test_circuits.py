@@ -246,3 +246,10 @@ def test_the_paper_circuit_given_explicitly_is_the_default_bit_for_bit(single_ax
     for a, b in zip(*runs, strict=True):
         assert np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b
     assert runs[0][3] == {}  # one valve per joint: the per-joint counts are the per-valve ones
+
+
+def test_a_spool_too_fast_for_the_time_step_is_refused(single_axis: PneumaticModel) -> None:
+    params = dataclasses.replace(single_axis.parameters["extend"],
+                                 circuit=Circuit(kind="proportional_53", spool_bandwidth=2000.0))
+    with pytest.raises(ParameterError, match=r"circuit.spool_bandwidth = 2000.0 Hz: .* must be <= 1591.55 Hz"):
+        Simulator(single_axis.with_parameters(extend=params), RandomCommands(value=0.0))

@@ -46,7 +46,8 @@ def test_the_two_pressure_cascade_settles_a_step_on_every_circuit(single_axis: P
 def test_the_hold_controller_switches_less_and_holds_within_its_band(single_axis: PneumaticModel, kind: str) -> None:
     model = with_circuit(single_axis, kind)
     _, _, cascade = run(model, TwoPressureCascadeController())
-    hold = HoldController()
+    # The axis' cascade ends in stick-slip about 0.2 mm off: a hold band of the 0.5 mm spec.
+    hold = HoldController(hold_band=5e-4, release_band=1e-3)
     x, _, switches = run(model, hold)
     assert switches < cascade
     assert abs(x[-1] - 0.15) <= hold.release_band
@@ -90,3 +91,23 @@ def test_two_3way_with_chamber_2_held_at_ps2_reaches_the_paper_accuracy(single_a
     # "Valve circuits").
     assert np.max(np.abs(x_two[800:1000] - x_paper[800:1000])) < 5e-4
     assert np.max(np.abs(x_two - x_paper)) > 1e-3
+
+
+@pytest.mark.slow
+def test_the_arm_on_closed_centres_holds_pick_and_place_with_far_fewer_switches() -> None:
+    """Every joint closed_center_53 with the hold controller: the check passes, with a fraction of the
+    paper cascade's switches and air (README, "Valve circuits: one pressure or two")."""
+    from pneumarm.experiment.run import run_motion
+    from pneumarm.model.loader import load_model
+    arm = load_model("mm2_arm")
+    paper = run_motion("pick_and_place", None, progress=None, plots=False)
+    # Closed centres on the paper's 20 ms carrier (the arm's 5-10 ms carriers triple the moves' switching).
+    changes = {j: dataclasses.replace(p, circuit=Circuit(kind="closed_center_53"), pwm_period=0.02)
+               for j, p in arm.parameters.items()}
+    held = run_motion("pick_and_place", None, model=arm.with_parameters(**changes), controller=HoldController(),
+                      progress=None, plots=False)
+    assert paper.summary["check"]["passed"] and held.summary["check"]["passed"], held.summary["check"]
+    switches = {name: sum(r.summary["valve_switches"].values()) for name, r in (("paper", paper), ("held", held))}
+    assert switches["held"] <= 3000 and switches["held"] * 10 < switches["paper"], switches
+    assert held.summary["air_consumed_total_kg"] * 5 < paper.summary["air_consumed_total_kg"]
+    assert held.summary["valves"]["wrist_roll"]["spool"]["switches"] == 0  # it only holds: never switches
