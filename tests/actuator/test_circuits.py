@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import shutil
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -10,10 +12,10 @@ import pytest
 
 from pneumarm.actuator import activation
 from pneumarm.actuator.bridge import actuator_derivatives
-from pneumarm.actuator.parameters import CIRCUITS, Circuit
+from pneumarm.actuator.parameters import CIRCUITS, Circuit, Iso6358Valve
 from pneumarm.control.protocol import Measurement, Plant, Reference
 from pneumarm.errors import ControllerError, ParameterError
-from pneumarm.model.loader import PneumaticModel
+from pneumarm.model.loader import PneumaticModel, load_model
 from pneumarm.simulation.simulator import Simulator
 
 TWO_PRESSURE = tuple(c for c in CIRCUITS if c != "paper")
@@ -253,3 +255,36 @@ def test_a_spool_too_fast_for_the_time_step_is_refused(single_axis: PneumaticMod
                                  circuit=Circuit(kind="proportional_53", spool_bandwidth=2000.0))
     with pytest.raises(ParameterError, match=r"circuit.spool_bandwidth = 2000.0 Hz: .* must be <= 1591.55 Hz"):
         Simulator(single_axis.with_parameters(extend=params), RandomCommands(value=0.0))
+
+
+def test_a_circuit_table_with_its_own_chamber_2_valve_loads_from_pneumatics_toml(
+        single_axis: PneumaticModel, tmp_path: Path) -> None:
+    folder = tmp_path / "axis"
+    shutil.copytree(single_axis.folder, folder)
+    with (folder / "pneumatics.toml").open("a") as stream:
+        stream.write("""
+[actuators.extend.circuit]
+kind = "four_22"
+dead_volume = 3.0e-5
+initial_pressure = 150.0e3
+
+[actuators.extend.circuit.valve]
+model = "iso6358"
+fill_conductance = 1.2e-9
+fill_critical_ratio = 0.3
+exhaust_conductance = 1.5e-9
+exhaust_critical_ratio = 0.3
+rated_cycles = 2e7
+""")
+    model = load_model(folder)
+    params = model.parameters["extend"]
+    assert params.circuit.kind == "four_22" and isinstance(params.chamber2_valve, Iso6358Valve)
+    second = int(model.chamber2_actuator_ids[0])
+    assert model.model.actuator_dynprm[second, activation.DYN_V0] == 3.0e-5
+    assert model.model.actuator_gainprm[second, activation.GAIN_VALVE] == Iso6358Valve.code()
+    assert model.model.key_act[0, model.chamber2_pressure_addresses[0]] == 150.0e3
+    with Simulator(model, RandomCommands(seed=1)) as sim:
+        rec = sim.run(0.1, record=False)
+        assert sim.chamber2_pressures()[0] != 150.0e3  # chamber 2 runs on its own valve
+        assert set(rec.valve_switches) == {"extend.chamber1_fill", "extend.chamber1_vent", "extend.chamber2_fill",
+                                           "extend.chamber2_vent"}
