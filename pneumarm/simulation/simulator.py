@@ -349,6 +349,8 @@ class Simulator:
         p = self.pneumatic
         for j, joint in enumerate(p.joints):
             self.model.actuator_gainprm[p.actuator_ids[j], GAIN_PS1] = p.parameters[joint].supply_pressure
+            if j in self._chamber2_joints:
+                self.model.actuator_gainprm[p.chamber2_actuator_ids[j], GAIN_PS1] = p.parameters[joint].supply_pressure
         self._stuck.fill(-1.0)
         self._any_stuck = False
         self._fault_queue = []
@@ -404,6 +406,8 @@ class Simulator:
                 fault.pressure if fault.pressure is not None else params.atmospheric_pressure)
             # The valve reads its supply from the model (gainprm), which this simulator owns.
             self.model.actuator_gainprm[aid, GAIN_PS1] = pressure
+            if j in self._chamber2_joints:  # both chambers' valves draw from the joint's supply
+                self.model.actuator_gainprm[self.pneumatic.chamber2_actuator_ids[j], GAIN_PS1] = pressure
             event["supply_pressure_Pa"] = pressure
         elif fault.fault.startswith("valve_"):
             self._stuck[j] = {"valve_stuck_open": 1.0, "valve_stuck_closed": 0.0}.get(fault.fault, -1.0)

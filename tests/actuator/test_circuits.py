@@ -288,3 +288,16 @@ rated_cycles = 2e7
         assert sim.chamber2_pressures()[0] != 150.0e3  # chamber 2 runs on its own valve
         assert set(rec.valve_switches) == {"extend.chamber1_fill", "extend.chamber1_vent", "extend.chamber2_fill",
                                            "extend.chamber2_vent"}
+
+
+def test_a_supply_drop_starves_both_chambers_valves(single_axis: PneumaticModel) -> None:
+    from pneumarm.actuator.activation import GAIN_PS1
+    from pneumarm.motion.script import FaultStep
+    model = with_circuit(single_axis, "two_3way")
+    second = int(model.chamber2_actuator_ids[0])
+    with Simulator(model, RandomCommands(value=0.5)) as sim:
+        sim.inject_fault(FaultStep(joint="extend", fault="supply_drop", pressure=150e3))
+        assert sim.model.actuator_gainprm[0, GAIN_PS1] == sim.model.actuator_gainprm[second, GAIN_PS1] == 150e3
+        sim.reset()
+        supply = model.parameters["extend"].supply_pressure
+        assert sim.model.actuator_gainprm[0, GAIN_PS1] == sim.model.actuator_gainprm[second, GAIN_PS1] == supply
