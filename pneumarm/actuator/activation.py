@@ -5,6 +5,7 @@ A pneumatic actuator keeps its chamber state in its ``data.act`` slice (``actdim
     polytropic (eq 3):    [m_net (kg), m_supply (kg), p1 (Pa)]                 actdim 3
     energy balance:       [m_net (kg), m_supply (kg), T1 (K), p1 (Pa)]         actdim 4
     + leakage:            [m_net, m_supply, (T1,) m_seal (kg), m_vent (kg), p1]   actdim + 2
+    + proportional spool: [..., x (-), p1]                                  actdim + 1
 
 m_net is the net mass into chamber 1, m_supply the mass drawn from the supplies (air use),
 T1 the chamber temperature and p1 the chamber pressure, always last: MuJoCo's actuator force is
