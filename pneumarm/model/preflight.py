@@ -210,9 +210,13 @@ def check_timestep(pneumatic: PneumaticJoints, model: mujoco.MjModel, timestep: 
             and the largest stable time step (and that of RK4 when it would allow more).
     """
     p = pneumatic
-    for j, joint in enumerate(p.joints):
-        params = p.parameters[joint]
-        jid, gear = int(p.joint_ids[j]), float(p.gears[j])
+    chambers = [(joint, p.parameters[joint], int(p.joint_ids[j]), float(p.gears[j]))
+                for j, joint in enumerate(p.joints)]
+    # A circuit's chamber 2 with its own pressure: the same check on the opposite gear.
+    second = getattr(p, "chamber2_parameters", {})
+    chambers += [(params.joint, params, int(p.joint_ids[j]), -float(p.gears[j]))
+                 for j, joint in enumerate(p.joints) if joint in second for params in [second[joint]]]
+    for joint, params, jid, gear in chambers:
         v_min, _ = stroke_volume_range(model, jid, params, gear)
         limit = stiffness_limit(params, v_min, integrator, pressure_tolerance)
         if timestep <= limit.max_timestep:

@@ -301,3 +301,10 @@ def test_a_supply_drop_starves_both_chambers_valves(single_axis: PneumaticModel)
         sim.reset()
         supply = model.parameters["extend"].supply_pressure
         assert sim.model.actuator_gainprm[0, GAIN_PS1] == sim.model.actuator_gainprm[second, GAIN_PS1] == supply
+
+
+def test_the_time_step_check_covers_chamber_2(single_axis: PneumaticModel) -> None:
+    """A tiny chamber-2 dead volume makes chamber 2 the stiffest chamber: refused, naming it."""
+    params = dataclasses.replace(single_axis.parameters["extend"], circuit=Circuit(kind="two_3way", dead_volume=1e-8))
+    with pytest.raises(ParameterError, match=r"too large for the chamber of joint 'extend.chamber2'"):
+        Simulator(single_axis.with_parameters(extend=params), RandomCommands(value=0.0))
