@@ -255,7 +255,8 @@ class Simulator:
 
         Args:
             positions: Joint positions in [m] or [rad] by joint name.
-            pressures: Chamber-1 pressures in [Pa] by pneumatic joint name.
+            pressures: Chamber-1 pressures in [Pa] by pneumatic joint name; ``"<joint>.chamber2"``:
+                chamber 2's of a two-pressure circuit.
             keyframe: Keyframe to start from (None: MuJoCo's defaults; act then starts at p4).
             hold_preset: Ask the controller to start as if holding this state.
             reference: Initial reference positions (default: the initial positions).
@@ -280,10 +281,16 @@ class Simulator:
                 raise ParameterError(f"Simulator.reset.positions[{joint!r}] = {value!r}: must be in "
                                      f"[{low:g}, {high:g}]")
             d.qpos[m.jnt_qposadr[jid]] = value
+        second = {joint: value for joint, value in (pressures or {}).items()
+                  if joint.endswith(activation.CHAMBER2_SUFFIX)
+                  and joint.removesuffix(activation.CHAMBER2_SUFFIX) in p.chamber2_parameters}
         for joint, value in (pressures or {}).items():
+            if joint in second:
+                continue
             if joint not in p.joints:
-                raise ParameterError(f"Simulator.reset.pressures: {joint!r} is not a pneumatic joint; "
-                                     f"allowed: {list(p.joints)}")
+                allowed = [*p.joints, *(j + activation.CHAMBER2_SUFFIX for j in p.chamber2_parameters)]
+                raise ParameterError(f"Simulator.reset.pressures: {joint!r} is not a pneumatic joint (or the "
+                                     f"chamber 2 of one with two pressures); allowed: {allowed}")
             params = p.parameters[joint]
             v.in_range(f"Simulator.reset.pressures[{joint!r}]", "pressure", value,
                        0.5 * params.atmospheric_pressure, 2.0 * params.supply_pressure)
@@ -303,14 +310,19 @@ class Simulator:
             p.set_reference_state(joint, float(d.act[adr]), params.supply_temperature)
             if j in self._chamber2_joints:
                 adr2 = int(p.chamber2_pressure_addresses[j])
-                second = p.chamber2_parameters[joint]
-                start2 = adr2 - (second.activation_size - 1)
+                chamber2 = p.chamber2_parameters[joint]
+                start2 = adr2 - (chamber2.activation_size - 1)
                 d.act[start2:adr2] = 0.0  # masses and the spool
                 if key < 0 or not m.key_act[key].any():
-                    d.act[adr2] = second.chamber2_initial_pressure
-                if second.thermal_model == "energy":
-                    d.act[start2 + activation.TEMPERATURE] = second.supply_temperature
-                p.set_chamber2_reference_state(joint, float(d.act[adr2]), second.supply_temperature)
+                    d.act[adr2] = chamber2.chamber2_initial_pressure
+                given = second.get(joint + activation.CHAMBER2_SUFFIX)
+                if given is not None:
+                    v.in_range(f"Simulator.reset.pressures[{joint + activation.CHAMBER2_SUFFIX!r}]", "pressure",
+                               given, 0.5 * params.atmospheric_pressure, 2.0 * params.supply_pressure)
+                    d.act[adr2] = given
+                if chamber2.thermal_model == "energy":
+                    d.act[start2 + activation.TEMPERATURE] = chamber2.supply_temperature
+                p.set_chamber2_reference_state(joint, float(d.act[adr2]), chamber2.supply_temperature)
         d.ctrl[:] = 0.0
         self.valve_duty[:] = 0.0
         self.command[:] = 0.0

@@ -308,3 +308,15 @@ def test_the_time_step_check_covers_chamber_2(single_axis: PneumaticModel) -> No
     params = dataclasses.replace(single_axis.parameters["extend"], circuit=Circuit(kind="two_3way", dead_volume=1e-8))
     with pytest.raises(ParameterError, match=r"too large for the chamber of joint 'extend.chamber2'"):
         Simulator(single_axis.with_parameters(extend=params), RandomCommands(value=0.0))
+
+
+def test_reset_sets_chamber_2_pressures_by_name(single_axis: PneumaticModel) -> None:
+    with Simulator(with_circuit(single_axis, "closed_center_53"), RandomCommands(value=0.0)) as sim:
+        sim.reset({"extend": 0.1}, {"extend": 250e3, "extend.chamber2": 180e3})
+        assert sim.chamber_pressures()[0] == 250e3 and sim.chamber2_pressures()[0] == 180e3
+        assert sim.measurement.pressure2[0] == 180e3
+        with pytest.raises(ParameterError, match=r"'wrist.chamber2' is not a pneumatic joint"):
+            sim.reset(pressures={"wrist.chamber2": 2e5})
+    with Simulator(single_axis, RandomCommands(value=0.0)) as sim, \
+            pytest.raises(ParameterError, match=r"'extend.chamber2' is not a pneumatic joint"):
+        sim.reset(pressures={"extend.chamber2": 2e5})  # the paper's chamber 2 is regulated
