@@ -320,3 +320,14 @@ def test_reset_sets_chamber_2_pressures_by_name(single_axis: PneumaticModel) -> 
     with Simulator(single_axis, RandomCommands(value=0.0)) as sim, \
             pytest.raises(ParameterError, match=r"'extend.chamber2' is not a pneumatic joint"):
         sim.reset(pressures={"extend.chamber2": 2e5})  # the paper's chamber 2 is regulated
+
+
+@pytest.mark.parametrize("kind", ["four_22", "proportional_53"])
+def test_python_callbacks_run_the_circuits_as_the_native_ones(single_axis: PneumaticModel, kind: str) -> None:
+    model = with_circuit(single_axis, kind)
+    states = []
+    for native in (True, False):
+        with Simulator(model, RandomCommands(seed=3), native=native) as sim:
+            sim.run(0.05, record=False)
+            states.append(sim.data.act.copy())
+    assert np.array_equal(*states)
