@@ -56,6 +56,8 @@ from pneumarm.actuator.activation import (
     BIAS_RC,
     BIAS_STICTION_EXCESS,
     BIAS_STICTION_VELOCITY,
+    CIRCUIT_CODES,
+    CIRCUIT_PAPER,
     DYN_D1,
     DYN_GAMMA,
     DYN_LREF,
@@ -80,6 +82,8 @@ from pneumarm.actuator.activation import (
     LEAKAGE_ORIFICE,
     NET_MASS,
     PNEUMATIC_TAG,
+    REST_CLOSED,
+    REST_EXHAUST,
     SEAL_MASS,
     SPOOL_COMMAND,
     SPOOL_OPENING,
@@ -88,6 +92,12 @@ from pneumarm.actuator.activation import (
     TEMPERATURE,
     THERMAL_ENERGY,
     THERMAL_POLYTROPIC,
+    USER_CIRCUIT,
+    USER_CIRCUIT_ACT,
+    USER_CIRCUIT_BANDWIDTH,
+    USER_CIRCUIT_LEAKAGE,
+    USER_CIRCUIT_OVERLAP,
+    USER_CIRCUIT_REST,
     USER_FRICTION,
     USER_FRICTION_BREAKAWAY,
     USER_FRICTION_DELTA,
@@ -219,6 +229,15 @@ def pack_user(params: ActuatorParameters) -> np.ndarray:
         user[USER_VALVE_DYN_CLOSE_TRAVEL] = dynamics.closing_time
         user[USER_VALVE_DYN_LEAK] = dynamics.closed_leakage
         user[USER_VALVE_DYN_ACT] = activation.valve_dynamics_slot(params.thermal_model, params.leakage.active)
+    circuit = params.circuit
+    if circuit.two_pressures:
+        user[USER_CIRCUIT] = CIRCUIT_CODES[circuit.kind]
+        user[USER_CIRCUIT_REST] = REST_CLOSED if circuit.rest_closed else REST_EXHAUST
+        if circuit.proportional:
+            user[USER_CIRCUIT_BANDWIDTH] = circuit.spool_bandwidth
+            user[USER_CIRCUIT_OVERLAP] = circuit.overlap
+            user[USER_CIRCUIT_LEAKAGE] = circuit.leakage
+            user[USER_CIRCUIT_ACT] = activation.spool_slot(params.thermal_model, params.leakage.active)
     return user
 
 
@@ -346,6 +365,11 @@ def _leak_flows(user: np.ndarray, p1: float, t1: float, p2: float, t2: float, p4
             phys.orifice_mass_flow_of(p1, t1, p4, t4, vent_size, 1.0, 0.0, gamma, rc, kn, k))
 
 
+PORT_FILL, PORT_VENT, PORT_CLOSED, PORT_BOTH = 0, 1, 2, 3
+"""A valve's positions as one chamber sees them: to supply, to exhaust, closed, and a proportional
+spool's opening (both paths at once, each scaled)."""
+
+
 @njit(cache=True)
 def _port_weights(opened: float, leak: float) -> tuple[float, float, float]:
     """Weights of the valve's pure states (fill port open, exhaust port open, both shut) in the rates [-].
@@ -360,6 +384,27 @@ def _port_weights(opened: float, leak: float) -> tuple[float, float, float]:
     fill = leak + (1.0 - leak) * opened
     exhaust = leak + (1.0 - leak) * (1.0 - opened)
     return fill, exhaust, 1.0 - fill - exhaust
+
+
+@njit(cache=True)
+def _state_weights(opened: float, on: int, rest: int, fill_scale: float, vent_scale: float,
+                   leak: float) -> tuple[float, float, float]:
+    """Weights [-] of the pure states (fill port open, exhaust port open, all shut) for a step.
+
+    ``opened``, ``on``, ``rest``, ``fill_scale``, ``vent_scale`` as :func:`_valve_positions`
+    returns them (``opened`` replaced by the spool's mean opening with valve dynamics, whose
+    closed ports keep ``leak``). The chamber rates are affine in the two port flows, so the
+    blend of the pure states' rates is the rate of the blended flows (docs/physics.md, "Valve
+    dynamics" and "Valve circuits").
+    """
+    if on == PORT_BOTH:  # a proportional spool: both paths at once, each scaled by its opening
+        return fill_scale, vent_scale, 1.0 - fill_scale - vent_scale
+    if on == PORT_FILL and rest == PORT_VENT:  # the paper's 3-way valve (and two_3way filling)
+        return _port_weights(opened, leak)
+    shut = 1.0 - opened  # the rest of the step, at the rest position (exhaust or closed)
+    fill = opened if on == PORT_FILL else 0.0
+    exhaust = (opened if on == PORT_VENT else 0.0) + (shut if rest == PORT_VENT else 0.0)
+    return fill, exhaust, shut if rest == PORT_CLOSED else 0.0
 
 
 @njit(cache=True)
@@ -392,6 +437,45 @@ def _spool_opening(user: np.ndarray, act: np.ndarray, act_dot: np.ndarray, time:
     else:
         act_dot[block + SPOOL_OPENING] = act_dot[block + SPOOL_COMMAND] = act_dot[block + SPOOL_PENDING] = 0.0
     return mean
+@njit(cache=True)
+def _valve_positions(command: float, time: float, timestep: float, period: float, exact: bool,
+                     user: np.ndarray, act: np.ndarray, act_dot: np.ndarray) -> tuple[float, int, int, float, float]:
+    """Where one chamber's valve is during the step [time, time + timestep] ([s]) for its command.
+
+    Returns ``(opened, on, rest, fill_scale, vent_scale)``: the valve spends the fraction
+    ``opened`` [-] of the step in port position ``on`` and the rest in ``rest`` (``PORT_*``);
+    ``PORT_BOTH`` (a proportional spool) opens the fill path by ``fill_scale`` and the vent path
+    by ``vent_scale`` of their full openings [-].
+
+    The paper's circuit (user row's circuit code 0): ``command`` is the duty in [0, 1]; open
+    (fill) for it, exhausting for the rest. Other circuits: ``command`` is the signed opening
+    u in [-1, 1], PWM'd by |u| (u > 0 fill, u < 0 vent), at the rest position (exhaust or closed)
+    while the PWM is off; a proportional spool integrates its position x towards u
+    (dx/dt = 2 pi f_b (u - x), written to ``act_dot``) and opens by it (docs/physics.md,
+    "Valve circuits"). ``exact``: the open fraction of the step (``pwm_edges = "exact"``), else
+    the state at ``time``.
+    """
+    on, rest, level = PORT_FILL, PORT_VENT, command
+    if user.shape[0] >= USER_SIZE and user[USER_TAG] == USER_LAYOUT and user[USER_CIRCUIT] != CIRCUIT_PAPER:
+        bandwidth = user[USER_CIRCUIT_BANDWIDTH]
+        if bandwidth > 0.0:
+            slot = int(user[USER_CIRCUIT_ACT])
+            x = min(max(act[slot], -1.0), 1.0)  # RK4 stages may probe beyond the stroke
+            act_dot[slot] = 2.0 * math.pi * bandwidth * (min(max(command, -1.0), 1.0) - x)
+            overlap, leakage = user[USER_CIRCUIT_OVERLAP], user[USER_CIRCUIT_LEAKAGE]
+            # The area grows in proportion to the opening beyond the overlap; the centre leaks.
+            opening = min(max((abs(x) - overlap) / (1.0 - overlap), 0.0), 1.0)
+            fill_scale = leakage + (1.0 - leakage) * (opening if x > 0.0 else 0.0)
+            vent_scale = leakage + (1.0 - leakage) * (opening if x < 0.0 else 0.0)
+            return 1.0, PORT_BOTH, PORT_BOTH, fill_scale, vent_scale
+        on = PORT_FILL if command > 0.0 else PORT_VENT
+        rest = PORT_CLOSED if user[USER_CIRCUIT_REST] == REST_CLOSED else PORT_VENT
+        level = abs(command)
+    if exact:
+        opened = open_fraction(time, timestep, level, period)
+    else:
+        opened = 1.0 if valve_is_open(time, level, period) else 0.0
+    return opened, on, rest, 1.0, 1.0
 
 
 def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.ndarray,
@@ -425,10 +509,10 @@ def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.nd
     v0 = dyn[DYN_V0]
     volume = max(phys.chamber_volume(length, dyn[DYN_LREF], d1, v0), 1e-3 * v0)
     volume_rate = d1 * velocity
-    if bias[BIAS_PWM_EDGES] == EDGES_EXACT:
-        opened = open_fraction(time, timestep, duty, gain[GAIN_PERIOD])
-    else:
-        opened = 1.0 if valve_is_open(time, duty, gain[GAIN_PERIOD]) else 0.0
+    # The valve's positions over the step: `opened` of it in position `on`, the rest in `rest`.
+    opened, on, rest, fill_scale, vent_scale = _valve_positions(duty, time, timestep, gain[GAIN_PERIOD],
+                                                                bias[BIAS_PWM_EDGES] == EDGES_EXACT, user, act,
+                                                                act_dot)
     gas = (gamma, bias[BIAS_RC], bias[BIAS_KN], bias[BIAS_K])
     # A tuple of the VALVE_SLOTS (6) slots, not a slice: no reference counting per call.
     first = GAIN_VALVE_FIRST
@@ -450,17 +534,18 @@ def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.nd
         leak_port = user[USER_VALVE_DYN_LEAK]
     # Euler holds act_dot over the step, so a step in which the valve is open for a fraction of
     # the time, or partly open, takes the blend of the rates of its pure port states.
-    weights = _port_weights(opened, leak_port)
+    weights = _state_weights(opened, on, rest, fill_scale, vent_scale, leak_port)
+    command = 1.0 if on == PORT_BOTH else abs(duty)
     net = supply = t_dot = p_dot = 0.0
-    for position in range(3):
+    for position in range(3):  # the valve's pure states: fill port open, exhaust port open, all shut
         weight = weights[position]
         if weight == 0.0:
             continue
-        if position == 2:  # both ports shut: no valve flow
+        if position == 2:  # every port shut: no valve flow
             fill = exhaust = 0.0
         else:
             # The exhaust takes the gas at the supply temperature (the ambient).
-            fill, exhaust = _VALVE_FLOWS(gain[GAIN_VALVE], duty, position == 0, valve,
+            fill, exhaust = _VALVE_FLOWS(gain[GAIN_VALVE], command, position == 0, valve,
                                          gain[GAIN_PS1], ts, p1, t1, bias[BIAS_P4], ts, gas)
         rates = _chamber_rates(fill, exhaust, seal, vent, leaking, p1, t1, volume, volume_rate, velocity, energy,
                                dyn, gain, bias)

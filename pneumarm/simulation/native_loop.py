@@ -803,6 +803,9 @@ def plan(sim: SimulatorState, reference: Any, observer: Any,
 
     if observer is not None or not sim.native:
         return python_loop("an observer watches the run" if observer is not None else "native = False")
+    if not getattr(sim, "_one_valve_per_joint", True) or getattr(sim, "valve_commands", False):
+        # Valve circuits beyond the paper's run in the Python loop (docs/native-loop.md).
+        return python_loop("a valve circuit with more than one valve per joint")
     if not callable(getattr(sim.controller, "native_kernel", None)):
         return python_loop(f"controller {name!r} has no native_kernel()")
     kernel = sim.controller.native_kernel()  # type: ignore[attr-defined]
