@@ -36,21 +36,38 @@ so the kernel tests one slot per feature and a feature at its neutral setting ru
     1-4     leakage             law (0 off, 1 laminar, 2 orifice), seal and vent sizes, act slot
     5-13    friction            law (0 off, 1 varying), break-away, sliding, excess, v_s, delta,
                                 viscous b, pressure coefficients of chambers 1 and 2
-    14-31   free                (valve dynamics, tubes, a shared supply, chamber-2 dynamics)
+    14-21   reserved            (valve dynamics, tubes)
+    22-25   shared supply       membership (0 own fixed supply, 1 member of a reservoir), act address
+                                of the reservoir's pressure p_r, actuator index of the reservoir, spare
+    26-31   reserved            (chamber-2 dynamics)
+
+A shared supply (:mod:`pneumarm.actuator.supply`) is an actuator of its own, appended by the loader
+after every pneumatic actuator, with no force (fixed gain 0, no bias, gear 0) and the state::
+
+    reservoir:            [m_delivered (kg), m_drawn (kg), p_r (Pa)]                actdim 3
+
+m_delivered is the mass the regulator (compressor or supply line) has delivered into the
+reservoir, m_drawn the mass its members took from it, p_r its pressure. Its parameters sit in its
+dynprm row (SUPPLY_*).
 """
 
 from __future__ import annotations
 
 __all__ = ["BIAS_D2", "BIAS_HA", "BIAS_K", "BIAS_KN", "BIAS_P4", "BIAS_PS2", "BIAS_PWM_EDGES", "BIAS_RC",
-           "BIAS_STICTION_EXCESS", "BIAS_STICTION_VELOCITY", "DYN_D1", "DYN_GAMMA", "DYN_LREF", "DYN_N", "DYN_P_REF",
-           "DYN_R", "DYN_TAG", "DYN_THERMAL", "DYN_T_REF", "DYN_V0", "EDGES_EXACT", "EDGES_STEP", "FRICTION_OFF",
-           "FRICTION_VARYING", "GAIN_PERIOD", "GAIN_PS1", "GAIN_TS", "GAIN_VALVE", "GAIN_VALVE_FIRST",
-           "LEAKAGE_LAMINAR", "LEAKAGE_OFF", "LEAKAGE_ORIFICE", "LEAKAGE_SLOTS", "NET_MASS", "PNEUMATIC_TAG",
-           "SEAL_MASS", "SUPPLY_MASS", "TEMPERATURE", "THERMAL_ENERGY", "THERMAL_POLYTROPIC", "USER_FRICTION",
-           "USER_FRICTION_BREAKAWAY", "USER_FRICTION_DELTA", "USER_FRICTION_EXCESS", "USER_FRICTION_P1",
-           "USER_FRICTION_P2", "USER_FRICTION_SLIDING", "USER_FRICTION_VELOCITY", "USER_FRICTION_VISCOUS",
-           "USER_LAYOUT", "USER_LEAK", "USER_LEAK_ACT", "USER_LEAK_SEAL", "USER_LEAK_VENT", "USER_SIZE", "USER_TAG",
-           "VALVE_SLOTS", "VENT_MASS", "activation_size", "leakage_slot", "pressure_slot"]
+           "BIAS_STICTION_EXCESS", "BIAS_STICTION_VELOCITY", "DYN_D1", "DYN_GAMMA", "DYN_LREF", "DYN_N",
+           "DYN_P_REF", "DYN_R", "DYN_TAG", "DYN_THERMAL", "DYN_T_REF", "DYN_V0", "EDGES_EXACT", "EDGES_STEP",
+           "FRICTION_OFF", "FRICTION_VARYING", "GAIN_PERIOD", "GAIN_PS1", "GAIN_TS", "GAIN_VALVE",
+           "GAIN_VALVE_FIRST", "LEAKAGE_LAMINAR", "LEAKAGE_OFF", "LEAKAGE_ORIFICE", "LEAKAGE_SLOTS", "NET_MASS",
+           "PNEUMATIC_TAG", "RESERVOIR_DELIVERED", "RESERVOIR_DRAWN", "RESERVOIR_PRESSURE", "RESERVOIR_SIZE",
+           "SEAL_MASS",
+           "SUPPLY_BAND", "SUPPLY_FLOW_LIMIT", "SUPPLY_GAS_CONSTANT", "SUPPLY_MASS", "SUPPLY_MEMBER", "SUPPLY_OWN",
+           "SUPPLY_SET_PRESSURE", "SUPPLY_TAG", "SUPPLY_TEMPERATURE", "SUPPLY_VOLUME", "TEMPERATURE",
+           "THERMAL_ENERGY", "THERMAL_POLYTROPIC", "USER_FRICTION", "USER_FRICTION_BREAKAWAY",
+           "USER_FRICTION_DELTA", "USER_FRICTION_EXCESS", "USER_FRICTION_P1", "USER_FRICTION_P2",
+           "USER_FRICTION_SLIDING", "USER_FRICTION_VELOCITY", "USER_FRICTION_VISCOUS", "USER_LAYOUT", "USER_LEAK",
+           "USER_LEAK_ACT", "USER_LEAK_SEAL", "USER_LEAK_VENT", "USER_SIZE", "USER_SUPPLY", "USER_SUPPLY_ACT",
+           "USER_SUPPLY_ACTUATOR", "USER_TAG", "VALVE_SLOTS", "VENT_MASS", "activation_size", "leakage_slot",
+           "pressure_slot"]
 
 NET_MASS = 0
 """Slot of the net mass into chamber 1 [kg]."""
@@ -124,3 +141,25 @@ LEAKAGE_OFF, LEAKAGE_LAMINAR, LEAKAGE_ORIFICE = 0.0, 1.0, 2.0
 (USER_FRICTION, USER_FRICTION_BREAKAWAY, USER_FRICTION_SLIDING, USER_FRICTION_EXCESS, USER_FRICTION_VELOCITY,
  USER_FRICTION_DELTA, USER_FRICTION_VISCOUS, USER_FRICTION_P1, USER_FRICTION_P2) = range(5, 14)
 FRICTION_OFF, FRICTION_VARYING = 0.0, 1.0
+
+# Shared supply: membership (SUPPLY_OWN: the joint's own fixed supply at its supply_pressure;
+# SUPPLY_MEMBER: its valve is fed by a reservoir through the joint's own regulator), the absolute act
+# address of the reservoir's pressure p_r and the reservoir actuator's index.
+USER_SUPPLY, USER_SUPPLY_ACT, USER_SUPPLY_ACTUATOR = range(22, 25)
+SUPPLY_OWN, SUPPLY_MEMBER = 0.0, 1.0
+
+# The reservoir actuator: its act block and its dynprm slots.
+RESERVOIR_SIZE = 3
+"""``actdim`` of a reservoir."""
+RESERVOIR_DELIVERED = 0
+"""Slot of the mass the regulator has delivered into the reservoir since reset [kg]."""
+RESERVOIR_DRAWN = 1
+"""Slot of the mass the members have drawn from the reservoir since reset [kg]."""
+RESERVOIR_PRESSURE = 2
+"""Slot of the reservoir pressure p_r [Pa]."""
+SUPPLY_TAG = 7.3717e17
+"""Marker in ``actuator_dynprm[:, DYN_TAG]`` of a reservoir."""
+# dynprm of a reservoir: tag, volume V [m^3], set point p_set [Pa], flow limit q_max [kg/s],
+# proportional band [Pa], gas constant R [J/(kg K)], temperature T [K].
+(_SUPPLY_TAG_SLOT, SUPPLY_VOLUME, SUPPLY_SET_PRESSURE, SUPPLY_FLOW_LIMIT, SUPPLY_BAND, SUPPLY_GAS_CONSTANT,
+ SUPPLY_TEMPERATURE) = range(7)

@@ -80,8 +80,20 @@ from pneumarm.actuator.activation import (
     LEAKAGE_ORIFICE,
     NET_MASS,
     PNEUMATIC_TAG,
+    RESERVOIR_DELIVERED,
+    RESERVOIR_DRAWN,
+    RESERVOIR_PRESSURE,
+    RESERVOIR_SIZE,
     SEAL_MASS,
+    SUPPLY_BAND,
+    SUPPLY_FLOW_LIMIT,
+    SUPPLY_GAS_CONSTANT,
     SUPPLY_MASS,
+    SUPPLY_MEMBER,
+    SUPPLY_SET_PRESSURE,
+    SUPPLY_TAG,
+    SUPPLY_TEMPERATURE,
+    SUPPLY_VOLUME,
     TEMPERATURE,
     THERMAL_ENERGY,
     THERMAL_POLYTROPIC,
@@ -100,6 +112,8 @@ from pneumarm.actuator.activation import (
     USER_LEAK_SEAL,
     USER_LEAK_VENT,
     USER_SIZE,
+    USER_SUPPLY,
+    USER_SUPPLY_ACT,
     USER_TAG,
     VALVE_SLOTS,
     VENT_MASS,
@@ -108,13 +122,15 @@ from pneumarm.actuator.parameters import ActuatorParameters
 from pneumarm.actuator.struct_layout import f64_pointer as _f64_pointer
 from pneumarm.actuator.struct_layout import load_i32 as _load_i32
 from pneumarm.actuator.struct_layout import load_i64 as _load_i64
+from pneumarm.actuator.supply import Supply, supply_rate
 from pneumarm.actuator.valves import ValveModel
 from pneumarm.errors import ParameterError
 from pneumarm.physics import pneumatics as phys
 from pneumarm.physics.pwm import open_fraction, valve_is_open
 
 __all__ = ["GAIN_PS1", "PNEUMATIC_TAG", "VALVE_MASS_FLOWS_MODELS", "CallbackDispatcher", "actuator_bias",
-           "actuator_derivatives", "derivatives_kernel", "friction_bias", "pack_parameters", "pack_user",
+           "actuator_derivatives", "derivatives_kernel", "friction_bias", "member_supply_pressure", "pack_parameters",
+           "member_draw", "pack_supply", "pack_user", "reservoir_draw", "reservoir_rates",
            "valve_mass_flows"]
 
 # The slot names are defined once in pneumarm.actuator.activation; they stay importable from here
@@ -197,6 +213,40 @@ def pack_user(params: ActuatorParameters) -> np.ndarray:
         user[USER_FRICTION_P1] = s * friction.pressure_coefficient
         user[USER_FRICTION_P2] = s * friction.regulated_pressure_coefficient
     return user
+
+
+def pack_supply(supply: Supply, gas_constant: float, temperature: float) -> np.ndarray:
+    """Return the dynprm row of a reservoir actuator (slots ``SUPPLY_*`` of :mod:`pneumarm.actuator.activation`).
+
+    Args:
+        supply: The reservoir and its regulator.
+        gas_constant: R of its gas in [J/(kg K)] (its members').
+        temperature: Its temperature T in [K] (its members' supply temperature).
+    """
+    dyn = np.zeros(10)
+    dyn[DYN_TAG] = SUPPLY_TAG
+    dyn[SUPPLY_VOLUME] = supply.volume
+    dyn[SUPPLY_SET_PRESSURE] = supply.set_pressure
+    dyn[SUPPLY_FLOW_LIMIT] = supply.flow_limit
+    dyn[SUPPLY_BAND] = supply.band
+    dyn[SUPPLY_GAS_CONSTANT] = gas_constant
+    dyn[SUPPLY_TEMPERATURE] = temperature
+    return dyn
+
+
+@njit(cache=True)
+def member_supply_pressure(gain: np.ndarray, user: np.ndarray, act: np.ndarray) -> float:
+    """The pressure upstream of an actuator's valve in [Pa]: ps1, or min(ps1, p_r) for a reservoir's member.
+
+    Args:
+        gain: The actuator's gainprm row (ps1, which the supply faults change).
+        user: Its user row (shorter than USER_SIZE: no extensions).
+        act: The model's whole activation vector (the reservoir's p_r is in it).
+    """
+    ps: float = gain[GAIN_PS1]
+    if user.shape[0] >= USER_SIZE and user[USER_TAG] == USER_LAYOUT and user[USER_SUPPLY] == SUPPLY_MEMBER:
+        ps = min(ps, act[int(user[USER_SUPPLY_ACT])])
+    return ps
 
 
 # --- per-valve-model compilation ------------------------------------------------------------------
@@ -325,7 +375,7 @@ def _leak_flows(user: np.ndarray, p1: float, t1: float, p2: float, t2: float, p4
 
 def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.ndarray,
                  length: float, velocity: float, duty: float, time: float, timestep: float,
-                 act_dot: np.ndarray, user: np.ndarray) -> None:
+                 act_dot: np.ndarray, user: np.ndarray, supply_pressure: float) -> None:
     """Write d(act)/dt of one pneumatic actuator into ``act_dot``.
 
     Args:
@@ -339,6 +389,8 @@ def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.nd
             fraction weights the flows; MuJoCo's Euler-family integrators hold act_dot over it).
         act_dot: Output, same layout as ``act``.
         user: Its user row (:func:`pack_user`; shorter than USER_SIZE: no extensions).
+        supply_pressure: The pressure upstream of the valve in [Pa] (:func:`member_supply_pressure`:
+            ps1, or a shared reservoir's pressure through the joint's regulator).
     """
     energy = dyn[DYN_THERMAL] == THERMAL_ENERGY
     last = act.shape[0] - 1
@@ -379,7 +431,7 @@ def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.nd
         is_open = opened > 0.0 and position == 0
         # The exhaust takes the gas at the supply temperature (the ambient).
         fill, exhaust = _VALVE_FLOWS(gain[GAIN_VALVE], duty, is_open, valve,
-                                     gain[GAIN_PS1], ts, p1, t1, bias[BIAS_P4], ts, gas)
+                                     supply_pressure, ts, p1, t1, bias[BIAS_P4], ts, gas)
         rates = _chamber_rates(fill, exhaust, seal, vent, leaking, p1, t1, volume, volume_rate, velocity, energy,
                                dyn, gain, bias)
         if position == 0:
@@ -403,7 +455,9 @@ def _models_key(models: tuple[type[ValveModel], ...]) -> str:
 
 @cache
 def derivatives_kernel(models: tuple[type[ValveModel], ...] | None = None) -> Any:
-    """The compiled ``derivatives(dyn, gain, bias, act, length, velocity, duty, time, timestep, act_dot)``.
+    """The compiled kernel ``derivatives(dyn, gain, bias, act, length, velocity, duty, time, timestep, ...)``.
+
+    Its last three arguments are ``act_dot``, ``user`` and ``supply_pressure`` (:func:`_derivatives`).
 
     Args:
         models: The valve models it serves (default: every registered one,
@@ -415,7 +469,8 @@ def derivatives_kernel(models: tuple[type[ValveModel], ...] | None = None) -> An
 
 def actuator_derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.ndarray,
                          length: float, velocity: float, duty: float, time: float,
-                         act_dot: np.ndarray, timestep: float = 0.0, user: np.ndarray | None = None) -> None:
+                         act_dot: np.ndarray, timestep: float = 0.0, user: np.ndarray | None = None,
+                         supply_pressure: float | None = None) -> None:
     """Write d(act)/dt of one pneumatic actuator into ``act_dot`` (from Python; arguments as ``derivatives_kernel``'s).
 
     Args:
@@ -429,10 +484,12 @@ def actuator_derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, ac
         timestep: The physics step in [s] that starts at ``time`` (``pwm_edges = "exact"``: the
             flows are weighted by the valve's open fraction of it; 0: the valve state at ``time``).
         user: Its user row (:func:`pack_user`); None: no extensions.
+        supply_pressure: The pressure upstream of the valve in [Pa] (None: ps1, ``gain[GAIN_PS1]``).
     """
     row = _NO_USER if user is None else user
+    ps = float(gain[GAIN_PS1]) if supply_pressure is None else supply_pressure
     derivatives_kernel(ValveModel.registered())(dyn, gain, bias, act, length, velocity, duty, time, timestep,
-                                                act_dot, row)
+                                                act_dot, row, ps)
 
 
 _NO_USER = np.zeros(0)
@@ -484,6 +541,65 @@ def friction_bias(bias: np.ndarray, user: np.ndarray, pressure: float, velocity:
     force: float = (math.copysign(drop, velocity) - growth * math.tanh(velocity / v_s)
                     - user[USER_FRICTION_VISCOUS] * velocity)
     return force
+
+
+# --- the shared supply's reservoir ------------------------------------------------------------
+
+@njit(cache=True)
+def member_draw(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, user: np.ndarray, velocity: float,
+                act_dot: np.ndarray) -> float:
+    """The mass rate [kg/s] a reservoir's member takes from it: its air meter less what its accumulator relieves.
+
+    The air meter (``act_dot[SUPPLY_MASS]``) nets chamber 2's accumulator exchange,
+    -ps2 D2 v / (R Ts) less the seal leak it receives; when that is negative (chamber 2 is being
+    compressed) the accumulator's relieving regulator vents the surplus to atmosphere instead of
+    pushing it back into the line, so the reservoir sees only the positive part.
+
+    Args:
+        dyn, gain, bias, user: The member's parameter and user rows.
+        velocity: Its actuator velocity in [m/s] or [rad/s].
+        act_dot: Its act_dot block, evaluated in this pass.
+    """
+    accumulator = -bias[BIAS_PS2] * bias[BIAS_D2] * velocity / (dyn[DYN_R] * gain[GAIN_TS])
+    if user[USER_LEAK] != LEAKAGE_OFF:
+        accumulator -= act_dot[int(user[USER_LEAK_ACT]) + SEAL_MASS]
+    drawn: float = act_dot[SUPPLY_MASS] - min(accumulator, 0.0)
+    return drawn
+
+
+def _is_member(tag: float, user: np.ndarray, pressure_address: int) -> bool:
+    return bool(tag == PNEUMATIC_TAG and user[USER_TAG] == USER_LAYOUT and user[USER_SUPPLY] == SUPPLY_MEMBER
+                and int(user[USER_SUPPLY_ACT]) == pressure_address)
+
+
+_is_member_compiled = njit(cache=True)(_is_member)
+
+
+def reservoir_draw(m: mujoco.MjModel, d: mujoco.MjData, reservoir: int) -> float:
+    """Sum of :func:`member_draw` [kg/s] over the members of reservoir actuator ``reservoir`` (from Python)."""
+    drawn = 0.0
+    if m.nuser_actuator < USER_SIZE:
+        return drawn
+    address = int(m.actuator_actadr[reservoir]) + RESERVOIR_PRESSURE
+    for k in range(reservoir):
+        user = m.actuator_user[k]
+        if _is_member(m.actuator_dynprm[k, DYN_TAG], user, address):
+            adr, num = m.actuator_actadr[k], m.actuator_actnum[k]
+            drawn += float(member_draw(m.actuator_dynprm[k], m.actuator_gainprm[k], m.actuator_biasprm[k], user,
+                                       float(d.actuator_velocity[k]), d.act_dot[adr:adr + num]))
+    return drawn
+
+
+@njit(cache=True)
+def reservoir_rates(dyn: np.ndarray, pressure: float, drawn: float) -> tuple[float, float]:
+    """(d m_delivered/dt [kg/s], dp_r/dt [Pa/s]) of a reservoir (its dynprm row, :func:`pack_supply`).
+
+    ``pressure``: its p_r in [Pa]; ``drawn``: its members' draw in [kg/s] (:func:`member_draw`).
+    """
+    result: tuple[float, float] = supply_rate(pressure, drawn, dyn[SUPPLY_VOLUME], dyn[SUPPLY_SET_PRESSURE],
+                                              dyn[SUPPLY_FLOW_LIMIT], dyn[SUPPLY_BAND], dyn[SUPPLY_GAS_CONSTANT],
+                                              dyn[SUPPLY_TEMPERATURE])
+    return result
 
 
 # --- native access to mjModel / mjData -------------------------------------------------------
@@ -543,6 +659,29 @@ def _user_row(m: int, m_user: int, m_nuser: int, i: int) -> Any:
     return carray(_f64_pointer(_load_i64(m + m_user) + 8 * width * i), (width,))
 
 
+@njit(cache=True)
+def _reservoir_dyn(m: int, d: int, i: int, dyn: np.ndarray, m_dyn: int, m_gain: int, m_bias: int, m_actadr: int,
+                   m_actnum: int, m_user: int, m_nuser: int, d_act: int, d_act_dot: int, d_velocity: int) -> None:
+    """The reservoir actuator ``i``'s act_dot, from its members' act_dot evaluated before it in this pass."""
+    adr = _load_i32(_load_i64(m + m_actadr) + 4 * i)
+    address = adr + RESERVOIR_PRESSURE
+    drawn = 0.0
+    if _load_i64(m + m_nuser) >= USER_SIZE:
+        for k in range(i):
+            user = _user_row(m, m_user, m_nuser, k)
+            if _is_member_compiled(_row(m, m_dyn, k, 10)[DYN_TAG], user, address):
+                start = _load_i32(_load_i64(m + m_actadr) + 4 * k)
+                num = _load_i32(_load_i64(m + m_actnum) + 4 * k)
+                member_dot = carray(_f64_pointer(_load_i64(d + d_act_dot) + 8 * start), (num,))
+                drawn += member_draw(_row(m, m_dyn, k, 10), _row(m, m_gain, k, 10), _row(m, m_bias, k, 10), user,
+                                     _scalar(d, d_velocity, k), member_dot)
+    delivered, p_dot = reservoir_rates(dyn, _scalar(d, d_act, address), drawn)
+    act_dot = carray(_f64_pointer(_load_i64(d + d_act_dot) + 8 * adr), (RESERVOIR_SIZE,))
+    act_dot[RESERVOIR_DELIVERED] = delivered
+    act_dot[RESERVOIR_DRAWN] = drawn
+    act_dot[RESERVOIR_PRESSURE] = p_dot
+
+
 @cache
 def _build_native(models: tuple[type[ValveModel], ...]) -> tuple[Any, Any, Any]:
     """Compile the three cfunc callbacks for ``models`` with the struct offsets baked in as constants.
@@ -563,6 +702,10 @@ def _build_native(models: tuple[type[ValveModel], ...]) -> tuple[Any, Any, Any]:
 
     def act_dyn(m: int, d: int, i: int) -> float:
         dyn = _row(m, m_dyn, i, 10)
+        if dyn[DYN_TAG] == SUPPLY_TAG:
+            _reservoir_dyn(m, d, i, dyn, m_dyn, m_gain, m_bias, m_actadr, m_actnum, m_user, m_nuser, d_act, d_act_dot,
+                           d_velocity)
+            return 0.0
         if dyn[DYN_TAG] != PNEUMATIC_TAG:
             return 0.0
         adr = _load_i32(_load_i64(m + m_actadr) + 4 * i)
@@ -571,9 +714,14 @@ def _build_native(models: tuple[type[ValveModel], ...]) -> tuple[Any, Any, Any]:
         act_dot = carray(_f64_pointer(_load_i64(d + d_act_dot) + 8 * adr), (num,))
         time = carray(_f64_pointer(d + d_time), (1,))[0]
         timestep = carray(_f64_pointer(m + m_timestep), (1,))[0]
-        _DERIVATIVES(dyn, _row(m, m_gain, i, 10), _row(m, m_bias, i, 10), act,
+        gain = _row(m, m_gain, i, 10)
+        user = _user_row(m, m_user, m_nuser, i)
+        supply_pressure = gain[GAIN_PS1]
+        if user.shape[0] >= USER_SIZE and user[USER_TAG] == USER_LAYOUT and user[USER_SUPPLY] == SUPPLY_MEMBER:
+            supply_pressure = min(supply_pressure, _scalar(d, d_act, int(user[USER_SUPPLY_ACT])))
+        _DERIVATIVES(dyn, gain, _row(m, m_bias, i, 10), act,
                      _scalar(d, d_length, i), _scalar(d, d_velocity, i),
-                     _scalar(d, d_ctrl, i), time, timestep, act_dot, _user_row(m, m_user, m_nuser, i))
+                     _scalar(d, d_ctrl, i), time, timestep, act_dot, user, supply_pressure)
         return 0.0
 
     @cfunc(signature, cache=True)
@@ -598,6 +746,9 @@ def _build_native(models: tuple[type[ValveModel], ...]) -> tuple[Any, Any, Any]:
             offset += friction_bias(bias, user, pressure, velocity)
         return offset
 
+    # The reservoir's act_dyn reads its members' act_dot: MuJoCo evaluates act_dyn in actuator
+    # order within a forward pass (checked on mujoco 4.0.1 and 4.1.0; the loader appends the
+    # reservoirs after every pneumatic actuator; tests/actuator/test_supply.py).
     dyn_function = pytypes.FunctionType(act_dyn.__code__, {**act_dyn.__globals__,
                                                            "_DERIVATIVES": derivatives_kernel(models)},
                                         act_dyn.__name__, act_dyn.__defaults__, act_dyn.__closure__)
@@ -608,14 +759,22 @@ def _build_native(models: tuple[type[ValveModel], ...]) -> tuple[Any, Any, Any]:
 def _python_callbacks() -> tuple[Any, Any, Any]:
     """The same kernel as Python callables (slow; for debugging with pdb or prints)."""
     def act_dyn(m: Any, d: Any, i: int) -> float:
-        if m.actuator_dynprm[i, DYN_TAG] != PNEUMATIC_TAG:
-            return 0.0
+        tag = m.actuator_dynprm[i, DYN_TAG]
         adr, num = m.actuator_actadr[i], m.actuator_actnum[i]
+        if tag == SUPPLY_TAG:
+            drawn = reservoir_draw(m, d, i)
+            rates = reservoir_rates(m.actuator_dynprm[i], float(d.act[adr + RESERVOIR_PRESSURE]), drawn)
+            d.act_dot[adr + RESERVOIR_DELIVERED], d.act_dot[adr + RESERVOIR_PRESSURE] = rates
+            d.act_dot[adr + RESERVOIR_DRAWN] = drawn
+            return 0.0
+        if tag != PNEUMATIC_TAG:
+            return 0.0
         act_dot = np.zeros(num)
+        user = m.actuator_user[i].copy()
         actuator_derivatives(m.actuator_dynprm[i], m.actuator_gainprm[i], m.actuator_biasprm[i],
                              d.act[adr:adr + num].copy(), d.actuator_length[i],
-                             d.actuator_velocity[i], d.ctrl[i], d.time, act_dot, m.opt.timestep,
-                             m.actuator_user[i].copy())
+                             d.actuator_velocity[i], d.ctrl[i], d.time, act_dot, m.opt.timestep, user,
+                             float(member_supply_pressure(m.actuator_gainprm[i], user, d.act)))
         d.act_dot[adr:adr + num] = act_dot
         return 0.0
 

@@ -18,6 +18,7 @@ from numba import njit
 
 from pneumarm import _validate as v
 from pneumarm.actuator import activation
+from pneumarm.actuator.supply import Supply
 from pneumarm.actuator.valves import DEFAULT_RATED_CYCLES, ValveModel, valve_model
 from pneumarm.errors import ParameterError
 from pneumarm.physics import pneumatics as phys
@@ -31,7 +32,9 @@ __all__ = [
     "OrificeValve",
     "PRESSURE_TOLERANCE",
     "ParameterFile",
+    "Supply",
     "Valve",
+    "check_supplies",
     "load_parameter_file",
 ]
 
@@ -342,6 +345,9 @@ class ActuatorParameters:
             one defined elsewhere).
         leakage: Seal and vent leakage of chamber 1 (:class:`Leakage`; default none).
         friction: The friction law beyond the constant pair (:class:`Friction`; default today's).
+        supply: Name of the shared supply (``[supplies.<name>]``, :class:`~pneumarm.actuator.supply.Supply`)
+            whose reservoir feeds the valve through the joint's own regulator at ``supply_pressure``;
+            "" (the default): a fixed supply at ``supply_pressure``.
     """
 
     joint: str = field(metadata=v.spec(doc="MJCF joint name", settable=False))
@@ -392,6 +398,8 @@ class ActuatorParameters:
     valve: Valve
     leakage: Leakage = field(default_factory=Leakage)
     friction: Friction = field(default_factory=Friction)
+    supply: str = field(default="", metadata=v.spec(
+        "-", "shared supply feeding the valve ([supplies.<name>]; empty: a fixed supply at supply_pressure)"))
 
     def __post_init__(self) -> None:
         owner = f"ActuatorParameters[{self.joint}]"
@@ -473,11 +481,12 @@ class CascadeSettings:
 
 @dataclass(frozen=True)
 class ParameterFile:
-    """Contents of a model's ``pneumatics.toml``: actuators and controller settings by joint."""
+    """Contents of a model's ``pneumatics.toml``: actuators and controller settings by joint, supplies by name."""
 
     path: Path
     actuators: dict[str, ActuatorParameters] = field(default_factory=dict)
     cascades: dict[str, CascadeSettings] = field(default_factory=dict)
+    supplies: dict[str, Supply] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -535,5 +544,43 @@ def load_parameter_file(path: str | Path) -> ParameterFile:
     unknown_cascades = sorted(set(cascades) - set(actuators))
     if unknown_cascades:
         raise ParameterError(f"{path}: [controllers] names joints without actuators: {unknown_cascades}")
-    extra = {k: val for k, val in document.items() if k not in ("schema", "actuators", "controllers")}
-    return ParameterFile(path=path, actuators=actuators, cascades=cascades, extra=extra)
+    supplies: dict[str, Supply] = {}
+    for name, table in document.get("supplies", {}).items():
+        if not isinstance(table, dict):
+            raise ParameterError(f"{path}: supplies.{name} = {table!r}: must be a [supplies.{name}] table")
+        supplies[name] = _build(Supply, dict(table), f"{path}: [supplies.{name}]")
+    check_supplies(actuators, supplies, str(path))
+    extra = {k: val for k, val in document.items() if k not in ("schema", "actuators", "controllers", "supplies")}
+    return ParameterFile(path=path, actuators=actuators, cascades=cascades, supplies=supplies, extra=extra)
+
+
+def check_supplies(actuators: dict[str, ActuatorParameters], supplies: dict[str, Supply], where: str) -> None:
+    """Refuse a joint naming an undeclared supply, or a supply its members cannot share.
+
+    A member's ``supply_pressure`` is its own regulator's set point downstream of the reservoir, so
+    it must not exceed the reservoir's set point; the reservoir is isothermal at the members'
+    ``supply_temperature`` with their ``gas_constant``, so those must agree.
+
+    Raises:
+        ParameterError: naming the joint, the supply and the values.
+    """
+    for joint, params in actuators.items():
+        if not params.supply:
+            continue
+        if params.supply not in supplies:
+            raise ParameterError(f"{where}: [actuators.{joint}] supply = {params.supply!r}: must be one of "
+                                 f"{sorted(supplies)} (a [supplies.<name>] table) or \"\" (a fixed supply)")
+        supply = supplies[params.supply]
+        if params.supply_pressure > supply.set_pressure:
+            raise ParameterError(
+                f"{where}: [actuators.{joint}] supply_pressure = {params.supply_pressure:g} Pa: must be <= "
+                f"set_pressure = {supply.set_pressure:g} Pa of its supply {params.supply!r} (the joint's "
+                "regulator can only reduce the reservoir's pressure)")
+    for name in supplies:
+        members = [p for p in actuators.values() if p.supply == name]
+        for key in ("supply_temperature", "gas_constant"):
+            values = {getattr(p, key) for p in members}
+            if len(values) > 1:
+                listed = ", ".join(f"{p.joint}: {getattr(p, key):g}" for p in members)
+                raise ParameterError(f"{where}: [supplies.{name}]: its members' {key} differ ({listed}); the "
+                                     "reservoir holds one gas at one temperature")

@@ -78,6 +78,8 @@ def parse_assignments(assignments: list[str], model: PneumaticModel, controller:
         ``control_period|timestep|integrator|settle_time|...=VALUE``
         ``pwm_sampling=latched|natural``            on every joint (``<joint>.pwm_sampling`` on one)
         ``scene.<body>.mass=VALUE``                 e.g. ``scene.object.mass=0.6`` (a payload), in [kg]
+        ``supplies.<name>.<field>=VALUE``           e.g. ``supplies.line.volume=5e-4``
+        ``<joint>.supply=NAME``                     e.g. ``lift.supply=line`` (the joint draws from it)
 
     Values are parsed by the type of their target: booleans only ``true``/``false``, integers
     only integers, numbers only numbers. The changes of one joint (or one settings object) are
@@ -106,6 +108,7 @@ def parse_assignments(assignments: list[str], model: PneumaticModel, controller:
     setting_changes: dict[str, dict[str, Any]] = {}
     options: dict[str, Any] = {}
     masses: dict[str, Any] = {}
+    supply_changes: dict[str, dict[str, Any]] = {}
     for item in assignments:
         key, sep, text = item.partition("=")
         if not sep:
@@ -131,18 +134,27 @@ def parse_assignments(assignments: list[str], model: PneumaticModel, controller:
             sensors[target.field.partition(".")[2]] = value
         elif target.section == "run":
             run[target.field] = value
+        elif target.section == "supply":
+            supply_changes.setdefault(str(target.joint), {})[target.field] = value
         else:  # scene
             masses[str(target.joint)] = value
     for joint, changes in setting_changes.items():
         cascades[joint] = replace_paths(cascades[joint] if joint in cascades else declared(), changes)
-    if joint_changes:
+    if joint_changes or supply_changes:
         replaced = {}
         for joint, changes in joint_changes.items():
             try:
                 replaced[joint] = replace_paths(model.parameters[joint], changes)
             except ParameterError as error:  # a valve's message does not name its joint
                 raise (error if f"[{joint}]" in str(error) else ParameterError(f"joint {joint!r}: {error}")) from None
-        model = model.with_parameters(**replaced)
+        supplies = {}
+        for name, changes in supply_changes.items():
+            try:
+                supplies[name] = replace_paths(model.supplies[name], changes)
+            except ParameterError as error:
+                raise ParameterError(f"supplies.{name}: {error}") from None
+        # Together: a member's supply_pressure and its supply's set point are checked as a pair.
+        model = model.with_changes(parameters=replaced, supplies=supplies)
     if masses:
         from pneumarm.model.loader import with_body_masses
 

@@ -11,7 +11,8 @@ The keys are the paths of ``pneumatics.toml`` without the table names ``actuator
 - ``controller.<option>``: the controller's keyword options (booleans and numbers);
 - ``pwm_sampling``: every joint's ``pwm_sampling`` at once;
 - the run's settings (``control_period``, ``timestep``, ...) and ``sensors.<setting>``;
-- ``scene.<body>.mass``: the mass of a body of the MJCF in [kg].
+- ``scene.<body>.mass``: the mass of a body of the MJCF in [kg];
+- ``supplies.<name>.<field>``: a shared supply's reservoir and regulator (``[supplies.<name>]``).
 
 The keys are found by walking the dataclasses (:func:`pneumarm.actuator.parameter_paths.field_paths`),
 so a field added to any of them, or a new nested dataclass inside one, is a key with no change
@@ -51,8 +52,8 @@ class Parameter:
         default: Default (see the module docstring), ``"required"`` or ``"MJCF"``.
         allowed: Allowed values, as text (bounds on other keys resolved to numbers).
         description: One line.
-        section: What it sets: "actuator", "controller", "option", "all_joints", "run" or "scene".
-        joint: The joint (or body for "scene") it belongs to, if any.
+        section: What it sets: "actuator", "controller", "option", "all_joints", "run", "scene" or "supply".
+        joint: The joint (or body for "scene", supply name for "supply") it belongs to, if any.
         field: Its path inside the section's object (``valve.fill_area``).
         label: The quantity and its unit for plot axes, e.g. "omega_n of extend [rad/s]".
         low, high: Numeric bounds (None: unbounded), bounds on other keys resolved; whether a
@@ -154,6 +155,14 @@ def parameters(model: PneumaticModel, controller: str = "pwm_cascade", run: dict
     for joint, params in model.parameters.items():
         for f in field_paths(params):
             found[f"{joint}.{f.path}"] = _entry(f"{joint}.{f.path}", f, "actuator", joint, kinds.get(joint))
+        names = ", ".join(repr(n) for n in model.supplies)
+        found[f"{joint}.supply"] = dataclasses.replace(  # a name, not a number: the model's supplies
+            found[f"{joint}.supply"], allowed=f"one of {names} or '' (a fixed supply)" if names else "'' (no supplies)")
+    for name, supply in model.supplies.items():
+        for f in field_paths(supply):
+            key = f"supplies.{name}.{f.path}"
+            found[key] = dataclasses.replace(_entry(key, f, "supply", name, None),
+                                             label=_label(f, None, f.unit).replace(" [", f" of supply {name} [", 1))
     controller_class = resolve_controller(controller)
     declared = settings_class(controller_class)  # None: the controller takes no per-joint settings
     if cascades is None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -21,15 +21,22 @@ import numpy as np
 
 from pneumarm.actuator import activation
 from pneumarm.actuator.activation import DYN_P_REF, DYN_T_REF
-from pneumarm.actuator.bridge import pack_parameters, pack_user
-from pneumarm.actuator.parameters import ActuatorParameters, CascadeSettings, ParameterFile, load_parameter_file
+from pneumarm.actuator.bridge import pack_parameters, pack_supply, pack_user
+from pneumarm.actuator.parameters import (
+    ActuatorParameters,
+    CascadeSettings,
+    ParameterFile,
+    check_supplies,
+    load_parameter_file,
+)
+from pneumarm.actuator.supply import Supply
 from pneumarm.errors import ParameterError
 from pneumarm.model.joint_kind import JointKind, JointSpec
 from pneumarm.model.mjcf import describe_mujoco_error, mjcf_path
 from pneumarm.model.preflight import check_stroke_volumes
 
 __all__ = ["PneumaticModel", "available_models", "load_model", "mjcf_path", "model_folder", "models_root",
-           "replace_parameter",
+           "replace_parameter", "reservoir_name",
            "with_body_masses"]
 
 
@@ -82,6 +89,12 @@ class PneumaticModel:
         gears: Actuator gear (+1 or -1) by joint order.
         joint_kinds: "slide" or "hinge" by joint order.
         extra: Other top-level entries of pneumatics.toml (e.g. ``gripper``).
+        supplies: The shared supplies declared (``[supplies.<name>]``), by name.
+        reservoirs: Act address of the reservoir block ([m_delivered, p_r]) of each supply that
+            has members, by name (a supply without members adds no reservoir).
+        reservoir_ids: Actuator index of each of those reservoirs, by name.
+        supply_addresses: Per joint (joint order), the act address of its reservoir's p_r, or -1
+            for a joint on a fixed supply.
     """
 
     name: str
@@ -99,6 +112,14 @@ class PneumaticModel:
     gears: np.ndarray
     joint_kinds: tuple[JointKind, ...]
     extra: dict[str, object]
+    supplies: dict[str, Supply] = field(default_factory=dict)
+    reservoirs: dict[str, int] = field(default_factory=dict)
+    reservoir_ids: dict[str, int] = field(default_factory=dict)
+    supply_addresses: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+
+    def supply_members(self, supply: str) -> tuple[str, ...]:
+        """The joints (joint order) whose valves the supply ``supply`` feeds."""
+        return tuple(j for j in self.joints if self.parameters[j].supply == supply)
 
     def joint_limits(self, joint: str) -> tuple[float, float]:
         """Range of ``joint`` in [m] or [rad]."""
@@ -134,26 +155,78 @@ class PneumaticModel:
 
     def with_parameters(self, **changes: ActuatorParameters) -> PneumaticModel:
         """A freshly compiled copy with some joints' parameters replaced."""
-        parameters = {**self.parameters, **changes}
-        return _configure(self.name, self.folder, parameters, self.cascades, self.extra)
+        return self.with_changes(parameters=changes)
+
+    def with_changes(self, parameters: dict[str, ActuatorParameters] | None = None,
+                     supplies: dict[str, Supply] | None = None) -> PneumaticModel:
+        """A freshly compiled copy with some joints' parameters and some supplies replaced (checked together)."""
+        unknown = sorted(set(supplies or {}) - set(self.supplies))
+        if unknown:
+            raise ParameterError(f"supplies: {unknown}: no such supply; declared: {sorted(self.supplies)}")
+        return _configure(self.name, self.folder, {**self.parameters, **(parameters or {})}, self.cascades,
+                          self.extra, {**self.supplies, **(supplies or {})})
 
 
-def _compile(mjcf: Path, parameters: dict[str, ActuatorParameters]) -> mujoco.MjModel:
+def _compile(mjcf: Path, parameters: dict[str, ActuatorParameters], supplies: dict[str, Supply]) -> mujoco.MjModel:
     """Compile ``mjcf`` through ``mujoco.MjSpec`` with the pneumatic actuators' extension room.
 
     The MJCF declares no pneumarm specifics beyond the base actdim: the user rows
-    (``nuser_actuator``) and the activation blocks of the extensions (leakage) are added here.
-    A model without extensions compiles to exactly what ``MjModel.from_xml_path`` gives.
+    (``nuser_actuator``), the activation blocks of the extensions (leakage) and the reservoir
+    actuators of the shared supplies that have members are added here. A model without
+    extensions compiles to exactly what ``MjModel.from_xml_path`` gives.
     """
     if not mjcf.is_file():
         raise ParameterError(f"{mjcf}: no such MJCF file")
     try:
-        return _compile_spec(mjcf, parameters)
+        return _compile_spec(mjcf, parameters, supplies)
     except ValueError as error:  # MuJoCo's parse and compile errors: file, line, element
         raise ParameterError(describe_mujoco_error(mjcf, error)) from None
 
 
-def _compile_spec(mjcf: Path, parameters: dict[str, ActuatorParameters]) -> mujoco.MjModel:
+def reservoir_name(supply: str) -> str:
+    """The MuJoCo actuator name of supply ``supply``'s reservoir."""
+    return f"supply_{supply}"
+
+
+def _active_supplies(parameters: dict[str, ActuatorParameters], supplies: dict[str, Supply]) -> list[str]:
+    """The supplies with at least one member, in declaration order."""
+    return [name for name in supplies if any(p.supply == name for p in parameters.values())]
+
+
+def _add_reservoirs(spec: mujoco.MjSpec, parameters: dict[str, ActuatorParameters],
+                    supplies: dict[str, Supply]) -> None:
+    """Append a forceless actuator per supply with members: its act holds [m_delivered, p_r].
+
+    Appended after every actuator of the MJCF, so MuJoCo evaluates its act_dyn after its
+    members' in each pass (the reservoir sums their supply-mass rates). Fixed gain 0, no bias
+    and gear 0 on a member's joint: it exerts nothing and MuJoCo never calls the gain and bias
+    callbacks for it. Keyframes get m_delivered = 0 and p_r = p_set.
+    """
+    for name in _active_supplies(parameters, supplies):
+        actuator_name = reservoir_name(name)
+        if spec.actuator(actuator_name) is not None:
+            raise ParameterError(f"supplies.{name}: the MJCF already has an actuator {actuator_name!r}, the name "
+                                 "of this supply's reservoir; rename one of them")
+        member = next(j for j, p in parameters.items() if p.supply == name)
+        reservoir = spec.add_actuator()
+        reservoir.name = actuator_name
+        reservoir.dyntype = mujoco.mjtDyn.mjDYN_USER
+        reservoir.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+        reservoir.gainprm = np.zeros(10)
+        reservoir.biastype = mujoco.mjtBias.mjBIAS_NONE
+        reservoir.actdim = activation.RESERVOIR_SIZE
+        reservoir.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        reservoir.target = member
+        reservoir.gear = np.zeros(6)
+        start = np.zeros(activation.RESERVOIR_SIZE)
+        start[activation.RESERVOIR_PRESSURE] = supplies[name].set_pressure
+        for key in spec.keys:
+            if len(key.act) > 0:
+                key.act = np.concatenate([np.asarray(key.act, dtype=float), start])
+
+
+def _compile_spec(mjcf: Path, parameters: dict[str, ActuatorParameters], supplies: dict[str, Supply]
+                  ) -> mujoco.MjModel:
     spec = mujoco.MjSpec.from_file(str(mjcf))
     if spec.nuser_actuator < activation.USER_SIZE:
         spec.nuser_actuator = activation.USER_SIZE
@@ -165,6 +238,7 @@ def _compile_spec(mjcf: Path, parameters: dict[str, ActuatorParameters]) -> mujo
                 and actuator.actdim == activation.activation_size(params.thermal_model):
             grown[joint] = params.activation_size
     if not grown:
+        _add_reservoirs(spec, parameters, supplies)
         return spec.compile()
     # The keyframes' act vectors follow the actuator order: move each actuator's values to its
     # new address, p1 to its new last slot, and start the inserted blocks at zero.
@@ -185,13 +259,17 @@ def _compile_spec(mjcf: Path, parameters: dict[str, ActuatorParameters]) -> mujo
                 act[addresses[i]:addresses[i] + count - 1] = old[:-1]
                 act[addresses[i] + sizes[i] - 1] = old[-1]
         key.act = act
+    _add_reservoirs(spec, parameters, supplies)
     return spec.compile()
 
 
 def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters],
-               cascades: dict[str, CascadeSettings], extra: dict[str, object]) -> PneumaticModel:
+               cascades: dict[str, CascadeSettings], extra: dict[str, object],
+               supplies: dict[str, Supply] | None = None) -> PneumaticModel:
     mjcf = mjcf_path(folder)
-    model = _compile(mjcf, parameters)
+    supplies = dict(supplies or {})
+    check_supplies(parameters, supplies, mjcf.name)
+    model = _compile(mjcf, parameters, supplies)
     user = mujoco.mjtDyn.mjDYN_USER
     rows = []
     for joint, params in parameters.items():
@@ -227,6 +305,9 @@ def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters
     act_start = model.actuator_actadr[aids].astype(np.int64)
     act_end = act_start + np.array([parameters[j].activation_size - 1 for j in joints], dtype=np.int64)
     kinds = tuple(JointKind.of_mujoco(int(model.jnt_type[j]), f"{mjcf.name}: joint of actuator") for j in jids)
+    reservoirs, reservoir_ids = _configure_reservoirs(model, parameters, supplies)
+    supply_addresses = np.array([reservoirs[parameters[j].supply] + activation.RESERVOIR_PRESSURE
+                                 if parameters[j].supply else -1 for j in joints], dtype=np.int64)
     return PneumaticModel(
         name=name, folder=folder, model=model, joints=joints,
         parameters={j: parameters[j] for j in joints}, cascades=cascades,
@@ -234,7 +315,33 @@ def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters
         qpos_addresses=model.jnt_qposadr[jids].astype(np.int64),
         dof_addresses=model.jnt_dofadr[jids].astype(np.int64),
         pressure_addresses=act_end, mass_addresses=act_start + activation.SUPPLY_MASS,
-        gears=model.actuator_gear[aids, 0].copy(), joint_kinds=kinds, extra=extra)
+        gears=model.actuator_gear[aids, 0].copy(), joint_kinds=kinds, extra=extra, supplies=supplies,
+        reservoirs=reservoirs, reservoir_ids=reservoir_ids, supply_addresses=supply_addresses)
+
+
+def _configure_reservoirs(model: mujoco.MjModel, parameters: dict[str, ActuatorParameters],
+                          supplies: dict[str, Supply]) -> tuple[dict[str, int], dict[str, int]]:
+    """Pack each reservoir's parameters and point its members' user rows at its pressure.
+
+    Returns:
+        The act address of each reservoir's block and its actuator index, by supply name.
+    """
+    addresses, ids = {}, {}
+    for name in _active_supplies(parameters, supplies):
+        rid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, reservoir_name(name))
+        members = [j for j, p in parameters.items() if p.supply == name]
+        first = parameters[members[0]]
+        model.actuator_dynprm[rid] = pack_supply(supplies[name], first.gas_constant, first.supply_temperature)
+        adr = int(model.actuator_actadr[rid])
+        for joint in members:
+            aid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, joint)
+            if aid > rid:  # the reservoir sums act_dot of the actuators evaluated before it
+                raise ParameterError(f"supplies.{name}: actuator {joint!r} comes after the reservoir")
+            model.actuator_user[aid, activation.USER_SUPPLY] = activation.SUPPLY_MEMBER
+            model.actuator_user[aid, activation.USER_SUPPLY_ACT] = adr + activation.RESERVOIR_PRESSURE
+            model.actuator_user[aid, activation.USER_SUPPLY_ACTUATOR] = rid
+        addresses[name], ids[name] = adr, rid
+    return addresses, ids
 
 
 def load_model(name: str | Path, **overrides: ActuatorParameters) -> PneumaticModel:
@@ -258,7 +365,7 @@ def load_model(name: str | Path, **overrides: ActuatorParameters) -> PneumaticMo
     if gripper is not None and gripper not in parameters:
         raise ParameterError(f"{folder / 'pneumatics.toml'}: gripper = {gripper!r}: must be one of "
                              f"{sorted(parameters)}")
-    return _configure(folder.name, folder, parameters, dict(file.cascades), dict(file.extra))
+    return _configure(folder.name, folder, parameters, dict(file.cascades), dict(file.extra), dict(file.supplies))
 
 
 def replace_parameter(model: PneumaticModel, joint: str, **changes: Any) -> PneumaticModel:

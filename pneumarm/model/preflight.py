@@ -7,7 +7,7 @@ checks every field); these checks look at how they combine with the model and th
   the whole joint range, so the gas law stays defined wherever the joint can go.
 - :func:`check_timestep`: the fastest chamber time constant (smallest volume, largest port, plus
   the leaks' decay rate, :func:`leak_rate`) against the time step and the stability and accuracy
-  limit of the integrator.
+  limit of the integrator; and the same for each shared supply's reservoir (:func:`reservoir_rate`).
 
 The derivation of the stiffness limit is in docs/physics.md ("Stiffness of the chamber"). In
 short, for a chamber of volume V behind a port whose choked mass flow is ``c_port p_up /
@@ -36,12 +36,13 @@ import mujoco
 import numpy as np
 
 from pneumarm.actuator.parameters import PRESSURE_TOLERANCE, ActuatorParameters
+from pneumarm.actuator.supply import Supply
 from pneumarm.errors import ParameterError
 from pneumarm.model.joint_kind import JointKind
 from pneumarm.physics import pneumatics as phys
 
 __all__ = ["CHATTER_FACTOR", "LINEAR_LIMIT", "PneumaticJoints", "StiffnessLimit", "check_stroke_volumes",
-           "check_timestep", "leak_rate", "stiffness_limit", "stroke_volume_range"]
+           "check_timestep", "leak_rate", "reservoir_rate", "stiffness_limit", "stroke_volume_range"]
 
 LINEAR_LIMIT = {"euler": 1.0, "implicit": 1.0, "implicitfast": 1.0, "rk4": 2.785}
 """Largest h*lambda on dp/dt = -lambda p: positivity of explicit Euler (MuJoCo's euler, implicit
@@ -177,6 +178,24 @@ def stiffness_limit(params: ActuatorParameters, volume: float, integrator: str,
     return best
 
 
+def reservoir_rate(supply: Supply, members: list[ActuatorParameters]) -> float:
+    """Largest decay rate lambda [1/s] of a shared supply's reservoir pressure (docs/physics.md, "A shared supply").
+
+    Linearised about a pressure p_r, dp_r/dt = R T/V (q_reg(p_r) - sum of the members' fills): the
+    regulator's slope is q_max / band inside its band, and a member's choked fill c p_r / sqrt(T)
+    falls with p_r at c / sqrt(T) (its largest slope; a subsonic fill's falls as the chamber
+    pressure approaches, the slope then is the chamber's, bounded by the chamber check). So
+    lambda = R T / V (q_max / band + sum c / sqrt(T)), bounded by LINEAR_LIMIT like a chamber.
+    """
+    if not members:
+        return 0.0
+    first = members[0]
+    gas_constant, temperature = first.gas_constant, first.supply_temperature
+    fills = sum(p.valve.choked_flow_constant("fill", p.heat_capacity_ratio, p.gas_constant) for p in members)
+    return (gas_constant * temperature / supply.volume
+            * (supply.flow_limit / supply.band + fills / math.sqrt(temperature)))
+
+
 class PneumaticJoints(Protocol):
     """What :func:`check_timestep` reads of a :class:`pneumarm.model.loader.PneumaticModel`.
 
@@ -192,6 +211,10 @@ class PneumaticJoints(Protocol):
     def joint_ids(self) -> np.ndarray: ...
     @property
     def gears(self) -> np.ndarray: ...
+    @property
+    def supplies(self) -> Mapping[str, Supply]: ...
+    @property
+    def reservoirs(self) -> Mapping[str, int]: ...
 
 
 def check_timestep(pneumatic: PneumaticJoints, model: mujoco.MjModel, timestep: float, integrator: str,
@@ -236,3 +259,15 @@ def check_timestep(pneumatic: PneumaticJoints, model: mujoco.MjModel, timestep: 
             f"{v_min:.3g} m^3) and valve {area} give a {limit.port} time constant of {1.0 / limit.rate:.3g} s; "
             f"the largest stable timestep is {limit.max_timestep:.3g} s{other}; or raise dead_volume "
             f"(docs/physics.md, 'Stiffness of the chamber')")
+    for name in p.reservoirs:
+        supply = p.supplies[name]
+        members = [p.parameters[j] for j in p.joints if p.parameters[j].supply == name]
+        rate = reservoir_rate(supply, members)
+        largest = LINEAR_LIMIT[integrator] / rate
+        if timestep > largest:
+            raise ParameterError(
+                f"timestep = {timestep:g} s: too large for the reservoir of supply {name!r} with integrator "
+                f"{integrator!r}: volume = {supply.volume:g} m^3, flow_limit = {supply.flow_limit:g} kg/s, band = "
+                f"{supply.band:g} Pa and the fill ports of its {len(members)} members give a time constant of "
+                f"{1.0 / rate:.3g} s; the largest stable timestep is {largest:.3g} s; or raise volume or band "
+                f"(docs/physics.md, 'A shared supply')")

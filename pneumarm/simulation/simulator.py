@@ -234,6 +234,9 @@ class Simulator:
             if params.thermal_model == "energy":
                 d.act[start + activation.TEMPERATURE] = params.supply_temperature
             p.set_reference_state(joint, float(d.act[adr]), params.supply_temperature)
+        for name, adr in p.reservoirs.items():  # a shared supply starts full, at its set point
+            d.act[adr:adr + activation.RESERVOIR_SIZE] = 0.0
+            d.act[adr + activation.RESERVOIR_PRESSURE] = p.supplies[name].set_pressure
         d.ctrl[:] = 0.0
         self.valve_duty[:] = 0.0
         self.applied_duty[:] = 0.0
@@ -354,6 +357,21 @@ class Simulator:
     def air_consumed(self) -> np.ndarray:
         """Mass drawn from the supplies since reset, per joint, in [kg]."""
         return np.array(self.data.act[self.pneumatic.mass_addresses])
+
+    def supply_pressures(self) -> dict[str, float]:
+        """Pressure p_r of each shared supply's reservoir in [Pa], by supply name (supplies with members)."""
+        return {name: float(self.data.act[adr + activation.RESERVOIR_PRESSURE])
+                for name, adr in self.pneumatic.reservoirs.items()}
+
+    def air_drawn(self) -> dict[str, float]:
+        """Mass each shared supply's members took from its reservoir since reset in [kg], by supply name."""
+        return {name: float(self.data.act[adr + activation.RESERVOIR_DRAWN])
+                for name, adr in self.pneumatic.reservoirs.items()}
+
+    def air_delivered(self) -> dict[str, float]:
+        """Mass each shared supply's regulator delivered into its reservoir since reset in [kg], by supply name."""
+        return {name: float(self.data.act[adr + activation.RESERVOIR_DELIVERED])
+                for name, adr in self.pneumatic.reservoirs.items()}
 
     @property
     def switches(self) -> np.ndarray:
