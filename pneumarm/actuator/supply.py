@@ -79,7 +79,7 @@ def reservoir_pressure_rate(delivered: float, drawn: float, volume: float, gas_c
 @njit(cache=True)
 def supply_rate(pressure: float, drawn: float, volume: float, set_pressure: float, flow_limit: float,
                 band: float, gas_constant: float, temperature: float) -> tuple[float, float]:
-    """(d m_delivered/dt [kg/s], dp_r/dt [Pa/s]) at reservoir pressure ``pressure`` [Pa], members drawing ``drawn`` [kg/s]."""
+    """(d m_delivered/dt [kg/s], dp_r/dt [Pa/s]) at reservoir pressure ``pressure`` [Pa], members drawing ``drawn``."""
     # RK4 stages may probe a pressure outside the physical range: the law is linear, no guard needed.
     delivered = regulator_flow(pressure, set_pressure, flow_limit, band)
     return delivered, reservoir_pressure_rate(delivered, drawn, volume, gas_constant, temperature)

@@ -8,7 +8,8 @@ It writes:
   the tolerance band; the moves' boundaries and labels on every panel;
 - ``pressures.png``: chamber-1 pressure per joint, averaged over each PWM period with the ripple
   (minimum to maximum within the period) as a band, and the supply, regulated (chamber 2) and
-  exhaust pressures as reference lines;
+  exhaust pressures as reference lines; a joint on a shared supply also gets its reservoir's
+  pressure (the recorded ``supply`` signal) with its minimum marked;
 - ``duties.png``: the commanded PWM duty and the fraction of each PWM period the valve connected
   chamber 1 to the supply (both per PWM period: a per-sample trace of an on-off valve aliases
   into moire at any plot resolution);
@@ -360,7 +361,7 @@ def _pressures(page: _Page) -> Path:
     rec, t, span, n, heading, marks = page.rec, page.t, page.span, len(page.rec.joints), page.heading, page.marks
     out, parameters, raw_pwm = page.out, page.parameters, page.raw_pwm
     fig, axes = plt.subplots(n, 1, figsize=(13, 1.9 * n + 1.4), sharex=True, squeeze=False)
-    any_average = False
+    any_average = any_supply = False
     for j, joint in enumerate(rec.joints):
         ax = axes[j, 0]
         p = rec.signal("pressure", joint) / 1e3
@@ -378,7 +379,17 @@ def _pressures(page: _Page) -> Path:
             ax.axhline(q.supply_pressure / 1e3, color=_SUPPLY_COLOR, ls="--", lw=0.9)
             ax.axhline(q.regulated_pressure / 1e3, color=_REGULATED_COLOR, ls="-.", lw=0.8)
             ax.axhline(q.atmospheric_pressure / 1e3, color=_EXHAUST_COLOR, ls="--", lw=0.9)
-            ax.set_ylim(q.atmospheric_pressure / 1e3 - 25.0, q.supply_pressure / 1e3 + 25.0)
+            top = q.supply_pressure / 1e3
+            upstream = rec.signal("supply", joint) / 1e3
+            if len(upstream) and np.any(upstream != q.supply_pressure / 1e3):
+                # A shared supply's reservoir (or a supply fault): the pressure upstream of the valve.
+                any_supply = True
+                ax.plot(t, upstream, color=_SUPPLY_COLOR, lw=1.0)
+                lowest = int(np.argmin(upstream))
+                ax.annotate(f"min {upstream[lowest]:.0f}", (t[lowest], upstream[lowest]), fontsize=7,
+                            color=_SUPPLY_COLOR, xytext=(2, -9), textcoords="offset points")
+                top = max(top, float(np.max(upstream)))
+            ax.set_ylim(q.atmospheric_pressure / 1e3 - 25.0, top + 25.0)
         ax.set_ylabel(f"{joint}\n$p_1$ [kPa abs]")
         ax.grid(alpha=0.3)
         ax.set_xlim(*span)
@@ -388,6 +399,9 @@ def _pressures(page: _Page) -> Path:
     if any_average:
         handles.append(Patch(color="tab:orange", alpha=0.35, label="ripple (min-max per period)"))
     if parameters is not None:
+        if any_supply:
+            handles.append(Line2D([], [], color=_SUPPLY_COLOR, lw=1.0,
+                                  label="upstream supply (reservoir $p_r$ or fault) [kPa]; valve fed min($p_{s1}$, it)"))
         handles += [Line2D([], [], color=_SUPPLY_COLOR, ls="--", lw=0.9, label="supply $p_{s1}$"),
                     Line2D([], [], color=_REGULATED_COLOR, ls="-.", lw=0.8, label="chamber 2 $p_{s2}$"),
                     Line2D([], [], color=_EXHAUST_COLOR, ls="--", lw=0.9, label="exhaust $p_4$")]

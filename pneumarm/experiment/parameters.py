@@ -155,9 +155,11 @@ def parameters(model: PneumaticModel, controller: str = "pwm_cascade", run: dict
     for joint, params in model.parameters.items():
         for f in field_paths(params):
             found[f"{joint}.{f.path}"] = _entry(f"{joint}.{f.path}", f, "actuator", joint, kinds.get(joint))
-        names = ", ".join(repr(n) for n in model.supplies)
-        found[f"{joint}.supply"] = dataclasses.replace(  # a name, not a number: the model's supplies
-            found[f"{joint}.supply"], allowed=f"one of {names} or '' (a fixed supply)" if names else "'' (no supplies)")
+        if model.supplies:  # a name, not a number: one of the model's supplies, or '' (a fixed supply)
+            names = ", ".join(repr(n) for n in (*model.supplies, ""))
+            found[f"{joint}.supply"] = dataclasses.replace(found[f"{joint}.supply"], allowed=f"one of {names}")
+        else:  # nothing to join
+            del found[f"{joint}.supply"]
     for name, supply in model.supplies.items():
         for f in field_paths(supply):
             key = f"supplies.{name}.{f.path}"

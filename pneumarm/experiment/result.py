@@ -29,6 +29,9 @@ class RunResult:
     """The scripted faults as applied (``Simulator.fault_events``)."""
     warnings: list[str] = dataclasses.field(default_factory=list)
     """MuJoCo's warning messages during the run (``Simulator.warnings``)."""
+    supply_air: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
+    """Per shared supply with members: ``delivered_kg`` by its regulator and ``drawn_kg`` by its
+    members since the run's start (``Simulator.air_delivered``, ``Simulator.air_drawn``)."""
 
     def _repr_html_(self) -> str:
         """The run's replay as an embedded self-contained 3-D scene (Jupyter shows it inline)."""

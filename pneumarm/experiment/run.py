@@ -273,7 +273,9 @@ def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None =
             progress.finish(ended, duration)
         result = RunResult(motion=parsed, model=model, trajectory=trajectory, recording=recording, summary={},
                            out=folder.path if folder is not None else None, faults=list(sim.fault_events),
-                           warnings=list(sim.warnings))
+                           warnings=list(sim.warnings),
+                           supply_air={name: {"delivered_kg": delivered, "drawn_kg": sim.air_drawn()[name]}
+                                       for name, delivered in sim.air_delivered().items()})
 
         def summarise() -> None:
             result.summary = run_summary(result, wall)

@@ -1,7 +1,7 @@
 """What ``summary.json`` holds of a run (format: ``docs/run-format.md``).
 
 :func:`run_summary` gives how the run ended, its samples and times, the air and valve switches
-per joint, the judged moves and faults (:mod:`pneumarm.experiment.judging`) and MuJoCo's
+per joint, the shared supplies' pressure minimum and air (:func:`supply_report`), the judged moves and faults (:mod:`pneumarm.experiment.judging`) and MuJoCo's
 warnings; :func:`grip_report` the commanded and achieved force of each grip step.
 """
 
@@ -21,7 +21,7 @@ from pneumarm.simulation.recording import UNITS, Recording
 from pneumarm.simulation.runfolder import RUN_FORMAT, RUN_VERSION, TIMESERIES
 from pneumarm.simulation.valve_life import SWITCH_WINDOW, life_hours
 
-__all__ = ["grip_report", "run_summary", "shortest_life", "valve_report"]
+__all__ = ["grip_report", "run_summary", "shortest_life", "supply_report", "valve_report"]
 
 
 def run_summary(result: RunResult, wall: float) -> dict[str, Any]:
@@ -49,11 +49,42 @@ def run_summary(result: RunResult, wall: float) -> dict[str, Any]:
         "air_consumed_kg": air, "air_consumed_total_kg": sum(air.values()),
         "valve_switches": {j: int(n) for j, n in zip(model.joints, rec.switches)},
         "valves": valve_report(rec, model),
+        "supplies": supply_report(rec, model, result.supply_air, air),
         # Windowed: a streamed recording is read a move's window at a time, not held whole.
         "moves": move_report(rec.windowed(), result.trajectory, model, result.motion),  # type: ignore[arg-type]
         "faults": fault_report(rec, result.faults, model),
         "mujoco_warnings": list(result.warnings),
     }
+
+
+def supply_report(rec: Recording, model: PneumaticModel, supply_air: dict[str, dict[str, float]],
+                  air: dict[str, float]) -> dict[str, dict[str, Any]]:
+    """Each shared supply with members: ``{name: {...}}`` (empty for a model on fixed supplies).
+
+    Per supply: ``members``, its ``volume_m3``, ``set_pressure_Pa`` and ``flow_limit_kg_s``, the
+    reservoir pressure's ``min_pressure_Pa`` over the recorded samples and its time
+    ``min_pressure_t_s``, ``sag_Pa`` = set point - minimum, the air ``delivered_kg`` by its
+    regulator and ``drawn_kg`` by its members (``supply_air``), and ``members_air_kg``, the sum
+    of the members' air meters (``air``; less than drawn by what their chamber-2 accumulators
+    relieved to atmosphere).
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for name in model.reservoirs:
+        members = list(model.supply_members(name))
+        supply = model.supplies[name]
+        entry: dict[str, Any] = {"members": members, "volume_m3": supply.volume,
+                                 "set_pressure_Pa": supply.set_pressure, "flow_limit_kg_s": supply.flow_limit}
+        pressure = np.asarray(rec.signal("supply", members[0])) if rec.size else np.zeros(0)
+        if len(pressure):
+            k = int(np.argmin(pressure))
+            entry.update(min_pressure_Pa=float(pressure[k]), min_pressure_t_s=float(rec.time_index()[k]),
+                         sag_Pa=supply.set_pressure - float(pressure[k]))
+        else:
+            entry.update(min_pressure_Pa=None, min_pressure_t_s=None, sag_Pa=None)
+        entry.update({**supply_air.get(name, {"delivered_kg": None, "drawn_kg": None}),
+                      "members_air_kg": sum(air[j] for j in members)})
+        out[name] = entry
+    return out
 
 
 def valve_report(rec: Recording, model: PneumaticModel) -> dict[str, dict[str, dict[str, Any]]]:

@@ -70,7 +70,7 @@ when full; the buffer grows if one state alone has more contacts)."""
 
 # Status codes of a chunk (result[0]).
 DONE, BAD_DUTY, UNHEALTHY, TIME_DRIFT, NO_ROOM = range(5)
-_COMMAND, _POSITION, _VELOCITY, _PRESSURE, _DUTY, _VALVE, _AIR = range(7)
+_COMMAND, _POSITION, _VELOCITY, _PRESSURE, _DUTY, _VALVE, _AIR, _SUPPLY = range(8)
 
 
 @dataclass(frozen=True)
@@ -403,7 +403,7 @@ def _chunk_template(key: str) -> Any:
         pressure_index, pressure_low, pressure_high, limit_index, limit_low, limit_high = limits
         rec_time, rec_data, rec_qpos = recording
         recording_on, every, k_first, row_first = record
-        qpos_index, dof_index, pressure_addr, mass_index, madr = index
+        qpos_index, dof_index, pressure_addr, mass_index, madr, supply_index, supply_fixed = index
         sense_index = (qpos_index, dof_index, pressure_addr, madr)
         position, velocity, pressure, velocity_raw, pressure_raw, inertia, bias_force = meas
         n = duty.shape[0] + 0 * len(key)  # key: the kernel's name, part of numba's cache key
@@ -431,6 +431,7 @@ def _chunk_template(key: str) -> Any:
                     rec_data[row, _VELOCITY, j] = qvel[dof_index[j]]
                     rec_data[row, _PRESSURE, j] = act[pressure_addr[j]]
                     rec_data[row, _AIR, j] = act[mass_index[j]]
+                    rec_data[row, _SUPPLY, j] = act[supply_index[j]] if supply_index[j] >= 0 else supply_fixed[j]
             if counters[0]:
                 _sense(qpos, qvel, act, mass, qfrc_bias, sense_index, meas, sensing, draws[counters[2]],
                        fault_draws[counters[3]])
@@ -605,6 +606,7 @@ class SimulatorState(Protocol):
     _min_advance: float
     _contiguous: bool
     _madr: np.ndarray
+    _supply_fixed: np.ndarray
     _warning_counts: np.ndarray
     _warnings_before: np.ndarray
     _periods: np.ndarray
@@ -635,7 +637,7 @@ class NativeRun:
                               sim._warnings_before)
         self.index = (np.asarray(p.qpos_addresses, dtype=np.int64), np.asarray(p.dof_addresses, dtype=np.int64),
                       np.asarray(p.pressure_addresses, dtype=np.int64), np.asarray(p.mass_addresses, dtype=np.int64),
-                      sim._madr)
+                      sim._madr, np.asarray(p.supply_addresses, dtype=np.int64), sim._supply_fixed)
         m = sim.measurement
         self.meas = (m.position, m.velocity, m.pressure, m.velocity_raw, m.pressure_raw, m.inertia, m.bias_force)
         h = sim.health_limits

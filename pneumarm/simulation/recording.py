@@ -26,19 +26,22 @@ from pneumarm.simulation.valve_life import SwitchLog
 __all__ = ["CHUNK_ROWS", "FORMAT", "MAX_IN_MEMORY_BYTES", "READ_ROWS", "SIGNALS", "STATUSES", "UNITS", "VERSION",
            "Recording", "SampleTimes", "TimeseriesWriter", "column_names", "timeseries_metadata"]
 
-SIGNALS = ("command", "position", "velocity", "pressure", "duty", "valve", "air_mass")
+SIGNALS = ("command", "position", "velocity", "pressure", "duty", "valve", "air_mass", "supply")
 """Per-joint columns: command x_d [m|rad] (NaN while not position-controlled), position [m|rad],
 velocity [m/s|rad/s], chamber-1 pressure [Pa], PWM duty [-], valve state at the sample
-(1 supply, 0 exhaust), cumulative air drawn from the supplies [kg]."""
+(1 supply, 0 exhaust), cumulative air drawn from the supplies [kg], and the pressure upstream of
+the joint's regulator [Pa]: its shared supply's reservoir pressure p_r, or its fixed supply ps1
+(a supply fault included). The valve is fed with min(ps1, supply)."""
 
 UNITS = {"command": "m|rad", "position": "m|rad", "velocity": "m/s|rad/s", "pressure": "Pa",
-         "duty": "1", "valve": "1", "air_mass": "kg"}
+         "duty": "1", "valve": "1", "air_mass": "kg", "supply": "Pa"}
 
 STATUSES = ("ok", "interrupted", "diverged")
 """How a run ended: it ran its whole duration, was stopped by Ctrl-C, or became invalid."""
 
 FORMAT = "pneumarm-timeseries"
-VERSION = 1
+VERSION = 2
+"""2: the ``supply`` signal (version 1 files, without it, are refused by name)."""
 METADATA_KEY = b"pneumarm"
 """Key of the Parquet schema metadata entry that describes the file (a JSON object)."""
 

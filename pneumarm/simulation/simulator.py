@@ -42,7 +42,7 @@ INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "rk4": mujoco.mjtInteg
                "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
                "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT}
 
-_COMMAND, _POSITION, _VELOCITY, _PRESSURE, _DUTY, _VALVE, _AIR = (SIGNALS.index(s) for s in SIGNALS)
+_COMMAND, _POSITION, _VELOCITY, _PRESSURE, _DUTY, _VALVE, _AIR, _SUPPLY = (SIGNALS.index(s) for s in SIGNALS)
 
 ReferenceSource = Callable[[float, Reference], None]
 """Fills the reference for the given time in [s]."""
@@ -135,6 +135,8 @@ class Simulator:
         self._valve_state = np.zeros(n, dtype=bool)
         self._switches = np.zeros(n, dtype=np.int64)
         self._madr = _diagonal_addresses(self.model, p.dof_addresses)
+        # Each valve's fixed supply ps1 as the faults set it (recorded for joints without a reservoir).
+        self._supply_fixed = np.array([p.parameters[j].supply_pressure for j in p.joints])
         self._contiguous = bool(np.array_equal(p.actuator_ids, np.arange(n)))
         self.data = mujoco.MjData(self.model)
         self.health_limits = health.HealthLimits.of(self.pneumatic, pressure_tolerance)
@@ -274,6 +276,7 @@ class Simulator:
         p = self.pneumatic
         for j, joint in enumerate(p.joints):
             self.model.actuator_gainprm[p.actuator_ids[j], GAIN_PS1] = p.parameters[joint].supply_pressure
+            self._supply_fixed[j] = p.parameters[joint].supply_pressure
         self._stuck.fill(-1.0)
         self._any_stuck = False
         self._fault_queue = []
@@ -329,6 +332,7 @@ class Simulator:
                 fault.pressure if fault.pressure is not None else params.atmospheric_pressure)
             # The valve reads its supply from the model (gainprm), which this simulator owns.
             self.model.actuator_gainprm[aid, GAIN_PS1] = pressure
+            self._supply_fixed[j] = pressure
             event["supply_pressure_Pa"] = pressure
         elif fault.fault.startswith("valve_"):
             self._stuck[j] = {"valve_stuck_open": 1.0, "valve_stuck_closed": 0.0}.get(fault.fault, -1.0)
@@ -534,13 +538,18 @@ class Simulator:
                     if contacts is not None:
                         contacts.sample(d)
                     sample = record and k % every == 0
+                    if sample and d.time >= self._next_fault:
+                        # Faults due now before the sample: it records the supply the period runs on,
+                        # as the compiled loop does (it applies them before its chunk).
+                        self._apply_due_faults()
                     if sample:
                         i = rec.claim()
                         rec._time[i] = d.time
                         rec._qpos[i] = d.qpos
                         row = rec._data[i]
                         _record_state(row, d.qpos, d.qvel, d.act, ref.position, ref.mode, p.qpos_addresses,
-                                      p.dof_addresses, p.pressure_addresses, p.mass_addresses)
+                                      p.dof_addresses, p.pressure_addresses, p.mass_addresses, p.supply_addresses,
+                                      self._supply_fixed)
                     self.step(ref)
                     rec.end_time = d.time
                     log.period_done(k, self._switches)
@@ -601,10 +610,11 @@ def control_periods(duration: float, control_period: float) -> int:
 @njit(cache=True)
 def _record_state(row: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, command: np.ndarray,
                   mode: np.ndarray, qpos_index: np.ndarray, dof_index: np.ndarray, pressure_index: np.ndarray,
-                  mass_index: np.ndarray) -> None:
+                  mass_index: np.ndarray, supply_index: np.ndarray, supply_fixed: np.ndarray) -> None:
     """Fill one recording row (signals x joints) with the state at the start of a control period.
 
-    The command is NaN while a joint is not position-controlled (a gripper gripping or venting).
+    The command is NaN while a joint is not position-controlled (a gripper gripping or venting);
+    the supply is the reservoir's pressure (``supply_index`` >= 0) or the fixed ``supply_fixed``.
     """
     for j in range(qpos_index.shape[0]):
         row[_COMMAND, j] = command[j] if mode[j] == MODE_POSITION else np.nan
@@ -612,6 +622,7 @@ def _record_state(row: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, act: np.n
         row[_VELOCITY, j] = qvel[dof_index[j]]
         row[_PRESSURE, j] = act[pressure_index[j]]
         row[_AIR, j] = act[mass_index[j]]
+        row[_SUPPLY, j] = act[supply_index[j]] if supply_index[j] >= 0 else supply_fixed[j]
 
 
 def _check_pwm_edges(pneumatic: PneumaticModel, integrator: str) -> None:
