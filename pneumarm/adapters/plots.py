@@ -401,7 +401,7 @@ def _pressures(page: _Page) -> Path:
     if parameters is not None:
         if any_supply:
             handles.append(Line2D([], [], color=_SUPPLY_COLOR, lw=1.0,
-                                  label="upstream supply (reservoir $p_r$ or fault) [kPa]; valve fed min($p_{s1}$, it)"))
+                                  label="upstream supply: reservoir $p_r$ (or a fault); valve sees min($p_{s1}$, it)"))
         handles += [Line2D([], [], color=_SUPPLY_COLOR, ls="--", lw=0.9, label="supply $p_{s1}$"),
                     Line2D([], [], color=_REGULATED_COLOR, ls="-.", lw=0.8, label="chamber 2 $p_{s2}$"),
                     Line2D([], [], color=_EXHAUST_COLOR, ls="--", lw=0.9, label="exhaust $p_4$")]

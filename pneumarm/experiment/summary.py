@@ -1,7 +1,8 @@
 """What ``summary.json`` holds of a run (format: ``docs/run-format.md``).
 
 :func:`run_summary` gives how the run ended, its samples and times, the air and valve switches
-per joint, the shared supplies' pressure minimum and air (:func:`supply_report`), the judged moves and faults (:mod:`pneumarm.experiment.judging`) and MuJoCo's
+per joint, the shared supplies' pressure minimum and air (:func:`supply_report`), the judged
+moves and faults (:mod:`pneumarm.experiment.judging`) and MuJoCo's
 warnings; :func:`grip_report` the commanded and achieved force of each grip step.
 """
 
