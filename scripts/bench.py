@@ -6,8 +6,9 @@ Prints, for each model (single_axis, mm2_arm):
 - physics steps per second with the pneumatic user actuators (native callbacks) against the
   same model with plain MuJoCo <motor> actuators and no callbacks, same time step and state,
   timed in alternating rounds (median of the rounds; the machine is noisy) -> ratio (target
-  >= 0.8); the same with every physics extension on (leakage, varying friction; keys
-  ``physics.features_*``, target >= 0.8);
+  >= 0.8); the same with every physics extension on (leakage, varying friction, every joint on
+  one shared supply; keys ``physics.features_*``, target >= 0.8), and with all of them but the
+  shared supply (``physics.features_without_supply_*``), in the same alternating rounds;
 - the closed-loop real-time factor with the controllers at 1 kHz: the single-axis 25 mm step
   response (target >= 20x) and the arm's default motion (target >= 10x), through ``run_step`` /
   ``run_motion``, which take the compiled closed loop (keys ``closed_loop.real_time_factor_*``);
@@ -58,7 +59,7 @@ import numpy as np
 from pneumarm_controllers import PwmCascadeController
 
 from pneumarm.actuator.bridge import CallbackDispatcher
-from pneumarm.actuator.parameters import Friction, Leakage
+from pneumarm.actuator.parameters import Friction, Leakage, Supply
 from pneumarm.control.gains import hold_duty, operating_pressure
 from pneumarm.experiment.run import (
     MotionReference,
@@ -102,7 +103,7 @@ def _physics_rates(model: mujoco.MjModel, ctrl: np.ndarray, steps: int) -> tuple
     """Steps per second of wall time and of this process's CPU time."""
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, 0)
-    data.ctrl[:] = ctrl
+    data.ctrl[: len(ctrl)] = ctrl  # a shared supply's reservoir actuator comes last and takes no control
     mujoco.mj_step(model, data, nstep=100)
     start, cpu = time.perf_counter(), time.process_time()
     mujoco.mj_step(model, data, nstep=steps)
@@ -140,36 +141,46 @@ def physics_ratio(model_name: str, rounds: int, steps: int) -> dict[str, float]:
     """
     pneumatic = load_model(model_name).model
     featured = with_every_feature(load_model(model_name)).model
+    unshared = with_every_feature(load_model(model_name), supply=False).model
     motor = motor_twin(model_name)
     duties, torques = holding_controls(model_name, motor)
     CallbackDispatcher.acquire()
     try:
-        triples = [(steps_per_second(pneumatic, duties, steps), steps_per_second(motor, torques, steps),
-                    steps_per_second(featured, duties, steps)) for _ in range(rounds)]
+        rows = [(steps_per_second(pneumatic, duties, steps), steps_per_second(motor, torques, steps),
+                 steps_per_second(featured, duties, steps), steps_per_second(unshared, duties, steps))
+                for _ in range(rounds)]
     finally:
         CallbackDispatcher.release()
-    ratios = [p / m for p, m, _ in triples]
-    featured_ratios = [f / m for _, m, f in triples]
+    ratios = [p / m for p, m, _, _ in rows]
+    featured_ratios = [f / m for _, m, f, _ in rows]
+    unshared_ratios = [u / m for _, m, _, u in rows]
     return {"timestep_s": float(pneumatic.opt.timestep),
-            "pneumatic_steps_per_s": statistics.median(p for p, _, _ in triples),
-            "motor_steps_per_s": statistics.median(m for _, m, _ in triples),
+            "pneumatic_steps_per_s": statistics.median(p for p, _, _, _ in rows),
+            "motor_steps_per_s": statistics.median(m for _, m, _, _ in rows),
             "ratio_median": statistics.median(ratios), "ratio_min": min(ratios), "ratio_max": max(ratios),
-            "features_steps_per_s": statistics.median(f for _, _, f in triples),
+            "features_steps_per_s": statistics.median(f for _, _, f, _ in rows),
             "features_ratio_median": statistics.median(featured_ratios), "features_ratio_min": min(featured_ratios),
-            "features_ratio_max": max(featured_ratios), "rounds": rounds}
+            "features_ratio_max": max(featured_ratios),
+            "features_without_supply_ratio_median": statistics.median(unshared_ratios),
+            "features_without_supply_ratio_min": min(unshared_ratios), "rounds": rounds}
 
 
-def with_every_feature(pneumatic: PneumaticModel) -> PneumaticModel:
+def with_every_feature(pneumatic: PneumaticModel, supply: bool = True) -> PneumaticModel:
     """The model with every physics extension on at typical values: seal and vent leaks, Stribeck,
-    viscous and pressure-dependent friction with a per-run scale (docs/physics.md)."""
+    viscous and pressure-dependent friction with a per-run scale, and (``supply``) every joint on
+    one shared supply, a 1 l reservoir at the highest ps1 fed with 4 g/s (docs/physics.md)."""
     changes = {}
     for joint, params in pneumatic.parameters.items():
         fc = params.coulomb_friction
         changes[joint] = dataclasses.replace(
             params, leakage=Leakage(seal=3e-13, atmosphere=3e-13),
             friction=Friction(law="stribeck", viscous=fc / 1.0, pressure_coefficient=0.1 * fc / 1e5,
-                              regulated_pressure_coefficient=0.1 * fc / 1e5, scale=1.1))
-    return pneumatic.with_parameters(**changes)
+                              regulated_pressure_coefficient=0.1 * fc / 1e5, scale=1.1),
+            supply="bench" if supply else "")
+    # At the highest ps1 the holding valves' draw pulls the reservoir below it: the sag is live.
+    line = Supply(volume=1e-3, set_pressure=max(p.supply_pressure for p in pneumatic.parameters.values()),
+                  flow_limit=4e-3)
+    return pneumatic.with_changes(parameters=changes, supplies={"bench": line} if supply else {})
 
 
 def closed_loop_single_axis(repeats: int) -> dict[str, float]:
@@ -697,7 +708,8 @@ def _speed(name: str, entry: dict[str, object], args: argparse.Namespace, rounds
           f"{ratio['motor_steps_per_s']:,.0f} steps/s at dt = {ratio['timestep_s'] * 1e3:g} ms -> ratio "
           f"{ratio['ratio_median']:.2f} (min {ratio['ratio_min']:.2f}, max {ratio['ratio_max']:.2f}; "
           f"target >= 0.8); every physics feature on: {ratio['features_steps_per_s']:,.0f} steps/s -> ratio "
-          f"{ratio['features_ratio_median']:.2f} (min {ratio['features_ratio_min']:.2f}; target >= 0.8)")
+          f"{ratio['features_ratio_median']:.2f} (min {ratio['features_ratio_min']:.2f}; target >= 0.8); "
+          f"all but the shared supply: {ratio['features_without_supply_ratio_median']:.2f}")
     entry["physics"] = ratio
     if name == "single_axis":
         loop = closed_loop_single_axis(repeats)

@@ -2,7 +2,8 @@
 
 A fragment has the shape of a model's ``pneumatics.toml`` with any subset of its keys:
 ``[actuators.<joint>]`` tables with their nested ``valve``, ``leakage`` and ``friction`` tables,
-and ``[controllers.<joint>]`` tables; ``schema = 1`` may be given. Each value becomes the
+``[controllers.<joint>]`` tables and ``[supplies.<name>]`` tables of the model's declared shared
+supplies; ``schema = 1`` may be given. Each value becomes the
 ``--set`` assignment of its path (``extend.valve.fill_area=...``,
 ``controller.extend.natural_frequency=...``; docs/parameters.md), so it goes through the same
 keys, parsing and validation as ``--set``. ``valve.model`` may only repeat the model's own valve
@@ -26,7 +27,7 @@ if TYPE_CHECKING:
 
 __all__ = ["FragmentEntry", "fragment_assignments", "read_fragment"]
 
-_TABLES = {"actuators": "", "controllers": "controller."}  # TOML table -> the prefix of its keys
+_TABLES = {"actuators": "", "controllers": "controller.", "supplies": "supplies."}  # TOML table -> key prefix
 
 
 @dataclass(frozen=True)
@@ -98,8 +99,9 @@ def read_fragment(path: str | Path) -> list[FragmentEntry]:
         raise ParameterError(f"{path}: schema = {document['schema']!r}: must be 1 (or left out)")
     other = sorted(set(document) - {"schema", *_TABLES})
     if other:
-        raise ParameterError(f"{path}: {other}: a parameter file holds only [actuators.<joint>] and "
-                             "[controllers.<joint>] tables (and schema = 1); set anything else with --set")
+        raise ParameterError(f"{path}: {other}: a parameter file holds only [actuators.<joint>], "
+                             "[controllers.<joint>] and [supplies.<name>] tables (and schema = 1); set anything "
+                             "else with --set")
     entries = []
     for name, prefix in _TABLES.items():
         tables = document.get(name, {})

@@ -159,10 +159,7 @@ class PneumaticModel:
 
     def with_changes(self, parameters: dict[str, ActuatorParameters] | None = None,
                      supplies: dict[str, Supply] | None = None) -> PneumaticModel:
-        """A freshly compiled copy with some joints' parameters and some supplies replaced (checked together)."""
-        unknown = sorted(set(supplies or {}) - set(self.supplies))
-        if unknown:
-            raise ParameterError(f"supplies: {unknown}: no such supply; declared: {sorted(self.supplies)}")
+        """A freshly compiled copy with some joints' parameters and some supplies replaced or added (checked together)."""
         return _configure(self.name, self.folder, {**self.parameters, **(parameters or {})}, self.cascades,
                           self.extra, {**self.supplies, **(supplies or {})})
 

@@ -78,3 +78,14 @@ def test_supply_keys_are_listed_and_set_together() -> None:
     with pytest.raises(ParameterError, match="must be <= set_pressure"):
         parse_assignments(["lift.supply=line", "lift.supply_pressure=6.5e5"], model)
     assert "extend.supply" not in parameters(load_model("single_axis"))  # no supplies: nothing to join
+
+
+def test_the_shipped_fragment_puts_every_joint_on_the_line() -> None:
+    from pneumarm.experiment.parameter_file import fragment_assignments
+
+    model = load_model("mm2_arm")
+    fragment = model.folder / "params" / "shared_supply.toml"
+    items = fragment_assignments([fragment], model)
+    shared, *_ = parse_assignments([*items, "supplies.line.volume=2e-4"], model)
+    assert shared.supply_members("line") == shared.joints and shared.supplies["line"].volume == 2e-4
+    assert shared.model.nu == len(shared.joints) + 1
