@@ -39,6 +39,14 @@ at the pressure limits and while the valve is saturated in the direction it woul
 release restores the estimate held before the grip. It carries a payload (or any constant load
 the model does not know) without the integral hunting of stick-slip: inside the dead band it
 holds its value.
+
+``supply_compensation=True`` (beyond the paper; off by default) copes with a sagging shared
+supply (docs/physics.md, "A shared supply"): it reads the pressure feeding each valve,
+``p_s = Measurement.supply`` (min(ps1, p_r)), and while it is below ps1 uses p_s as the top of
+the attainable range (the pressure-command limit and the approach headroom of
+``saturation_handling``) and stretches the fill side of the PWM band,
+``duty = 1/2 + u / (2 h p_s / ps1)`` for u > 0: a choked fill flow is proportional to p_s, so the
+same pressure push needs ps1 / p_s the open time. At p_s = ps1 it is the law above, bit for bit.
 """
 
 from __future__ import annotations
@@ -60,14 +68,23 @@ __all__ = ["PwmCascadeController"]
 
 
 # Rows of the per-joint constant table handed to the kernel (one array: fewer call arguments).
-K_X, K_V, K_I, BAND, ALPHA_FC, DELTA, GEAR, F0, D1, P_LOW, P_HIGH, SATURATION, LOAD_RATE, LOAD_LIMIT = range(14)
+(K_X, K_V, K_I, BAND, ALPHA_FC, DELTA, GEAR, F0, D1, P_LOW, P_HIGH, SATURATION, LOAD_RATE, LOAD_LIMIT,
+ SUPPLY_AWARE) = range(15)
 
 
 @njit(cache=True)
 def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray, force: np.ndarray,
              x: np.ndarray, v: np.ndarray, p: np.ndarray, inertia: np.ndarray, bias: np.ndarray,
-             c: np.ndarray, period: float, integral: np.ndarray, duty: np.ndarray, load: np.ndarray) -> None:
+             c: np.ndarray, period: float, integral: np.ndarray, duty: np.ndarray, load: np.ndarray,
+             supply: np.ndarray) -> None:
     for j in range(x.shape[0]):
+        # A supply-aware inner loop (beyond the paper, module doc): the measured feed pressure
+        # bounds the pressure command and stretches the fill side of the PWM band.
+        p_high = c[P_HIGH, j]
+        fill_gain = 1.0
+        if c[SUPPLY_AWARE, j] > 0.0 and supply[j] < p_high:
+            fill_gain = max(supply[j], c[P_LOW, j]) / p_high
+            p_high = max(supply[j], c[P_LOW, j])
         if mode[j] == MODE_VENT:
             integral[j] = 0.0
             duty[j] = 0.0
@@ -83,7 +100,7 @@ def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray
             if c[SATURATION, j] > 0.0:
                 # Approach no faster than the joint can stop (beyond the paper, see module doc).
                 force_low = c[D1, j] * c[P_LOW, j] - c[F0, j]
-                force_high = c[D1, j] * c[P_HIGH, j] - c[F0, j]
+                force_high = c[D1, j] * p_high - c[F0, j]
                 if c[GEAR, j] < 0.0:
                     force_low, force_high = -force_high, -force_low
                 headroom = bias[j] - force_low if e > 0.0 else force_high - bias[j]
@@ -97,12 +114,14 @@ def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray
                 joint_force += load[j]
         p_c = (c[GEAR, j] * joint_force + c[F0, j]) / c[D1, j]
         limited = False
-        if c[SATURATION, j] > 0.0 and (p_c < c[P_LOW, j] or p_c > c[P_HIGH, j]):
-            p_c = min(max(p_c, c[P_LOW, j]), c[P_HIGH, j])
+        if c[SATURATION, j] > 0.0 and (p_c < c[P_LOW, j] or p_c > p_high):
+            p_c = min(max(p_c, c[P_LOW, j]), p_high)
             limited = True
         e_p = p_c - p[j]
         u = e_p + c[K_I, j] * integral[j]
-        d = 0.5 + u / (2.0 * c[BAND, j])
+        # A choked fill flow is proportional to the feed pressure: the same push needs 1/fill_gain
+        # the open time when the supply has sagged.
+        d = 0.5 + u / (2.0 * c[BAND, j] * (fill_gain if u > 0.0 else 1.0))
         # Conditional integration: freeze the integrator while it would push further into saturation.
         saturated = (d >= 1.0 and e_p > 0.0) or (d <= 0.0 and e_p < 0.0)
         if not limited and not saturated:
@@ -130,7 +149,7 @@ class PwmCascadeController:
                  friction_feedforward: bool = True, model_feedforward: bool = True,
                  inertia_feedforward: bool | None = None, bias_feedforward: bool | None = None,
                  inertia: dict[str, float] | None = None, saturation_handling: bool = False,
-                 load_compensation: bool | Sequence[str] = False) -> None:
+                 load_compensation: bool | Sequence[str] = False, supply_compensation: bool = False) -> None:
         """Create the controller.
 
         Args:
@@ -148,6 +167,9 @@ class PwmCascadeController:
             load_compensation: Estimate an unmodelled load (a payload) by integrating the position
                 error outside the eq-18 dead band (beyond the paper; module doc): True for every
                 joint, or the names of the joints that use it.
+            supply_compensation: Read the pressure feeding each valve (``Measurement.supply``) and,
+                when it is below ps1, bound the pressure command by it and stretch the fill side
+                of the PWM band by ps1 / supply (beyond the paper; module doc).
         """
         self.settings = settings
         self.friction_feedforward = friction_feedforward
@@ -164,6 +186,11 @@ class PwmCascadeController:
                                  "true, false or a list of joint names")
         self.load_compensation: bool | tuple[str, ...] = (
             load_compensation if isinstance(load_compensation, bool) else tuple(load_compensation))
+        if not isinstance(supply_compensation, bool):
+            raise ParameterError(f"PwmCascadeController.supply_compensation = {supply_compensation!r}: must be "
+                                 "true or false")
+        self.supply_compensation = supply_compensation
+        self._supply = np.zeros(0)
 
     def filter_cutoffs(self, plant: Plant) -> dict[str, float]:
         """Cut-off f_s in [Hz] of the paper's first-order velocity and pressure filters, by joint.
@@ -213,8 +240,12 @@ class PwmCascadeController:
         load_rate = np.array([c.natural_frequency / 2.0 if use else 0.0 for c, use in zip(s, uses)])
         load_limit = np.array([0.25 * q.controlled_displacement * (q.supply_pressure - q.atmospheric_pressure)
                                for q in prm])
+        aware = np.full(len(prm), 1.0 if self.supply_compensation else 0.0)
         self.constants = np.array([self.k_x, self.k_v, self.k_i, self.band, self.alpha_fc, self.delta, self.gear,
-                                   self.f0, self.d1, self.p_low, self.p_high, saturation, load_rate, load_limit])
+                                   self.f0, self.d1, self.p_low, self.p_high, saturation, load_rate, load_limit,
+                                   aware])
+        # The simulator updates this array in place at every sample (the native loop too).
+        self._supply = measurement.supply if len(measurement.supply) == len(prm) else self.p_high.copy()
         self.load = np.zeros(len(plant.joints))
         self._load_before_grip = self.load.copy()
         self._gripping = bool(np.any(reference.mode == MODE_FORCE))
@@ -250,7 +281,7 @@ class PwmCascadeController:
                 inertia = measurement.inertia
         _cascade(reference.position, reference.velocity, reference.acceleration, reference.mode,
                  reference.force, measurement.position, measurement.velocity, measurement.pressure,
-                 inertia, bias, self.constants, self.period, self.integral, duty, self.load)
+                 inertia, bias, self.constants, self.period, self.integral, duty, self.load, self._supply)
 
     def native_kernel(self) -> NativeKernel:
         """The compiled form of :meth:`compute` for the native loop (``docs/native-loop.md``).
@@ -266,14 +297,15 @@ class PwmCascadeController:
             self._gripping = bool(flags[1])
 
         state = (self.constants, self.period, self.integral, self.load, self._load_before_grip, self._inertia,
-                 self._bias, self._override, flags)
+                 self._bias, self._override, flags, self._supply)
         return NativeKernel(_cascade_native, state, finish)
 
 
 CascadeState: TypeAlias = tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                               np.ndarray, np.ndarray]
+                               np.ndarray, np.ndarray, np.ndarray]
 """The native kernel's state: constants, control period [s], integral, load, load before the grip,
-inertia, bias force, inertia override and the flags (see :meth:`PwmCascadeController.native_kernel`)."""
+inertia, bias force, inertia override, the flags and the measured supply (see
+:meth:`PwmCascadeController.native_kernel`)."""
 
 
 @njit(cache=True)
@@ -282,7 +314,7 @@ def _cascade_native(time: float, x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarr
                     velocity_raw: np.ndarray, pressure_raw: np.ndarray, inertia_measured: np.ndarray,
                     bias_measured: np.ndarray, duty: np.ndarray, state: CascadeState) -> None:
     """:meth:`PwmCascadeController.compute` over arrays (the native loop's kernel)."""
-    constants, period, integral, load, load_before, inertia, bias, override, flags = state
+    constants, period, integral, load, load_before, inertia, bias, override, flags, supply = state
     if flags[0] > 0.0:
         gripping = 0.0
         for j in range(mode.shape[0]):
@@ -304,4 +336,4 @@ def _cascade_native(time: float, x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarr
         else:
             inertia_used = inertia_measured
     _cascade(x_d, v_d, a_d, mode, force, position, velocity, pressure, inertia_used, bias_used, constants, period,
-             integral, duty, load)
+             integral, duty, load, supply)

@@ -8,7 +8,7 @@ ordered like :attr:`Plant.joints`, in joint coordinates (m or rad, N or N m).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -62,6 +62,9 @@ class Measurement:
         inertia: Diagonal of MuJoCo's joint-space mass matrix at this configuration, in [kg] or
             [kg m^2] (for the inertia estimate m_a').
         bias_force: MuJoCo's bias forces (gravity, Coriolis) on each joint in [N] or [N m].
+        supply: The pressure feeding each joint's valve in [Pa], min(ps1, p_r) on a shared
+            supply and ps1 (a supply fault included) on a fixed one: a line pressure transducer,
+            ideal and unfiltered (empty when the simulator does not provide it).
     """
 
     position: np.ndarray
@@ -71,6 +74,7 @@ class Measurement:
     pressure_raw: np.ndarray
     inertia: np.ndarray
     bias_force: np.ndarray
+    supply: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass

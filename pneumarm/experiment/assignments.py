@@ -20,7 +20,7 @@ __all__ = ["CONTROLLER_OPTIONS", "controller_options", "number_or_text", "parse_
 
 
 CONTROLLER_OPTIONS = ("friction_feedforward", "model_feedforward", "inertia_feedforward", "bias_feedforward",
-                      "velocity_lead", "dead_band", "saturation_handling", "load_compensation")
+                      "velocity_lead", "dead_band", "saturation_handling", "load_compensation", "supply_compensation")
 """Keyword options of the shipped controllers settable with ``--set controller.<option>=VALUE``."""
 
 

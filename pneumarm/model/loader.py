@@ -159,7 +159,10 @@ class PneumaticModel:
 
     def with_changes(self, parameters: dict[str, ActuatorParameters] | None = None,
                      supplies: dict[str, Supply] | None = None) -> PneumaticModel:
-        """A freshly compiled copy with some joints' parameters and some supplies replaced or added (checked together)."""
+        """A freshly compiled copy with some joints' parameters and some supplies replaced or added.
+
+        The joints and supplies are checked together (a member's ps1 against its set point).
+        """
         return _configure(self.name, self.folder, {**self.parameters, **(parameters or {})}, self.cascades,
                           self.extra, {**self.supplies, **(supplies or {})})
 

@@ -53,7 +53,7 @@ from pneumarm.motion.trajectory import MotionReference, minimum_jerk_profile
 from pneumarm.physics.pwm import count_valve_switches, latch_duties, valve_states
 from pneumarm.simulation import health
 from pneumarm.simulation.contacts import ContactMonitor, is_expected
-from pneumarm.simulation.sensors import SensorFrontEnd, _quantise_and_filter, _sensor_faults, gather
+from pneumarm.simulation.sensors import SensorFrontEnd, _quantise_and_filter, _sensor_faults, gather, sense_supply
 
 if TYPE_CHECKING:
     from pneumarm.model.loader import PneumaticModel
@@ -296,7 +296,7 @@ def _sense(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, mass: np.ndarray
            draws: np.ndarray, fault_draws: np.ndarray) -> None:
     """One sample of :meth:`pneumarm.simulation.sensors.SensorFrontEnd.update` plus the model gathers."""
     qpos_index, dof_index, pressure_index, madr = index
-    position, velocity, pressure, velocity_raw, pressure_raw, inertia, bias_force = meas
+    position, velocity, pressure, velocity_raw, pressure_raw, inertia, bias_force = meas[:7]
     coefficient, steps, noise, noisy, faulty, held, fault_noise = sensing
     gather(qpos, qpos_index, position)
     gather(qvel, dof_index, velocity_raw)
@@ -405,7 +405,7 @@ def _chunk_template(key: str) -> Any:
         recording_on, every, k_first, row_first = record
         qpos_index, dof_index, pressure_addr, mass_index, madr, supply_index, supply_fixed = index
         sense_index = (qpos_index, dof_index, pressure_addr, madr)
-        position, velocity, pressure, velocity_raw, pressure_raw, inertia, bias_force = meas
+        position, velocity, pressure, velocity_raw, pressure_raw, inertia, bias_force, supply = meas
         n = duty.shape[0] + 0 * len(key)  # key: the kernel's name, part of numba's cache key
         rows = 0
         result[0] = DONE
@@ -435,6 +435,7 @@ def _chunk_template(key: str) -> Any:
             if counters[0]:
                 _sense(qpos, qvel, act, mass, qfrc_bias, sense_index, meas, sensing, draws[counters[2]],
                        fault_draws[counters[3]])
+                sense_supply(act, supply_index, supply_fixed, supply)
                 counters[2] += 1
                 if fault_noisy:
                     counters[3] += 1
@@ -639,7 +640,8 @@ class NativeRun:
                       np.asarray(p.pressure_addresses, dtype=np.int64), np.asarray(p.mass_addresses, dtype=np.int64),
                       sim._madr, np.asarray(p.supply_addresses, dtype=np.int64), sim._supply_fixed)
         m = sim.measurement
-        self.meas = (m.position, m.velocity, m.pressure, m.velocity_raw, m.pressure_raw, m.inertia, m.bias_force)
+        self.meas = (m.position, m.velocity, m.pressure, m.velocity_raw, m.pressure_raw, m.inertia, m.bias_force,
+                     m.supply)
         h = sim.health_limits
         self.limits = (h.pressure_index, h.pressure_low, h.pressure_high, h.limit_index, h.limit_low, h.limit_high)
         self.counters = np.zeros(4, dtype=np.int64)

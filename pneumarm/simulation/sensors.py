@@ -16,7 +16,7 @@ from numba import njit
 from pneumarm import _validate as v
 from pneumarm.control.protocol import Measurement
 
-__all__ = ["CHANNELS", "SensorFrontEnd", "SensorSettings", "gather", "low_pass_coefficient"]
+__all__ = ["CHANNELS", "SensorFrontEnd", "SensorSettings", "gather", "low_pass_coefficient", "sense_supply"]
 
 CHANNELS = ("position", "velocity", "pressure")
 """The sensor channels of each joint, as scripted sensor faults name them."""
@@ -84,6 +84,23 @@ def gather(source: np.ndarray, index: np.ndarray, out: np.ndarray) -> None:
     """out[i] = source[index[i]] without allocating."""
     for i in range(index.shape[0]):
         out[i] = source[index[i]]
+
+
+@njit(cache=True)
+def sense_supply(act: np.ndarray, supply_index: np.ndarray, supply_fixed: np.ndarray, out: np.ndarray) -> None:
+    """out[j] = the pressure feeding valve j [Pa]: min(ps1, p_r) on a shared supply, else ps1.
+
+    Args:
+        act: MuJoCo's activation (the reservoirs' p_r).
+        supply_index: Per joint the act address of its reservoir's p_r, or -1 (a fixed supply).
+        supply_fixed: Per joint its ps1 as the faults set it [Pa].
+        out: Output per joint [Pa].
+    """
+    for j in range(supply_index.shape[0]):
+        value = supply_fixed[j]
+        if supply_index[j] >= 0:
+            value = min(value, act[supply_index[j]])
+        out[j] = value
 
 
 @njit(cache=True)

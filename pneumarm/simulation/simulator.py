@@ -33,7 +33,7 @@ from pneumarm.simulation import health, native_loop
 from pneumarm.simulation.contacts import ContactMonitor
 from pneumarm.simulation.interrupts import held
 from pneumarm.simulation.recording import SIGNALS, Recording, TimeseriesWriter
-from pneumarm.simulation.sensors import SensorFrontEnd, SensorSettings, gather
+from pneumarm.simulation.sensors import SensorFrontEnd, SensorSettings, gather, sense_supply
 from pneumarm.simulation.valve_life import SwitchLog
 
 __all__ = ["INTEGRATORS", "MAX_CONTROL_PERIODS", "Simulator", "control_periods"]
@@ -120,7 +120,7 @@ class Simulator:
         # The filters belong to the controller (the paper's Fig 3): it declares their cut-offs.
         self.sensors = SensorFrontEnd(sensors or SensorSettings(), filter_cutoffs(controller, self.plant),
                                       control_period)
-        self.measurement = Measurement(*(np.zeros(n) for _ in range(7)))
+        self.measurement = Measurement(*(np.zeros(n) for _ in range(8)))
         self.reference = Reference.hold(np.zeros(n))
         self.duty = np.zeros(n)
         # The controller writes ``duty``; ``valve_duty`` is what each valve sees now (latched:
@@ -393,6 +393,7 @@ class Simulator:
                                 p.pressure_addresses, meas)
         gather(d.M, self._madr, meas.inertia)
         gather(d.qfrc_bias, p.dof_addresses, meas.bias_force)
+        sense_supply(d.act, p.supply_addresses, self._supply_fixed, meas.supply)
 
     def step(self, reference: Reference | None = None) -> None:
         """Advance one control period: sense, control, apply the duties, integrate, check health.

@@ -71,7 +71,8 @@ def test_later_files_and_set_override_earlier_ones(tmp_path: Path, model: Pneuma
     ("[actuators.extend.valve]\nmodel = \"iso6358\"\n", "has valve model 'orifice'; a parameter file sets its "
                                                        "fields and cannot change the model"),
     ("schema = 2\n", "schema = 2: must be 1"),
-    ("gripper = \"extend\"\n", "a parameter file holds only [actuators.<joint>], [controllers.<joint>] and [supplies.<name>]"),
+    ("gripper = \"extend\"\n",
+     "a parameter file holds only [actuators.<joint>], [controllers.<joint>] and [supplies.<name>]"),
     ("[actuators.extend\n", "not valid TOML"),
     ("[actuators.extend.valve]\nfill_area = -1.0\n", "OrificeValve.fill_area = -1.0: must be >= 0"),
 ])
