@@ -42,11 +42,11 @@ holds its value.
 
 ``supply_compensation=True`` (beyond the paper; off by default) copes with a sagging shared
 supply (docs/physics.md, "A shared supply"): it reads the pressure feeding each valve,
-``p_s = Measurement.supply`` (min(ps1, p_r)), and while it is below ps1 uses p_s as the top of
-the attainable range (the pressure-command limit and the approach headroom of
-``saturation_handling``) and stretches the fill side of the PWM band,
-``duty = 1/2 + u / (2 h p_s / ps1)`` for u > 0: a choked fill flow is proportional to p_s, so the
-same pressure push needs ps1 / p_s the open time. At p_s = ps1 it is the law above, bit for bit.
+``p_s = Measurement.supply`` (min(ps1, p_r)), and while it is below ps1 stretches the fill side
+of the PWM band, ``duty = 1/2 + u / (2 h p_s / ps1)`` for u > 0: a choked fill flow is
+proportional to p_s, so the same pressure push needs ps1 / p_s the open time. At p_s = ps1 it is
+the law above, bit for bit. (Also bounding the pressure command by p_s, which freezes the inner
+integrator there, was measured worse on a starved line: docs/physics.md.)
 """
 
 from __future__ import annotations
@@ -79,12 +79,11 @@ def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray
              supply: np.ndarray) -> None:
     for j in range(x.shape[0]):
         # A supply-aware inner loop (beyond the paper, module doc): the measured feed pressure
-        # bounds the pressure command and stretches the fill side of the PWM band.
+        # stretches the fill side of the PWM band.
         p_high = c[P_HIGH, j]
         fill_gain = 1.0
         if c[SUPPLY_AWARE, j] > 0.0 and supply[j] < p_high:
             fill_gain = max(supply[j], c[P_LOW, j]) / p_high
-            p_high = max(supply[j], c[P_LOW, j])
         if mode[j] == MODE_VENT:
             integral[j] = 0.0
             duty[j] = 0.0
@@ -168,8 +167,8 @@ class PwmCascadeController:
                 error outside the eq-18 dead band (beyond the paper; module doc): True for every
                 joint, or the names of the joints that use it.
             supply_compensation: Read the pressure feeding each valve (``Measurement.supply``) and,
-                when it is below ps1, bound the pressure command by it and stretch the fill side
-                of the PWM band by ps1 / supply (beyond the paper; module doc).
+                when it is below ps1, stretch the fill side of the PWM band by ps1 / supply
+                (beyond the paper; module doc).
         """
         self.settings = settings
         self.friction_feedforward = friction_feedforward

@@ -52,7 +52,7 @@ def test_at_full_supply_the_compensation_changes_nothing() -> None:
 @pytest.mark.parametrize("compiled", [False, True])
 def test_a_sagging_supply_is_measured_and_compensated(compiled: bool) -> None:
     ps1 = load_model("single_axis").parameters["extend"].supply_pressure
-    model = _on_reservoir(volume=2e-5, set_pressure=ps1, flow_limit=2e-4)
+    model = _on_reservoir(volume=1e-5, set_pressure=ps1, flow_limit=5e-4)
     off, _ = _step(model, False, compiled)
     on, supply = _step(model, True, compiled)
     sagged = np.asarray(on.signal("supply", "extend"))
@@ -66,9 +66,11 @@ def test_a_sagging_supply_is_measured_and_compensated(compiled: bool) -> None:
     assert sagged[first] < ps1
 
 
-@pytest.mark.parametrize(("supply", "expected"), [(372e3, "same"), (300e3, "stretched"), (230e3, "limited")])
+@pytest.mark.parametrize(("supply", "expected"), [(372e3, "same"), (300e3, "stretched"), (230e3, "stretched"),
+                                                  (230e3, "exhausting")])
 def test_the_inner_loop_law(supply: float, expected: str) -> None:
-    # Force mode: the pressure command is (gear F + F0) / D1 = 250 kPa, the chamber at 240 kPa.
+    # Force mode: the pressure command is (gear F + F0) / D1 = 250 kPa, the chamber at 240 kPa
+    # (exhausting: at 260 kPa).
     model = _on_reservoir(volume=1e-3, set_pressure=6e5, flow_limit=1e-2)
     params = model.parameters["extend"]
     duties = {}
@@ -77,7 +79,7 @@ def test_the_inner_loop_law(supply: float, expected: str) -> None:
         with Simulator(model, controller) as sim:
             sim.reset({"extend": 0.1})
             m = sim.measurement
-            m.pressure[:] = 240e3
+            m.pressure[:] = 260e3 if expected == "exhausting" else 240e3
             m.supply[:] = supply
             ref = Reference.hold(np.array([0.1]))
             ref.mode[:] = MODE_FORCE
@@ -87,18 +89,17 @@ def test_the_inner_loop_law(supply: float, expected: str) -> None:
             controller.compute(0.0, ref, m, duty)
             duties[compensation] = float(duty[0])
     band = model.cascades["extend"].pwm_band
-    assert duties[False] == pytest.approx(0.5 + 10e3 / (2 * band))
-    if expected == "same":
+    push = -10e3 if expected == "exhausting" else 10e3
+    assert duties[False] == pytest.approx(0.5 + push / (2 * band))
+    if expected in ("same", "exhausting"):  # the exhaust does not depend on the supply
         assert duties[True] == duties[False]
-    elif expected == "stretched":  # the same push needs ps1 / p_s the open time
-        assert duties[True] == pytest.approx(0.5 + 10e3 / (2 * band * supply / params.supply_pressure))
-    else:  # the command is bounded by the feed pressure (230 kPa < 250 kPa)
-        assert duties[True] == pytest.approx(0.5 - 10e3 / (2 * band))
+    else:  # the same push needs ps1 / p_s the open time
+        assert duties[True] == pytest.approx(0.5 + push / (2 * band * supply / params.supply_pressure))
 
 
 def test_the_compiled_loop_equals_the_python_loop_with_compensation() -> None:
     ps1 = load_model("single_axis").parameters["extend"].supply_pressure
-    model = _on_reservoir(volume=2e-5, set_pressure=ps1, flow_limit=2e-4)
+    model = _on_reservoir(volume=1e-5, set_pressure=ps1, flow_limit=5e-4)
     python, supply_python = _step(model, True, False)
     native, supply_native = _step(model, True, True)
     assert _same(python, native)
