@@ -38,7 +38,6 @@ import numpy as np
 from numba import njit
 
 from pneumarm import _validate as v
-from pneumarm.actuator.bridge import GAIN_PS1
 from pneumarm.control.protocol import Controller, Measurement, Plant, Reference
 from pneumarm.errors import ParameterError, SimulationError
 from pneumarm.experiment.measured_log import MeasuredLog
@@ -248,7 +247,6 @@ def replay_log(model: PneumaticModel, log: MeasuredLog, *, mode: str = "open", c
         else:
             sim.reset(start_x, start_p)
         d, p = sim.data, sim.pneumatic
-        ids = p.actuator_ids
         if mode == "open" and supply is None:
             # Nothing to change between periods: the compiled loop (the same numbers, bit for bit).
             rec = sim.run((ticks + 1) * control_period, progress=None)
@@ -273,7 +271,7 @@ def replay_log(model: PneumaticModel, log: MeasuredLog, *, mode: str = "open", c
                 out["duty"][k] = sim.valve_duty
                 break
             if supply is not None:
-                sim.model.actuator_gainprm[ids, GAIN_PS1] = supply[k]
+                sim.set_fixed_supplies(supply[k])
             if reference is not None and commands is not None:
                 reference.position[:] = commands[k]
             sim.step(reference)

@@ -362,6 +362,15 @@ class Simulator:
         """Mass drawn from the supplies since reset, per joint, in [kg]."""
         return np.array(self.data.act[self.pneumatic.mass_addresses])
 
+    def set_fixed_supplies(self, pressures: np.ndarray) -> None:
+        """Set every valve's fixed supply ps1 now, per joint in [Pa] (a measured log's supply; what a fault sets).
+
+        The kernel reads it from the model's ``gainprm`` and the recording and ``Measurement.supply``
+        from here; a shared supply's member is fed min(ps1, p_r).
+        """
+        self.model.actuator_gainprm[self.pneumatic.actuator_ids, GAIN_PS1] = pressures
+        self._supply_fixed[:] = pressures
+
     def supply_pressures(self) -> dict[str, float]:
         """Pressure p_r of each shared supply's reservoir in [Pa], by supply name (supplies with members)."""
         return {name: float(self.data.act[adr + activation.RESERVOIR_PRESSURE])
