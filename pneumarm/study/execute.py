@@ -179,7 +179,10 @@ def _motion_rows(common: dict[str, Any], result: Any) -> list[dict[str, Any]]:
               "valve_switches": int(sum(s["valve_switches"].values())),
               **_valve_columns(s["valves"]),
               "placement_error_m": _placement_error(result.model, rec.qpos[rec.size - 1]) if rec.size else math.nan,
-              "cycle_time_s": _cycle_time(s["moves"])}
+              "cycle_time_s": _cycle_time(s["moves"]),
+              # The lowest shared-supply pressure of the run (NaN: every joint on a fixed supply).
+              "supply_min_pressure_Pa": min((float(r["min_pressure_Pa"]) for r in s.get("supplies", {}).values()
+                                             if r.get("min_pressure_Pa") is not None), default=math.nan)}
     rows = []
     for index, move in enumerate(s["moves"], start=1):
         for joint, report in move["joints"].items():

@@ -30,7 +30,7 @@ __all__ = ["METRIC_LABELS", "axis_labels", "case_table", "plot_study"]
 STEP_METRICS = ("delay_s", "rise_s", "overshoot_pct", "settle_s", "e_ss_m", "ripple_x_m", "ripple_p_Pa", "rest_s",
                 "moved_m")
 CASE_METRICS = ("air_consumed_kg", "valve_switches", "peak_switch_rate_per_s", "valve_life_h", "placement_error_m",
-                "cycle_time_s")
+                "cycle_time_s", "supply_min_pressure_Pa")
 METRIC_LABELS = {
     "delay_s": "delay [s]", "rise_s": "rise time [s]", "overshoot_pct": "overshoot [%]",
     "settle_s": "settling time [s]", "e_ss_m": "steady-state error [m]", "ripple_x_m": "position ripple [m]",
@@ -38,6 +38,7 @@ METRIC_LABELS = {
     "air_consumed_kg": "air used [kg]", "valve_switches": "valve switches [-]",
     "peak_switch_rate_per_s": "peak switching rate [1/s]", "valve_life_h": "shortest valve life [h]",
     "placement_error_m": "placement error [m]", "cycle_time_s": "cycle time [s]",
+    "supply_min_pressure_Pa": "lowest shared-supply pressure [Pa]",
 }
 """The quantity and unit of each metric column, for axes and titles (docs/study-format.md)."""
 

@@ -88,3 +88,14 @@ def test_every_metric_has_a_label() -> None:
 
     assert set(STEP_METRICS) | set(CASE_METRICS) == set(METRIC_LABELS)
     assert all(label.endswith("]") for label in METRIC_LABELS.values())
+
+
+def test_a_sweep_over_the_shared_supply_reports_its_sag(tmp_path: Path) -> None:
+    fragment = Path(__file__).resolve().parents[2] / "models" / "mm2_arm" / "params" / "shared_supply.toml"
+    assert main(["sweep", "step_lift", "--grid", "supplies.line.volume=1e-4,1e-3", "--params", str(fragment),
+                 "--set", "supplies.line.flow_limit=1e-3", "--set", "supplies.line.set_pressure=5e5",
+                 "--workers", "1", "--no-plots", "--out", str(tmp_path / "line")]) == 0
+    table = pd.read_parquet(tmp_path / "line" / "results.parquet")
+    assert set(table["status"]) == {"ok"}
+    lowest = table.groupby("supplies.line.volume")["supply_min_pressure_Pa"].first()
+    assert (lowest < 5e5).all() and lowest[1e-4] < lowest[1e-3]  # the smaller reservoir sags further
