@@ -48,7 +48,7 @@ EXHAUST_CALL = "exhaust = phys.orifice_mass_flow_of(p1, t1, p4, t4, valve[3], va
 # Cd2 as printed (ratio p1/p4) or with the supply (p1/ps1), applied to the exhaust only by
 # rescaling the correct flow with Cd_wrong / Cd_right.
 CD2_RIGHT = "(valve[4] - valve[5] * p4 / p1)"
-KERNEL_FLOW_CALL = "gain[GAIN_PS1], ts, p1, t1, bias[BIAS_P4], ts,"
+KERNEL_FLOW_CALL = "supply_pressure, ts, p1, t1, bias[BIAS_P4], ts,"
 NET_FLOW = "mdot = fill - exhaust"
 
 
@@ -80,7 +80,7 @@ OCR_ERRORS = (
     Patch("exhaust not choking", FLOW_LAWS, EXHAUST_CALL,
           EXHAUST_CALL.replace("gamma, rc, kn, k)", "gamma, 0.0, kn, k)")),
     Patch("fill with 1/sqrt(T10) instead of 1/sqrt(Ts)", "pneumarm/actuator/bridge.py", KERNEL_FLOW_CALL,
-          KERNEL_FLOW_CALL.replace("gain[GAIN_PS1], ts,", "gain[GAIN_PS1], dyn[DYN_T_REF],")),
+          KERNEL_FLOW_CALL.replace("supply_pressure, ts,", "supply_pressure, dyn[DYN_T_REF],")),
     Patch("fill times sqrt(T10) (as printed)", "pneumarm/actuator/bridge.py", NET_FLOW,
           "mdot = fill * math.sqrt(ts) * math.sqrt(dyn[DYN_T_REF]) - exhaust"),
 )

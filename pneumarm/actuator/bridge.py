@@ -129,9 +129,8 @@ from pneumarm.physics import pneumatics as phys
 from pneumarm.physics.pwm import open_fraction, valve_is_open
 
 __all__ = ["GAIN_PS1", "PNEUMATIC_TAG", "VALVE_MASS_FLOWS_MODELS", "CallbackDispatcher", "actuator_bias",
-           "actuator_derivatives", "derivatives_kernel", "friction_bias", "member_supply_pressure", "pack_parameters",
-           "member_draw", "pack_supply", "pack_user", "reservoir_draw", "reservoir_rates",
-           "valve_mass_flows"]
+           "actuator_derivatives", "derivatives_kernel", "friction_bias", "member_draw", "member_supply_pressure",
+           "pack_parameters", "pack_supply", "pack_user", "reservoir_draw", "reservoir_rates", "valve_mass_flows"]
 
 # The slot names are defined once in pneumarm.actuator.activation; they stay importable from here
 # (GAIN_PS1: the simulator's supply-pressure faults).
