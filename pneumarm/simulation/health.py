@@ -37,6 +37,7 @@ import numpy as np
 from numba import njit
 
 from pneumarm._hook import SharedInstall
+from pneumarm.actuator.activation import DYN_TAG, SUPPLY_TAG
 from pneumarm.actuator.parameters import PRESSURE_TOLERANCE
 
 __all__ = ["CHECKS", "LIMIT_TOLERANCE", "PRESSURE_TOLERANCE", "HealthLimits", "WarningLog",
@@ -227,6 +228,9 @@ def failure_message(code: int, index: int, value: float, time: float, limits: He
     if code == NON_FINITE_ACT:
         aid = int(np.searchsorted(model.actuator_actadr, index, side="right") - 1)
         owner = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, aid) or f"actuator {aid}"
+        if model.actuator_dynprm[aid, DYN_TAG] == SUPPLY_TAG:
+            return (f"{head}: act[{index}] (reservoir {owner!r}) = {value!r}; the shared supply's state "
+                    f"diverged: {smaller} or a larger volume or band (docs/physics.md, 'A shared supply')")
         return (f"{head}: act[{index}] (actuator {owner!r}) = {value!r}; the chamber state diverged: "
                 f"{smaller} or a larger dead_volume")
     if code == MUJOCO_WARNING:

@@ -198,3 +198,13 @@ def test_preflight_covers_the_reservoir(arm) -> None:
     with pytest.raises(ParameterError, match=r"reservoir of supply 'line'.*volume = 1e-08 m\^3"):
         check_timestep(tiny, tiny.model, 1e-4, "euler")
     check_timestep(_on_line(arm), arm.model, 1e-4, "euler")  # the shipped 1 l reservoir is fine
+
+
+def test_a_diverged_reservoir_is_named_by_the_health_check(arm) -> None:
+    from pneumarm.simulation import health
+
+    shared = _on_line(arm)
+    limits = health.HealthLimits.of(shared)
+    index = shared.reservoirs["line"] + activation.RESERVOIR_PRESSURE
+    message = health.failure_message(health.NON_FINITE_ACT, index, float("nan"), 0.1, limits, shared.model, 1e-4, [])
+    assert "reservoir 'supply_line'" in message and "larger volume or band" in message
