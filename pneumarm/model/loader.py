@@ -90,7 +90,7 @@ class PneumaticModel:
         joint_kinds: "slide" or "hinge" by joint order.
         extra: Other top-level entries of pneumatics.toml (e.g. ``gripper``).
         supplies: The shared supplies declared (``[supplies.<name>]``), by name.
-        reservoirs: Act address of the reservoir block ([m_delivered, p_r]) of each supply that
+        reservoirs: Act address of the reservoir block ([m_delivered, m_drawn, p_r]) of each supply that
             has members, by name (a supply without members adds no reservoir).
         reservoir_ids: Actuator index of each of those reservoirs, by name.
         supply_addresses: Per joint (joint order), the act address of its reservoir's p_r, or -1
@@ -195,7 +195,7 @@ def _active_supplies(parameters: dict[str, ActuatorParameters], supplies: dict[s
 
 def _add_reservoirs(spec: mujoco.MjSpec, parameters: dict[str, ActuatorParameters],
                     supplies: dict[str, Supply]) -> None:
-    """Append a forceless actuator per supply with members: its act holds [m_delivered, p_r].
+    """Append a forceless actuator per supply with members: its act holds [m_delivered, m_drawn, p_r].
 
     Appended after every actuator of the MJCF, so MuJoCo evaluates its act_dyn after its
     members' in each pass (the reservoir sums their supply-mass rates). Fixed gain 0, no bias
