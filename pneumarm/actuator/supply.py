@@ -4,16 +4,16 @@ A joint joins a supply with ``supply = "<name>"`` in its ``[actuators.<joint>]``
 is declared once as ``[supplies.<name>]`` in ``pneumatics.toml`` (docs/physics.md, "A shared
 supply")::
 
-    V/(R T) dp_r/dt = q_reg(p_r) - sum over members of (the member's supply mass rate)
+    V/(R T) dp_r/dt = q_reg(p_r) - m_dot_drawn
     q_reg = q_max clip((p_set - p_r) / band, 0, 1)
 
 The reservoir is isothermal at T (the members' supply temperature): its pressure is its mass
 times R T / V, so the mass balance is linear and exact. Each member's valve sees
 min(ps1, p_r): the joint's own ``supply_pressure`` ps1 is the set point of its own ideal
 pressure regulator downstream of the reservoir (it passes the reservoir's pressure once that
-falls below ps1). The members' supply mass is the air meter's (``SUPPLY_MASS``): the valve's fill
-flow plus chamber 2's accumulator exchange, so what the summary reports as a joint's air is
-what its reservoir lost to it.
+falls below ps1). A member draws its air meter (``SUPPLY_MASS``: the valve's fill flow plus
+chamber 2's accumulator exchange) less the part of the accumulator exchange that is negative,
+which a relieving regulator vents to atmosphere (:func:`pneumarm.actuator.bridge.member_draw`).
 """
 
 from __future__ import annotations
