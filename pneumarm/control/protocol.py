@@ -104,6 +104,9 @@ class Measurement:
         pressure2: Filtered chamber-2 pressures in [Pa] (the regulated pressure where chamber 2 is
             regulated; the filter is chamber 1's).
         pressure2_raw: Unfiltered sampled chamber-2 pressures in [Pa].
+        supply: The pressure feeding each joint's valve in [Pa], min(ps1, p_r) on a shared
+            supply and ps1 (a supply fault included) on a fixed one: a line pressure transducer,
+            ideal and unfiltered (empty when the simulator does not provide it).
     """
 
     position: np.ndarray
@@ -115,6 +118,7 @@ class Measurement:
     bias_force: np.ndarray
     pressure2: np.ndarray = field(default_factory=lambda: np.zeros(0))
     pressure2_raw: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    supply: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass

@@ -43,7 +43,7 @@ from pneumarm.simulation import health, native_loop
 from pneumarm.simulation.contacts import ContactMonitor
 from pneumarm.simulation.interrupts import held
 from pneumarm.simulation.recording import SIGNALS, Recording, TimeseriesWriter
-from pneumarm.simulation.sensors import SensorFrontEnd, SensorSettings, gather, low_pass_coefficient
+from pneumarm.simulation.sensors import SensorFrontEnd, SensorSettings, gather, low_pass_coefficient, sense_supply
 from pneumarm.simulation.valve_life import SwitchLog
 
 __all__ = ["INTEGRATORS", "MAX_CONTROL_PERIODS", "Simulator", "control_periods"]
@@ -52,7 +52,7 @@ INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "rk4": mujoco.mjtInteg
                "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
                "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT}
 
-_COMMAND, _POSITION, _VELOCITY, _PRESSURE, _DUTY, _VALVE, _AIR = (SIGNALS.index(s) for s in SIGNALS)
+_COMMAND, _POSITION, _VELOCITY, _PRESSURE, _DUTY, _VALVE, _AIR, _SUPPLY = (SIGNALS.index(s) for s in SIGNALS)
 
 ReferenceSource = Callable[[float, Reference], None]
 """Fills the reference for the given time in [s]."""
@@ -143,7 +143,7 @@ class Simulator:
         # The filters belong to the controller (the paper's Fig 3): it declares their cut-offs.
         self.sensors = SensorFrontEnd(sensors or SensorSettings(), filter_cutoffs(controller, self.plant),
                                       control_period)
-        self.measurement = Measurement(*(np.zeros(n) for _ in range(9)))
+        self.measurement = Measurement(*(np.zeros(n) for _ in range(10)))
         self.reference = Reference.hold(np.zeros(n))
         self.duty = np.zeros(n)
         # Every valve command of every joint (valve_commands controllers): (joints, 2).
@@ -167,6 +167,8 @@ class Simulator:
         self._valve_state = np.zeros(len(self._valve_source), dtype=bool)
         self._switches = np.zeros(len(self._valve_source), dtype=np.int64)
         self._madr = _diagonal_addresses(self.model, p.dof_addresses)
+        # Each valve's fixed supply ps1 as the faults set it (recorded for joints without a reservoir).
+        self._supply_fixed = np.array([p.parameters[j].supply_pressure for j in p.joints])
         self._contiguous = bool(np.array_equal(self._chamber_ids, np.arange(len(owners))))
         self.data = mujoco.MjData(self.model)
         self.health_limits = health.HealthLimits.of(self.pneumatic, pressure_tolerance)
@@ -326,6 +328,9 @@ class Simulator:
                 if chamber2.thermal_model == "energy":
                     d.act[start2 + activation.TEMPERATURE] = chamber2.supply_temperature
                 p.set_chamber2_reference_state(joint, float(d.act[adr2]), chamber2.supply_temperature)
+        for name, adr in p.reservoirs.items():  # a shared supply starts full, at its set point
+            d.act[adr:adr + activation.RESERVOIR_SIZE] = 0.0
+            d.act[adr + activation.RESERVOIR_PRESSURE] = p.supplies[name].set_pressure
         d.ctrl[:] = 0.0
         self.valve_duty[:] = 0.0
         self.command[:] = 0.0
@@ -366,6 +371,7 @@ class Simulator:
             self.model.actuator_gainprm[p.actuator_ids[j], GAIN_PS1] = p.parameters[joint].supply_pressure
             if j in self._chamber2_joints:
                 self.model.actuator_gainprm[p.chamber2_actuator_ids[j], GAIN_PS1] = p.parameters[joint].supply_pressure
+            self._supply_fixed[j] = p.parameters[joint].supply_pressure
         self._stuck.fill(-1.0)
         self._any_stuck = False
         self._fault_queue = []
@@ -423,6 +429,7 @@ class Simulator:
             self.model.actuator_gainprm[aid, GAIN_PS1] = pressure
             if j in self._chamber2_joints:  # both chambers' valves draw from the joint's supply
                 self.model.actuator_gainprm[self.pneumatic.chamber2_actuator_ids[j], GAIN_PS1] = pressure
+            self._supply_fixed[j] = pressure
             event["supply_pressure_Pa"] = pressure
         elif fault.fault.startswith("valve_"):
             self._stuck[j] = {"valve_stuck_open": 1.0, "valve_stuck_closed": 0.0}.get(fault.fault, -1.0)
@@ -459,6 +466,30 @@ class Simulator:
             air[j] += self.data.act[self._mass2_address[j]]
         return air
 
+    def set_fixed_supplies(self, pressures: np.ndarray) -> None:
+        """Set every valve's fixed supply ps1 now, per joint in [Pa] (a measured log's supply; what a fault sets).
+
+        The kernel reads it from the model's ``gainprm`` and the recording and ``Measurement.supply``
+        from here; a shared supply's member is fed min(ps1, p_r).
+        """
+        self.model.actuator_gainprm[self.pneumatic.actuator_ids, GAIN_PS1] = pressures
+        self._supply_fixed[:] = pressures
+
+    def supply_pressures(self) -> dict[str, float]:
+        """Pressure p_r of each shared supply's reservoir in [Pa], by supply name (supplies with members)."""
+        return {name: float(self.data.act[adr + activation.RESERVOIR_PRESSURE])
+                for name, adr in self.pneumatic.reservoirs.items()}
+
+    def air_drawn(self) -> dict[str, float]:
+        """Mass each shared supply's members took from its reservoir since reset in [kg], by supply name."""
+        return {name: float(self.data.act[adr + activation.RESERVOIR_DRAWN])
+                for name, adr in self.pneumatic.reservoirs.items()}
+
+    def air_delivered(self) -> dict[str, float]:
+        """Mass each shared supply's regulator delivered into its reservoir since reset in [kg], by supply name."""
+        return {name: float(self.data.act[adr + activation.RESERVOIR_DELIVERED])
+                for name, adr in self.pneumatic.reservoirs.items()}
+
     @property
     def switches(self) -> np.ndarray:
         """Valve switch count per joint (all its valves) since reset."""
@@ -490,6 +521,7 @@ class Simulator:
             meas.pressure2_raw[j] = sample
             meas.pressure2[j] = sample if initial else meas.pressure2[j] + self._p2_coefficient[j] * (
                 sample - meas.pressure2[j])
+        sense_supply(d.act, p.supply_addresses, self._supply_fixed, meas.supply)
 
     def step(self, reference: Reference | None = None) -> None:
         """Advance one control period: sense, control, apply the duties, integrate, check health.
@@ -664,13 +696,18 @@ class Simulator:
                     if contacts is not None:
                         contacts.sample(d)
                     sample = record and k % every == 0
+                    if sample and d.time >= self._next_fault:
+                        # Faults due now before the sample: it records the supply the period runs on,
+                        # as the compiled loop does (it applies them before its chunk).
+                        self._apply_due_faults()
                     if sample:
                         i = rec.claim()
                         rec._time[i] = d.time
                         rec._qpos[i] = d.qpos
                         row = rec._data[i]
                         _record_state(row, d.qpos, d.qvel, d.act, ref.position, ref.mode, p.qpos_addresses,
-                                      p.dof_addresses, p.pressure_addresses, p.mass_addresses)
+                                      p.dof_addresses, p.pressure_addresses, p.mass_addresses, p.supply_addresses,
+                                      self._supply_fixed)
                         for j in self._chamber2_joints:  # the joint's air: both chambers'
                             row[_AIR, j] += d.act[self._mass2_address[j]]
                     self.step(ref)
@@ -771,10 +808,11 @@ def control_periods(duration: float, control_period: float) -> int:
 @njit(cache=True)
 def _record_state(row: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, command: np.ndarray,
                   mode: np.ndarray, qpos_index: np.ndarray, dof_index: np.ndarray, pressure_index: np.ndarray,
-                  mass_index: np.ndarray) -> None:
+                  mass_index: np.ndarray, supply_index: np.ndarray, supply_fixed: np.ndarray) -> None:
     """Fill one recording row (signals x joints) with the state at the start of a control period.
 
-    The command is NaN while a joint is not position-controlled (a gripper gripping or venting).
+    The command is NaN while a joint is not position-controlled (a gripper gripping or venting);
+    the supply is the reservoir's pressure (``supply_index`` >= 0) or the fixed ``supply_fixed``.
     """
     for j in range(qpos_index.shape[0]):
         row[_COMMAND, j] = command[j] if mode[j] == MODE_POSITION else np.nan
@@ -782,6 +820,7 @@ def _record_state(row: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, act: np.n
         row[_VELOCITY, j] = qvel[dof_index[j]]
         row[_PRESSURE, j] = act[pressure_index[j]]
         row[_AIR, j] = act[mass_index[j]]
+        row[_SUPPLY, j] = act[supply_index[j]] if supply_index[j] >= 0 else supply_fixed[j]
 
 
 def _check_pwm_edges(pneumatic: PneumaticModel, integrator: str) -> None:
