@@ -6,6 +6,7 @@ A pneumatic actuator keeps its chamber state in its ``data.act`` slice (``actdim
     energy balance:       [m_net (kg), m_supply (kg), T1 (K), p1 (Pa)]         actdim 4
     + leakage:            [m_net, m_supply, (T1,) m_seal (kg), m_vent (kg), p1]   actdim + 2
     + valve dynamics:     [..., (leakage,) x (-), command (-), pending (s), p1]    actdim + 3
+    + proportional spool: [..., x (-), p1]                                  actdim + 1
 
 m_net is the net mass into chamber 1, m_supply the mass drawn from the supplies (air use),
 T1 the chamber temperature and p1 the chamber pressure, always last: MuJoCo's actuator force is
@@ -43,25 +44,54 @@ so the kernel tests one slot per feature and a feature at its neutral setting ru
     14-20   valve dynamics      law (0 off, 1 linear, 2 lag), opening and closing dead times,
                                 opening and closing travel times, closed-port leakage, act slot
     21      reserved            (valve dynamics)
-    22-31   free                (a shared supply, valve circuits)
+    22-25   shared supply       membership (0 own fixed supply, 1 member of a reservoir), act address
+                                of the reservoir's pressure p_r, actuator index of the reservoir, spare
+    26-31   circuit             the chamber's valve circuit (0: the paper's), its valve's rest
+                                position, the proportional spool's bandwidth, overlap, leakage and
+                                act slot
+
+A joint whose circuit gives chamber 2 its own pressure (every circuit but the paper's) gets a
+second pneumatic actuator on the same joint with the opposite gear, ``<joint>.chamber2``
+(:data:`CHAMBER2_SUFFIX`), with the same activation layout: its p is p2. Each chamber
+actuator's ``ctrl`` is then a signed valve command u in [-1, 1]: the PWM keeps the valve in its
+commanded position for |u| of the carrier period (u > 0: chamber to supply, u < 0: chamber to
+exhaust) and at its rest position for the remainder (``USER_CIRCUIT_REST``: exhaust, as the
+paper's 3-way valve, or closed, as a closed-centre 5/3 or a 2/2 pair). A proportional spool
+(``USER_CIRCUIT_BANDWIDTH`` > 0) has a spool-position state x in [-1, 1] (one slot before p1)
+that follows u with a first-order lag.
+
+A shared supply (:mod:`pneumarm.actuator.supply`) is an actuator of its own, appended by the loader
+after every pneumatic actuator, with no force (fixed gain 0, no bias, gear 0) and the state::
+
+    reservoir:            [m_delivered (kg), m_drawn (kg), p_r (Pa)]                actdim 3
+
+m_delivered is the mass the regulator (compressor or supply line) has delivered into the
+reservoir, m_drawn the mass its members took from it, p_r its pressure. Its parameters sit in its
+dynprm row (SUPPLY_*).
 """
 
 from __future__ import annotations
 
 __all__ = ["BIAS_D2", "BIAS_HA", "BIAS_K", "BIAS_KN", "BIAS_P4", "BIAS_PS2", "BIAS_PWM_EDGES", "BIAS_RC",
-           "BIAS_STICTION_EXCESS", "BIAS_STICTION_VELOCITY", "DYN_D1", "DYN_GAMMA", "DYN_LREF", "DYN_N", "DYN_P_REF",
-           "DYN_R", "DYN_TAG", "DYN_THERMAL", "DYN_T_REF", "DYN_V0", "EDGES_EXACT", "EDGES_STEP", "FRICTION_OFF",
-           "FRICTION_VARYING", "GAIN_PERIOD", "GAIN_PS1", "GAIN_TS", "GAIN_VALVE", "GAIN_VALVE_FIRST",
-           "LEAKAGE_LAMINAR", "LEAKAGE_OFF", "LEAKAGE_ORIFICE", "LEAKAGE_SLOTS", "NET_MASS", "PNEUMATIC_TAG",
-           "SEAL_MASS", "SUPPLY_MASS", "TEMPERATURE", "THERMAL_ENERGY", "THERMAL_POLYTROPIC", "USER_FRICTION",
+           "BIAS_STICTION_EXCESS", "BIAS_STICTION_VELOCITY", "CHAMBER2_SUFFIX", "CIRCUIT_CODES", "CIRCUIT_PAPER",
+           "DYN_D1", "DYN_GAMMA", "DYN_LREF", "DYN_N", "DYN_P_REF", "DYN_R", "DYN_TAG", "DYN_THERMAL",
+           "DYN_T_REF", "DYN_V0", "EDGES_EXACT", "EDGES_STEP", "FRICTION_OFF", "FRICTION_VARYING", "GAIN_PERIOD",
+           "GAIN_PS1", "GAIN_TS", "GAIN_VALVE", "GAIN_VALVE_FIRST", "LEAKAGE_LAMINAR", "LEAKAGE_OFF",
+           "LEAKAGE_ORIFICE", "LEAKAGE_SLOTS", "NET_MASS", "PNEUMATIC_TAG", "RESERVOIR_DELIVERED",
+           "RESERVOIR_DRAWN", "RESERVOIR_PRESSURE", "RESERVOIR_SIZE", "REST_CLOSED", "REST_EXHAUST", "SEAL_MASS",
+           "SPOOL_COMMAND", "SPOOL_OPENING", "SPOOL_PENDING", "SPOOL_SLOTS", "SUPPLY_BAND", "SUPPLY_FLOW_LIMIT",
+           "SUPPLY_GAS_CONSTANT", "SUPPLY_MASS", "SUPPLY_MEMBER", "SUPPLY_OWN", "SUPPLY_SET_PRESSURE",
+           "SUPPLY_TAG", "SUPPLY_TEMPERATURE", "SUPPLY_VOLUME", "TEMPERATURE", "THERMAL_ENERGY",
+           "THERMAL_POLYTROPIC", "USER_CIRCUIT", "USER_CIRCUIT_ACT", "USER_CIRCUIT_BANDWIDTH",
+           "USER_CIRCUIT_LEAKAGE", "USER_CIRCUIT_OVERLAP", "USER_CIRCUIT_REST", "USER_FRICTION",
            "USER_FRICTION_BREAKAWAY", "USER_FRICTION_DELTA", "USER_FRICTION_EXCESS", "USER_FRICTION_P1",
            "USER_FRICTION_P2", "USER_FRICTION_SLIDING", "USER_FRICTION_VELOCITY", "USER_FRICTION_VISCOUS",
-           "USER_LAYOUT", "USER_LEAK", "USER_LEAK_ACT", "USER_LEAK_SEAL", "USER_LEAK_VENT", "USER_SIZE", "USER_TAG",
-           "SPOOL_COMMAND", "SPOOL_OPENING", "SPOOL_PENDING", "USER_VALVE_DYN", "USER_VALVE_DYN_ACT",
-           "USER_VALVE_DYN_CLOSE_DEAD", "USER_VALVE_DYN_CLOSE_TRAVEL", "USER_VALVE_DYN_LEAK",
-           "USER_VALVE_DYN_OPEN_DEAD", "USER_VALVE_DYN_OPEN_TRAVEL", "VALVE_DYNAMICS_LAG", "VALVE_DYNAMICS_LINEAR",
-           "VALVE_DYNAMICS_OFF", "VALVE_DYNAMICS_SLOTS",
-           "VALVE_SLOTS", "VENT_MASS", "activation_size", "leakage_slot", "pressure_slot", "valve_dynamics_slot"]
+           "USER_LAYOUT", "USER_LEAK", "USER_LEAK_ACT", "USER_LEAK_SEAL", "USER_LEAK_VENT", "USER_SIZE",
+           "USER_SUPPLY", "USER_SUPPLY_ACT", "USER_SUPPLY_ACTUATOR", "USER_TAG", "USER_VALVE_DYN",
+           "USER_VALVE_DYN_ACT", "USER_VALVE_DYN_CLOSE_DEAD", "USER_VALVE_DYN_CLOSE_TRAVEL",
+           "USER_VALVE_DYN_LEAK", "USER_VALVE_DYN_OPEN_DEAD", "USER_VALVE_DYN_OPEN_TRAVEL", "VALVE_DYNAMICS_LAG",
+           "VALVE_DYNAMICS_LINEAR", "VALVE_DYNAMICS_OFF", "VALVE_DYNAMICS_SLOTS", "VALVE_SLOTS", "VENT_MASS",
+           "activation_size", "leakage_slot", "pressure_slot", "spool_slot", "valve_dynamics_slot"]
 
 NET_MASS = 0
 """Slot of the net mass into chamber 1 [kg]."""
@@ -90,17 +120,29 @@ SPOOL_COMMAND = 1
 has held for the dead time)."""
 SPOOL_PENDING = 2
 """Offset of the time the valve's command has differed from the spool's command [s] (0: they agree)."""
+SPOOL_SLOTS = 1
+"""Size of the proportional spool's block (its position x in [-1, 1]), inserted just before p1.
+A proportional spool has its own dynamics, so valve dynamics and a spool never come together
+(:class:`~pneumarm.actuator.parameters.ActuatorParameters` refuses valve dynamics on any circuit
+but the paper's)."""
 
 
-def activation_size(thermal_model: str, leakage: bool = False, valve_dynamics: bool = False) -> int:
+def activation_size(thermal_model: str, leakage: bool = False, valve_dynamics: bool = False,
+                    spool: bool = False) -> int:
     """``actdim`` of an actuator with ``thermal_model`` ("polytropic" or "energy") and its extension blocks."""
     return (_SIZES[thermal_model] + (LEAKAGE_SLOTS if leakage else 0)
-            + (VALVE_DYNAMICS_SLOTS if valve_dynamics else 0))
+            + (VALVE_DYNAMICS_SLOTS if valve_dynamics else 0) + (SPOOL_SLOTS if spool else 0))
 
 
-def pressure_slot(thermal_model: str, leakage: bool = False, valve_dynamics: bool = False) -> int:
-    """Slot of the chamber-1 pressure p1 [Pa]: the last one."""
-    return activation_size(thermal_model, leakage, valve_dynamics) - 1
+def pressure_slot(thermal_model: str, leakage: bool = False, valve_dynamics: bool = False,
+                  spool: bool = False) -> int:
+    """Slot of the chamber pressure p1 [Pa]: the last one."""
+    return activation_size(thermal_model, leakage, valve_dynamics, spool) - 1
+
+
+def spool_slot(thermal_model: str, leakage: bool = False) -> int:
+    """Slot of the proportional spool's position x: just before p (after the leakage block, if any)."""
+    return activation_size(thermal_model, leakage) - 1
 
 
 def leakage_slot(thermal_model: str) -> int:
@@ -158,3 +200,41 @@ FRICTION_OFF, FRICTION_VARYING = 0.0, 1.0
 (USER_VALVE_DYN, USER_VALVE_DYN_OPEN_DEAD, USER_VALVE_DYN_CLOSE_DEAD, USER_VALVE_DYN_OPEN_TRAVEL,
  USER_VALVE_DYN_CLOSE_TRAVEL, USER_VALVE_DYN_LEAK, USER_VALVE_DYN_ACT) = range(14, 21)
 VALVE_DYNAMICS_OFF, VALVE_DYNAMICS_LINEAR, VALVE_DYNAMICS_LAG = 0.0, 1.0, 2.0
+
+# Circuit (slots 26-31): the chamber's circuit code (CIRCUIT_CODES; 0: the paper's, every other
+# slot then unused), its valve's rest position while the PWM is off (REST_*), the proportional
+# spool's bandwidth f_b [Hz] (0: an on-off valve), its overlap [-] (the fraction of the stroke
+# that passes no air), its leakage [-] (the fraction of the full opening that stays open at the
+# centre) and the act slot of its position x.
+(USER_CIRCUIT, USER_CIRCUIT_REST, USER_CIRCUIT_BANDWIDTH, USER_CIRCUIT_OVERLAP, USER_CIRCUIT_LEAKAGE,
+ USER_CIRCUIT_ACT) = range(26, 32)
+CIRCUIT_PAPER = 0.0
+CIRCUIT_CODES = {"paper": CIRCUIT_PAPER, "two_3way": 1.0, "closed_center_53": 2.0, "four_22": 3.0,
+                 "proportional_53": 4.0}
+"""Codes of the valve circuits in ``actuator_user[:, USER_CIRCUIT]``."""
+REST_EXHAUST, REST_CLOSED = 0.0, 1.0
+"""Codes of a valve's rest position (its PWM off): chamber to exhaust, or every port closed."""
+CHAMBER2_SUFFIX = ".chamber2"
+"""Name suffix of the actuator of chamber 2 a circuit with two pressures adds to a joint."""
+
+# Shared supply: membership (SUPPLY_OWN: the joint's own fixed supply at its supply_pressure;
+# SUPPLY_MEMBER: its valve is fed by a reservoir through the joint's own regulator), the absolute act
+# address of the reservoir's pressure p_r and the reservoir actuator's index.
+USER_SUPPLY, USER_SUPPLY_ACT, USER_SUPPLY_ACTUATOR = range(22, 25)
+SUPPLY_OWN, SUPPLY_MEMBER = 0.0, 1.0
+
+# The reservoir actuator: its act block and its dynprm slots.
+RESERVOIR_SIZE = 3
+"""``actdim`` of a reservoir."""
+RESERVOIR_DELIVERED = 0
+"""Slot of the mass the regulator has delivered into the reservoir since reset [kg]."""
+RESERVOIR_DRAWN = 1
+"""Slot of the mass the members have drawn from the reservoir since reset [kg]."""
+RESERVOIR_PRESSURE = 2
+"""Slot of the reservoir pressure p_r [Pa]."""
+SUPPLY_TAG = 7.3717e17
+"""Marker in ``actuator_dynprm[:, DYN_TAG]`` of a reservoir."""
+# dynprm of a reservoir: tag, volume V [m^3], set point p_set [Pa], flow limit q_max [kg/s],
+# proportional band [Pa], gas constant R [J/(kg K)], temperature T [K].
+(_SUPPLY_TAG_SLOT, SUPPLY_VOLUME, SUPPLY_SET_PRESSURE, SUPPLY_FLOW_LIMIT, SUPPLY_BAND, SUPPLY_GAS_CONSTANT,
+ SUPPLY_TEMPERATURE) = range(7)

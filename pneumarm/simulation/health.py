@@ -37,6 +37,7 @@ import numpy as np
 from numba import njit
 
 from pneumarm._hook import SharedInstall
+from pneumarm.actuator.activation import DYN_TAG, SUPPLY_TAG
 from pneumarm.actuator.parameters import PRESSURE_TOLERANCE
 
 __all__ = ["CHECKS", "LIMIT_TOLERANCE", "PRESSURE_TOLERANCE", "HealthLimits", "WarningLog",
@@ -185,8 +186,14 @@ class HealthLimits:
             units.append("m" if kind == "slide" else "rad")
         tolerance = np.array([LIMIT_TOLERANCE["slide" if u == "m" else "hinge"] for u in units])
         low_a, high_a = np.array(low, dtype=float), np.array(high, dtype=float)
-        return cls(chambers=tuple(pneumatic.joints),
-                   pressure_index=np.asarray(pneumatic.pressure_addresses, dtype=np.int64),
+        chambers, pressure_index = list(pneumatic.joints), list(pneumatic.pressure_addresses)
+        for j, address in enumerate(getattr(pneumatic, "chamber2_pressure_addresses", ())):
+            if address >= 0:  # a chamber 2 with its own pressure: the same bounds as chamber 1
+                chambers.append(pneumatic.joints[j] + ".chamber2")
+                pressure_index.append(int(address))
+                p4, ps, slack = (np.append(a, a[j]) for a in (p4, ps, slack))
+        return cls(chambers=tuple(chambers),
+                   pressure_index=np.asarray(pressure_index, dtype=np.int64),
                    pressure_low=p4 - slack, pressure_high=ps + slack, atmospheric=p4, supply=ps,
                    limited_joints=tuple(names), limit_index=np.array(index, dtype=np.int64),
                    limit_low=low_a - tolerance, limit_high=high_a + tolerance,
@@ -227,6 +234,9 @@ def failure_message(code: int, index: int, value: float, time: float, limits: He
     if code == NON_FINITE_ACT:
         aid = int(np.searchsorted(model.actuator_actadr, index, side="right") - 1)
         owner = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, aid) or f"actuator {aid}"
+        if model.actuator_dynprm[aid, DYN_TAG] == SUPPLY_TAG:
+            return (f"{head}: act[{index}] (reservoir {owner!r}) = {value!r}; the shared supply's state "
+                    f"diverged: {smaller} or a larger volume or band (docs/physics.md, 'A shared supply')")
         return (f"{head}: act[{index}] (actuator {owner!r}) = {value!r}; the chamber state diverged: "
                 f"{smaller} or a larger dead_volume")
     if code == MUJOCO_WARNING:

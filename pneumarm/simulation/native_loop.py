@@ -54,7 +54,7 @@ from pneumarm.motion.trajectory import MotionReference, minimum_jerk_profile
 from pneumarm.physics.pwm import count_valve_switches, latch_duties, valve_states
 from pneumarm.simulation import health
 from pneumarm.simulation.contacts import ContactMonitor, is_expected
-from pneumarm.simulation.sensors import SensorFrontEnd, _quantise_and_filter, _sensor_faults, gather
+from pneumarm.simulation.sensors import SensorFrontEnd, _quantise_and_filter, _sensor_faults, gather, sense_supply
 
 _LOG = logging.getLogger(__name__)  # -v shows which loop a run takes and why
 
@@ -73,7 +73,7 @@ when full; the buffer grows if one state alone has more contacts)."""
 
 # Status codes of a chunk (result[0]).
 DONE, BAD_DUTY, UNHEALTHY, TIME_DRIFT, NO_ROOM = range(5)
-_COMMAND, _POSITION, _VELOCITY, _PRESSURE, _DUTY, _VALVE, _AIR = range(7)
+_COMMAND, _POSITION, _VELOCITY, _PRESSURE, _DUTY, _VALVE, _AIR, _SUPPLY = range(8)
 
 
 @dataclass(frozen=True)
@@ -299,7 +299,7 @@ def _sense(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, mass: np.ndarray
            draws: np.ndarray, fault_draws: np.ndarray) -> None:
     """One sample of :meth:`pneumarm.simulation.sensors.SensorFrontEnd.update` plus the model gathers."""
     qpos_index, dof_index, pressure_index, madr = index
-    position, velocity, pressure, velocity_raw, pressure_raw, inertia, bias_force = meas
+    position, velocity, pressure, velocity_raw, pressure_raw, inertia, bias_force = meas[:7]
     coefficient, steps, noise, noisy, faulty, held, fault_noise = sensing
     gather(qpos, qpos_index, position)
     gather(qvel, dof_index, velocity_raw)
@@ -406,9 +406,9 @@ def _chunk_template(key: str) -> Any:
         pressure_index, pressure_low, pressure_high, limit_index, limit_low, limit_high = limits
         rec_time, rec_data, rec_qpos = recording
         recording_on, every, k_first, row_first = record
-        qpos_index, dof_index, pressure_addr, mass_index, madr = index
+        qpos_index, dof_index, pressure_addr, mass_index, madr, supply_index, supply_fixed = index
         sense_index = (qpos_index, dof_index, pressure_addr, madr)
-        position, velocity, pressure, velocity_raw, pressure_raw, inertia, bias_force = meas
+        position, velocity, pressure, velocity_raw, pressure_raw, inertia, bias_force, supply = meas
         n = duty.shape[0] + 0 * len(key)  # key: the kernel's name, part of numba's cache key
         rows = 0
         result[0] = DONE
@@ -434,9 +434,11 @@ def _chunk_template(key: str) -> Any:
                     rec_data[row, _VELOCITY, j] = qvel[dof_index[j]]
                     rec_data[row, _PRESSURE, j] = act[pressure_addr[j]]
                     rec_data[row, _AIR, j] = act[mass_index[j]]
+                    rec_data[row, _SUPPLY, j] = act[supply_index[j]] if supply_index[j] >= 0 else supply_fixed[j]
             if counters[0]:
                 _sense(qpos, qvel, act, mass, qfrc_bias, sense_index, meas, sensing, draws[counters[2]],
                        fault_draws[counters[3]])
+                sense_supply(act, supply_index, supply_fixed, supply)
                 counters[2] += 1
                 if fault_noisy:
                     counters[3] += 1
@@ -608,6 +610,7 @@ class SimulatorState(Protocol):
     _min_advance: float
     _contiguous: bool
     _madr: np.ndarray
+    _supply_fixed: np.ndarray
     _warning_counts: np.ndarray
     _warnings_before: np.ndarray
     _periods: np.ndarray
@@ -638,9 +641,10 @@ class NativeRun:
                               sim._warnings_before)
         self.index = (np.asarray(p.qpos_addresses, dtype=np.int64), np.asarray(p.dof_addresses, dtype=np.int64),
                       np.asarray(p.pressure_addresses, dtype=np.int64), np.asarray(p.mass_addresses, dtype=np.int64),
-                      sim._madr)
+                      sim._madr, np.asarray(p.supply_addresses, dtype=np.int64), sim._supply_fixed)
         m = sim.measurement
-        self.meas = (m.position, m.velocity, m.pressure, m.velocity_raw, m.pressure_raw, m.inertia, m.bias_force)
+        self.meas = (m.position, m.velocity, m.pressure, m.velocity_raw, m.pressure_raw, m.inertia, m.bias_force,
+                     m.supply)
         h = sim.health_limits
         self.limits = (h.pressure_index, h.pressure_low, h.pressure_high, h.limit_index, h.limit_low, h.limit_high)
         self.counters = np.zeros(4, dtype=np.int64)
@@ -803,6 +807,9 @@ def plan(sim: SimulatorState, reference: Any, observer: Any,
 
     if observer is not None or not sim.native:
         return python_loop("an observer watches the run" if observer is not None else "native = False")
+    if not getattr(sim, "_one_valve_per_joint", True) or getattr(sim, "valve_commands", False):
+        # Valve circuits beyond the paper's run in the Python loop (docs/native-loop.md).
+        return python_loop("a valve circuit with more than one valve per joint")
     if not callable(getattr(sim.controller, "native_kernel", None)):
         return python_loop(f"controller {name!r} has no native_kernel()")
     kernel = sim.controller.native_kernel()  # type: ignore[attr-defined]

@@ -26,19 +26,22 @@ from pneumarm.simulation.valve_life import SwitchLog
 __all__ = ["CHUNK_ROWS", "FORMAT", "MAX_IN_MEMORY_BYTES", "READ_ROWS", "SIGNALS", "STATUSES", "UNITS", "VERSION",
            "Recording", "SampleTimes", "TimeseriesWriter", "column_names", "timeseries_metadata"]
 
-SIGNALS = ("command", "position", "velocity", "pressure", "duty", "valve", "air_mass")
+SIGNALS = ("command", "position", "velocity", "pressure", "duty", "valve", "air_mass", "supply")
 """Per-joint columns: command x_d [m|rad] (NaN while not position-controlled), position [m|rad],
 velocity [m/s|rad/s], chamber-1 pressure [Pa], PWM duty [-], valve state at the sample
-(1 supply, 0 exhaust), cumulative air drawn from the supplies [kg]."""
+(1 supply, 0 exhaust), cumulative air drawn from the supplies [kg], and the pressure upstream of
+the joint's regulator [Pa]: its shared supply's reservoir pressure p_r, or its fixed supply ps1
+(a supply fault included). The valve is fed with min(ps1, supply)."""
 
 UNITS = {"command": "m|rad", "position": "m|rad", "velocity": "m/s|rad/s", "pressure": "Pa",
-         "duty": "1", "valve": "1", "air_mass": "kg"}
+         "duty": "1", "valve": "1", "air_mass": "kg", "supply": "Pa"}
 
 STATUSES = ("ok", "interrupted", "diverged")
 """How a run ended: it ran its whole duration, was stopped by Ctrl-C, or became invalid."""
 
 FORMAT = "pneumarm-timeseries"
-VERSION = 1
+VERSION = 2
+"""2: the ``supply`` signal (version 1 files, without it, are refused by name)."""
 METADATA_KEY = b"pneumarm"
 """Key of the Parquet schema metadata entry that describes the file (a JSON object)."""
 
@@ -170,6 +173,9 @@ class Recording:
         self.switches = np.zeros(len(self.joints), dtype=np.int64)
         self.start_switches = np.zeros(len(self.joints), dtype=np.int64)
         self.peak_switch_rate = np.zeros(len(self.joints))
+        self.valve_switches: dict[str, tuple[int, float]] = {}
+        """Per valve ("<joint>.<valve>") of a circuit beyond the paper's: (switches, peak rate [1/s]); empty
+        when every joint has the paper's one valve (then ``switches`` is per valve)."""
         self.switch_log: SwitchLog | None = None
         self.start_time = 0.0
         self.end_time = 0.0
@@ -464,6 +470,7 @@ class Recording:
         out.status, out.failure = self.status, self.failure
         out.switches, out.start_switches = self.switches.copy(), self.start_switches.copy()
         out.peak_switch_rate = self.peak_switch_rate.copy()
+        out.valve_switches = dict(self.valve_switches)
         out.start_time, out.end_time = self.start_time, self.end_time
         out.record_period = None
         if self.path is None:
