@@ -178,6 +178,8 @@ def _motion_rows(common: dict[str, Any], result: Any) -> list[dict[str, Any]]:
     common = {**common, "simulated_time_s": s["simulated_time_s"], "air_consumed_kg": s["air_consumed_total_kg"],
               "valve_switches": int(sum(s["valve_switches"].values())),
               **_valve_columns(s["valves"]),
+              # `pneumarm run --check`'s verdict (moves, holding joints, contacts, a finished run).
+              "check_passed": bool(s["check"]["passed"]), "check_failures": len(s["check"]["failures"]),
               "placement_error_m": _placement_error(result.model, rec.qpos[rec.size - 1]) if rec.size else math.nan,
               "cycle_time_s": _cycle_time(s["moves"])}
     rows = []

@@ -82,7 +82,9 @@ class Study:
             applied to every case in order, before ``set`` (which, like a swept key, overrides
             them). Their contents are part of every case's key; a relative path is resolved
             against ``base`` first.
-        controller_options: Constructor options of the controllers (every controller gets them).
+        controller_options: Constructor options of the controllers: ``name -> value`` for every
+            controller, ``controller -> {name: value}`` for that controller only (it wins over a
+            shared one of the same name), e.g. an option only one of the compared controllers has.
         description: Free text.
         base: Folder against which relative motion paths (and ``model``) are resolved first (a
             study file's).
@@ -164,7 +166,15 @@ class Study:
             raise ParameterError(f"Study: keys {duplicated} are given more than once (grid, random, set)")
         if self.repeat > 1 and (_SEED_KEY in swept or any(i.startswith(_SEED_KEY + "=") for i in fixed)):
             raise ParameterError(f"Study.repeat = {self.repeat}: repeats draw their own {_SEED_KEY}; do not set it")
-        object.__setattr__(self, "controller_options", dict(self.controller_options))
+        options = {}
+        for name, value in dict(self.controller_options).items():
+            if isinstance(value, Mapping):
+                if name not in controllers:
+                    raise ParameterError(f"Study.controller_options[{name!r}]: a table of options must be named "
+                                         f"after one of the study's controllers {list(controllers)}")
+                value = dict(value)
+            options[name] = value
+        object.__setattr__(self, "controller_options", options)
         if not isinstance(self.description, str):
             raise ParameterError(f"Study.description = {self.description!r}: must be a string")
         if self.model is not None and (not isinstance(self.model, (str, Path)) or not str(self.model)):
@@ -288,7 +298,7 @@ def expand(study: Study) -> list[Case]:
     targets = [parse_target(t, study.base) for t in study.targets]
     if study.model is not None:
         targets = _on_study_model(targets, study.model, study.base)
-    options = tuple(sorted(study.controller_options.items()))
+    shared = {k: v for k, v in study.controller_options.items() if not isinstance(v, Mapping)}
     fixed = [item for _, items in params_assignments(study) for item in items] + list(study.set)
     grid_axes = [[(key, text) for text in texts] for key, texts in study.grid.items()]
     random_keys = list(study.random)
@@ -296,6 +306,8 @@ def expand(study: Study) -> list[Case]:
         _SEED_KEY in _keys(k, "swept") for k in study.dimensions)
     cases: list[Case] = []
     for target, controller in itertools.product(targets, study.controllers):
+        own = study.controller_options.get(controller)
+        options = tuple(sorted({**shared, **(own if isinstance(own, Mapping) else {})}.items()))
         for grid_point in itertools.product(*grid_axes):
             for draw in _random_points(study):
                 swept = list(grid_point) + [(k, repr(x)) for k, x in zip(random_keys, draw)]

@@ -126,8 +126,11 @@ def load_study(path: str | Path) -> Study:
         random[key] = (float(bounds[0]), float(bounds[1]))
     fixed = [f"{key}={value_text(_scalar(where, f'set.{key}', value))}"
              for key, value in _table(where, "set", doc.get("set", {})).items()]
-    options = {k: _scalar(where, f"controller_options.{k}", v)
-               for k, v in _table(where, "controller_options", doc.get("controller_options", {})).items()}
+    options: dict[str, Any] = {}
+    for k, v in _table(where, "controller_options", doc.get("controller_options", {})).items():
+        # [controller_options.<controller>]: options of that controller only
+        options[k] = ({n: _scalar(where, f"controller_options.{k}.{n}", x) for n, x in v.items()}
+                      if isinstance(v, dict) else _scalar(where, f"controller_options.{k}", v))
     numbers: dict[str, Any] = {}
     for name, default in (("samples", 0), ("seed", 0), ("repeat", 1)):
         value = doc.get(name, default)

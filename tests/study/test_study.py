@@ -195,6 +195,8 @@ def test_a_motion_study_file_gives_one_row_per_move_and_joint_equal_to_run_motio
     assert valve["switches"] > 0 and rows["valve_switches"].iloc[0] == valve["switches"]
     assert rows["peak_switch_rate_per_s"].iloc[0] == valve["peak_switch_rate_per_s"] > 0
     assert rows["valve_life_h"].iloc[0] == valve["life_h"]
+    check = direct.summary["check"]  # `pneumarm run --check`'s verdict, per case
+    assert (rows["check_passed"] == check["passed"]).all() and (rows["check_failures"] == len(check["failures"])).all()
     assert len(table) == 4 * len(rows)
     assert table["case_id"].nunique() == 4
     for key in table["case_id"].unique():
