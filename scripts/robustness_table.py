@@ -8,10 +8,10 @@ Per controller (named with its study's options, e.g. ``pwm_cascade dead_time_com
 several study folders are put together): cases, the share passing ``pneumarm run --check`` (a case that did not finish
 counts as failed), the worst |error| over the moves of the slide joints [mm] and of the hinge
 joints [deg], the air used [g] and the valve switches, each as median and worst over the cases.
-Plots (in ``DIR``, default ``<first folder>/plots/robustness/``): pass/fail over the study's first two
-random axes (dead time x friction scale in the shipped study) and the worst slide and hinge
-errors over the first one, a panel per controller. The engine's own plots (``<folder>/plots/``)
-draw every metric over every random axis.
+Plots (in ``DIR``, default ``<first folder>/plots/robustness/``): pass/fail over the study's first
+random axis and each other one (dead time x friction scale and x seal leakage in the shipped
+study) and the worst slide and hinge errors over the first one, a panel per controller. The
+engine's own plots (``<folder>/plots/``) draw every metric over every random axis.
 """
 
 from __future__ import annotations
@@ -116,7 +116,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
 
 
 def write_plots(*folders: str | Path, out: str | Path | None = None) -> list[Path]:
-    """Pass/fail over the first two random axes and the worst errors over the first, per controller."""
+    """Pass/fail over the first random axis and each other one, and the worst errors over the first, per controller."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -132,20 +132,23 @@ def write_plots(*folders: str | Path, out: str | Path | None = None) -> list[Pat
     x = axes[0]
     scale = 1e3 if x.endswith("dead_time") else 1.0  # the dead time in ms
     x_label = labels.get(x, x).replace("[s]", "[ms]") if scale != 1.0 else labels.get(x, x)
-    if len(axes) >= 2:
-        y = axes[-1] if axes[-1].endswith("friction.scale") else axes[1]
-        fig, panels = plt.subplots(1, len(controllers), figsize=(5 * len(controllers), 4.2), squeeze=False,
-                                   sharey=True)
-        for ax, controller in zip(panels[0], controllers):
-            group = cases[cases["controller"] == controller]
-            for passed, marker, colour, text in ((True, "o", "tab:green", "passes"), (False, "x", "tab:red", "fails")):
-                part = group[group["passed"] == passed]
-                ax.scatter(part[x] * scale, part[y], marker=marker, c=colour, s=18, label=f"{text} ({len(part)})")
-            ax.set_title(f"{controller}: {100 * group['passed'].mean():.0f} % pass --check")
+    others = axes[1:][::-1]  # friction scale, then leakage in the shipped study
+    if others:
+        fig, panels = plt.subplots(len(others), len(controllers), figsize=(5 * len(controllers), 3.6 * len(others)),
+                                   squeeze=False, sharex=True)
+        for row, y in zip(panels, others):
+            for ax, controller in zip(row, controllers):
+                group = cases[cases["controller"] == controller]
+                for passed, marker, colour, text in ((True, "o", "tab:green", "passes"),
+                                                     (False, "x", "tab:red", "fails")):
+                    part = group[group["passed"] == passed]
+                    ax.scatter(part[x] * scale, part[y], marker=marker, c=colour, s=16, label=f"{text} ({len(part)})")
+                ax.set_title(f"{controller}: {100 * group['passed'].mean():.0f} % pass --check", fontsize=9)
+                ax.set_ylabel(labels.get(y, y), fontsize=8)
+                ax.grid(alpha=0.3)
+                ax.legend(fontsize=7)
+        for ax in panels[-1]:
             ax.set_xlabel(x_label)
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=8)
-        panels[0][0].set_ylabel(labels.get(y, y))
         fig.tight_layout()
         path = out / "robustness_check.png"
         fig.savefig(path, dpi=80)
