@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -68,7 +69,7 @@ def _one_folder(folder: Path) -> tuple[Any, list[str], dict[str, str]]:
         keys = [k.strip() for k in group.split(",")]
         if len(keys) > 1:
             joint = keys[0].split(".")[0]
-            quantity = labels.get(keys[0], keys[0]).replace(f" of {joint}", "")
+            quantity = re.sub(r"\b(\w+) \1\b", r"\1", labels.get(keys[0], keys[0]).replace(f" of {joint}", ""))
             labels[keys[0]] = f"{quantity} ({len(keys)} keys linked)"
     for unit, column, factor in (("m", "slide_mm", 1e3), ("rad", "hinge_deg", 180.0 / math.pi)):
         if "tolerance" in table:  # the moves' tolerance (the check's), drawn on the error plots
