@@ -54,13 +54,16 @@ def test_the_study_file_draws_every_axis_on_every_valve_and_joint_for_both_contr
     assert {c.controller for c in cases} == {"pwm_cascade", "sliding_mode"}
     # dead-time compensation for the cascade only (sliding mode has no such option)
     assert {c.controller_options for c in cases if c.controller == "pwm_cascade"} == {
-        (("dead_time_compensation", True),)}
+        (("dead_time_compensation", True), ("supply_compensation", True))}
     assert {c.controller_options for c in cases if c.controller == "sliding_mode"} == {()}
     first = dict(cases[0].parameters)
     dead = {first[f"{j}.valve_dynamics.{w}_dead_time"] for j in JOINTS for w in ("opening", "closing")}
     assert len(dead) == 1 and 0.0 <= dead.pop() <= 10e-3
     assert len({first[f"{j}.friction.scale"] for j in JOINTS}) == 1
     assert len({first[f"{j}.leakage.seal"] for j in JOINTS}) == 1
+    # every joint on the shared line, its reservoir and flow limit drawn
+    assert all(f"{j}.supply=line" in cases[0].assignments for j in JOINTS)
+    assert 1e-4 <= first["supplies.line.volume"] <= 1e-3 and 1e-3 <= first["supplies.line.flow_limit"] <= 4e-3
     draws = [dict(c.parameters)["extend.valve_dynamics.opening_dead_time"] for c in cases]
     assert min(draws) < 0.1e-3 and max(draws) > 9.9e-3  # a Latin hypercube covers the range
     assert all(f"{j}.valve_dynamics.{w}_time=0.003" in cases[0].assignments for j in JOINTS
