@@ -1,6 +1,7 @@
 """Speed and memory benchmarks, measured side by side in one run.
 
     python scripts/bench.py [--json FILE] [--quick] [--study | --closed-loop | --memory] [--memory-hour]
+    python scripts/bench.py --study-scaling [--cases N] [--quick] [--json FILE]
 
 Prints, for each model (single_axis, mm2_arm):
 - physics steps per second with the pneumatic user actuators (native callbacks) against the
@@ -31,6 +32,15 @@ Prints, for each model (single_axis, mm2_arm):
   motion has filled numba's cache (target <= 350 MB; ``--quick``: 2 minutes, no target), and
   with ``--memory-hour`` on the same motion lasting an hour (key ``long_run_memory_1h``,
   target <= 400 MB; about 6 minutes at 10x real time). ``--memory``: only the memory figures.
+- ``--study-scaling`` (only this; key ``study_scaling``): ``pneumarm sweep pick_and_place
+  --repeat N --set sensors.position_noise=2e-5 --no-plots`` as whole commands on 1 and 2
+  workers, after a warm-up command, alternating (3 rounds of 8 cases, ``--quick`` 2; then one
+  round of ``--cases`` cases, default 200, about 6 minutes on an idle 2-core machine; 0 skips
+  it): per size the wall times, cases per hour, the speed-up and parallel efficiency (targets
+  1.8x at 8 cases, 1.9x at 200), the per-case CPU time, the speed-up of the critical path in
+  CPU time (this process outside the cases plus the busiest worker: what idle cores would
+  give; far less disturbed by other jobs than the wall times), and the serial CPU time with
+  the bound Amdahl's law puts on the speed-up;
 - ``--vector-env`` (only this; key ``vector_env``): env-steps per second of one Gymnasium
   environment (``SingleAxis-v0``, 20 ms actions), of N separate ones (``SyncVectorEnv``), of the
   vector environment (``PneumaticArmVectorEnv``, threads) and of it on one thread, for N in 1, 2,
@@ -399,6 +409,154 @@ def print_study(study: dict[str, Any]) -> None:
               f"{parallel['serial_fraction_cpu']:.0%} of {parallel['cpu_s']:.1f} CPU s outside them")
 
 
+SCALING_COMMAND = ["sweep", "pick_and_place", "--set", "sensors.position_noise=2e-5", "--no-plots", "--overwrite"]
+
+# ``pneumarm sweep`` (argv) traced for the scaling figures: every case's worker, wall span and CPU
+# time (run_case, wherever it runs), this process's CPU time when the backend starts running
+# the cases and when it has finished them, and at the end the command's wall and CPU time
+# (this process and its reaped workers).
+SCALING_TRACER = """
+import json, os, resource, sys, time
+started = time.time()
+log = os.environ["PNEUMARM_BENCH_TRACE"]
+from pneumarm.study import backends
+
+def record(**entry):
+    with open(log, "a") as out:
+        out.write(json.dumps(entry) + chr(10))
+
+inner_case = backends.run_case
+def run_case(*args, **kwargs):
+    t0, c0 = time.time(), time.process_time()
+    try:
+        return inner_case(*args, **kwargs)
+    finally:
+        record(pid=os.getpid(), t0=t0, t1=time.time(), cpu=time.process_time() - c0)
+run_case.__module__, run_case.__qualname__ = backends.__name__, "run_case"  # picklable by name
+backends.run_case = run_case
+
+inner_run = backends.LocalBackend.run
+def run(self, *args, **kwargs):
+    record(phase="run", at=time.time(), cpu=time.process_time())
+    try:
+        return inner_run(self, *args, **kwargs)
+    finally:
+        record(phase="ran", at=time.time(), cpu=time.process_time())
+backends.LocalBackend.run = run
+from pneumarm.cli import main
+code = main(sys.argv[1:])
+usage = [resource.getrusage(who) for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+record(started=started, ended=time.time(), cpu=sum(u.ru_utime + u.ru_stime for u in usage),
+       own_cpu=time.process_time())
+sys.exit(code)
+"""
+
+
+def _scaling_sweep(cases: int, workers: int, folder: str) -> dict[str, Any]:
+    """One traced ``pneumarm sweep pick_and_place --repeat CASES`` on ``workers``: its times, CPU and critical path.
+
+    ``critical_path_cpu_s``: the CPU time the command would take on otherwise idle cores: this
+    process's CPU time up to the first case and after the last (start-up, imports, validation,
+    forking the workers; the table) plus the busiest worker's case CPU time (with one worker,
+    the command's whole CPU time). Other jobs on the machine lengthen the wall time, not this.
+    """
+    log = Path(folder) / f"trace{workers}.jsonl"
+    log.unlink(missing_ok=True)
+    started = time.perf_counter()
+    subprocess.run([sys.executable, "-c", SCALING_TRACER, *SCALING_COMMAND, "--repeat", str(cases), "--workers",
+                    str(workers), "--out", f"{folder}/w{workers}"], check=True, capture_output=True,
+                   env={**os.environ, "PNEUMARM_BENCH_TRACE": str(log)})
+    wall = time.perf_counter() - started
+    records = [json.loads(line) for line in log.read_text().splitlines()]
+    whole = next(r for r in records if "started" in r)
+    run = next(r for r in records if r.get("phase") == "run")
+    ran = next(r for r in records if r.get("phase") == "ran")
+    tasks = [r for r in records if "t0" in r]
+    per_worker: dict[int, float] = {}
+    for task in tasks:
+        per_worker[task["pid"]] = per_worker.get(task["pid"], 0.0) + task["cpu"]
+    case_cpu = [t["cpu"] for t in tasks]
+    if workers == 1:
+        critical = whole["cpu"]
+    else:
+        critical = run["cpu"] + max(per_worker.values()) + (whole["own_cpu"] - ran["cpu"])
+    return {"cases": cases, "workers": workers, "wall_s": wall, "cpu_s": whole["cpu"],
+            "case_cpu_s": sum(case_cpu), "case_cpu_median_s": statistics.median(case_cpu),
+            "before_cases_cpu_s": run["cpu"], "after_cases_cpu_s": whole["own_cpu"] - ran["cpu"],
+            "parent_cpu_during_cases_s": ran["cpu"] - run["cpu"] if workers > 1 else 0.0,
+            "worker_case_cpu_s": sorted(per_worker.values()), "critical_path_cpu_s": critical,
+            "cases_per_hour": 3600.0 * cases / wall}
+
+
+def study_scaling(small: int, large: int, rounds: int, large_rounds: int) -> dict[str, Any]:
+    """``pneumarm sweep pick_and_place --repeat N --set sensors.position_noise=2e-5 --no-plots`` on 1 and 2 workers.
+
+    After a warm-up command, ``rounds`` rounds of ``small`` cases and ``large_rounds`` of
+    ``large`` cases, the worker counts alternating within each round (1, 2, then 2, 1 in the
+    next), each a fresh traced process (:func:`_scaling_sweep`). Per size: the medians of the
+    wall times and of their ratios (the speed-up; parallel efficiency = speed-up / 2), the
+    cases per hour, and the same speed-up from the critical path in CPU time, which the other
+    jobs on a shared machine disturb far less; the serial CPU time (outside the cases) and
+    the speed-up Amdahl's law allows from it.
+    """
+    report: dict[str, Any] = {"command": "pneumarm " + " ".join(SCALING_COMMAND) + " --repeat N --workers W",
+                              "load_average_before": list(os.getloadavg())}
+    with tempfile.TemporaryDirectory() as folder:
+        _scaling_sweep(2, 2, folder)  # warm-up: numba's cache, the file cache
+        for cases, count in ((small, rounds), (large, large_rounds)):
+            if count <= 0:
+                continue
+            runs: dict[int, list[dict[str, Any]]] = {1: [], 2: []}
+            loads = [os.getloadavg()[0]]
+            for r in range(count):
+                for workers in ((1, 2) if r % 2 == 0 else (2, 1)):
+                    runs[workers].append(_scaling_sweep(cases, workers, folder))
+                loads.append(os.getloadavg()[0])
+            wall = [a["wall_s"] / b["wall_s"] for a, b in zip(runs[1], runs[2])]
+            cpu = [a["critical_path_cpu_s"] / b["critical_path_cpu_s"] for a, b in zip(runs[1], runs[2])]
+            serial = [(a["cpu_s"] - a["case_cpu_s"]) / a["cpu_s"] for a in runs[1]]
+            s = statistics.median(serial)
+            report[str(cases)] = {
+                "cases": cases, "rounds": count, "load_average_1min": loads, "runs": runs,
+                "wall_1_s": statistics.median(r["wall_s"] for r in runs[1]),
+                "wall_2_s": statistics.median(r["wall_s"] for r in runs[2]),
+                "cases_per_hour_1": statistics.median(r["cases_per_hour"] for r in runs[1]),
+                "cases_per_hour_2": statistics.median(r["cases_per_hour"] for r in runs[2]),
+                "speedup_median": statistics.median(wall), "speedup_min": min(wall), "speedup_max": max(wall),
+                "efficiency_median": statistics.median(wall) / 2,
+                "cpu_speedup_median": statistics.median(cpu), "cpu_speedup_min": min(cpu),
+                "cpu_efficiency_median": statistics.median(cpu) / 2,
+                "case_cpu_median_s": statistics.median(r["case_cpu_median_s"] for r in runs[1] + runs[2]),
+                "cpu_1_s": statistics.median(r["cpu_s"] for r in runs[1]),
+                "cpu_2_s": statistics.median(r["cpu_s"] for r in runs[2]),
+                "serial_cpu_1_s": statistics.median(a["cpu_s"] - a["case_cpu_s"] for a in runs[1]),
+                "serial_fraction_1": s, "amdahl_speedup": 1 / (s + (1 - s) / 2)}
+    report["load_average_after"] = list(os.getloadavg())
+    return report
+
+
+def print_study_scaling(report: dict[str, Any], targets: dict[int, float]) -> None:
+    print(f"command: {report['command']} (load average before {report['load_average_before'][0]:.1f}, after "
+          f"{report['load_average_after'][0]:.1f} on {os.cpu_count()} cores)")
+    for entry in report.values():
+        if not isinstance(entry, dict):
+            continue
+        n = entry["cases"]
+        target = targets.get(n)
+        goal = f"; target >= {target}x" if target else ""
+        loads = ", ".join(f"{x:.1f}" for x in entry["load_average_1min"])
+        print(f"{n} cases ({entry['rounds']} rounds, load average {loads}):")
+        print(f"  wall: 1 worker {entry['wall_1_s']:.1f} s ({entry['cases_per_hour_1']:,.0f} cases/h), 2 workers "
+              f"{entry['wall_2_s']:.1f} s ({entry['cases_per_hour_2']:,.0f} cases/h) -> speed-up "
+              f"{entry['speedup_median']:.2f}x (min {entry['speedup_min']:.2f}, max {entry['speedup_max']:.2f}), "
+              f"parallel efficiency {entry['efficiency_median']:.2f}{goal}")
+        print(f"  CPU: per case {entry['case_cpu_median_s']:.2f} s; command 1 worker {entry['cpu_1_s']:.1f} s, "
+              f"2 workers {entry['cpu_2_s']:.1f} s; critical path -> speed-up {entry['cpu_speedup_median']:.2f}x "
+              f"(min {entry['cpu_speedup_min']:.2f}), efficiency {entry['cpu_efficiency_median']:.2f}")
+        print(f"  serial: {entry['serial_cpu_1_s']:.2f} CPU s outside the cases with 1 worker "
+              f"({entry['serial_fraction_1']:.1%}): Amdahl on 2 cores at most {entry['amdahl_speedup']:.2f}x")
+
+
 LONG_MOTION = """format = "pneumarm-motion"
 version = 1
 model = "mm2_arm"
@@ -620,11 +778,17 @@ def main() -> int:
     parser.add_argument("--vector-env", action="store_true",
                         help="only the env-steps/s of the Gymnasium environments (key vector_env)")
     parser.add_argument("--memory", action="store_true", help="only the memory figures")
+    parser.add_argument("--study-scaling", action="store_true",
+                        help="only pick_and_place studies on 1 and 2 workers (key study_scaling)")
+    parser.add_argument("--cases", type=int, default=200,
+                        help="cases of the large --study-scaling study (default 200; 0: only the 8-case one)")
     parser.add_argument("--memory-hour", action="store_true",
                         help="also the hour-long arm run's memory (key long_run_memory_1h; about 6 minutes)")
     args = parser.parse_args()
     if args.vector_env:
         return _vector_env_only(args)
+    if args.study_scaling:
+        return _study_scaling_only(args)
     rounds, steps, repeats = (3, 20000, 2) if args.quick else (9, 100000, 5)
     report: dict[str, object] = {"mujoco_version": mujoco.__version__}
     targets = {"physics_ratio_min_target": 0.8, "single_axis_rtf_target": 20.0, "arm_rtf_target": 10.0,
@@ -666,6 +830,21 @@ def main() -> int:
         print_study(study)
         report["study"] = study
     report["load_average"] = os.getloadavg()
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+SCALING_TARGETS = {8: 1.8, 200: 1.9}
+"""Speed-up on 2 workers over 1 wanted at 8 and 200 pick-and-place cases."""
+
+
+def _study_scaling_only(args: argparse.Namespace) -> int:
+    report: dict[str, Any] = {"mujoco_version": mujoco.__version__, "targets": SCALING_TARGETS}
+    scaling = study_scaling(8, args.cases, 2 if args.quick else 3, 1 if args.cases else 0)
+    print_study_scaling(scaling, SCALING_TARGETS)
+    report["study_scaling"] = scaling
     if args.json:
         args.json.write_text(json.dumps(report, indent=2) + "\n")
         print(f"wrote {args.json}")

@@ -63,7 +63,8 @@ def _unknown(key: str, known: dict[str, Any], model: PneumaticModel, controller:
     return ParameterError(f"--set {key!r}: no such key; {hint}(every key: {listing})")
 
 
-def parse_assignments(assignments: list[str], model: PneumaticModel, controller: str = "pwm_cascade"
+def parse_assignments(assignments: list[str], model: PneumaticModel, controller: str = "pwm_cascade", *,
+                      recompile: bool = True
                       ) -> tuple[PneumaticModel, dict[str, Any], dict[str, Any], dict[str, Any]]:
     """Apply ``--set`` assignments; return (model, run settings, cascade settings, controller options).
 
@@ -83,6 +84,11 @@ def parse_assignments(assignments: list[str], model: PneumaticModel, controller:
     only integers, numbers only numbers. The changes of one joint (or one settings object) are
     applied together with :func:`dataclasses.replace` at every nesting level, so their
     validation sees them all at once.
+
+    ``recompile=False`` sets actuator parameters and body masses on a copy of ``model``'s
+    compiled model instead of compiling the MJCF again, where the change allows it
+    (:meth:`~pneumarm.model.loader.PneumaticModel.repacked`); the same model, bit for
+    bit, when ``model`` is as loaded.
 
     Raises:
         ParameterError: naming the assignment and what it must be; for an unknown key, the
@@ -142,11 +148,11 @@ def parse_assignments(assignments: list[str], model: PneumaticModel, controller:
                 replaced[joint] = replace_paths(model.parameters[joint], changes)
             except ParameterError as error:  # a valve's message does not name its joint
                 raise (error if f"[{joint}]" in str(error) else ParameterError(f"joint {joint!r}: {error}")) from None
-        model = model.with_parameters(**replaced)
+        model = model.with_parameters(**replaced) if recompile else model.repacked(**replaced)
     if masses:
         from pneumarm.model.loader import with_body_masses
 
-        model = with_body_masses(model, masses)
+        model = with_body_masses(model, masses, recompile=recompile)
     if sensors:
         run["sensors"] = SensorSettings(**sensors)
     RunSettings(**run)  # their ranges checked now, naming the setting

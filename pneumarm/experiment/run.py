@@ -171,7 +171,8 @@ def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None =
                settings: RunSettings | None = None,
                progress: Callable[[float, float], None] | None = _progress, observer: Observer | None = None,
                plots: bool = True, csv: bool = False, overwrite: bool = False, time_scale: bool | None = None,
-               check_capability: bool = True, check_model: bool = True) -> RunResult:
+               check_capability: bool = True, check_model: bool = True,
+               reuse: dict[str, Any] | None = None) -> RunResult:
     """Simulate a scripted motion headless and (if ``out``) write its results.
 
     With ``out``, the folder is prepared before the simulation starts (see
@@ -202,6 +203,11 @@ def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None =
             model (one with the same joints: its joints, limits and gripper are checked as
             always); True refuses a model other than the one the motion runs on
             (:mod:`pneumarm.experiment.motion_model`).
+        reuse: A dict the caller keeps between runs on models with equal parameters, masses
+            and scene (a study worker keeps one per such model): the loaded motion and its
+            capability check are stored in it and taken from it by the next run that has the
+            same motion, settings and start, which then neither reads the file nor repeats the
+            check (about 0.1 s of the arm's pick_and_place). None: both afresh.
 
     Returns:
         The run; ``recording.status`` is "ok" or "interrupted" (Ctrl-C).
@@ -224,7 +230,13 @@ def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None =
     else:
         path = find_motion(motion)
         model = model or load_model(read_motion_model(path))
-        parsed = prepare_motion(path, model, settings, check_model=check_model)
+        loaded = (str(path.resolve()), settings.control_period, settings.settle_time, check_model)
+        if reuse is not None and reuse.get("motion_key") == loaded:
+            parsed = reuse["motion"]
+        else:
+            parsed = prepare_motion(path, model, settings, check_model=check_model)
+            if reuse is not None:
+                reuse.update(motion_key=loaded, motion=parsed)
     # A model may ship options of the cascade beyond the paper ([cascade_options] in pneumatics.toml).
     controller = controller or make_controller(DEFAULT_CONTROLLER, **cascade_options(model))
     folder = out if isinstance(out, RunFolder) else None
@@ -241,8 +253,15 @@ def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None =
             start = dict(zip(model.joints, (float(x) for x in sim.joint_positions())))
             scaled: list[dict[str, Any]] = []
             if check_capability:
-                parsed, scaled = _capable(model, parsed, start,
-                                          parsed.time_scaling if time_scale is None else time_scale)
+                scale = parsed.time_scaling if time_scale is None else time_scale
+                assessed = (parsed, start, scale)
+                if reuse is not None and reuse.get("capability_key") == assessed:
+                    parsed, kept = reuse["capability"]
+                    scaled = [dict(item) for item in kept]
+                else:
+                    parsed, scaled = _capable(model, parsed, start, scale)
+                    if reuse is not None:
+                        reuse.update(capability_key=assessed, capability=(parsed, [dict(item) for item in scaled]))
             ticks = control_periods(parsed.duration + settings.settle_time, settings.control_period)
             if folder is not None and progress is not None:
                 _announce_output(folder, ticks, settings, model, csv)

@@ -10,6 +10,7 @@ parameters into the compiled model.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import tomllib
 from dataclasses import dataclass
@@ -28,9 +29,8 @@ from pneumarm.model.joint_kind import JointKind, JointSpec
 from pneumarm.model.mjcf import describe_mujoco_error, mjcf_path
 from pneumarm.model.preflight import check_stroke_volumes
 
-__all__ = ["PneumaticModel", "available_models", "load_model", "mjcf_path", "model_folder", "models_root",
-           "replace_parameter",
-           "with_body_masses"]
+__all__ = ["PneumaticModel", "available_models", "compiled_layout", "load_model", "mjcf_path", "model_folder",
+           "models_root", "replace_parameter", "with_body_masses"]
 
 
 def models_root() -> Path:
@@ -137,6 +137,41 @@ class PneumaticModel:
         parameters = {**self.parameters, **changes}
         return _configure(self.name, self.folder, parameters, self.cascades, self.extra)
 
+    def repacked(self, **changes: ActuatorParameters) -> PneumaticModel:
+        """A copy of this compiled model with some joints' parameters replaced, without a compile.
+
+        When every change keeps the compiled layout (:func:`compiled_layout`: the activation
+        blocks), the compiled model is copied (``mj_copyModel``) and the changed actuators'
+        rows are packed into the copy; a change of layout (leakage switched on or off, another
+        thermal model) is compiled afresh (:meth:`with_parameters`). On a model as loaded both
+        give the same arrays, bit for bit (tested); re-packing skips the compile (about 50 ms
+        on the arm). Unlike :meth:`with_parameters`, whatever was changed on this compiled
+        model since it was loaded (masses, a reference state) is kept.
+        """
+        parameters = {**self.parameters, **changes}
+        if any(compiled_layout(parameters[j]) != compiled_layout(self.parameters[j]) for j in changes):
+            return self.with_parameters(**changes)
+        model = copy.copy(self.model)  # mj_copyModel
+        mjcf_name = mjcf_path(self.folder).name
+        for joint in changes:
+            if joint not in self.joints:
+                raise ParameterError(f"joint = {joint!r}: must be one of {list(self.joints)}")
+            i = self.joints.index(joint)
+            _pack_actuator(model, int(self.actuator_ids[i]), int(self.joint_ids[i]), parameters[joint], mjcf_name,
+                           joint)
+        return dataclasses.replace(self, model=model, parameters={j: parameters[j] for j in self.joints})
+
+
+def compiled_layout(params: ActuatorParameters) -> tuple[object, ...]:
+    """What of an actuator's parameters the compiled MjModel's structure depends on (:func:`_compile_spec`).
+
+    Every other parameter is packed into the actuator's rows (``actuator_dynprm``, ``gainprm``,
+    ``biasprm``, ``user``) and its joint's ``dof_frictionloss`` after compiling, so it can be
+    set on a compiled copy (:meth:`PneumaticModel.repacked`); a change of this layout needs a
+    compile.
+    """
+    return (params.thermal_model, params.leakage.active, params.activation_size)
+
 
 def _compile(mjcf: Path, parameters: dict[str, ActuatorParameters]) -> mujoco.MjModel:
     """Compile ``mjcf`` through ``mujoco.MjSpec`` with the pneumatic actuators' extension room.
@@ -188,6 +223,20 @@ def _compile_spec(mjcf: Path, parameters: dict[str, ActuatorParameters]) -> mujo
     return spec.compile()
 
 
+def _pack_actuator(model: mujoco.MjModel, aid: int, jid: int, params: ActuatorParameters, mjcf_name: str,
+                   joint: str) -> None:
+    """Check the chamber volumes and write ``params`` into actuator ``aid``'s rows and its joint's friction."""
+    gear = float(model.actuator_gear[aid, 0])
+    if gear not in (1.0, -1.0):
+        raise ParameterError(f"{mjcf_name}: actuator {joint!r}: gear = {gear!r}: must be 1 or -1")
+    check_stroke_volumes(model, jid, params, gear)
+    dyn, gain, bias = pack_parameters(params, gear, params.atmospheric_pressure, params.supply_temperature)
+    model.actuator_dynprm[aid], model.actuator_gainprm[aid], model.actuator_biasprm[aid] = dyn, gain, bias
+    model.actuator_user[aid, :activation.USER_SIZE] = pack_user(params)
+    # The break-away level: MuJoCo's stick-slip holds up to s Fs (the per-run friction scale s).
+    model.dof_frictionloss[model.jnt_dofadr[jid]] = params.friction.scale * params.stiction_friction
+
+
 def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters],
                cascades: dict[str, CascadeSettings], extra: dict[str, object]) -> PneumaticModel:
     mjcf = mjcf_path(folder)
@@ -210,15 +259,7 @@ def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters
         if (model.actuator_trntype[aid] != mujoco.mjtTrn.mjTRN_JOINT
                 or mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, jid) != joint):
             raise ParameterError(f"{where}: must drive joint {joint!r} directly")
-        gear = float(model.actuator_gear[aid, 0])
-        if gear not in (1.0, -1.0):
-            raise ParameterError(f"{where}: gear = {gear!r}: must be 1 or -1")
-        check_stroke_volumes(model, jid, params, gear)
-        dyn, gain, bias = pack_parameters(params, gear, params.atmospheric_pressure, params.supply_temperature)
-        model.actuator_dynprm[aid], model.actuator_gainprm[aid], model.actuator_biasprm[aid] = dyn, gain, bias
-        model.actuator_user[aid, :activation.USER_SIZE] = pack_user(params)
-        # The break-away level: MuJoCo's stick-slip holds up to s Fs (the per-run friction scale s).
-        model.dof_frictionloss[model.jnt_dofadr[jid]] = params.friction.scale * params.stiction_friction
+        _pack_actuator(model, aid, jid, params, mjcf.name, joint)
         rows.append((aid, jid, joint))
     rows.sort()
     joints = tuple(r[2] for r in rows)
@@ -268,8 +309,8 @@ def replace_parameter(model: PneumaticModel, joint: str, **changes: Any) -> Pneu
     return model.with_parameters(**{joint: dataclasses.replace(model.parameters[joint], **changes)})
 
 
-def with_body_masses(model: PneumaticModel, masses: dict[str, object]) -> PneumaticModel:
-    """A freshly compiled copy with the mass of some bodies changed (a payload, a heavier link).
+def with_body_masses(model: PneumaticModel, masses: dict[str, object], *, recompile: bool = True) -> PneumaticModel:
+    """A copy with the mass of some bodies changed (a payload, a heavier link).
 
     Each body keeps its shape and centre of mass: its rotational inertia scales with its mass
     (uniform density), and MuJoCo's derived constants are recomputed (``mj_setConst``), so the
@@ -278,12 +319,14 @@ def with_body_masses(model: PneumaticModel, masses: dict[str, object]) -> Pneuma
     Args:
         model: The model to copy.
         masses: New mass by MJCF body name in [kg], > 0.
+        recompile: True: start from a fresh compile of the MJCF; False: from a copy of
+            ``model``'s compiled model (the same on an unmodified model, without the compile).
 
     Raises:
         ParameterError: for an unknown body (listing the bodies) or a mass that is not > 0.
     """
-    copy = model.with_parameters()
-    m = copy.model
+    changed = model.with_parameters() if recompile else model.repacked()
+    m = changed.model
     for body, mass in masses.items():
         bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
         if bid <= 0:
@@ -297,4 +340,4 @@ def with_body_masses(model: PneumaticModel, masses: dict[str, object]) -> Pneuma
         m.body_inertia[bid] *= float(mass) / m.body_mass[bid]
         m.body_mass[bid] = float(mass)
     mujoco.mj_setConst(m, mujoco.MjData(m))
-    return copy
+    return changed

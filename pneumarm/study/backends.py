@@ -129,8 +129,10 @@ class LocalBackend:
         self.prepare_plots = plots
         if self.workers > 1 and self._pool is None:
             if (self.start_method or ("fork" if _can_fork() else "forkserver")) == "fork":
-                import pandas  # noqa: F401  (the parent's table and the workers' plots need it: import it once)
-
+                if plots:  # the workers' plots need it: imported once, before the fork
+                    import pandas  # noqa: F401
+                # Without plots only this process writes tables: it imports pandas and pyarrow
+                # while the workers run their first cases, off the study's serial part.
                 for model in models:
                     try:
                         warm_up(model)

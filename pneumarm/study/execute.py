@@ -1,8 +1,17 @@
 """Running one study case, in whatever process runs it, and turning the result into table rows.
 
 Each process keeps the models it has loaded (:func:`base_model`) and gives every case a fresh
-copy (``mj_copyModel``, no recompilation unless the case changes actuator parameters), so a
-case never sees what an earlier one changed (time step, reference state, masses).
+copy (``mj_copyModel``), so a case never sees what an earlier one changed (time step,
+reference state, masses). A case's actuator parameters and body masses are set on that copy
+(its actuator rows re-packed, ``mj_setConst`` after masses): no compile, unless a change alters
+the compiled layout (leakage switched on or off, another thermal model,
+:func:`pneumarm.model.loader.compiled_layout`), which is compiled afresh. Every other key (run
+settings, sensors, controller settings and options) never touches the model.
+
+A worker stays warm between cases: for the last few models it ran (equal parameters and
+masses), it keeps the loaded motion and its capability check (:func:`run_case` hands them to
+``run_motion(reuse=...)``), so the next case on such a model neither reads the motion file nor
+checks it again. Results are the same bit for bit as a fresh process's (tested).
 
 Rows: one per move and joint for a motion, one per case for a step protocol; a failed case is
 one row with its status and message. Columns are described in ``docs/study-format.md``.
@@ -23,10 +32,15 @@ from pneumarm.errors import ControllerError, ParameterError, PneumarmError, Simu
 from pneumarm.study.spec import Case
 from pneumarm.study.target import STEP_DURATION, STEP_JOINT, Target
 
-__all__ = ["Prepared", "base_model", "prepare", "run_case", "validate", "validate_target", "warm_up"]
+__all__ = ["WARM_MODELS", "Prepared", "base_model", "prepare", "run_case", "validate", "validate_target", "warm_state",
+           "warm_up"]
 
 _MODELS: dict[str, Any] = {}
 _SCALAR = (bool, int, float, str, type(None))
+_WARM: list[tuple[tuple[Any, ...], dict[str, Any]]] = []
+"""(model fingerprint, what ``run_motion`` keeps for that model), the most recent last."""
+WARM_MODELS = 8
+"""Models whose motions and capability checks a worker keeps (a grid's cases come interleaved)."""
 
 
 def base_model(name: str) -> Any:
@@ -63,7 +77,7 @@ def prepare(case: Case) -> Prepared:
     from pneumarm.experiment.run import RunSettings
 
     model, run, cascades, options = parse_assignments(list(case.assignments), _fresh(case.target.model),
-                                                      case.controller)
+                                                      case.controller, recompile=False)
     options.update(dict(case.controller_options))
     if case.controller == "pwm_cascade":  # the model's shipped cascade options, as `pneumarm run` uses
         from pneumarm.experiment.run import cascade_options
@@ -71,6 +85,25 @@ def prepare(case: Case) -> Prepared:
         options = {**cascade_options(model), **options}
     controller = make_configured_controller(case.controller, options, cascades, model.cascades)
     return Prepared(model=model, controller=controller, settings=RunSettings(**run))
+
+
+def _fingerprint(model: Any) -> tuple[Any, ...]:
+    """Everything of a case's model that parse_assignments can change: its parameters and body masses."""
+    m = model.model
+    return (model.name, str(model.folder), tuple(model.parameters.items()), m.body_mass.tobytes(),
+            m.body_inertia.tobytes())
+
+
+def warm_state(model: Any) -> dict[str, Any]:
+    """What this process keeps for runs on ``model`` (a dict for ``run_motion(reuse=...)``)."""
+    key = _fingerprint(model)
+    for index, (known, kept) in enumerate(_WARM):
+        if known == key:
+            _WARM.append(_WARM.pop(index))
+            return kept
+    _WARM.append((key, {}))
+    del _WARM[:-WARM_MODELS]
+    return _WARM[-1][1]
 
 
 def _describe(case: Case) -> str:
@@ -267,7 +300,7 @@ def run_case(case: Case, runs: str | None = None) -> list[dict[str, Any]]:
             # A folder already there is what an attempt cut short left (a finished case is never rerun).
             result = run_motion(case.target.runnable, out, controller=p.controller, model=p.model, settings=s,
                                 progress=None, plots=out is not None, overwrite=True,
-                                check_model=not case.target.retargeted)
+                                check_model=not case.target.retargeted, reuse=warm_state(p.model))
         if result.recording.interrupted:
             raise KeyboardInterrupt
         # A run whose health check failed returns its partial recording flagged "diverged"

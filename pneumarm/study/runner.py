@@ -128,8 +128,15 @@ def _run(study: Study, runner: Any, cases: list[Case], pending: list[Case], fold
     for target in {c.target.fingerprint: c.target for c in pending}.values():
         validate_target(target)
     _check_params(study, pending)
+    validated: set[str] = set()
     for case in pending:
-        validate(case)
+        # A repeat differs from its first run only by the seed the study drew (valid by
+        # construction), which nothing checked here depends on: validated once.
+        same = repr((case.target.fingerprint, case.controller, case.controller_options,
+                     case.assignments[:-1] if case.seed is not None else case.assignments))
+        if same not in validated:
+            validate(case)
+            validated.add(same)
     _check_repeats(study, pending)
     if len(pending) > 1:
         # Local workers are forked now, from this process with the models loaded and validated.
