@@ -455,10 +455,12 @@ sys.exit(code)
 def _scaling_sweep(cases: int, workers: int, folder: str) -> dict[str, Any]:
     """One traced ``pneumarm sweep pick_and_place --repeat CASES`` on ``workers``: its times, CPU and critical path.
 
-    ``critical_path_cpu_s``: the CPU time the command would take on otherwise idle cores: this
-    process's CPU time up to the first case and after the last (start-up, imports, validation,
-    forking the workers; the table) plus the busiest worker's case CPU time (with one worker,
-    the command's whole CPU time). Other jobs on the machine lengthen the wall time, not this.
+    ``critical_path_cpu_s``: the time the command would take on ``workers`` otherwise idle
+    cores, from CPU times: this process's CPU time up to the first case and after the last
+    (start-up, imports, validation, forking the workers; the table) plus, for the cases, the
+    busiest worker's case CPU time or, if longer, all case CPU time and this process's own
+    meanwhile (writing each case's rows) shared over the cores (with one worker, the command's
+    whole CPU time). Other jobs on the machine lengthen the wall time, not this.
     """
     log = Path(folder) / f"trace{workers}.jsonl"
     log.unlink(missing_ok=True)
@@ -479,7 +481,8 @@ def _scaling_sweep(cases: int, workers: int, folder: str) -> dict[str, Any]:
     if workers == 1:
         critical = whole["cpu"]
     else:
-        critical = run["cpu"] + max(per_worker.values()) + (whole["own_cpu"] - ran["cpu"])
+        shared = (sum(case_cpu) + ran["cpu"] - run["cpu"]) / workers
+        critical = run["cpu"] + max(max(per_worker.values()), shared) + (whole["own_cpu"] - ran["cpu"])
     return {"cases": cases, "workers": workers, "wall_s": wall, "cpu_s": whole["cpu"],
             "case_cpu_s": sum(case_cpu), "case_cpu_median_s": statistics.median(case_cpu),
             "before_cases_cpu_s": run["cpu"], "after_cases_cpu_s": whole["own_cpu"] - ran["cpu"],

@@ -312,8 +312,11 @@ class _Without(logging.Filter):
         return not record.getMessage().startswith(self.prefix)
 
 
-def _ray_case(case: Case, runs: str | None) -> list[dict[str, Any]]:
-    return run_case(case, runs)
+def _ray_case(case: Case, runs: str | None) -> tuple[list[dict[str, Any]], str]:
+    """The case's rows and the ID of the Ray node that ran it (a Ray worker process stays warm between cases)."""
+    import ray
+
+    return run_case(case, runs), ray.get_runtime_context().get_node_id()
 
 
 class RayBackend:
@@ -339,6 +342,8 @@ class RayBackend:
             _probe(address)
         self.address = address
         self.workers = workers
+        self.nodes: dict[str, int] = {}
+        """Cases run by each Ray node (by node ID) in the last :meth:`run`."""
 
     def start(self, models: Sequence[str] = (), plots: bool = False) -> None:
         """Nothing to start ahead (Ray starts in :meth:`run`)."""
@@ -364,13 +369,16 @@ class RayBackend:
             started = True
         remote = ray.remote(num_cpus=1, max_retries=3)(_ray_case)
         refs: dict[Any, Case] = {}
+        self.nodes = {}
         try:
             refs = {remote.remote(case, runs): case for case in cases}
             while refs:
                 done, _ = ray.wait(list(refs), num_returns=1)
                 for ref in done:
                     case = refs.pop(ref)
-                    on_result(case, ray.get(ref))
+                    rows, node = ray.get(ref)
+                    self.nodes[node] = self.nodes.get(node, 0) + 1
+                    on_result(case, rows)
         finally:
             for ref in refs:
                 ray.cancel(ref, force=True)
