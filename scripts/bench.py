@@ -528,6 +528,8 @@ def study_scaling(small: int, large: int, rounds: int, large_rounds: int) -> dic
                 "speedup_median": statistics.median(wall), "speedup_min": min(wall), "speedup_max": max(wall),
                 "efficiency_median": statistics.median(wall) / 2,
                 "cpu_speedup_median": statistics.median(cpu), "cpu_speedup_min": min(cpu),
+                "idle_cases_per_hour_1": 3600.0 * cases / statistics.median(r["critical_path_cpu_s"] for r in runs[1]),
+                "idle_cases_per_hour_2": 3600.0 * cases / statistics.median(r["critical_path_cpu_s"] for r in runs[2]),
                 "cpu_efficiency_median": statistics.median(cpu) / 2,
                 "case_cpu_median_s": statistics.median(r["case_cpu_median_s"] for r in runs[1] + runs[2]),
                 "cpu_1_s": statistics.median(r["cpu_s"] for r in runs[1]),
@@ -555,7 +557,8 @@ def print_study_scaling(report: dict[str, Any], targets: dict[int, float]) -> No
               f"parallel efficiency {entry['efficiency_median']:.2f}{goal}")
         print(f"  CPU: per case {entry['case_cpu_median_s']:.2f} s; command 1 worker {entry['cpu_1_s']:.1f} s, "
               f"2 workers {entry['cpu_2_s']:.1f} s; critical path -> speed-up {entry['cpu_speedup_median']:.2f}x "
-              f"(min {entry['cpu_speedup_min']:.2f}), efficiency {entry['cpu_efficiency_median']:.2f}")
+              f"(min {entry['cpu_speedup_min']:.2f}), efficiency {entry['cpu_efficiency_median']:.2f}; on idle cores "
+              f"{entry['idle_cases_per_hour_1']:,.0f} cases/h on 1 worker, {entry['idle_cases_per_hour_2']:,.0f} on 2")
         print(f"  serial: {entry['serial_cpu_1_s']:.2f} CPU s outside the cases with 1 worker "
               f"({entry['serial_fraction_1']:.1%}): Amdahl on 2 cores at most {entry['amdahl_speedup']:.2f}x")
 
