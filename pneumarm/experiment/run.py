@@ -230,7 +230,9 @@ def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None =
     else:
         path = find_motion(motion)
         model = model or load_model(read_motion_model(path))
-        loaded = (str(path.resolve()), settings.control_period, settings.settle_time, check_model)
+        state = path.stat()  # an edited file is read again
+        loaded = (str(path.resolve()), state.st_mtime_ns, state.st_size, settings.control_period,
+                  settings.settle_time, check_model)
         if reuse is not None and reuse.get("motion_key") == loaded:
             parsed = reuse["motion"]
         else:

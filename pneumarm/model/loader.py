@@ -148,14 +148,15 @@ class PneumaticModel:
         on the arm). Unlike :meth:`with_parameters`, whatever was changed on this compiled
         model since it was loaded (masses, a reference state) is kept.
         """
+        unknown = [j for j in changes if j not in self.joints]
+        if unknown:
+            raise ParameterError(f"joint = {unknown[0]!r}: must be one of {list(self.joints)}")
         parameters = {**self.parameters, **changes}
         if any(compiled_layout(parameters[j]) != compiled_layout(self.parameters[j]) for j in changes):
             return self.with_parameters(**changes)
         model = copy.copy(self.model)  # mj_copyModel
         mjcf_name = mjcf_path(self.folder).name
         for joint in changes:
-            if joint not in self.joints:
-                raise ParameterError(f"joint = {joint!r}: must be one of {list(self.joints)}")
             i = self.joints.index(joint)
             _pack_actuator(model, int(self.actuator_ids[i]), int(self.joint_ids[i]), parameters[joint], mjcf_name,
                            joint)

@@ -84,3 +84,10 @@ def test_a_chamber_volume_refused_on_a_compile_is_refused_in_place(arm: Pneumati
         parse_assignments(["extend.reference_position=0.19"], arm, recompile=False)
     assert str(in_place.value) == str(compiled.value)
     assert "chamber 1 volume" in str(in_place.value)  # refused by the pack's stroke-volume check
+
+
+def test_an_unknown_joint_is_refused_naming_the_joints(arm: PneumaticModel) -> None:
+    from pneumarm.errors import ParameterError
+
+    with pytest.raises(ParameterError, match=r"joint = 'elbow': must be one of \['"):
+        arm.repacked(elbow=arm.parameters["extend"])

@@ -69,6 +69,11 @@ def test_a_case_after_another_on_a_warm_worker_equals_it_on_a_fresh_one(
     assert table_rows(warm) == table_rows(fresh)
     run_case(first_again)  # a repeat (another seed) on the same model: kept as well
     assert len(checks) == 1 and len(loads) == 1
+    motion = Path(first.target.path)
+    motion.write_text(SHORT.replace("duration_s = 0.3", "duration_s = 0.4"))  # an edited file is read again
+    longer = run_case(first)
+    assert len(checks) == 2 and len(loads) == 2
+    assert longer[0]["simulated_time_s"] > fresh[0]["simulated_time_s"]
 
 
 def test_a_case_model_is_the_freshly_compiled_one_after_other_cases_ran(tmp_path: Path, cold: None) -> None:
