@@ -13,6 +13,7 @@ Layout of ``DIR``:
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import shutil
@@ -47,6 +48,9 @@ class StudyFolder:
         self.cases = self.root / "cases"
         self.runs = self.root / "runs"
         self.plots = self.root / "plots"
+        # The rows committed through this object as their files give them back: the table at
+        # the end of a study then reads only the files of cases finished before.
+        self._committed: dict[str, Any] = {}
 
     def check(self) -> None:
         """Refuse a folder that is a file, cannot be created or is not writable (nothing is created).
@@ -73,6 +77,7 @@ class StudyFolder:
         """Delete everything a study writes (``--overwrite``), nothing else."""
         for folder in (self.cases, self.runs, self.plots):
             shutil.rmtree(folder, ignore_errors=True)
+        self._committed.clear()
         for name in (RESULTS, "study.json"):
             (self.root / name).unlink(missing_ok=True)
 
@@ -94,8 +99,11 @@ class StudyFolder:
         import pandas as pd
 
         self.cases.mkdir(parents=True, exist_ok=True)
-        frame = pd.DataFrame(rows)
-        _atomic_write(self.cases / f"{key}.parquet", lambda stream: frame.to_parquet(stream, index=False))
+        data = pd.DataFrame(rows).to_parquet(None, index=False)
+        _atomic_write(self.cases / f"{key}.parquet", lambda stream: stream.write(data))
+        # Read back from the same bytes (the dtypes a file gives), now while the workers run,
+        # not all at once when the study ends.
+        self._committed[key] = pd.read_parquet(io.BytesIO(data))
 
     def write_definition(self, definition: dict[str, Any], keys: list[str]) -> None:
         self.root.mkdir(parents=True, exist_ok=True)
@@ -114,7 +122,8 @@ class StudyFolder:
         """The rows of the finished cases among ``keys``, in that order, as a DataFrame."""
         import pandas as pd
 
-        frames = [pd.read_parquet(self.cases / f"{k}.parquet") for k in keys if (self.cases / f"{k}.parquet").is_file()]
+        frames = [self._committed[k] if k in self._committed else pd.read_parquet(self.cases / f"{k}.parquet")
+                  for k in keys if k in self._committed or (self.cases / f"{k}.parquet").is_file()]
         if not frames:
             return pd.DataFrame()
         columns = list(dict.fromkeys(c for f in frames for c in f.columns))
