@@ -66,7 +66,8 @@ def _unknown(key: str, known: dict[str, Any], model: PneumaticModel, controller:
     return ParameterError(f"--set {key!r}: no such key; {hint}(every key: {listing})")
 
 
-def parse_assignments(assignments: list[str], model: PneumaticModel, controller: str = "pwm_cascade"
+def parse_assignments(assignments: list[str], model: PneumaticModel, controller: str = "pwm_cascade", *,
+                      recompile: bool = True
                       ) -> tuple[PneumaticModel, dict[str, Any], dict[str, Any], dict[str, Any]]:
     """Apply ``--set`` assignments; return (model, run settings, cascade settings, controller options).
 
@@ -88,6 +89,11 @@ def parse_assignments(assignments: list[str], model: PneumaticModel, controller:
     only integers, numbers only numbers. The changes of one joint (or one settings object) are
     applied together with :func:`dataclasses.replace` at every nesting level, so their
     validation sees them all at once.
+
+    ``recompile=False`` sets actuator parameters and body masses on a copy of ``model``'s
+    compiled model instead of compiling the MJCF again, where the change allows it
+    (:meth:`~pneumarm.model.loader.PneumaticModel.repacked`); the same model, bit for
+    bit, when ``model`` is as loaded.
 
     Raises:
         ParameterError: naming the assignment and what it must be; for an unknown key, the
@@ -158,11 +164,14 @@ def parse_assignments(assignments: list[str], model: PneumaticModel, controller:
             except ParameterError as error:
                 raise ParameterError(f"supplies.{name}: {error}") from None
         # Together: a member's supply_pressure and its supply's set point are checked as a pair.
-        model = model.with_changes(parameters=replaced, supplies=supplies)
+        if recompile or supplies:
+            model = model.with_changes(parameters=replaced, supplies=supplies)
+        else:
+            model = model.repacked(**replaced)
     if masses:
         from pneumarm.model.loader import with_body_masses
 
-        model = with_body_masses(model, masses)
+        model = with_body_masses(model, masses, recompile=recompile)
     if sensors:
         run["sensors"] = SensorSettings(**sensors)
     RunSettings(**run)  # their ranges checked now, naming the setting
