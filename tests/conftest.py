@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+import sys
 import tomllib
 from importlib import metadata
 from pathlib import Path
@@ -17,6 +18,10 @@ from pneumarm.model.loader import PneumaticModel, load_model
 # pneumarm's pytest tools; installed, the pytest11 entry point registers them under this same
 # name (and pytest then skips this line), from a source checkout this line does.
 pytest_plugins = ["pneumarm.testing"]
+
+# The open-loop test controllers (ConstantDuty, ...) live in tests/actuator/test_bridge.py and
+# other stages import them: make that folder importable whichever tests are selected.
+sys.path.insert(0, str(Path(__file__).resolve().parent / "actuator"))
 
 
 def pytest_report_header() -> str:
