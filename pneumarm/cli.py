@@ -407,19 +407,27 @@ def _loudness_options(parser: argparse.ArgumentParser, dest: str, default: Any) 
                           help="also debug messages on stderr")
 
 
+def _log_model(args: argparse.Namespace) -> str:
+    """``--model``, or the model a pneumarm run folder given as the log names."""
+    if args.model is not None:
+        return str(args.model)
+    summary = Path(args.log) / "summary.json"
+    if not summary.is_file():
+        raise ParameterError(f"{args.log}: --model is required (only a pneumarm run folder names its model)")
+    import json
+
+    model = json.loads(summary.read_text(encoding="utf-8")).get("model")
+    if not isinstance(model, str):
+        raise ParameterError(f"{summary}: names no model; pass --model")
+    return model
+
+
 def _compare(args: argparse.Namespace) -> int:
     from pneumarm.experiment.comparison import compare_log
     from pneumarm.experiment.measured_log import parse_columns, read_log
     from pneumarm.model.loader import load_model
 
-    name = args.model
-    if name is None:  # a run folder names its model
-        summary = Path(args.log) / "summary.json"
-        if not summary.is_file():
-            raise ParameterError(f"{args.log}: --model is required (only a pneumarm run folder names its model)")
-        import json
-
-        name = json.loads(summary.read_text(encoding="utf-8")).get("model")
+    name = _log_model(args)
     model = load_model(name)
     model, run_changes, cascades, options = parse_assignments(_assignments(args, model, args.controller), model,
                                                               args.controller)
@@ -453,14 +461,7 @@ def _identify(args: argparse.Namespace) -> int:
     from pneumarm.model.loader import load_model
     from pneumarm.study.identification import IDENTIFICATION_FILE, identify, parse_fit, write_identification
 
-    name = args.model
-    if name is None:  # a run folder names its model
-        summary = Path(args.log) / "summary.json"
-        if not summary.is_file():
-            raise ParameterError(f"{args.log}: --model is required (only a pneumarm run folder names its model)")
-        import json
-
-        name = json.loads(summary.read_text(encoding="utf-8")).get("model")
+    name = _log_model(args)
     folder = Path(args.out)
     if folder.exists() and not folder.is_dir():
         raise ParameterError(f"output folder {str(folder)!r}: is a file")

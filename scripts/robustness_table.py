@@ -60,6 +60,8 @@ def _one_folder(folder: Path) -> tuple[Any, list[str], dict[str, str]]:
         slide_mm=cases[slide].max(axis=1) * 1e3 if slide else math.nan,
         hinge_deg=cases[hinge].max(axis=1) * 180.0 / math.pi if hinge else math.nan,
         air_g=cases["air_consumed_kg"] * 1e3,
+        # the lowest pressure of the shared supply over the run (NaN on fixed supplies)
+        supply_kpa=cases["supply_min_pressure_Pa"] * 1e-3 if "supply_min_pressure_Pa" in cases else math.nan,
         controller=cases["controller"].map(lambda c: _label(c, definition.get("controller_options", {}))))
     study = Study(targets=definition["targets"], controllers=definition["controllers"],
                   random={k: tuple(v) for k, v in definition["random"].items()},
@@ -80,7 +82,8 @@ def _one_folder(folder: Path) -> tuple[Any, list[str], dict[str, str]]:
 
 def robustness_summary(*folders: str | Path) -> list[dict[str, Any]]:
     """Per controller: ``controller``, ``cases``, ``not_ok`` (did not finish), ``passed`` (share in [0, 1]),
-    and median/worst of ``slide_mm``, ``hinge_deg``, ``air_g``, ``switches`` (over the finished cases)."""
+    and median/worst of ``slide_mm``, ``hinge_deg``, ``air_g``, ``switches`` and ``supply_kpa`` (the shared
+    supply's lowest pressure; its worst is the minimum) over the finished cases."""
     cases, _, _ = _per_case([Path(f) for f in folders])
     rows = []
     for controller, group in cases.groupby("controller", sort=False):
@@ -92,6 +95,9 @@ def robustness_summary(*folders: str | Path) -> list[dict[str, Any]]:
             values = done[column].astype(float)
             row[f"{name}_median"] = float(values.median()) if len(values) else math.nan
             row[f"{name}_worst"] = float(values.max()) if len(values) else math.nan
+        supply = done["supply_kpa"].astype(float).dropna()  # its worst is the lowest
+        row["supply_kpa_median"] = float(supply.median()) if len(supply) else math.nan
+        row["supply_kpa_worst"] = float(supply.min()) if len(supply) else math.nan
         rows.append(row)
     return rows
 
@@ -106,13 +112,13 @@ def _pair(row: dict[str, Any], name: str, digits: str) -> str:
 def markdown(rows: list[dict[str, Any]]) -> str:
     """The summary as a Markdown table (median / worst per column)."""
     lines = ["| controller | cases | passes `--check` | worst slide error mm | worst hinge error deg | air g | "
-             "valve switches |", "|---|---:|---:|---:|---:|---:|---:|",
-             "| (median / worst over the cases) | | | | | | |"]
+             "valve switches | lowest supply kPa |", "|---|---:|---:|---:|---:|---:|---:|---:|",
+             "| (median / worst over the cases) | | | | | | | |"]
     for r in rows:
         failed = f" ({r['not_ok']} did not finish)" if r["not_ok"] else ""
         lines.append(f"| {r['controller']} | {r['cases']}{failed} | {100 * r['passed']:.0f} % | "
                      f"{_pair(r, 'slide_mm', '.3g')} | {_pair(r, 'hinge_deg', '.3g')} | {_pair(r, 'air_g', '.1f')} | "
-                     f"{_pair(r, 'switches', '.0f')} |")
+                     f"{_pair(r, 'switches', '.0f')} | {_pair(r, 'supply_kpa', '.0f')} |")
     return "\n".join(lines)
 
 

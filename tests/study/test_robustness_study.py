@@ -102,7 +102,8 @@ def test_the_study_runs_and_its_table_and_plots_follow_the_check(tmp_path: Path,
     assert cases["check_passed"].dtype == bool and (cases["check_failures"] == 0).tolist() == list(
         cases["check_passed"])
     rows = robustness_table.robustness_summary(tmp_path / "study")
-    assert [r["controller"] for r in rows] == ["pwm_cascade dead_time_compensation=true", "sliding_mode"]
+    assert [r["controller"] for r in rows] == [
+        "pwm_cascade dead_time_compensation=true supply_compensation=true", "sliding_mode"]
     for r in rows:
         mine = cases[cases["controller"] == r["controller"].split()[0]]
         assert r["cases"] == 2 and r["passed"] == mine["check_passed"].mean()
@@ -110,8 +111,10 @@ def test_the_study_runs_and_its_table_and_plots_follow_the_check(tmp_path: Path,
         assert math.isclose(r["air_g_median"], mine["air_consumed_kg"].median() * 1e3)
         worst = table[(table["controller"] == r["controller"].split()[0]) & (table["unit"] == "m")]["error"].abs().max()
         assert math.isclose(r["slide_mm_worst"], worst * 1e3)
+        assert math.isclose(r["supply_kpa_worst"], mine["supply_min_pressure_Pa"].min() * 1e-3)  # on the line
     text = robustness_table.markdown(rows)
-    assert "| pwm_cascade dead_time_compensation=true | 2 |" in text and "| sliding_mode | 2 |" in text
+    assert "| pwm_cascade dead_time_compensation=true supply_compensation=true | 2 |" in text
+    assert "| sliding_mode | 2 |" in text and "lowest supply kPa" in text
     plots = robustness_table.write_plots(tmp_path / "study", out=tmp_path / "plots")
     assert {p.name for p in plots} == {"robustness_check.png", "robustness_errors.png"}
     assert all(p.stat().st_size > 0 for p in plots)
