@@ -351,15 +351,11 @@ class PwmCascadeController:
         return {j: settings[j].filter_cutoff for j in plant.joints if j in settings}
 
     def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
-        settings = self.settings if self.settings is not None else plant.cascades
-        missing = [j for j in plant.joints if j not in settings]
-        if missing:
-            raise ParameterError(f"PwmCascadeController.settings: no settings for joints {missing}")
+        s = plant.cascade_settings(self.settings, "PwmCascadeController")
         unknown = sorted(set(self.inertia_override) - set(plant.joints))
         if unknown:
             raise ParameterError(f"PwmCascadeController.inertia: unknown joints {unknown}; "
                                  f"allowed: {list(plant.joints)}")
-        s = [settings[j] for j in plant.joints]
         prm = [plant.parameters[j] for j in plant.joints]
         gains = [outer_loop_gains(c.natural_frequency, c.damping_ratio) for c in s]
         self.k_x = np.array([g[0] for g in gains])

@@ -76,11 +76,7 @@ class TwoPressureCascadeController:
         return {j: settings[j].filter_cutoff for j in plant.joints if j in settings}
 
     def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
-        settings = self.settings if self.settings is not None else plant.cascades
-        missing = [j for j in plant.joints if j not in settings]
-        if missing:
-            raise ParameterError(f"{type(self).__name__}.settings: no settings for joints {missing}")
-        s = [settings[j] for j in plant.joints]
+        s = plant.cascade_settings(self.settings, type(self).__name__)
         prm = [plant.parameters[j] for j in plant.joints]
         gains = [outer_loop_gains(c.natural_frequency, c.damping_ratio) for c in s]
         self.k_x = np.array([g[0] for g in gains])

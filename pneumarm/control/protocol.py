@@ -87,6 +87,18 @@ class Plant:
         """The circuit of joint number ``j``."""
         return self.circuits[j] if j < len(self.circuits) else "paper"
 
+    def cascade_settings(self, settings: dict[str, CascadeSettings] | None, owner: str) -> list[CascadeSettings]:
+        """A cascade's settings in joint order: ``settings`` if given, else the model's shipped ones.
+
+        Raises:
+            ParameterError: naming ``owner.settings`` and the joints that have none.
+        """
+        chosen = self.cascades if settings is None else settings
+        missing = [j for j in self.joints if j not in chosen]
+        if missing:
+            raise ParameterError(f"{owner}.settings: no settings for joints {missing}")
+        return [chosen[j] for j in self.joints]
+
 
 @dataclass
 class Measurement:

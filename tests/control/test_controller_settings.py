@@ -87,3 +87,15 @@ def test_the_pwm_cascade_keeps_its_controllers_tables() -> None:
 
     model = load_model("single_axis")
     assert controller_settings(PwmCascadeController, model) == model.cascades
+
+
+@pytest.mark.parametrize("spec, owner", [("pwm_cascade", "PwmCascadeController"),
+                                         ("two_pressure_cascade", "TwoPressureCascadeController"),
+                                         ("hold", "HoldController")])
+def test_cascade_settings_missing_a_joint_name_the_controller_and_joints(spec: str, owner: str) -> None:
+    model = load_model("mm2_arm")
+    partial = {j: model.cascades[j] for j in ("lift", "extend")}
+    controller = make_controller(spec, settings=partial)
+    with pytest.raises(ParameterError, match=rf"{owner}\.settings: no settings for joints "
+                                            r"\['base_yaw', 'wrist_roll', 'gripper'\]"):
+        Simulator(model, controller).reset()
