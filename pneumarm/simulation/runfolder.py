@@ -58,6 +58,7 @@ class RunFolder:
         self.written: list[str] = []
         self._lock_fd: int | None = lock_fd
         self._temporaries: set[Path] = set()
+        self._created: list[Path] = []
 
     @classmethod
     def check(cls, path: str | Path, *, overwrite: bool = False) -> None:
@@ -68,14 +69,7 @@ class RunFolder:
         Raises:
             ParameterError: as :meth:`open`.
         """
-        folder = Path(path)
-        # The folders this check creates: removed again (if still empty), so a command refused
-        # later (a bad parameter, a bad motion) leaves no empty output folder behind.
-        created = [p for p in (folder, *folder.parents) if not p.exists()]
-        cls.open(folder, overwrite=overwrite, remove_earlier=False).close()
-        for made in created:  # deepest first; rmdir refuses a folder that holds anything
-            with contextlib.suppress(OSError):
-                made.rmdir()
+        cls.open(path, overwrite=overwrite, remove_earlier=False).close()
 
     @classmethod
     def open(cls, path: str | Path, *, overwrite: bool = False, remove_earlier: bool = True) -> RunFolder:
@@ -93,12 +87,14 @@ class RunFolder:
         folder = Path(path)
         if folder.exists() and not folder.is_dir():
             raise ParameterError(f"output folder {str(folder)!r}: exists and is not a folder")
+        created = [p for p in (folder, *folder.parents) if not p.exists()]
         try:
             folder.mkdir(parents=True, exist_ok=True)
         except OSError as error:
             raise ParameterError(f"output folder {str(folder)!r}: cannot be created: "
                                  f"{error.strerror or error}") from None
         self = cls(folder, _lock(folder))
+        self._created = created
         try:
             self._probe()
             earlier = self.earlier_run_files()
@@ -187,7 +183,10 @@ class RunFolder:
 
     # --- lifecycle -----------------------------------------------------------------------------
     def close(self) -> None:
-        """Remove leftover temporary files and release the lock (idempotent)."""
+        """Remove leftover temporary files and release the lock (idempotent).
+
+        If no file was written, the folders :meth:`open` created go too.
+        """
         for path in list(self._temporaries):
             with contextlib.suppress(OSError):
                 path.unlink(missing_ok=True)
@@ -198,6 +197,12 @@ class RunFolder:
             with contextlib.suppress(OSError):
                 (self.path / LOCK_NAME).unlink()
             os.close(fd)
+        # A run refused or stopped before it wrote a file (a bad parameter, a failed pre-flight
+        # check) leaves none of the folders it created behind.
+        for made in self._created if not self.written else ():
+            with contextlib.suppress(OSError):  # deepest first; rmdir refuses a folder that holds anything
+                made.rmdir()
+        self._created = []
 
     def __enter__(self) -> RunFolder:
         return self

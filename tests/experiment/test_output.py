@@ -81,6 +81,19 @@ def test_a_refused_run_leaves_no_output_folder_behind(tmp_path: Path, capsys: py
     assert existing.is_dir()  # a folder the user made stays
 
 
+def test_a_run_refused_by_the_simulator_leaves_no_output_folder_behind(tmp_path: Path,
+                                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    # The pre-flight stiffness check runs when the simulator is built, after the folder is open.
+    out = tmp_path / "new" / "run"
+    assert main(["run", "step_25mm", "--out", str(out), "--set", "extend.dead_volume=1e-8"]) == 2
+    assert "largest stable timestep" in capsys.readouterr().err
+    assert not (tmp_path / "new").exists()
+    existing = tmp_path / "mine"
+    existing.mkdir()
+    assert main(["run", "step_25mm", "--out", str(existing), "--set", "extend.dead_volume=1e-8"]) == 2
+    assert existing.is_dir() and not any(existing.iterdir())  # the user's folder stays, with no lock left
+
+
 def test_used_folder_is_refused_and_overwrite_removes_only_run_files(tmp_path: Path, no_simulation: None,
                                                                      capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "run"
