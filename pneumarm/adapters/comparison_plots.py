@@ -27,6 +27,59 @@ if TYPE_CHECKING:
 __all__ = ["plot_comparison", "plot_identification"]
 
 
+_SIGNALS = (("position", "position"), ("p1", "chamber-1 pressure"))
+"""The rows of the overlay and residual grids: signal name and label."""
+
+
+def _signal_grid(log: MeasuredLog, replays: list[tuple[Replay, str, str]], model: PneumaticModel, path: Path,
+                 title: str, *, residual: bool) -> Path:
+    """One figure: a column per joint, position and chamber-1 pressure, measured against ``replays``.
+
+    ``replays`` holds (replay, colour, label); with ``residual`` each is drawn as simulated minus
+    measured at the log's samples, else over the measured signal (and the logged command).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    joints = model.joints
+    fig, axes = plt.subplots(2, len(joints), figsize=(8 + 3 * (len(joints) - 1), 6), sharex=True, squeeze=False)
+    for i, (joint, kind) in enumerate(zip(joints, (str(k) for k in model.joint_kinds))):
+        scale, unit = display_unit("m" if kind == "slide" else "rad")
+        for row, (signal, label) in enumerate(_SIGNALS):
+            factor, shown = (scale, unit) if signal == "position" else (1e-3, "kPa")
+            ax = axes[row][i]
+            if row == 0:
+                ax.set_title(joint, fontsize=9)
+            if row == 1:
+                ax.set_xlabel("time [s]")
+            if not log.has(signal, joint):
+                ax.text(0.5, 0.5, f"no measured {label}", ha="center", va="center", transform=ax.transAxes)
+                continue
+            measured = log.signal(signal, joint)
+            ok = np.isfinite(measured)
+            if residual:
+                for replay, color, what in replays:
+                    ax.plot(log.time[ok], (replay.at(signal, joint, log.time[ok]) - measured[ok]) * factor, lw=0.8,
+                            color=color, label=what)
+                ax.axhline(0.0, color="0.6", lw=0.6)
+            else:
+                ax.plot(log.time[ok], measured[ok] * factor, lw=0.8, color="C0", label="measured")
+                for replay, color, what in replays:
+                    ax.plot(replay.time, replay.signals[signal][joint] * factor, lw=0.8, color=color, ls="--",
+                            label=what)
+                if signal == "position" and log.has("command", joint):
+                    ax.plot(log.time, log.signal("command", joint) * factor, lw=0.6, color="0.5", label="command")
+            ax.legend(fontsize=7, loc="best")
+            ax.set_ylabel(f"{'simulated - measured ' if residual else ''}{label} [{shown}]", fontsize=8)
+    fig.suptitle(("residuals: " if residual else "") + title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def plot_comparison(log: MeasuredLog, replay: Replay, result: dict[str, Any], model: PneumaticModel,
                     out: Path) -> list[Path]:
     """Write the comparison's plots into ``out``; return their paths."""
@@ -36,46 +89,13 @@ def plot_comparison(log: MeasuredLog, replay: Replay, result: dict[str, Any], mo
     import matplotlib.pyplot as plt
 
     joints = model.joints
-    kinds = [str(k) for k in model.joint_kinds]
-    written: list[Path] = []
     title = f"{Path(log.source).name} vs {model.name} ({replay.mode} loop replay)"
     if replay.mode == "pressure":
         title = f"{Path(log.source).name} vs {model.name} (pressure replay, measured position imposed)"
-    for name, residual in (("overlay.png", False), ("residuals.png", True)):
-        fig, axes = plt.subplots(2, len(joints), figsize=(8 + 3 * (len(joints) - 1), 6), sharex=True, squeeze=False)
-        for i, (joint, kind) in enumerate(zip(joints, kinds)):
-            scale, unit = display_unit("m" if kind == "slide" else "rad")
-            for row, (signal, label, factor, shown) in enumerate((("position", "position", scale, unit),
-                                                                  ("p1", "chamber-1 pressure", 1e-3, "kPa"))):
-                ax = axes[row][i]
-                if log.has(signal, joint):
-                    measured = log.signal(signal, joint)
-                    ok = np.isfinite(measured)
-                    simulated = replay.at(signal, joint, log.time[ok])
-                    if residual:
-                        ax.plot(log.time[ok], (simulated - measured[ok]) * factor, lw=0.8, color="C3")
-                        ax.axhline(0.0, color="0.6", lw=0.6)
-                    else:
-                        ax.plot(log.time[ok], measured[ok] * factor, lw=0.8, label="measured", color="C0")
-                        ax.plot(replay.time, replay.signals[signal][joint] * factor, lw=0.8, label="simulated",
-                                color="C1", ls="--")
-                        if signal == "position" and log.has("command", joint):
-                            ax.plot(log.time, log.signal("command", joint) * factor, lw=0.6, color="0.5",
-                                    label="command")
-                        ax.legend(fontsize=7, loc="best")
-                else:
-                    ax.text(0.5, 0.5, f"no measured {label}", ha="center", va="center", transform=ax.transAxes)
-                what = "simulated - measured " if residual else ""
-                ax.set_ylabel(f"{what}{label} [{shown}]", fontsize=8)
-                if row == 0:
-                    ax.set_title(joint, fontsize=9)
-                if row == 1:
-                    ax.set_xlabel("time [s]")
-        fig.suptitle(("residuals: " if residual else "") + title, fontsize=10)
-        fig.tight_layout()
-        fig.savefig(out / name, dpi=110)
-        plt.close(fig)
-        written.append(out / name)
+    simulated = [(replay, "C1", "simulated")]
+    written = [_signal_grid(log, simulated, model, out / "overlay.png", title, residual=False),
+               _signal_grid(log, [(replay, "C3", "simulated - measured")], model, out / "residuals.png", title,
+                            residual=True)]
     steps = [(j, s) for j in joints for s in result["joints"][j]["steps"]]
     if steps:
         fig, ax = plt.subplots(figsize=(7, 5))
@@ -112,47 +132,7 @@ def plot_identification(log: MeasuredLog, before: Replay, after: Replay, model: 
     ``identification_overlay.png``: measured, nominal and fitted position and chamber-1 pressure
     per joint; ``identification_residuals.png``: their residuals, simulated minus measured.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    joints = model.joints
-    kinds = [str(k) for k in model.joint_kinds]
-    written: list[Path] = []
-    for name, residual in (("identification_overlay.png", False), ("identification_residuals.png", True)):
-        fig, axes = plt.subplots(2, len(joints), figsize=(8 + 3 * (len(joints) - 1), 6), sharex=True, squeeze=False)
-        for i, (joint, kind) in enumerate(zip(joints, kinds)):
-            scale, unit = display_unit("m" if kind == "slide" else "rad")
-            for row, (signal, label, factor, shown) in enumerate((("position", "position", scale, unit),
-                                                                  ("p1", "chamber-1 pressure", 1e-3, "kPa"))):
-                ax = axes[row][i]
-                if not log.has(signal, joint):
-                    ax.text(0.5, 0.5, f"no measured {label}", ha="center", va="center", transform=ax.transAxes)
-                    continue
-                measured = log.signal(signal, joint)
-                ok = np.isfinite(measured)
-                if not residual:
-                    ax.plot(log.time[ok], measured[ok] * factor, lw=0.8, color="C0", label="measured")
-                for replay, color, what in ((before, "C3", "nominal"), (after, "C2", "fitted")):
-                    if residual:
-                        ax.plot(log.time[ok], (replay.at(signal, joint, log.time[ok]) - measured[ok]) * factor, lw=0.8,
-                                color=color, label=what)
-                    else:
-                        ax.plot(replay.time, replay.signals[signal][joint] * factor, lw=0.8, color=color, ls="--",
-                                label=what)
-                if residual:
-                    ax.axhline(0.0, color="0.6", lw=0.6)
-                ax.legend(fontsize=7, loc="best")
-                ax.set_ylabel(f"{'simulated - measured ' if residual else ''}{label} [{shown}]", fontsize=8)
-                if row == 0:
-                    ax.set_title(joint, fontsize=9)
-                if row == 1:
-                    ax.set_xlabel("time [s]")
-        fig.suptitle(f"{'residuals: ' if residual else ''}{Path(log.source).name} vs {model.name}, nominal and "
-                     f"fitted ({after.mode} replay)", fontsize=10)
-        fig.tight_layout()
-        fig.savefig(out / name, dpi=110)
-        plt.close(fig)
-        written.append(out / name)
-    return written
+    title = f"{Path(log.source).name} vs {model.name}, nominal and fitted ({after.mode} replay)"
+    fits = [(before, "C3", "nominal"), (after, "C2", "fitted")]
+    return [_signal_grid(log, fits, model, out / f"identification_{kind}.png", title, residual=kind == "residuals")
+            for kind in ("overlay", "residuals")]
