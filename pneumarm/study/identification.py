@@ -224,6 +224,23 @@ INITIAL = "initial."
 log's first sample, ``initial.<joint>.position`` and ``initial.<joint>.p1``."""
 
 
+def _offset_bounds(log: MeasuredLog, model: PneumaticModel, joint: str, signal: str, spread: float
+                   ) -> tuple[float, float]:
+    """Bounds of an initial-state offset: +-``spread``, kept where the replay's start stays in the joint's range.
+
+    A log that starts at an end stop (the single axis's retracted end) would otherwise put half
+    the trials' start outside the joint, which the simulator refuses.
+    """
+    if signal != "position":
+        return -spread, spread
+    values = log.signal(signal, joint)
+    first = float(values[np.flatnonzero(np.isfinite(values))[0]])
+    low, high = next((s.lower, s.upper) for s in model.joint_specs() if s.name == joint)  # +-inf if unlimited
+    if not low <= first <= high:  # outside the joint: the nominal replay refuses it with the reason
+        return -spread, spread
+    return max(-spread, low - first), min(spread, high - first)
+
+
 def _trial_assignments(job: _Job, values: Sequence[float]) -> list[str]:
     out = list(job.assignments)
     for key, value in zip(job.fit, values):
@@ -496,11 +513,15 @@ def identify(log: MeasuredLog, model: str, fit: Sequence[FitKey], *, assignments
                 levels[signal][joint] = max(noise_level(log.signal(signal, joint)), NOISE_FLOOR[signal])
     user = len(fit)
     if initial_state:  # the replay starts from the first sample: its noise would drift an open loop
+        from pneumarm.study.execute import base_model
+
+        loaded = base_model(model)
         for joint in log.joints:
             for signal in ("position", "p1"):
                 if log.has(signal, joint) and (signal == "p1" or any(m != "pressure" for m in modes)):
                     spread = 10.0 * levels[signal][joint]
-                    fit += (FitKey(keys=(f"{INITIAL}{joint}.{signal}",), low=-spread, high=spread, initial=0.0,
+                    low, high = _offset_bounds(log, loaded, joint, signal, spread)
+                    fit += (FitKey(keys=(f"{INITIAL}{joint}.{signal}",), low=low, high=high, initial=0.0,
                                    unit="Pa" if signal == "p1" else "m or rad"),)
     jobs = [_Job(log=log, model=model, assignments=tuple(assignments), fit=fit, mode=m, controller=controller,
                  controller_options=tuple(sorted((controller_options or {}).items())), noise=levels) for m in modes]

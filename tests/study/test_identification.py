@@ -299,3 +299,20 @@ def test_a_log_of_the_independent_reference_implementation_is_identified(tmp_pat
                            ("extend.dead_volume", 0.15), (FRICTION, 0.15)):
         assert abs(errors[key]) < tolerance, (key, errors)
     assert result["fit"]["pressure_rms_pa"] < 6e3
+
+
+@pytest.mark.parametrize("first, expected", [(0.0, (0.0, 1e-4)), (0.2, (-1e-4, 0.0)), (0.1, (-1e-4, 1e-4)),
+                                             (0.19995, (-1e-4, 5e-5))])
+def test_initial_position_offsets_keep_the_start_inside_the_joint(shipped, clean, tmp_path, first,  # type: ignore[no-untyped-def]
+                                                                  expected) -> None:
+    """A log that starts at an end stop: no trial starts outside the joint (the simulator refuses those)."""
+    from pneumarm.study.identification import _offset_bounds
+
+    frame = clean.drop(columns=["valve"]).copy()
+    frame["position_m"] = frame.position_m - frame.position_m.iloc[0] + first
+    path = tmp_path / "log.csv"
+    frame.to_csv(path, index=False)
+    log = read_log(path, shipped)
+    low, high = _offset_bounds(log, shipped, "extend", "position", 1e-4)
+    assert low == pytest.approx(expected[0], abs=1e-12) and high == pytest.approx(expected[1], abs=1e-12)
+    assert _offset_bounds(log, shipped, "extend", "p1", 400.0) == (-400.0, 400.0)
