@@ -19,6 +19,8 @@ Prints, for each model (single_axis, mm2_arm):
   ``closed_loop.native_to_physics_ratio_median`` (target >= 0.9), the Python loop's
   ``closed_loop.python_real_time_factor_median`` and the ratios' medians; the same native ratio
   from the process's CPU time (``native_to_physics_cpu_ratio_*``) is less disturbed by other jobs;
+  and the same again with every physics extension on for both (key ``closed_loop_features``,
+  target >= 0.9);
 - the peak resident memory of a 60 s simulated run in a fresh process (target < 300 MB);
 - the study speed-up of the local backend (key ``study``; ``--study``: only this): the
   16-case single-axis sweep as whole ``pneumarm sweep`` commands with ``--workers 1`` and with
@@ -217,7 +219,7 @@ def closed_loop_motion(motion: str, repeats: int) -> dict[str, float]:
             "real_time_factor_min": min(factors), "control_period_s": 1e-3}
 
 
-def _timed_closed_loop(model_name: str, compiled: bool, simulated: float) -> tuple[float, float]:
+def _timed_closed_loop(model: PneumaticModel, compiled: bool, simulated: float) -> tuple[float, float]:
     """Real-time factors (wall time, CPU time) of ``Simulator.run`` alone on the model's benchmark motion.
 
     The set-up is not timed.
@@ -226,8 +228,7 @@ def _timed_closed_loop(model_name: str, compiled: bool, simulated: float) -> tup
     ``pick_and_place`` with its cascade options and its contact monitor sampled every period (as
     ``run_motion``).
     """
-    model = load_model(model_name)
-    if model_name == "single_axis":
+    if model.name == "single_axis":
         params = model.parameters["extend"]
         with Simulator(model, PwmCascadeController()) as sim:
             sim.reset({"extend": MID_POSITION}, {"extend": operating_pressure(params)}, hold_preset=True)
@@ -248,13 +249,18 @@ def _timed_closed_loop(model_name: str, compiled: bool, simulated: float) -> tup
         return simulated / (time.perf_counter() - started), simulated / (time.process_time() - cpu)
 
 
-def closed_loop_against_physics(model_name: str, rounds: int, simulated: float) -> dict[str, float]:
-    """Native and Python closed loops against the physics alone, timed in alternating rounds."""
-    pneumatic = load_model(model_name).model
+def closed_loop_against_physics(model_name: str, rounds: int, simulated: float, *, features: bool = False
+                                ) -> dict[str, float]:
+    """Native and Python closed loops against the physics alone, timed in alternating rounds.
+
+    ``features``: the model with every physics extension on (:func:`with_every_feature`) for both.
+    """
+    loaded = with_every_feature(load_model(model_name)) if features else load_model(model_name)
+    pneumatic = loaded.model
     duties, _ = holding_controls(model_name, motor_twin(model_name))
     steps = round(simulated / pneumatic.opt.timestep)
     for compiled in (True, False):
-        _timed_closed_loop(model_name, compiled, 0.05)  # compile / load the kernels
+        _timed_closed_loop(loaded, compiled, 0.05)  # compile / load the kernels
     physics, native, python = [], [], []
     physics_cpu, native_cpu = [], []
     CallbackDispatcher.acquire()
@@ -263,10 +269,10 @@ def closed_loop_against_physics(model_name: str, rounds: int, simulated: float) 
             wall, cpu = _physics_rates(pneumatic, duties, steps)
             physics.append(wall * pneumatic.opt.timestep)
             physics_cpu.append(cpu * pneumatic.opt.timestep)
-            wall, cpu = _timed_closed_loop(model_name, True, simulated)
+            wall, cpu = _timed_closed_loop(loaded, True, simulated)
             native.append(wall)
             native_cpu.append(cpu)
-            python.append(_timed_closed_loop(model_name, False, simulated)[0])
+            python.append(_timed_closed_loop(loaded, False, simulated)[0])
     finally:
         CallbackDispatcher.release()
     native_ratio = [n / p for n, p in zip(native, physics)]
@@ -920,6 +926,14 @@ def _speed(name: str, entry: dict[str, object], args: argparse.Namespace, rounds
           f"{ratios['native_to_physics_cpu_ratio_median']:.2f}")
     loop.update(ratios)
     entry["closed_loop"] = loop
+    featured = closed_loop_against_physics(name, rounds, 1.0 if args.quick else 3.0, features=True)
+    print(f"closed loop vs physics alone, every physics feature on: native "
+          f"{featured['native_real_time_factor_median']:.1f}x, physics "
+          f"{featured['physics_real_time_factor_median']:.1f}x "
+          f"-> native/physics {featured['native_to_physics_ratio_median']:.2f} (min "
+          f"{featured['native_to_physics_ratio_min']:.2f}; target >= 0.9); in CPU time "
+          f"{featured['native_to_physics_cpu_ratio_median']:.2f}")
+    entry["closed_loop_features"] = featured
 
 
 if __name__ == "__main__":
