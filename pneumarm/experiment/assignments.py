@@ -182,7 +182,8 @@ def parse_options(assignments: list[str]) -> dict[str, Any]:
     """Controller constructor options from ``--controller-option NAME=VALUE`` items.
 
     The names are checked later, against the controller's constructor
-    (:mod:`pneumarm.control.registry`).
+    (:mod:`pneumarm.control.registry`). A value with commas is a list
+    (``load_compensation=lift,extend``).
     """
     options: dict[str, Any] = {}
     for item in assignments:
@@ -190,5 +191,5 @@ def parse_options(assignments: list[str]) -> dict[str, Any]:
         if not sep or not name.isidentifier():
             raise ParameterError(f"--controller-option {item!r}: must be NAME=VALUE with NAME a keyword "
                                  "of the controller's constructor")
-        options[name] = number_or_text(text)
+        options[name] = [number_or_text(part) for part in text.split(",")] if "," in text else number_or_text(text)
     return options

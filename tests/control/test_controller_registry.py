@@ -12,7 +12,12 @@ from pathlib import Path
 
 import pytest
 
-from pneumarm.control.registry import available_controllers, make_configured_controller, resolve_controller
+from pneumarm.control.registry import (
+    available_controllers,
+    make_configured_controller,
+    make_controller,
+    resolve_controller,
+)
 from pneumarm.errors import ParameterError
 from pneumarm.model.loader import load_model
 
@@ -169,3 +174,12 @@ def test_two_packages_claiming_one_name_is_an_error(user_package: dict[str, str]
     listed = pneumarm(env, "list")
     assert listed.returncode == 2
     assert "'proportional_duty' is registered twice" in listed.stderr
+
+
+def test_a_controller_option_with_commas_is_a_list() -> None:
+    from pneumarm.experiment.assignments import parse_options
+
+    assert parse_options(["load_compensation=lift,extend", "gain=60", "mode=fast"]) == {
+        "load_compensation": ["lift", "extend"], "gain": 60, "mode": "fast"}
+    controller = make_controller("pwm_cascade", **parse_options(["load_compensation=lift,extend"]))
+    assert controller.load_compensation == ("lift", "extend")  # type: ignore[attr-defined]
