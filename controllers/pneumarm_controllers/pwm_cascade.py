@@ -100,9 +100,10 @@ places the command's edges on its grid, which shortens a gap by up to one step).
 def delivered_open_time(params: ActuatorParameters, width: float) -> float:
     """The fill port's open time [s] (integral of the spool opening) of one isolated pulse of ``width`` [s].
 
-    The joint's ``valve_dynamics`` set the spool law (pneumarm.physics.spool, integrated in closed form).
+    The joint's ``valve_dynamics`` set the spool law (pneumarm.physics.spool, integrated in closed form), with a
+    tube's transport delay on its dead times (``spool_dynamics``).
     """
-    dynamics = params.valve_dynamics
+    dynamics = params.spool_dynamics
     law = spool.LAW_LAG if dynamics.law == "lag" else spool.LAW_LINEAR
     times = (dynamics.opening_dead_time, dynamics.closing_dead_time, dynamics.opening_time, dynamics.closing_time)
     # One period long enough for the pulse, the closing dead time and ten closing strokes.
@@ -121,7 +122,7 @@ def dead_time_table(parameters: Sequence[ActuatorParameters]) -> np.ndarray:
     """The compensation's constants (rows COMP_*) for each joint's parameters (off without valve dynamics)."""
     table = np.zeros((9, len(parameters)))
     for j, params in enumerate(parameters):
-        dynamics = params.valve_dynamics
+        dynamics = params.spool_dynamics  # a tube's delay adds to the dead times
         if not dynamics.active:
             continue
         period = params.pwm_period

@@ -6,6 +6,7 @@ A pneumatic actuator keeps its chamber state in its ``data.act`` slice (``actdim
     energy balance:       [m_net (kg), m_supply (kg), T1 (K), p1 (Pa)]         actdim 4
     + leakage:            [m_net, m_supply, (T1,) m_seal (kg), m_vent (kg), p1]   actdim + 2
     + valve dynamics:     [..., (leakage,) x (-), command (-), pending (s), p1]    actdim + 3
+      (or a tube: its transport delay is the spool's dead time)
     + proportional spool: [..., x (-), p1]                                  actdim + 1
 
 m_net is the net mass into chamber 1, m_supply the mass drawn from the supplies (air use),
@@ -49,6 +50,9 @@ so the kernel tests one slot per feature and a feature at its neutral setting ru
     26-31   circuit             the chamber's valve circuit (0: the paper's), its valve's rest
                                 position, the proportional spool's bandwidth, overlap, leakage and
                                 act slot
+    32-35   tube                law (0 off, 1 on), laminar and turbulent coefficients of the line's
+                                resistance, its crossover p_in^2 - p_out^2 (the tube's volume is
+                                lumped into the dead volume, its delay into the valve-dynamics block)
 
 A joint whose circuit gives chamber 2 its own pressure (every circuit but the paper's) gets a
 second pneumatic actuator on the same joint with the opposite gear, ``<joint>.chamber2``
@@ -74,24 +78,25 @@ from __future__ import annotations
 
 __all__ = ["BIAS_D2", "BIAS_HA", "BIAS_K", "BIAS_KN", "BIAS_P4", "BIAS_PS2", "BIAS_PWM_EDGES", "BIAS_RC",
            "BIAS_STICTION_EXCESS", "BIAS_STICTION_VELOCITY", "CHAMBER2_SUFFIX", "CIRCUIT_CODES", "CIRCUIT_PAPER",
-           "DYN_D1", "DYN_GAMMA", "DYN_LREF", "DYN_N", "DYN_P_REF", "DYN_R", "DYN_TAG", "DYN_THERMAL",
-           "DYN_T_REF", "DYN_V0", "EDGES_EXACT", "EDGES_STEP", "FRICTION_OFF", "FRICTION_VARYING", "GAIN_PERIOD",
-           "GAIN_PS1", "GAIN_TS", "GAIN_VALVE", "GAIN_VALVE_FIRST", "LEAKAGE_LAMINAR", "LEAKAGE_OFF",
-           "LEAKAGE_ORIFICE", "LEAKAGE_SLOTS", "NET_MASS", "PNEUMATIC_TAG", "RESERVOIR_DELIVERED",
-           "RESERVOIR_DRAWN", "RESERVOIR_PRESSURE", "RESERVOIR_SIZE", "REST_CLOSED", "REST_EXHAUST", "SEAL_MASS",
-           "SPOOL_COMMAND", "SPOOL_OPENING", "SPOOL_PENDING", "SPOOL_SLOTS", "SUPPLY_BAND", "SUPPLY_FLOW_LIMIT",
-           "SUPPLY_GAS_CONSTANT", "SUPPLY_MASS", "SUPPLY_MEMBER", "SUPPLY_OWN", "SUPPLY_SET_PRESSURE",
-           "SUPPLY_TAG", "SUPPLY_TEMPERATURE", "SUPPLY_VOLUME", "TEMPERATURE", "THERMAL_ENERGY",
-           "THERMAL_POLYTROPIC", "USER_CIRCUIT", "USER_CIRCUIT_ACT", "USER_CIRCUIT_BANDWIDTH",
-           "USER_CIRCUIT_LEAKAGE", "USER_CIRCUIT_OVERLAP", "USER_CIRCUIT_REST", "USER_FRICTION",
-           "USER_FRICTION_BREAKAWAY", "USER_FRICTION_DELTA", "USER_FRICTION_EXCESS", "USER_FRICTION_P1",
-           "USER_FRICTION_P2", "USER_FRICTION_SLIDING", "USER_FRICTION_VELOCITY", "USER_FRICTION_VISCOUS",
-           "USER_LAYOUT", "USER_LEAK", "USER_LEAK_ACT", "USER_LEAK_SEAL", "USER_LEAK_VENT", "USER_SIZE",
-           "USER_SUPPLY", "USER_SUPPLY_ACT", "USER_SUPPLY_ACTUATOR", "USER_TAG", "USER_VALVE_DYN",
-           "USER_VALVE_DYN_ACT", "USER_VALVE_DYN_CLOSE_DEAD", "USER_VALVE_DYN_CLOSE_TRAVEL",
-           "USER_VALVE_DYN_LEAK", "USER_VALVE_DYN_OPEN_DEAD", "USER_VALVE_DYN_OPEN_TRAVEL", "VALVE_DYNAMICS_LAG",
-           "VALVE_DYNAMICS_LINEAR", "VALVE_DYNAMICS_OFF", "VALVE_DYNAMICS_SLOTS", "VALVE_SLOTS", "VENT_MASS",
-           "activation_size", "leakage_slot", "pressure_slot", "spool_slot", "valve_dynamics_slot"]
+           "DYN_D1", "DYN_GAMMA", "DYN_LREF", "DYN_N", "DYN_P_REF", "DYN_R", "DYN_TAG", "DYN_THERMAL", "DYN_T_REF",
+           "DYN_V0", "EDGES_EXACT", "EDGES_STEP", "FRICTION_OFF", "FRICTION_VARYING", "GAIN_PERIOD", "GAIN_PS1",
+           "GAIN_TS", "GAIN_VALVE", "GAIN_VALVE_FIRST", "LEAKAGE_LAMINAR", "LEAKAGE_OFF", "LEAKAGE_ORIFICE",
+           "LEAKAGE_SLOTS", "NET_MASS", "PNEUMATIC_TAG", "RESERVOIR_DELIVERED", "RESERVOIR_DRAWN",
+           "RESERVOIR_PRESSURE", "RESERVOIR_SIZE", "REST_CLOSED", "REST_EXHAUST", "SEAL_MASS", "SPOOL_COMMAND",
+           "SPOOL_OPENING", "SPOOL_PENDING", "SPOOL_SLOTS", "SUPPLY_BAND", "SUPPLY_FLOW_LIMIT",
+           "SUPPLY_GAS_CONSTANT", "SUPPLY_MASS", "SUPPLY_MEMBER", "SUPPLY_OWN", "SUPPLY_SET_PRESSURE", "SUPPLY_TAG",
+           "SUPPLY_TEMPERATURE", "SUPPLY_VOLUME", "TEMPERATURE", "THERMAL_ENERGY", "THERMAL_POLYTROPIC", "TUBE_OFF",
+           "TUBE_ON", "USER_CIRCUIT", "USER_CIRCUIT_ACT", "USER_CIRCUIT_BANDWIDTH", "USER_CIRCUIT_LEAKAGE",
+           "USER_CIRCUIT_OVERLAP", "USER_CIRCUIT_REST", "USER_FRICTION", "USER_FRICTION_BREAKAWAY",
+           "USER_FRICTION_DELTA", "USER_FRICTION_EXCESS", "USER_FRICTION_P1", "USER_FRICTION_P2",
+           "USER_FRICTION_SLIDING", "USER_FRICTION_VELOCITY", "USER_FRICTION_VISCOUS", "USER_LAYOUT", "USER_LEAK",
+           "USER_LEAK_ACT", "USER_LEAK_SEAL", "USER_LEAK_VENT", "USER_SIZE", "USER_SUPPLY", "USER_SUPPLY_ACT",
+           "USER_SUPPLY_ACTUATOR", "USER_TAG", "USER_TUBE", "USER_TUBE_CROSSOVER", "USER_TUBE_LAMINAR",
+           "USER_TUBE_TURBULENT", "USER_VALVE_DYN", "USER_VALVE_DYN_ACT", "USER_VALVE_DYN_CLOSE_DEAD",
+           "USER_VALVE_DYN_CLOSE_TRAVEL", "USER_VALVE_DYN_LEAK", "USER_VALVE_DYN_OPEN_DEAD",
+           "USER_VALVE_DYN_OPEN_TRAVEL", "VALVE_DYNAMICS_LAG", "VALVE_DYNAMICS_LINEAR", "VALVE_DYNAMICS_OFF",
+           "VALVE_DYNAMICS_SLOTS", "VALVE_SLOTS", "VENT_MASS", "activation_size", "leakage_slot", "pressure_slot",
+           "spool_slot", "valve_dynamics_slot"]
 
 NET_MASS = 0
 """Slot of the net mass into chamber 1 [kg]."""
@@ -180,7 +185,7 @@ EDGES_STEP, EDGES_EXACT = 0.0, 1.0
 """Codes of ``ActuatorParameters.pwm_edges`` in ``biasprm[BIAS_PWM_EDGES]`` ("step", "exact")."""
 
 # user (actuator_user): the extensions; see the module docstring for the blocks.
-USER_SIZE = 32
+USER_SIZE = 36
 """``nuser_actuator`` of a model pneumarm loads."""
 USER_LAYOUT = 1.0
 """Marker in ``actuator_user[:, USER_TAG]``: the row follows this layout."""
@@ -216,6 +221,13 @@ REST_EXHAUST, REST_CLOSED = 0.0, 1.0
 """Codes of a valve's rest position (its PWM off): chamber to exhaust, or every port closed."""
 CHAMBER2_SUFFIX = ".chamber2"
 """Name suffix of the actuator of chamber 2 a circuit with two pressures adds to a joint."""
+
+# Tube (slots 32-35): law (TUBE_ON: a line between the valve and chamber 1), the coefficients of its
+# resistance p_in^2 - p_out^2 = a T mdot (laminar, a [Pa^2 s/(kg K)]) and = b T mdot^1.75 (turbulent,
+# b [Pa^2 s^1.75/(kg^1.75 K)]) at the inlet gas temperature T [K], and the crossover
+# (p_in^2 - p_out^2)/T [Pa^2/K] where the two meet (docs/physics.md, "Tubes").
+USER_TUBE, USER_TUBE_LAMINAR, USER_TUBE_TURBULENT, USER_TUBE_CROSSOVER = range(32, 36)
+TUBE_OFF, TUBE_ON = 0.0, 1.0
 
 # Shared supply: membership (SUPPLY_OWN: the joint's own fixed supply at its supply_pressure;
 # SUPPLY_MEMBER: its valve is fed by a reservoir through the joint's own regulator), the absolute act

@@ -104,6 +104,8 @@ from pneumarm.actuator.activation import (
     TEMPERATURE,
     THERMAL_ENERGY,
     THERMAL_POLYTROPIC,
+    TUBE_OFF,
+    TUBE_ON,
     USER_CIRCUIT,
     USER_CIRCUIT_ACT,
     USER_CIRCUIT_BANDWIDTH,
@@ -128,6 +130,10 @@ from pneumarm.actuator.activation import (
     USER_SUPPLY,
     USER_SUPPLY_ACT,
     USER_TAG,
+    USER_TUBE,
+    USER_TUBE_CROSSOVER,
+    USER_TUBE_LAMINAR,
+    USER_TUBE_TURBULENT,
     USER_VALVE_DYN,
     USER_VALVE_DYN_ACT,
     USER_VALVE_DYN_CLOSE_DEAD,
@@ -151,10 +157,12 @@ from pneumarm.errors import ParameterError
 from pneumarm.physics import pneumatics as phys
 from pneumarm.physics import spool
 from pneumarm.physics.pwm import open_fraction, valve_is_open
+from pneumarm.physics.tube import tube_coefficients, tube_mass_flow
 
 __all__ = ["GAIN_PS1", "PNEUMATIC_TAG", "VALVE_MASS_FLOWS_MODELS", "CallbackDispatcher", "actuator_bias",
            "actuator_derivatives", "derivatives_kernel", "friction_bias", "member_draw", "member_supply_pressure",
-           "pack_parameters", "pack_supply", "pack_user", "reservoir_draw", "reservoir_rates", "valve_mass_flows"]
+           "pack_parameters", "pack_supply", "pack_user", "reservoir_draw", "reservoir_rates", "series_kernel",
+           "valve_mass_flows"]
 
 # The slot names are defined once in pneumarm.actuator.activation; they stay importable from here
 # (GAIN_PS1: the simulator's supply-pressure faults).
@@ -180,7 +188,7 @@ def pack_parameters(params: ActuatorParameters, gear: float, reference_pressure:
     dyn[DYN_TAG] = PNEUMATIC_TAG
     dyn[DYN_THERMAL] = THERMAL_ENERGY if params.thermal_model == "energy" else THERMAL_POLYTROPIC
     dyn[DYN_D1] = params.controlled_displacement
-    dyn[DYN_V0] = params.dead_volume
+    dyn[DYN_V0] = params.lumped_dead_volume  # a tube's volume is lumped with chamber 1
     dyn[DYN_LREF] = gear * params.reference_position
     dyn[DYN_N] = params.polytropic_exponent
     dyn[DYN_GAMMA] = params.heat_capacity_ratio
@@ -212,8 +220,9 @@ def pack_parameters(params: ActuatorParameters, gear: float, reference_pressure:
 def pack_user(params: ActuatorParameters) -> np.ndarray:
     """Return the actuator's user row (``actuator_user``, :data:`pneumarm.actuator.activation.USER_SIZE` slots).
 
-    Every extension (leakage, varying friction, valve dynamics) is off, code 0, unless the parameters turn it on;
-    the slots are defined in :mod:`pneumarm.actuator.activation`.
+    Every extension (leakage, varying friction, valve dynamics, tube) is off, code 0, unless the parameters turn
+    it on; the slots are defined in :mod:`pneumarm.actuator.activation`. A tube's transport delay is packed as
+    part of the valve's dead times (:attr:`ActuatorParameters.spool_dynamics`).
     """
     user = np.zeros(USER_SIZE)
     user[USER_TAG] = USER_LAYOUT
@@ -235,7 +244,7 @@ def pack_user(params: ActuatorParameters) -> np.ndarray:
         user[USER_FRICTION_VISCOUS] = s * friction.viscous
         user[USER_FRICTION_P1] = s * friction.pressure_coefficient
         user[USER_FRICTION_P2] = s * friction.regulated_pressure_coefficient
-    dynamics = params.valve_dynamics
+    dynamics = params.spool_dynamics
     if dynamics.active:
         user[USER_VALVE_DYN] = VALVE_DYNAMICS_LAG if dynamics.law == "lag" else VALVE_DYNAMICS_LINEAR
         user[USER_VALVE_DYN_OPEN_DEAD] = dynamics.opening_dead_time
@@ -253,7 +262,16 @@ def pack_user(params: ActuatorParameters) -> np.ndarray:
             user[USER_CIRCUIT_OVERLAP] = circuit.overlap
             user[USER_CIRCUIT_LEAKAGE] = circuit.leakage
             user[USER_CIRCUIT_ACT] = activation.spool_slot(params.thermal_model, params.leakage.active)
+    tube = params.tube
+    if tube.active:
+        laminar, turbulent, crossover = tube_coefficients(tube.length, tube.inner_diameter, tube.viscosity,
+                                                          params.gas_constant)
+        user[USER_TUBE] = TUBE_ON
+        user[USER_TUBE_LAMINAR] = laminar
+        user[USER_TUBE_TURBULENT] = turbulent
+        user[USER_TUBE_CROSSOVER] = crossover
     return user
+
 
 
 def pack_supply(supply: Supply, gas_constant: float, temperature: float) -> np.ndarray:
@@ -329,6 +347,7 @@ _CODE = math.nan
 _FLOWS: Callable[..., tuple[float, float]] = _placeholder
 _NEXT: Callable[..., tuple[float, float]] = _placeholder
 _VALVE_FLOWS: Callable[..., tuple[float, float]] = _placeholder
+_SERIES_FLOWS: Callable[..., tuple[float, float, float]] = _placeholder
 _DERIVATIVES: Callable[..., None] = _placeholder
 
 
@@ -351,6 +370,64 @@ def _valve_link(code: float, command: float, is_open: bool, valve: tuple[float, 
                  chamber_temperature, exhaust_pressure, exhaust_temperature, gas)
 
 
+
+
+TUBE_ITERATIONS = 40
+"""Most iterations of the valve-and-tube solve per call (it stops at :data:`TUBE_TOLERANCE`)."""
+TUBE_TOLERANCE = 1e-10
+"""Residual of the valve-and-tube solve at which it stops: valve flow less tube flow, relative to the valve's
+flow straight into the chamber [-] (docs/physics.md, "Tubes")."""
+
+
+def _series_flows(code: float, command: float, is_open: bool, valve: tuple[float, ...], supply_pressure: float,
+                  supply_temperature: float, chamber_pressure: float, chamber_temperature: float,
+                  exhaust_pressure: float, gas: tuple[float, float, float, float], laminar: float,
+                  turbulent: float, crossover: float) -> tuple[float, float, float]:
+    """(fill, exhaust, p_t) of the valve in series with a tube to chamber 1: flows in [kg/s], p_t in [Pa].
+
+    The valve (its model's ``mass_flows``, through ``_VALVE_FLOWS``) sees the tube's valve end at
+    p_t instead of the chamber; p_t is where the valve's net flow into the tube, fill - exhaust,
+    equals the tube's flow to the chamber (:func:`pneumarm.physics.tube.tube_mass_flow`; gas from
+    the valve at the supply temperature, from the chamber at its own). The net valve flow falls
+    and the tube's rises with p_t, so the root is unique and bracketed by the chamber pressure and
+    the pressure the valve alone would drive it to (the supply's, or the exhaust's): an
+    Anderson-Bjoerck regula falsi closes the bracket to :data:`TUBE_TOLERANCE`.
+    """
+    ts, p1, t1 = supply_temperature, chamber_pressure, chamber_temperature
+    fill, exhaust = _VALVE_FLOWS(code, command, is_open, valve, supply_pressure, ts, p1, t1, exhaust_pressure, ts,
+                                 gas)
+    direct = fill - exhaust  # the flow with no tube: the residual at p_t = p1
+    if direct == 0.0 or not math.isfinite(direct):
+        return fill, exhaust, p1
+    tolerance = TUBE_TOLERANCE * abs(direct)
+    # The other end: the valve's own equilibrium, beyond which the net valve flow has turned.
+    far = max(supply_pressure, exhaust_pressure) if direct > 0.0 else min(supply_pressure, exhaust_pressure)
+    fill, exhaust = _VALVE_FLOWS(code, command, is_open, valve, supply_pressure, ts, far, t1, exhaust_pressure, ts,
+                                 gas)
+    far_residual = fill - exhaust - tube_mass_flow(far, p1, ts, t1, laminar, turbulent, crossover)
+    # (a, fa) the older end, (b, fb) the newer; the residual falls with p_t.
+    a, fa, b, fb = p1, direct, far, far_residual
+    if fb == 0.0:
+        return fill, exhaust, far
+    pressure = b
+    for _ in range(TUBE_ITERATIONS):
+        pressure = b - fb * (b - a) / (fb - fa)
+        low, high = min(a, b), max(a, b)
+        if not low < pressure < high:  # rounding at a collapsed bracket
+            pressure = 0.5 * (a + b)
+        fill, exhaust = _VALVE_FLOWS(code, command, is_open, valve, supply_pressure, ts, pressure, t1,
+                                     exhaust_pressure, ts, gas)
+        residual = fill - exhaust - tube_mass_flow(pressure, p1, ts, t1, laminar, turbulent, crossover)
+        if abs(residual) <= tolerance or high - low <= 1e-13 * high:
+            break
+        if (residual > 0.0) != (fb > 0.0):
+            a, fa = b, fb
+        else:
+            # Anderson-Bjoerck: the end kept again gets its residual scaled, so the bracket closes from both sides.
+            scale = 1.0 - residual / fb
+            fa *= scale if scale > 0.0 else 0.5
+        b, fb = pressure, residual
+    return fill, exhaust, pressure
 
 
 @cache
@@ -587,6 +664,8 @@ def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.nd
     # the time, or partly open, takes the blend of the rates of its pure port states.
     weights = _state_weights(opened, on, rest, fill_scale, vent_scale, leak_port)
     command = 1.0 if on == PORT_BOTH else abs(duty)
+    # A tube between the valve and chamber 1 (user row): its resistance in series with the open port.
+    tube = user.shape[0] >= USER_SIZE and user[USER_TAG] == USER_LAYOUT and user[USER_TUBE] != TUBE_OFF
     net = supply = t_dot = p_dot = 0.0
     for position in range(3):  # the valve's pure states: fill port open, exhaust port open, all shut
         weight = weights[position]
@@ -594,6 +673,10 @@ def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.nd
             continue
         if position == 2:  # every port shut: no valve flow
             fill = exhaust = 0.0
+        elif tube:
+            fill, exhaust, _ = _SERIES_FLOWS(gain[GAIN_VALVE], command, position == 0, valve, supply_pressure, ts,
+                                             p1, t1, bias[BIAS_P4], gas, user[USER_TUBE_LAMINAR],
+                                             user[USER_TUBE_TURBULENT], user[USER_TUBE_CROSSOVER])
         else:
             # The exhaust takes the gas at the supply temperature (the ambient).
             fill, exhaust = _VALVE_FLOWS(gain[GAIN_VALVE], command, position == 0, valve,
@@ -626,7 +709,18 @@ def derivatives_kernel(models: tuple[type[ValveModel], ...] | None = None) -> An
             :meth:`pneumarm.actuator.valves.ValveModel.registered`).
     """
     models = ValveModel.registered() if models is None else models
-    return _specialise(_derivatives, _models_key(models), _VALVE_FLOWS=_valve_router(models))
+    return _specialise(_derivatives, _models_key(models), _VALVE_FLOWS=_valve_router(models),
+                       _SERIES_FLOWS=series_kernel(models))
+
+
+@cache
+def series_kernel(models: tuple[type[ValveModel], ...] | None = None) -> Any:
+    """The compiled valve-and-tube solve ``series(code, command, is_open, valve, ps, Ts, p1, T1, p4, gas, a, b, x)``.
+
+    Returns (fill, exhaust, p_t) (:func:`_series_flows`); ``models`` as :func:`derivatives_kernel`'s.
+    """
+    models = ValveModel.registered() if models is None else models
+    return _specialise(_series_flows, _models_key(models), _VALVE_FLOWS=_valve_router(models))
 
 
 def actuator_derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.ndarray,

@@ -35,6 +35,7 @@ __all__ = [
     "PRESSURE_TOLERANCE",
     "ParameterFile",
     "Supply",
+    "Tube",
     "Valve",
     "ValveDynamics",
     "check_supplies",
@@ -305,6 +306,49 @@ class ValveDynamics:
 
 
 @dataclass(frozen=True, kw_only=True)
+class Tube:
+    """The line between chamber 1's valve and chamber 1 (docs/physics.md, "Tubes").
+
+    Its volume pi d^2 L / 4 is lumped with chamber 1 (the line's own pressure settles in tens of
+    microseconds); its resistance, isothermal compressible pipe flow with Darcy friction (64/Re
+    laminar, Blasius turbulent), acts in series with the valve's ports; its transport delay
+    L / c, c = sqrt(gamma R T_s), adds to the valve's opening and closing dead times. A length of
+    0 (the default) is no tube and today's model, bit for bit.
+
+    Attributes:
+        length: Length L of the line in [m] (0: no tube).
+        inner_diameter: Inner diameter d in [m].
+        viscosity: Dynamic viscosity mu of the gas in [Pa s] (air at 293 K: 1.81e-5).
+    """
+
+    length: float = field(default=0.0, metadata=v.spec(
+        "m", "length of the line from the valve to chamber 1 (0: no tube)", label="tube length", low=0.0,
+        high=20.0))
+    inner_diameter: float = field(default=4e-3, metadata=v.spec(
+        "m", "inner diameter of the line", label="tube inner diameter", low=0.0, high=0.1, low_open=True))
+    viscosity: float = field(default=1.81e-5, metadata=v.spec(
+        "Pa s", "dynamic viscosity of the gas in the line (air at 293 K: 1.81e-5)", label="gas viscosity",
+        low=0.0, high=1e-3, low_open=True))
+
+    def __post_init__(self) -> None:
+        v.check_declared(self, "Tube")
+
+    @property
+    def active(self) -> bool:
+        """True if there is a line (length > 0)."""
+        return self.length > 0.0
+
+    @property
+    def volume(self) -> float:
+        """The line's volume pi d^2 L / 4 in [m^3]."""
+        return math.pi * self.inner_diameter ** 2 * self.length / 4.0
+
+    def delay(self, heat_capacity_ratio: float, gas_constant: float, temperature: float) -> float:
+        """Transport delay L / c in [s], c = sqrt(gamma R T) the speed of sound at ``temperature`` [K]."""
+        return self.length / math.sqrt(heat_capacity_ratio * gas_constant * temperature)
+
+
+@dataclass(frozen=True, kw_only=True)
 class Friction:
     """Friction beyond the constant Coulomb/stiction pair (docs/physics.md, "Friction that varies").
 
@@ -487,6 +531,7 @@ class ActuatorParameters:
         valve_dynamics: The valve's dead times, travel and closed-port leakage
             (:class:`ValveDynamics`; default the instant valve).
         circuit: The joint's valve circuit (:class:`Circuit`; default the paper's).
+        tube: The line between the valve and chamber 1 (:class:`Tube`; default none).
         supply: Name of the shared supply (``[supplies.<name>]``, :class:`~pneumarm.actuator.supply.Supply`)
             whose reservoir feeds the valve through the joint's own regulator at ``supply_pressure``;
             "" (the default): a fixed supply at ``supply_pressure``.
@@ -542,6 +587,7 @@ class ActuatorParameters:
     friction: Friction = field(default_factory=Friction)
     valve_dynamics: ValveDynamics = field(default_factory=ValveDynamics)
     circuit: Circuit = field(default_factory=Circuit)
+    tube: Tube = field(default_factory=Tube)
     supply: str = field(default="", metadata=v.spec(
         "-", "shared supply feeding the valve ([supplies.<name>]; empty: a fixed supply at supply_pressure)"))
 
@@ -562,6 +608,17 @@ class ActuatorParameters:
             raise ParameterError(f"{owner}.valve_dynamics = {self.valve_dynamics!r}: must be a ValveDynamics")
         if not isinstance(self.circuit, Circuit):
             raise ParameterError(f"{owner}.circuit = {self.circuit!r}: must be a Circuit")
+        if not isinstance(self.tube, Tube):
+            raise ParameterError(f"{owner}.tube = {self.tube!r}: must be a Tube")
+        if self.tube.active:
+            if self.circuit.two_pressures:
+                raise ParameterError(f"{owner}.tube.length = {self.tube.length!r} m: must be 0 with circuit "
+                                     f"{self.circuit.kind!r}; tubes are modelled on the paper's 3-way valve")
+            try:
+                self.spool_dynamics  # noqa: B018 (the delayed dead times must stay in range)
+            except ParameterError as error:
+                raise ParameterError(f"{owner}.tube.length = {self.tube.length!r} m: its transport delay "
+                                     f"{self.tube_delay:.3g} s added to the valve's dead times: {error}") from None
         if self.circuit.two_pressures:
             if self.supply:
                 raise ParameterError(f"{owner}.supply = {self.supply!r}: must be '' (a fixed supply) with circuit "
@@ -587,8 +644,36 @@ class ActuatorParameters:
     @property
     def activation_size(self) -> int:
         """Number of MuJoCo activation elements (actdim) this actuator needs (:mod:`pneumarm.actuator.activation`)."""
-        return activation.activation_size(self.thermal_model, self.leakage.active, self.valve_dynamics.active,
+        return activation.activation_size(self.thermal_model, self.leakage.active, self.spool_dynamics.active,
                                           self.circuit.proportional)
+
+    @property
+    def tube_delay(self) -> float:
+        """The tube's transport delay L / sqrt(gamma R T_s) in [s] (0: no tube)."""
+        if not self.tube.active:
+            return 0.0
+        return self.tube.delay(self.heat_capacity_ratio, self.gas_constant, self.supply_temperature)
+
+    @property
+    def spool_dynamics(self) -> ValveDynamics:
+        """The valve dynamics the chamber sees: ``valve_dynamics`` with the tube's delay on both dead times.
+
+        Without a tube it is ``valve_dynamics`` itself; with one, the spool block exists even for
+        an instant valve (dead times L/c, no travel; docs/physics.md, "Tubes").
+        """
+        if not self.tube.active:
+            return self.valve_dynamics
+        delay = self.tube_delay
+        dynamics = self.valve_dynamics
+        return dataclasses.replace(dynamics, opening_dead_time=dynamics.opening_dead_time + delay,
+                                   closing_dead_time=dynamics.closing_dead_time + delay)
+
+    @property
+    def lumped_dead_volume(self) -> float:
+        """Chamber 1's dead volume with the tube's volume lumped in, V0 + pi d^2 L / 4, in [m^3]."""
+        if not self.tube.active:
+            return self.dead_volume
+        return self.dead_volume + self.tube.volume
 
     @property
     def chamber2_valve(self) -> Valve:
@@ -631,6 +716,8 @@ class ActuatorParameters:
     def chamber_volume(self, position: Any, gear: float = 1.0) -> Any:
         """Chamber-1 volume V1 = V0 + D1 gear (q - q_ref) in [m^3] (the one definition of the gear convention).
 
+        V0 is :attr:`lumped_dead_volume`: the dead volume plus a tube's volume.
+
         Args:
             position: Joint position q in [m] or [rad]; scalar or array.
             gear: The actuator's gear (+1 or -1; -1: chamber 1 grows as q falls, the gripper).
@@ -639,7 +726,7 @@ class ActuatorParameters:
         with gear q_ref packed at load time (``bridge.DYN_LREF``).
         """
         return phys.chamber_volume(gear * position, gear * self.reference_position, self.controlled_displacement,
-                                   self.dead_volume)
+                                   self.lumped_dead_volume)
 
     def holding_force_offset(self) -> float:
         """F0 = D1 p4 + D2 (ps2 - p4): the chamber-1 force that balances chamber 2, in [N]."""
@@ -741,7 +828,7 @@ def load_parameter_file(path: str | Path) -> ParameterFile:
             raise ParameterError(f"{where}: missing [actuators.{joint}.valve] table")
         valve = _valve(table.pop("valve"), f"{where}.valve")
         for name, cls in (("leakage", Leakage), ("friction", Friction), ("valve_dynamics", ValveDynamics),
-                          ("circuit", Circuit)):
+                          ("circuit", Circuit), ("tube", Tube)):
             if name in table:
                 if not isinstance(table[name], dict):
                     raise ParameterError(f"{where}.{name} = {table[name]!r}: must be a "

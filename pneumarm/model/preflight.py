@@ -10,6 +10,9 @@ checks every field); these checks look at how they combine with the model and th
   against the time step and the stability and accuracy limit of the integrator; and the same for
   each shared supply's reservoir (:func:`reservoir_rate`). A valve held part-open is never stiffer
   than fully open (its rate is the ports' blend), so the fully open ports cover valve dynamics.
+  A tube's volume is part of the chamber's (``ActuatorParameters.chamber_volume``), and its
+  resistance in series only lowers a port's flow and its slope, so the valve's ports alone bound
+  the rate of chamber and tube together.
 
 The derivation of the stiffness limit is in docs/physics.md ("Stiffness of the chamber"). In
 short, for a chamber of volume V behind a port whose choked mass flow is ``c_port p_up /
@@ -270,9 +273,12 @@ def check_timestep(pneumatic: PneumaticJoints, model: mujoco.MjModel, timestep: 
             area = params.valve.describe_port(limit.port) + (f" with {leaks}" if leakage.active else "")
             if params.valve_dynamics.closed_leakage > 0.0:
                 area += f" and valve_dynamics.closed_leakage = {params.valve_dynamics.closed_leakage:g}"
+        volume = f"dead_volume = {params.dead_volume:g} m^3"
+        if params.tube.active:
+            volume += f" and tube volume {params.tube.volume:.3g} m^3"
         raise ParameterError(
             f"timestep = {timestep:g} s: too large for the chamber of joint {joint!r} with integrator "
-            f"{integrator!r}: dead_volume = {params.dead_volume:g} m^3 (smallest volume on the stroke "
+            f"{integrator!r}: {volume} (smallest volume on the stroke "
             f"{v_min:.3g} m^3) and valve {area} give a {limit.port} time constant of {1.0 / limit.rate:.3g} s; "
             f"the largest stable timestep is {limit.max_timestep:.3g} s{other}; or raise dead_volume "
             f"(docs/physics.md, 'Stiffness of the chamber')")

@@ -305,7 +305,7 @@ class Simulator:
             if params.leakage.active:
                 block = start + activation.leakage_slot(params.thermal_model)
                 d.act[block:block + activation.LEAKAGE_SLOTS] = 0.0
-            if params.valve_dynamics.active:  # the valve de-energised and at rest in its exhaust position
+            if params.spool_dynamics.active:  # the valve de-energised and at rest in its exhaust position
                 block = start + activation.valve_dynamics_slot(params.thermal_model, params.leakage.active)
                 d.act[block:block + activation.VALVE_DYNAMICS_SLOTS] = 0.0
             if params.thermal_model == "energy":
@@ -832,9 +832,10 @@ def _check_pwm_edges(pneumatic: PneumaticModel, integrator: str) -> None:
     if integrator != "rk4":
         return
     for joint in pneumatic.joints:
-        if pneumatic.parameters[joint].valve_dynamics.active:
+        if pneumatic.parameters[joint].spool_dynamics.active:
+            what = "valve_dynamics" if pneumatic.parameters[joint].valve_dynamics.active else "tube (its delay)"
             raise ParameterError(
-                f"ActuatorParameters[{joint}].valve_dynamics: the spool moves by one update per step, which "
+                f"ActuatorParameters[{joint}].{what}: the spool moves by one update per step, which "
                 f"needs an integrator that holds the activation rate over the step (euler, implicit, "
                 f"implicitfast), not {integrator!r} (docs/physics.md, \"Valve dynamics\")")
         if pneumatic.parameters[joint].pwm_edges == "exact":
