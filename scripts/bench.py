@@ -8,8 +8,10 @@ Prints, for each model (single_axis, mm2_arm):
   same model with plain MuJoCo <motor> actuators and no callbacks, same time step and state,
   timed in alternating rounds (median of the rounds; the machine is noisy) -> ratio (target
   >= 0.8); the same with every physics extension on (leakage, varying friction, valve dynamics,
-  every joint on one shared supply; keys ``physics.features_*``, target >= 0.8), and with all of
-  them but the shared supply (``physics.features_without_supply_*``), in the same alternating rounds;
+  every joint on one shared supply; keys ``physics.features_*``, target >= 0.8), with all of them
+  but the shared supply (``physics.features_without_supply_*``) and with all of them plus a tube on
+  every valve (``physics.features_with_tube_*``: the tube's solve is not cheap, so the target key
+  keeps the set it was defined with), in the same alternating rounds;
 - the closed-loop real-time factor with the controllers at 1 kHz: the single-axis 25 mm step
   response (target >= 20x) and the arm's default motion (target >= 10x), through ``run_step`` /
   ``run_motion``, which take the compiled closed loop (keys ``closed_loop.real_time_factor_*``);
@@ -69,7 +71,7 @@ import numpy as np
 from pneumarm_controllers import PwmCascadeController
 
 from pneumarm.actuator.bridge import CallbackDispatcher
-from pneumarm.actuator.parameters import Friction, Leakage, Supply, ValveDynamics
+from pneumarm.actuator.parameters import Friction, Leakage, Supply, Tube, ValveDynamics
 from pneumarm.control.gains import hold_duty, operating_pressure
 from pneumarm.experiment.run import (
     MotionReference,
@@ -152,36 +154,42 @@ def physics_ratio(model_name: str, rounds: int, steps: int) -> dict[str, float]:
     pneumatic = load_model(model_name).model
     featured = with_every_feature(load_model(model_name)).model
     unshared = with_every_feature(load_model(model_name), supply=False).model
+    tubed = with_every_feature(load_model(model_name), tube=True).model
     motor = motor_twin(model_name)
     duties, torques = holding_controls(model_name, motor)
     CallbackDispatcher.acquire()
     try:
         rows = [(steps_per_second(pneumatic, duties, steps), steps_per_second(motor, torques, steps),
-                 steps_per_second(featured, duties, steps), steps_per_second(unshared, duties, steps))
+                 steps_per_second(featured, duties, steps), steps_per_second(unshared, duties, steps),
+                 steps_per_second(tubed, duties, steps))
                 for _ in range(rounds)]
     finally:
         CallbackDispatcher.release()
-    ratios = [p / m for p, m, _, _ in rows]
-    featured_ratios = [f / m for _, m, f, _ in rows]
-    unshared_ratios = [u / m for _, m, _, u in rows]
+    ratios = [p / m for p, m, *_ in rows]
+    featured_ratios = [f / m for _, m, f, *_ in rows]
+    unshared_ratios = [u / m for _, m, _, u, _ in rows]
+    tubed_ratios = [w / m for _, m, _, _, w in rows]
     return {"timestep_s": float(pneumatic.opt.timestep),
-            "pneumatic_steps_per_s": statistics.median(p for p, _, _, _ in rows),
-            "motor_steps_per_s": statistics.median(m for _, m, _, _ in rows),
+            "pneumatic_steps_per_s": statistics.median(p for p, *_ in rows),
+            "motor_steps_per_s": statistics.median(m for _, m, *_ in rows),
             "ratio_median": statistics.median(ratios), "ratio_min": min(ratios), "ratio_max": max(ratios),
-            "features_steps_per_s": statistics.median(f for _, _, f, _ in rows),
+            "features_steps_per_s": statistics.median(f for _, _, f, *_ in rows),
             "features_ratio_median": statistics.median(featured_ratios), "features_ratio_min": min(featured_ratios),
             "features_ratio_max": max(featured_ratios),
             "features_without_supply_ratio_median": statistics.median(unshared_ratios),
-            "features_without_supply_ratio_min": min(unshared_ratios), "rounds": rounds}
+            "features_without_supply_ratio_min": min(unshared_ratios),
+            "features_with_tube_ratio_median": statistics.median(tubed_ratios),
+            "features_with_tube_ratio_min": min(tubed_ratios), "rounds": rounds}
 
 
-def with_every_feature(pneumatic: PneumaticModel, supply: bool = True) -> PneumaticModel:
+def with_every_feature(pneumatic: PneumaticModel, supply: bool = True, tube: bool = False) -> PneumaticModel:
     """The model with every physics extension on at typical values: seal and vent leaks, Stribeck,
     viscous and pressure-dependent friction with a per-run scale, valve dynamics of a fast valve (0.5 ms
     dead time and 0.5 ms travel each way, the Matrix 821 class, a closed port leaking 0.1 %; slower
     valves on the arm's 5 ms carriers never open at the holding duties, which changes the motion
-    timed, docs/physics.md "Valve dynamics"), and (``supply``) every joint on one shared supply, a
-    1 l reservoir at the highest ps1 fed with 4 g/s (docs/physics.md)."""
+    timed, docs/physics.md "Valve dynamics"), (``tube``) a 4 mm x 0.2 m line between each valve and its
+    chamber (2.5 cm^3, 0.58 ms on the dead times; docs/physics.md "Tubes"), and (``supply``) every joint on
+    one shared supply, a 1 l reservoir at the highest ps1 fed with 4 g/s (docs/physics.md)."""
     changes = {}
     for joint, params in pneumatic.parameters.items():
         fc = params.coulomb_friction
@@ -191,6 +199,7 @@ def with_every_feature(pneumatic: PneumaticModel, supply: bool = True) -> Pneuma
                               regulated_pressure_coefficient=0.1 * fc / 1e5, scale=1.1),
             valve_dynamics=ValveDynamics(opening_dead_time=5e-4, closing_dead_time=5e-4, opening_time=5e-4,
                                          closing_time=5e-4, closed_leakage=1e-3),
+            tube=Tube(length=0.2, inner_diameter=4e-3) if tube else Tube(),
             supply="bench" if supply else "")
     # At the highest ps1 the holding valves' draw pulls the reservoir below it: the sag is live.
     line = Supply(volume=1e-3, set_pressure=max(p.supply_pressure for p in pneumatic.parameters.values()),
@@ -899,7 +908,8 @@ def _speed(name: str, entry: dict[str, object], args: argparse.Namespace, rounds
           f"{ratio['ratio_median']:.2f} (min {ratio['ratio_min']:.2f}, max {ratio['ratio_max']:.2f}; "
           f"target >= 0.8); every physics feature on: {ratio['features_steps_per_s']:,.0f} steps/s -> ratio "
           f"{ratio['features_ratio_median']:.2f} (min {ratio['features_ratio_min']:.2f}; target >= 0.8); "
-          f"all but the shared supply: {ratio['features_without_supply_ratio_median']:.2f}")
+          f"all but the shared supply: {ratio['features_without_supply_ratio_median']:.2f}; with a tube on every "
+          f"valve: {ratio['features_with_tube_ratio_median']:.2f}")
     entry["physics"] = ratio
     if name == "single_axis":
         loop = closed_loop_single_axis(repeats)

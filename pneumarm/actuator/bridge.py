@@ -157,7 +157,7 @@ from pneumarm.errors import ParameterError
 from pneumarm.physics import pneumatics as phys
 from pneumarm.physics import spool
 from pneumarm.physics.pwm import open_fraction, valve_is_open
-from pneumarm.physics.tube import tube_coefficients, tube_mass_flow
+from pneumarm.physics.tube import tube_coefficients, tube_pressure_drop
 
 __all__ = ["GAIN_PS1", "PNEUMATIC_TAG", "VALVE_MASS_FLOWS_MODELS", "CallbackDispatcher", "actuator_bias",
            "actuator_derivatives", "derivatives_kernel", "friction_bias", "member_draw", "member_supply_pressure",
@@ -374,9 +374,9 @@ def _valve_link(code: float, command: float, is_open: bool, valve: tuple[float, 
 
 TUBE_ITERATIONS = 40
 """Most iterations of the valve-and-tube solve per call (it stops at :data:`TUBE_TOLERANCE`)."""
-TUBE_TOLERANCE = 1e-10
-"""Residual of the valve-and-tube solve at which it stops: valve flow less tube flow, relative to the valve's
-flow straight into the chamber [-] (docs/physics.md, "Tubes")."""
+TUBE_TOLERANCE = 1e-9
+"""Residual of the valve-and-tube solve at which it stops: the valve's net flow less the tube's, relative
+to the valve's flow straight into the chamber [-] (docs/physics.md, "Tubes")."""
 
 
 def _series_flows(code: float, command: float, is_open: bool, valve: tuple[float, ...], supply_pressure: float,
@@ -386,47 +386,46 @@ def _series_flows(code: float, command: float, is_open: bool, valve: tuple[float
     """(fill, exhaust, p_t) of the valve in series with a tube to chamber 1: flows in [kg/s], p_t in [Pa].
 
     The valve (its model's ``mass_flows``, through ``_VALVE_FLOWS``) sees the tube's valve end at
-    p_t instead of the chamber; p_t is where the valve's net flow into the tube, fill - exhaust,
-    equals the tube's flow to the chamber (:func:`pneumarm.physics.tube.tube_mass_flow`; gas from
-    the valve at the supply temperature, from the chamber at its own). The net valve flow falls
-    and the tube's rises with p_t, so the root is unique and bracketed by the chamber pressure and
-    the pressure the valve alone would drive it to (the supply's, or the exhaust's): an
-    Anderson-Bjoerck regula falsi closes the bracket to :data:`TUBE_TOLERANCE`.
+    p_t instead of the chamber. The unknown is the tube's flow m into the chamber: it sets p_t
+    (:func:`pneumarm.physics.tube.tube_pressure_drop`, p_t^2 = p1^2 + drop(m); gas from the valve
+    at the supply temperature, from the chamber at its own), and the solve finds the m the valve
+    passes at that p_t, its fill less its exhaust. The valve's net flow falls as p_t rises, so the
+    residual (valve flow - m) falls with m: the root is unique and lies between 0 and the valve's
+    flow straight into the chamber; an Anderson-Bjoerck regula falsi closes that bracket to
+    :data:`TUBE_TOLERANCE`. p_t stays at least 1 Pa, where the gas law stays defined.
     """
     ts, p1, t1 = supply_temperature, chamber_pressure, chamber_temperature
     fill, exhaust = _VALVE_FLOWS(code, command, is_open, valve, supply_pressure, ts, p1, t1, exhaust_pressure, ts,
                                  gas)
-    direct = fill - exhaust  # the flow with no tube: the residual at p_t = p1
+    direct = fill - exhaust  # the flow with no tube: the residual at m = 0
     if direct == 0.0 or not math.isfinite(direct):
         return fill, exhaust, p1
     tolerance = TUBE_TOLERANCE * abs(direct)
-    # The other end: the valve's own equilibrium, beyond which the net valve flow has turned.
-    far = max(supply_pressure, exhaust_pressure) if direct > 0.0 else min(supply_pressure, exhaust_pressure)
-    fill, exhaust = _VALVE_FLOWS(code, command, is_open, valve, supply_pressure, ts, far, t1, exhaust_pressure, ts,
-                                 gas)
-    far_residual = fill - exhaust - tube_mass_flow(far, p1, ts, t1, laminar, turbulent, crossover)
-    # (a, fa) the older end, (b, fb) the newer; the residual falls with p_t.
-    a, fa, b, fb = p1, direct, far, far_residual
-    if fb == 0.0:
-        return fill, exhaust, far
-    pressure = b
+    inlet = ts if direct > 0.0 else t1
+    p1_squared = p1 * p1
+    # (a, fa) the older end of the bracket, (b, fb) the newer; the residual falls with m.
+    a, fa, b = 0.0, direct, direct
+    pressure = math.sqrt(max(p1_squared + tube_pressure_drop(b, inlet, laminar, turbulent, crossover), 1.0))
+    fill, exhaust = _VALVE_FLOWS(code, command, is_open, valve, supply_pressure, ts, pressure, t1,
+                                 exhaust_pressure, ts, gas)
+    fb = fill - exhaust - b
     for _ in range(TUBE_ITERATIONS):
-        pressure = b - fb * (b - a) / (fb - fa)
-        low, high = min(a, b), max(a, b)
-        if not low < pressure < high:  # rounding at a collapsed bracket
-            pressure = 0.5 * (a + b)
+        if abs(fb) <= tolerance or abs(b - a) <= 1e-15 * abs(direct):
+            break
+        c = b - fb * (b - a) / (fb - fa)
+        if not min(a, b) < c < max(a, b):  # rounding at a collapsed bracket
+            c = 0.5 * (a + b)
+        pressure = math.sqrt(max(p1_squared + tube_pressure_drop(c, inlet, laminar, turbulent, crossover), 1.0))
         fill, exhaust = _VALVE_FLOWS(code, command, is_open, valve, supply_pressure, ts, pressure, t1,
                                      exhaust_pressure, ts, gas)
-        residual = fill - exhaust - tube_mass_flow(pressure, p1, ts, t1, laminar, turbulent, crossover)
-        if abs(residual) <= tolerance or high - low <= 1e-13 * high:
-            break
-        if (residual > 0.0) != (fb > 0.0):
+        fc = fill - exhaust - c
+        if (fc > 0.0) != (fb > 0.0):
             a, fa = b, fb
         else:
-            # Anderson-Bjoerck: the end kept again gets its residual scaled, so the bracket closes from both sides.
-            scale = 1.0 - residual / fb
+            # The older end stays: Anderson-Bjoerck scales its residual, so the bracket closes from both sides.
+            scale = 1.0 - fc / fb
             fa *= scale if scale > 0.0 else 0.5
-        b, fb = pressure, residual
+        b, fb = c, fc
     return fill, exhaust, pressure
 
 

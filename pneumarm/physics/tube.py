@@ -78,6 +78,6 @@ def tube_pressure_drop(mass_flow: float, temperature: float, laminar: float, tur
     """
     flow = abs(mass_flow)
     drop = laminar * flow
-    if drop > crossover:
-        drop = turbulent * flow ** 1.75
+    if drop > crossover:  # mdot^1.75 as mdot sqrt(mdot sqrt(mdot)): square roots are cheaper than a power
+        drop = turbulent * flow * math.sqrt(flow * math.sqrt(flow))
     return (drop if mass_flow >= 0.0 else -drop) * temperature
