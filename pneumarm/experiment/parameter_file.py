@@ -1,7 +1,7 @@
 """``--params FILE.toml``: a fragment of a ``pneumatics.toml`` applied over a model's parameters.
 
 A fragment has the shape of a model's ``pneumatics.toml`` with any subset of its keys:
-``[actuators.<joint>]`` tables with their nested ``valve``, ``leakage``, ``friction``, ``valve_dynamics`` and
+``[actuators.<joint>]`` tables with their nested ``valve``, ``leakage``, ``friction``, ``valve_dynamics``, ``tube`` and
 ``circuit`` tables, ``[controllers.<joint>]`` tables and ``[supplies.<name>]`` tables of the model's
 declared shared supplies; ``schema = 1`` may be given. Each value becomes the
 ``--set`` assignment of its path (``extend.valve.fill_area=...``,
