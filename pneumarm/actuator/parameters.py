@@ -615,7 +615,7 @@ class ActuatorParameters:
                 raise ParameterError(f"{owner}.tube.length = {self.tube.length!r} m: must be 0 with circuit "
                                      f"{self.circuit.kind!r}; tubes are modelled on the paper's 3-way valve")
             try:
-                self.spool_dynamics  # noqa: B018 (the delayed dead times must stay in range)
+                _ = self.spool_dynamics  # the delayed dead times must stay in range
             except ParameterError as error:
                 raise ParameterError(f"{owner}.tube.length = {self.tube.length!r} m: its transport delay "
                                      f"{self.tube_delay:.3g} s added to the valve's dead times: {error}") from None

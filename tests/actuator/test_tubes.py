@@ -216,7 +216,7 @@ def lumped_mass(model: PneumaticModel, sim: Simulator) -> float:
 
 def test_mass_balance_with_a_tube_closes_to_1e_6(single_axis: PneumaticModel) -> None:
     """Held piston, isothermal chamber (its mass is linear in p1, so Euler adds no error): the chamber and
-    its line gain exactly the integrated valve flow while the cascade's PWM fills and exhausts them."""
+    its line gain exactly the integrated valve flow while random PWM duties fill and exhaust them."""
     model = held(single_axis, Tube(length=2.0, inner_diameter=3e-3), polytropic_exponent=1.0)
     with Simulator(model, ConstantDuty(random_seed=7)) as sim:
         sim.reset({"extend": 0.05}, {"extend": 200e3})
