@@ -232,6 +232,34 @@ def test_mass_balance_with_a_tube_closes_to_1e_6(single_axis: PneumaticModel) ->
         assert abs(unlumped - m0) > 100 * abs(net - change)
 
 
+def moving_mass_residual(model: PneumaticModel, timestep: float) -> float:
+    """Relative mass-balance residual of chamber and line over a 50 mm closed-loop move (polytropic, Euler)."""
+    params = model.parameters["extend"]
+    n = params.polytropic_exponent
+
+    def mass(sim: Simulator) -> float:
+        p1 = sim.chamber_pressures()[0]
+        p_ref, t_ref = sim.model.actuator_dynprm[0, activation.DYN_P_REF:activation.DYN_T_REF + 1]
+        t1 = t_ref * (p1 / p_ref) ** ((n - 1) / n)
+        return float(p1 * params.chamber_volume(sim.data.qpos[0]) / (params.gas_constant * t1))
+
+    with Simulator(model, PwmCascadeController(), timestep=timestep) as sim:
+        sim.reset({"extend": 0.0})
+        m0 = mass(sim)
+        sim.reference.position[0] = 0.05
+        sim.run(2.0, record=False)
+        change = mass(sim) - m0
+        return float(abs(sim.data.act[activation.NET_MASS] - change) / abs(change))
+
+
+def test_mass_balance_with_a_moving_piston_converges_with_the_step(single_axis: PneumaticModel) -> None:
+    """Euler's own error (first order in the step) is all that is left, no larger than without the line."""
+    lined = with_tube(single_axis, TYPICAL)
+    residuals = [moving_mass_residual(lined, dt) for dt in (1e-4, 5e-5)]
+    assert residuals[1] <= residuals[0] / 2 * 1.05
+    assert residuals[0] <= moving_mass_residual(single_axis, 1e-4)
+
+
 def test_the_chamber_starts_to_move_one_transport_delay_after_the_valve_opens(single_axis: PneumaticModel) -> None:
     model = held(single_axis, TYPICAL)
     delay = model.parameters["extend"].tube_delay
