@@ -273,7 +273,6 @@ def pack_user(params: ActuatorParameters) -> np.ndarray:
     return user
 
 
-
 def pack_supply(supply: Supply, gas_constant: float, temperature: float) -> np.ndarray:
     """Return the dynprm row of a reservoir actuator (slots ``SUPPLY_*`` of :mod:`pneumarm.actuator.activation`).
 
