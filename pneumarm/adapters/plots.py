@@ -9,10 +9,13 @@ It writes:
 - ``pressures.png``: chamber-1 pressure per joint, averaged over each PWM period with the ripple
   (minimum to maximum within the period) as a band, and the supply, regulated (chamber 2) and
   exhaust pressures as reference lines; a joint on a shared supply also gets its reservoir's
-  pressure (the recorded ``supply`` signal) with its minimum marked;
+  pressure (the recorded ``supply`` signal) with its minimum marked; a joint whose valve circuit
+  gives chamber 2 its own pressure also gets chamber 2's (``pressure2``), drawn the same way;
 - ``duties.png``: the commanded PWM duty and the fraction of each PWM period the valve connected
   chamber 1 to the supply (both per PWM period: a per-sample trace of an on-off valve aliases
-  into moire at any plot resolution);
+  into moire at any plot resolution); a joint with a valve circuit beyond the paper's shows its
+  signed commands and each of its valves (``valve_<valve>``: a 3-way or 2/2 valve's open share of
+  each period, a 5/3 spool's mean signed position, a servo spool's position);
 - ``air.png``: cumulative air drawn from the supplies and cumulative valve switches over time,
   and the totals per joint.
 """
@@ -56,6 +59,8 @@ _BAND_COLOR = "tab:green"
 _SUPPLY_COLOR = "tab:red"
 _EXHAUST_COLOR = "tab:blue"
 _REGULATED_COLOR = "tab:purple"
+_CHAMBER2_COLOR = "tab:cyan"
+_VALVE_COLORS = ("tab:green", "tab:olive", "tab:brown", "tab:pink")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -234,6 +239,26 @@ def _savefig(fig: Figure, path: Path) -> Path:
     return path
 
 
+def _valve_signals(rec: Recording, joint: str) -> list[str]:
+    """The per-valve signals (``valve_<valve>``) recorded for ``joint`` (none for the paper's circuit)."""
+    return [name for name in rec.circuit_signals(joint) if name.startswith("valve_")]
+
+
+def _sampled_joint_switches(rec: Recording, joint: str) -> np.ndarray:
+    """Cumulative sampled state changes of every valve of ``joint`` (the ``valve`` signal for the paper's).
+
+    A 5/3 spool counts a change of its signed position; a servo spool never switches.
+    """
+    valves = [name for name in _valve_signals(rec, joint) if name != "valve_servo"]
+    if not _valve_signals(rec, joint):
+        return sampled_switches(rec.signal("valve", joint))
+    total = np.zeros(rec.size, dtype=np.int64)
+    for name in valves:
+        state = rec.signal(name, joint)
+        total[1:] += np.cumsum(state[1:] != state[:-1])
+    return total
+
+
 def _finish(fig: Figure, title: str, marks: Sequence[MoveMark], path: Path, handles: Sequence[Artist] = ()) -> Path:
     """Move key, legend (if any handles) under the panels, title, layout below the move key; save and close."""
     import matplotlib.pyplot as plt
@@ -361,7 +386,7 @@ def _pressures(page: _Page) -> Path:
     rec, t, span, n, heading, marks = page.rec, page.t, page.span, len(page.rec.joints), page.heading, page.marks
     out, parameters, raw_pwm = page.out, page.parameters, page.raw_pwm
     fig, axes = plt.subplots(n, 1, figsize=(13, 1.9 * n + 1.4), sharex=True, squeeze=False)
-    any_average = any_supply = False
+    any_average = any_supply = any_chamber2 = False
     for j, joint in enumerate(rec.joints):
         ax = axes[j, 0]
         p = rec.signal("pressure", joint) / 1e3
@@ -374,10 +399,20 @@ def _pressures(page: _Page) -> Path:
             any_average = True
             ax.stairs(high, edges, baseline=low, fill=True, color="tab:orange", alpha=0.25, lw=0)
             ax.stairs(mean, edges, baseline=None, color="tab:orange", lw=1.1)
+        if rec.has_signal("pressure2", joint):  # chamber 2 with its own pressure state
+            any_chamber2 = True
+            p2 = rec.signal("pressure2", joint) / 1e3
+            edges2, mean2, low2, high2 = period_average(t, p2, period) if period is not None else (np.zeros(0),) * 4
+            if raw_pwm or not len(edges2):
+                ax.plot(t, p2, lw=0.4 if len(edges2) else 0.8, color=_CHAMBER2_COLOR, alpha=0.5 if len(edges2) else 1.0)
+            if len(edges2):
+                ax.stairs(high2, edges2, baseline=low2, fill=True, color=_CHAMBER2_COLOR, alpha=0.25, lw=0)
+                ax.stairs(mean2, edges2, baseline=None, color=_CHAMBER2_COLOR, lw=1.1)
         if parameters is not None and joint in parameters:
             q = parameters[joint]
             ax.axhline(q.supply_pressure / 1e3, color=_SUPPLY_COLOR, ls="--", lw=0.9)
-            ax.axhline(q.regulated_pressure / 1e3, color=_REGULATED_COLOR, ls="-.", lw=0.8)
+            if not rec.has_signal("pressure2", joint):
+                ax.axhline(q.regulated_pressure / 1e3, color=_REGULATED_COLOR, ls="-.", lw=0.8)
             ax.axhline(q.atmospheric_pressure / 1e3, color=_EXHAUST_COLOR, ls="--", lw=0.9)
             top = q.supply_pressure / 1e3
             upstream = rec.signal("supply", joint) / 1e3
@@ -390,7 +425,8 @@ def _pressures(page: _Page) -> Path:
                             color=_SUPPLY_COLOR, xytext=(2, -9), textcoords="offset points")
                 top = max(top, float(np.max(upstream)))
             ax.set_ylim(q.atmospheric_pressure / 1e3 - 25.0, top + 25.0)
-        ax.set_ylabel(f"{joint}\n$p_1$ [kPa abs]")
+        two = rec.has_signal("pressure2", joint)
+        ax.set_ylabel(f"{joint}\n$p_1${', $p_2$' if two else ''} [kPa abs]")
         ax.grid(alpha=0.3)
         ax.set_xlim(*span)
     _mark_moves(axes.ravel(), marks, axes[0])
@@ -398,12 +434,17 @@ def _pressures(page: _Page) -> Path:
                                     label="$p_1$, mean per PWM period" if any_average else "$p_1$")]
     if any_average:
         handles.append(Patch(color="tab:orange", alpha=0.35, label="ripple (min-max per period)"))
+    if any_chamber2:
+        label = "chamber 2 $p_2$ (its own state)" + (", mean per PWM period" if any_average else "")
+        handles.append(Line2D([], [], color=_CHAMBER2_COLOR, lw=1.1, label=label))
     if parameters is not None:
         if any_supply:
             handles.append(Line2D([], [], color=_SUPPLY_COLOR, lw=1.0,
                                   label="upstream supply: reservoir $p_r$ (or a fault); valve sees min($p_{s1}$, it)"))
+        regulated = any(not rec.has_signal("pressure2", joint) for joint in rec.joints)
         handles += [Line2D([], [], color=_SUPPLY_COLOR, ls="--", lw=0.9, label="supply $p_{s1}$"),
-                    Line2D([], [], color=_REGULATED_COLOR, ls="-.", lw=0.8, label="chamber 2 $p_{s2}$"),
+                    *([Line2D([], [], color=_REGULATED_COLOR, ls="-.", lw=0.8, label="chamber 2 $p_{s2}$")]
+                      if regulated else []),
                     Line2D([], [], color=_EXHAUST_COLOR, ls="--", lw=0.9, label="exhaust $p_4$")]
     axes[-1, 0].set_xlabel("time $t$ [s]")
     return _finish(fig, f"{heading}chamber pressures", marks, out / "pressures.png", handles)
@@ -418,8 +459,14 @@ def _duties(page: _Page) -> Path:
     rec, t, span, n, heading, marks = page.rec, page.t, page.span, len(page.rec.joints), page.heading, page.marks
     out, parameters, raw_pwm = page.out, page.parameters, page.raw_pwm
     fig, axes = plt.subplots(n, 1, figsize=(13, 1.7 * n + 1.4), sharex=True, squeeze=False)
+    circuit_handles: dict[str, Artist] = {}
     for j, joint in enumerate(rec.joints):
         ax = axes[j, 0]
+        if _valve_signals(rec, joint):
+            _circuit_duties(ax, rec, joint, _pwm_period(parameters, joint), circuit_handles)
+            ax.grid(alpha=0.3)
+            ax.set_xlim(*span)
+            continue
         duty, valve = rec.signal("duty", joint), rec.signal("valve", joint)
         period = _pwm_period(parameters, joint)
         edges, open_fraction, _, _ = period_average(t, valve, period) if period is not None else (np.zeros(0),) * 4
@@ -446,8 +493,45 @@ def _duties(page: _Page) -> Path:
                Patch(color=_BAND_COLOR, alpha=0.4,
                      label=("share of each PWM period with chamber 1 on supply" if per_period
                             else "valve: chamber 1 on supply (sampled)"))]
+    if circuit_handles:  # every valve of the circuits, after the paper valve's entries if there are such joints
+        paper_joints = any(not _valve_signals(rec, joint) for joint in rec.joints)
+        handles = (handles if paper_joints else []) + list(circuit_handles.values())
     axes[-1, 0].set_xlabel("time $t$ [s]")
     return _finish(fig, f"{heading}PWM duty and valve state", marks, out / "duties.png", handles)
+
+
+def _circuit_duties(ax: Axes, rec: Recording, joint: str, period: float | None, handles: dict[str, Artist]) -> None:
+    """One ``duties.png`` panel of a joint with a valve circuit beyond the paper's: its commands and every valve.
+
+    Per PWM period (when the period is known): the mean command of chamber 1 (``duty``) and of
+    chamber 2 (``duty2``, if commanded apart) and the mean state of each valve (a 3-way or 2/2
+    valve: the share of the period it is open; a 5/3 spool: its mean signed position; a servo
+    spool: its mean position); else the sampled signals.
+    """
+    from matplotlib.lines import Line2D
+
+    t = rec.times
+
+    def trace(values: np.ndarray, **style: Any) -> None:
+        edges, mean, _, _ = period_average(t, values, period) if period is not None else (np.zeros(0),) * 4
+        if len(edges):
+            ax.stairs(mean, edges, baseline=None, **style)
+        else:
+            ax.plot(t, values, drawstyle="steps-post", **style)
+
+    ax.axhline(0.0, color="0.6", lw=0.5)
+    trace(rec.signal("duty", joint), color="k", lw=0.9)
+    handles.setdefault("duty", Line2D([], [], color="k", lw=0.9, label="command $u_1$ (signed)"))
+    if rec.has_signal("duty2", joint):
+        trace(rec.signal("duty2", joint), color="0.45", lw=0.9, ls="--")
+        handles.setdefault("duty2", Line2D([], [], color="0.45", lw=0.9, ls="--", label="command $u_2$"))
+    for k, name in enumerate(_valve_signals(rec, joint)):
+        color = _VALVE_COLORS[k % len(_VALVE_COLORS)]
+        trace(rec.signal(name, joint), color=color, lw=1.0, alpha=0.85)
+        label = name.removeprefix("valve_")
+        handles.setdefault(name, Line2D([], [], color=color, lw=1.0, label=f"valve {label}"))
+    ax.set_ylim(-1.05, 1.05)
+    ax.set_ylabel(f"{joint} ({rec.circuits[joint]})\ncommand, valve [-]", fontsize=8)
 
 
 def _air(page: _Page) -> Path:
@@ -467,7 +551,7 @@ def _air(page: _Page) -> Path:
         air_total = air_total + air
         air_by_joint.append(float(air[-1]) if len(air) else 0.0)
         axes[0, 0].plot(t, air, color=color, lw=1.1, label=joint)
-        axes[1, 0].plot(t, sampled_switches(rec.signal("valve", joint)), color=color, lw=1.1, label=joint)
+        axes[1, 0].plot(t, _sampled_joint_switches(rec, joint), color=color, lw=1.1, label=joint)
         switches_by_joint.append(int(rec.switches[j]))
     axes[0, 0].plot(t, air_total, color="k", lw=1.4, label="all joints")
     axes[0, 0].set_ylabel("air drawn from the supplies\n$m_{air}$ [g]")

@@ -433,7 +433,7 @@ def write_results(result: RunResult, plots: bool = True, *, csv: bool = False, f
     elif TIMESERIES not in folder.written:
         folder.written.append(TIMESERIES)
     if csv:
-        folder.write_with("timeseries.csv", lambda path: _write_csv(final, path, rec.joints, say))
+        folder.write_with("timeseries.csv", lambda path: _write_csv(final, path, rec.joints, say, rec.circuits))
     if plots and rec.size:
         from pneumarm.adapters.plots import plot_run
 
@@ -464,13 +464,14 @@ def write_summary(folder: RunFolder, summary: dict[str, Any]) -> None:
     folder.write_text(SUMMARY, json.dumps(summary, indent=2, allow_nan=False) + "\n")
 
 
-def _write_csv(series: Path, path: Path, joints: tuple[str, ...], say: Callable[[str], None] | None) -> None:
-    """Copy the signal columns of the time series file ``series`` to CSV, a row group at a time."""
+def _write_csv(series: Path, path: Path, joints: tuple[str, ...], say: Callable[[str], None] | None,
+               circuits: dict[str, str] | None = None) -> None:
+    """Copy the signal (and circuit) columns of the time series file ``series`` to CSV, a row group at a time."""
     import pyarrow as pa
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
 
-    names = column_names(joints, 0)
+    names = column_names(joints, 0, circuits)
     source = pq.ParquetFile(series)
     total, done, shown = source.metadata.num_rows, 0, -1
     schema = pa.schema([source.schema_arrow.field(name) for name in names])

@@ -22,7 +22,7 @@ from pneumarm.simulation.recording import UNITS, Recording
 from pneumarm.simulation.runfolder import RUN_FORMAT, RUN_VERSION, TIMESERIES
 from pneumarm.simulation.valve_life import SWITCH_WINDOW, life_hours
 
-__all__ = ["grip_report", "run_summary", "shortest_life", "supply_report", "valve_report"]
+__all__ = ["chamber2_report", "grip_report", "run_summary", "shortest_life", "supply_report", "valve_report"]
 
 
 def run_summary(result: RunResult, wall: float) -> dict[str, Any]:
@@ -36,6 +36,7 @@ def run_summary(result: RunResult, wall: float) -> dict[str, Any]:
     first = rec.signal_at("air_mass", 0) if rec.size else np.zeros(len(model.joints))
     last = rec.signal_at("air_mass", -1) if rec.size else first
     air = {j: float(last[i] - first[i]) for i, j in enumerate(model.joints)}
+    chamber2 = chamber2_report(rec)
     return {
         "format": RUN_FORMAT, "version": RUN_VERSION,
         "model": model_reference(model.folder),
@@ -51,11 +52,34 @@ def run_summary(result: RunResult, wall: float) -> dict[str, Any]:
         "valve_switches": {j: int(n) for j, n in zip(model.joints, rec.switches)},
         "valves": valve_report(rec, model),
         "supplies": supply_report(rec, model, result.supply_air, air),
+        **({"chamber2": chamber2} if chamber2 else {}),  # a paper-circuit summary is unchanged
         # Windowed: a streamed recording is read a move's window at a time, not held whole.
         "moves": move_report(rec.windowed(), result.trajectory, model, result.motion),  # type: ignore[arg-type]
         "faults": fault_report(rec, result.faults, model),
         "mujoco_warnings": list(result.warnings),
     }
+
+
+def chamber2_report(rec: Recording) -> dict[str, dict[str, Any]]:
+    """Chamber 2's pressure of each joint whose circuit gives it a state: ``{joint: {...}}`` (empty: none).
+
+    Per joint its ``circuit`` and, over the samples, ``min_pressure_Pa``, ``mean_pressure_Pa``
+    and ``max_pressure_Pa`` (null without samples). Read a block at a time (memory stays flat).
+    """
+    report: dict[str, dict[str, Any]] = {}
+    for joint, circuit in rec.circuits.items():
+        name = f"{joint}.pressure2"
+        low, high, total = np.inf, -np.inf, 0.0
+        for _, block in rec.blocks([name]):
+            values = block[name]
+            if len(values):
+                low, high = min(low, float(values.min())), max(high, float(values.max()))
+                total += float(values.sum())
+        samples = rec.size > 0
+        report[joint] = {"circuit": circuit, "min_pressure_Pa": low if samples else None,
+                         "mean_pressure_Pa": total / rec.size if samples else None,
+                         "max_pressure_Pa": high if samples else None}
+    return report
 
 
 def supply_report(rec: Recording, model: PneumaticModel, supply_air: dict[str, dict[str, float]],

@@ -13,7 +13,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,8 +23,9 @@ from pneumarm.errors import ParameterError
 from pneumarm.simulation.interrupts import held
 from pneumarm.simulation.valve_life import SwitchLog
 
-__all__ = ["CHUNK_ROWS", "FORMAT", "MAX_IN_MEMORY_BYTES", "READ_ROWS", "SIGNALS", "STATUSES", "UNITS", "VERSION",
-           "Recording", "SampleTimes", "TimeseriesWriter", "column_names", "timeseries_metadata"]
+__all__ = ["CHUNK_ROWS", "CIRCUIT_UNITS", "FORMAT", "MAX_IN_MEMORY_BYTES", "READ_ROWS", "SIGNALS", "STATUSES", "UNITS",
+           "VERSION", "Recording", "SampleTimes", "TimeseriesWriter", "circuit_signals", "column_names",
+           "timeseries_metadata"]
 
 SIGNALS = ("command", "position", "velocity", "pressure", "duty", "valve", "air_mass", "supply")
 """Per-joint columns: command x_d [m|rad] (NaN while not position-controlled), position [m|rad],
@@ -35,6 +36,38 @@ the joint's regulator [Pa]: its shared supply's reservoir pressure p_r, or its f
 
 UNITS = {"command": "m|rad", "position": "m|rad", "velocity": "m/s|rad/s", "pressure": "Pa",
          "duty": "1", "valve": "1", "air_mass": "kg", "supply": "Pa"}
+
+CIRCUIT_UNITS = {"pressure2": "Pa", "duty2": "1", "valve_": "1"}
+"""Units of the columns a joint's valve circuit beyond the paper's adds (:func:`circuit_signals`;
+``valve_`` stands for every ``valve_<valve>`` column)."""
+
+_VALVE_NAMES = {"two_3way": ("chamber1", "chamber2"), "closed_center_53": ("spool",),
+                "four_22": ("chamber1_fill", "chamber1_vent", "chamber2_fill", "chamber2_vent"),
+                "proportional_53": ("servo",)}
+
+
+def circuit_signals(circuit: str) -> tuple[str, ...]:
+    """The signals a joint with valve circuit ``circuit`` records beyond :data:`SIGNALS` (docs/run-format.md).
+
+    ``paper``: none. Every other circuit: ``pressure2`` (chamber 2's pressure state) [Pa];
+    ``duty2`` (chamber 2's own valve command) where chamber 2 is commanded apart (``two_3way``,
+    ``four_22``); and ``valve_<valve>`` per valve of the circuit, its state at the sample: a 3-way
+    valve 1 supply / 0 exhaust, a 5/3 spool +1 (chamber 1 to supply, chamber 2 to exhaust) / 0
+    (closed) / -1 (the reverse), a 2/2 valve 1 open / 0 closed, a proportional spool its position
+    x in [-1, 1].
+    """
+    if circuit == "paper":
+        return ()
+    if circuit not in _VALVE_NAMES:
+        raise ParameterError(f"circuit = {circuit!r}: must be one of {['paper', *_VALVE_NAMES]}")
+    duty2 = ("duty2",) if circuit in ("two_3way", "four_22") else ()
+    return ("pressure2", *duty2, *(f"valve_{name}" for name in _VALVE_NAMES[circuit]))
+
+
+def _circuit_columns(joints: Sequence[str], circuits: Mapping[str, str]) -> list[str]:
+    """Columns ``<joint>.<circuit signal>`` of the joints with a circuit beyond the paper's, joint-major."""
+    return [f"{joint}.{name}" for joint in joints for name in circuit_signals(circuits.get(joint, "paper"))]
+
 
 STATUSES = ("ok", "interrupted", "diverged")
 """How a run ended: it ran its whole duration, was stopped by Ctrl-C, or became invalid."""
@@ -59,16 +92,26 @@ MAX_IN_MEMORY_BYTES = 2**31
 """Largest in-memory recording (2 GiB); longer runs record to a file or thin out their samples."""
 
 
-def column_names(joints: Sequence[str], nq: int) -> list[str]:
-    """Columns of a time series: ``time``, ``<joint>.<signal>`` (signal-major), ``qpos[i]``."""
+def column_names(joints: Sequence[str], nq: int, circuits: Mapping[str, str] | None = None) -> list[str]:
+    """Columns of a time series: ``time``, ``<joint>.<signal>`` (signal-major), the circuit columns, ``qpos[i]``.
+
+    ``circuits``: valve circuit by joint (missing: ``paper``); each joint with another circuit adds
+    its :func:`circuit_signals` as ``<joint>.<signal>`` (joint-major), after the signals.
+    """
     return (["time"] + [f"{joint}.{name}" for name in SIGNALS for joint in joints]
-            + [f"qpos[{i}]" for i in range(nq)])
+            + _circuit_columns(joints, circuits or {}) + [f"qpos[{i}]" for i in range(nq)])
 
 
-def timeseries_metadata(joints: Sequence[str], nq: int, **extra: Any) -> dict[str, Any]:
-    """The JSON object stored under :data:`METADATA_KEY` in a time series file's schema."""
+def timeseries_metadata(joints: Sequence[str], nq: int, circuits: Mapping[str, str] | None = None,
+                        **extra: Any) -> dict[str, Any]:
+    """The JSON object stored under :data:`METADATA_KEY` in a time series file's schema.
+
+    ``circuits`` (valve circuit by joint) enters as ``circuits`` only for the joints whose circuit
+    is not the paper's, and only if there are any (a paper-circuit file is unchanged).
+    """
+    beyond = {joint: kind for joint, kind in (circuits or {}).items() if kind != "paper"}
     return {"format": FORMAT, "version": VERSION, "joints": list(joints), "signals": list(SIGNALS),
-            "units": UNITS, "nq": nq, **extra}
+            "units": UNITS, "nq": nq, **({"circuits": beyond} if beyond else {}), **extra}
 
 
 class TimeseriesWriter:
@@ -79,13 +122,15 @@ class TimeseriesWriter:
     samples per second (far faster than the simulation produces them).
     """
 
-    def __init__(self, path: str | Path, joints: Sequence[str], nq: int, **metadata: Any) -> None:
+    def __init__(self, path: str | Path, joints: Sequence[str], nq: int, *,
+                 circuits: Mapping[str, str] | None = None, **metadata: Any) -> None:
         """Create (truncate) ``path`` and write the schema.
 
         Args:
             path: The Parquet file.
             joints: Pneumatic joints, in recording order.
             nq: Length of MuJoCo's qpos.
+            circuits: Valve circuit by joint (missing: ``paper``): adds the circuit columns.
             **metadata: Further entries of the file's metadata (``model``, ``control_period_s``,
                 ``record_period_s``).
         """
@@ -96,15 +141,20 @@ class TimeseriesWriter:
         self.joints = tuple(joints)
         self.nq = nq
         self.rows = 0
-        self._names = column_names(self.joints, nq)
-        meta = json.dumps(timeseries_metadata(self.joints, nq, **metadata), allow_nan=False)
+        self.circuits = {joint: kind for joint, kind in (circuits or {}).items() if kind != "paper"}
+        self._names = column_names(self.joints, nq, self.circuits)
+        self._extras = len(_circuit_columns(self.joints, self.circuits))
+        meta = json.dumps(timeseries_metadata(self.joints, nq, self.circuits, **metadata), allow_nan=False)
         self._schema = pa.schema([(name, pa.float64()) for name in self._names], metadata={METADATA_KEY: meta})
         self._writer: Any = pq.ParquetWriter(self.path, self._schema, compression="zstd", compression_level=1,
                                              use_dictionary=False, use_byte_stream_split=True,
                                              write_statistics=["time"])
 
-    def write(self, time: np.ndarray, data: np.ndarray, qpos: np.ndarray) -> None:
-        """Append samples: ``time`` (n,) [s], ``data`` (n, len(SIGNALS), joints), ``qpos`` (n, nq)."""
+    def write(self, time: np.ndarray, data: np.ndarray, qpos: np.ndarray, extra: np.ndarray | None = None) -> None:
+        """Append samples: ``time`` (n,) [s], ``data`` (n, len(SIGNALS), joints), ``qpos`` (n, nq), ``extra``.
+
+        ``extra``: the circuit columns, (n, columns) (None: there are none).
+        """
         import pyarrow as pa
 
         n = len(time)
@@ -114,6 +164,10 @@ class TimeseriesWriter:
         qpos_first = np.ascontiguousarray(qpos.T)
         columns = [np.ascontiguousarray(time, dtype=np.float64)]
         columns += [signals_first[s, j] for s in range(len(SIGNALS)) for j in range(len(self.joints))]
+        if self._extras:
+            assert extra is not None and extra.shape == (n, self._extras)
+            extra_first = np.ascontiguousarray(extra.T)
+            columns += [extra_first[c] for c in range(self._extras)]
         columns += [qpos_first[i] for i in range(self.nq)]
         # Arrays wrap the numpy buffers as they are: pa.array() would also cost a one-time 50 MB
         # of conversion machinery.
@@ -145,8 +199,11 @@ class Recording:
     """
 
     def __init__(self, joints: tuple[str, ...], capacity: int, nq: int, *,
-                 writer: TimeseriesWriter | None = None) -> None:
+                 writer: TimeseriesWriter | None = None, circuits: Mapping[str, str] | None = None) -> None:
         """An empty recording with room for ``capacity`` samples (a chunk of them with ``writer``).
+
+        ``circuits``: valve circuit by joint (missing: ``paper``; ``writer``'s if given): each joint
+        with another circuit also records its :func:`circuit_signals`.
 
         Raises:
             ParameterError: if an in-memory recording of ``capacity`` samples would need more
@@ -154,8 +211,13 @@ class Recording:
         """
         self.joints = tuple(joints)
         self.nq = nq
+        chosen = writer.circuits if writer is not None else (circuits or {})
+        self.circuits: dict[str, str] = {joint: kind for joint, kind in chosen.items() if kind != "paper"}
+        """Valve circuit of each joint whose circuit is not the paper's (empty: the paper's everywhere)."""
+        self.extra_names: tuple[str, ...] = tuple(_circuit_columns(self.joints, self.circuits))
+        """The circuit columns (``<joint>.<signal>``, :func:`circuit_signals`), in column order."""
         rows = min(capacity, CHUNK_ROWS) if writer is not None else capacity
-        needed = rows * (1 + len(SIGNALS) * len(self.joints) + nq) * 8
+        needed = rows * (1 + len(SIGNALS) * len(self.joints) + len(self.extra_names) + nq) * 8
         if needed > MAX_IN_MEMORY_BYTES:
             raise ParameterError(f"Recording(capacity = {capacity} samples): an in-memory recording of them needs "
                                  f"{needed / 2**30:.1f} GiB, more than {MAX_IN_MEMORY_BYTES / 2**30:.0f} GiB; record "
@@ -163,6 +225,7 @@ class Recording:
                                  "with record_period")
         self._time = np.zeros(rows)
         self._data = np.zeros((rows, len(SIGNALS), len(self.joints)))
+        self._extra = np.zeros((rows, len(self.extra_names)))
         self._qpos = np.zeros((rows, nq))
         self._fill = 0
         self._writer = writer
@@ -201,7 +264,7 @@ class Recording:
         assert self._writer is not None
         with held():
             n = self._fill
-            self._writer.write(self._time[:n], self._data[:n], self._qpos[:n])
+            self._writer.write(self._time[:n], self._data[:n], self._qpos[:n], self._extra[:n])
             self._fill = 0
 
     def finish(self) -> None:
@@ -211,7 +274,7 @@ class Recording:
         received: list[int] = []
         with held(received):
             n = self._fill
-            self._writer.write(self._time[:n], self._data[:n], self._qpos[:n])
+            self._writer.write(self._time[:n], self._data[:n], self._qpos[:n], self._extra[:n])
             self._writer.close()
             self.path = self._writer.path
             self._writer = None
@@ -231,6 +294,7 @@ class Recording:
     def _release_buffers(self) -> None:
         self._time = np.zeros(0)
         self._data = np.zeros((0, len(SIGNALS), len(self.joints)))
+        self._extra = np.zeros((0, len(self.extra_names)))
         self._qpos = np.zeros((0, self.nq))
 
     def moved_to(self, path: str | Path) -> None:
@@ -264,11 +328,16 @@ class Recording:
                 or not isinstance(nq, int) or nq < 0):
             raise ParameterError(f"{path}: metadata joints = {joints!r}, nq = {nq!r}: must be a list of joint "
                                  "names and an integer >= 0")
-        names = column_names(joints, nq)
+        circuits = meta.get("circuits", {})
+        if (not isinstance(circuits, dict) or not all(j in joints for j in circuits)
+                or not all(k in _VALVE_NAMES for k in circuits.values())):
+            raise ParameterError(f"{path}: metadata circuits = {circuits!r}: must map joints of the file to "
+                                 f"valve circuits {list(_VALVE_NAMES)}")
+        names = column_names(joints, nq, circuits)
         missing = [name for name in names if name not in parquet.schema_arrow.names]
         if missing:
             raise ParameterError(f"{path}: missing columns {missing[:5]}{' ...' if len(missing) > 5 else ''}")
-        rec = cls(tuple(joints), 0, nq)
+        rec = cls(tuple(joints), 0, nq, circuits=circuits)
         rec.size = int(parquet.metadata.num_rows)
         rec.path = path
         rec._file = parquet
@@ -350,10 +419,29 @@ class Recording:
         names = column_names(self.joints, 0)[1:]
         return self._read(names).reshape(self.size, len(SIGNALS), len(self.joints))
 
+    def has_signal(self, name: str, joint: str) -> bool:
+        """True if the recording holds signal ``name`` of ``joint`` (:data:`SIGNALS`, its circuit's signals)."""
+        return name in SIGNALS or f"{joint}.{name}" in self.extra_names
+
+    def circuit_signals(self, joint: str) -> tuple[str, ...]:
+        """The circuit signals recorded for ``joint`` (none for the paper's circuit)."""
+        return circuit_signals(self.circuits.get(joint, "paper"))
+
     def signal(self, name: str, joint: str | None = None) -> np.ndarray:
-        """One signal of every sample: of ``joint``, shape (size,), or of all joints, (size, joints)."""
+        """One signal of every sample: of ``joint``, shape (size,), or of all joints, (size, joints).
+
+        A circuit signal (:func:`circuit_signals`) needs ``joint``, and a joint whose circuit records it.
+        """
+        if name not in SIGNALS and joint is not None and f"{joint}.{name}" in self.extra_names:
+            if self.path is None:
+                return self._extra[: self.size, self.extra_names.index(f"{joint}.{name}")]
+            return self._column(f"{joint}.{name}")
         if name not in SIGNALS:
-            raise ParameterError(f"signal = {name!r}: must be one of {list(SIGNALS)}")
+            recorded = sorted({n.split(".", 1)[1] for n in self.extra_names
+                               if joint is None or n.startswith(f"{joint}.")})
+            where = "" if joint is None else f" of joint {joint!r} (circuit {self.circuits.get(joint, 'paper')!r})"
+            raise ParameterError(f"signal = {name!r}: must be one of {list(SIGNALS)}"
+                                 + (f" or, given the joint, {recorded}" if recorded else "") + where)
         if joint is not None and joint not in self.joints:
             raise ParameterError(f"joint = {joint!r}: must be one of {list(self.joints)}")
         if self.path is None:
@@ -387,7 +475,7 @@ class Recording:
         Raises:
             ParameterError: for an unknown column name.
         """
-        known = column_names(self.joints, self.nq)
+        known = column_names(self.joints, self.nq, self.circuits)
         unknown = [name for name in names if name not in known]
         if unknown:
             raise ParameterError(f"names = {unknown!r}: must be columns of the recording ({known[:3]} ...)")
@@ -429,6 +517,8 @@ class Recording:
             return self._time[: self.size]
         if name.startswith("qpos["):
             return self._qpos[: self.size, int(name[5:-1])]
+        if name in self.extra_names:
+            return self._extra[: self.size, self.extra_names.index(name)]
         joint, signal = name.rsplit(".", 1)
         return self._data[: self.size, SIGNALS.index(signal), self.joints.index(joint)]
 
@@ -439,6 +529,8 @@ class Recording:
         for s, name in enumerate(SIGNALS):
             for j, joint in enumerate(self.joints):
                 out[f"{joint}.{name}"] = data[:, s, j]
+        for name in self.extra_names:
+            out[name] = self._memory_column(name) if self.path is None else self._column(name)
         return out
 
     def thinned(self, max_samples: int, *, qpos: bool = False) -> Recording:
@@ -465,7 +557,7 @@ class Recording:
                                                    or np.any(np.diff(indices) <= 0))):
             raise ParameterError(f"indices: must be sorted, unique sample numbers in [0, {self.size})")
         nq = self.nq if qpos else 0
-        out = Recording(self.joints, 0, nq)
+        out = Recording(self.joints, 0, nq, circuits=self.circuits)
         out.size = len(indices)
         out.status, out.failure = self.status, self.failure
         out.switches, out.start_switches = self.switches.copy(), self.start_switches.copy()
@@ -475,9 +567,10 @@ class Recording:
         out.record_period = None
         if self.path is None:
             out._time, out._data = self._time[indices], self._data[indices]
+            out._extra = self._extra[indices]
             out._qpos = self._qpos[indices, :nq]
             return out
-        names = column_names(self.joints, nq)
+        names = column_names(self.joints, nq, self.circuits)
         table = np.empty((out.size, len(names)))
         parquet = self._parquet()
         offset = 0
@@ -492,9 +585,11 @@ class Recording:
             offset += count
         _release_arrow_memory()
         signal_columns = len(SIGNALS) * len(self.joints)
+        extras = 1 + signal_columns + len(self.extra_names)
         out._time = table[:, 0]
         out._data = table[:, 1:1 + signal_columns].reshape(out.size, len(SIGNALS), len(self.joints))
-        out._qpos = table[:, 1 + signal_columns:]
+        out._extra = table[:, 1 + signal_columns:extras]
+        out._qpos = table[:, extras:]
         return out
 
     def windowed(self) -> Recording | _WindowedView:
@@ -509,17 +604,19 @@ class Recording:
 
     def write(self, path: str | Path, **metadata: Any) -> None:
         """Write the samples of an in-memory recording to a time series file ``path``."""
-        writer = TimeseriesWriter(path, self.joints, self.nq, **metadata)
+        writer = TimeseriesWriter(path, self.joints, self.nq, circuits=self.circuits, **metadata)
         try:
             for start in range(0, self.size, CHUNK_ROWS):
                 stop = min(start + CHUNK_ROWS, self.size)
                 if self.path is None:
-                    writer.write(self._time[start:stop], self._data[start:stop], self._qpos[start:stop])
+                    writer.write(self._time[start:stop], self._data[start:stop], self._qpos[start:stop],
+                                 self._extra[start:stop])
                 else:
-                    part = self._read(column_names(self.joints, self.nq), slice(start, stop))
+                    part = self._read(column_names(self.joints, self.nq, self.circuits), slice(start, stop))
                     k = len(SIGNALS) * len(self.joints)
+                    e = 1 + k + len(self.extra_names)
                     writer.write(part[:, 0], part[:, 1:1 + k].reshape(-1, len(SIGNALS), len(self.joints)),
-                                 part[:, 1 + k:])
+                                 part[:, e:], part[:, 1 + k:e])
         finally:
             writer.close()
 

@@ -38,11 +38,11 @@ from pneumarm.errors import ControllerError, ParameterError, SimulationError
 from pneumarm.model.loader import PneumaticModel, load_model
 from pneumarm.model.preflight import check_timestep
 from pneumarm.motion.script import FaultStep
-from pneumarm.physics.pwm import count_valve_switches, latch_duties, valve_states
+from pneumarm.physics.pwm import count_valve_switches, latch_duties, valve_is_open, valve_states
 from pneumarm.simulation import health, native_loop
 from pneumarm.simulation.contacts import ContactMonitor
 from pneumarm.simulation.interrupts import held
-from pneumarm.simulation.recording import SIGNALS, Recording, TimeseriesWriter
+from pneumarm.simulation.recording import SIGNALS, Recording, TimeseriesWriter, circuit_signals
 from pneumarm.simulation.sensors import SensorFrontEnd, SensorSettings, gather, low_pass_coefficient, sense_supply
 from pneumarm.simulation.valve_life import SwitchLog
 
@@ -160,6 +160,9 @@ class Simulator:
         self._latched = np.array([p.parameters[p.joints[j]].pwm_sampling == "latched" for j in owners])
         self._exact_edges = np.array([p.parameters[p.joints[j]].pwm_edges == "exact" for j in owners])
         self.valve_duty = np.zeros(len(owners))
+        self.applied_command = np.zeros(len(owners))
+        """The command each chamber's valve saw at the start of the last control period (chamber 1 of
+        every joint, then chamber 2 of the two-pressure ones), recorded with the valve states."""
         # Per valve (valve_names): what it switches on, from the chamber commands.
         self._valve_periods = self._periods[self._valve_source]
         self._valve_exact = self._exact_edges[self._valve_source]
@@ -228,6 +231,18 @@ class Simulator:
                                     else np.full(n, -1), dtype=np.int64)
         self._mass2_address = np.array(p.chamber2_mass_addresses if len(p.chamber2_mass_addresses)
                                        else np.full(n, -1), dtype=np.int64)
+        # The recording's circuit columns: per joint beyond the paper's circuit, {signal: column}.
+        self._circuit_columns: list[tuple[int, dict[str, int]]] = []
+        self._spool_address = np.full(n, -1, dtype=np.int64)
+        first = 0
+        for j in self._chamber2_joints:
+            signals = circuit_signals(self.plant.circuit(j))
+            self._circuit_columns.append((j, {name: first + k for k, name in enumerate(signals)}))
+            first += len(signals)
+            params = p.parameters[p.joints[j]]
+            if params.circuit.proportional:
+                start = int(p.pressure_addresses[j]) - (params.activation_size - 1)
+                self._spool_address[j] = start + activation.spool_slot(params.thermal_model, params.leakage.active)
 
     # --- lifecycle ---------------------------------------------------------------------------
     def close(self) -> None:
@@ -335,6 +350,7 @@ class Simulator:
         self.valve_duty[:] = 0.0
         self.command[:] = 0.0
         self.applied_duty[:] = 0.0
+        self.applied_command[:] = 0.0
         self._clear_faults()
         mujoco.mj_forward(m, d)
         self.warnings.extend(health.WarningLog.drain())
@@ -569,6 +585,7 @@ class Simulator:
                 np.copyto(self.valve_duty[:n], self._stuck, where=self._stuck >= 0.0)
             if remaining == self.substeps:
                 self.applied_duty[:] = self.valve_duty[:n]
+                self.applied_command[:] = self.valve_duty
             if self._contiguous:
                 d.ctrl[: len(self.valve_duty)] = self.valve_duty
             else:
@@ -594,6 +611,47 @@ class Simulator:
             self.warnings.extend(health.WarningLog.drain())
             raise SimulationError(health.failure_message(code, index, value, d.time, h, self.model,
                                                          self.timestep, self.warnings))
+
+    def _record_circuit_state(self, extra: np.ndarray) -> None:
+        """The state part of a sample's circuit columns (recording.circuit_signals): p2, a spool's position."""
+        act = self.data.act
+        for j, column in self._circuit_columns:
+            extra[column["pressure2"]] = act[self._p2_address[j]]
+            if "valve_servo" in column:
+                extra[column["valve_servo"]] = min(max(float(act[self._spool_address[j]]), -1.0), 1.0)
+
+    def _record_valves(self, time: float, row: np.ndarray, extra: np.ndarray) -> None:
+        """The commands and valve states of a sample's circuit columns at ``time`` [s] (the period's start).
+
+        Each chamber's port at ``time`` (+1 supply, 0 closed, -1 exhaust) follows the kernel's rule
+        (``bridge._valve_positions``): the PWM holds the commanded side for |u| of the carrier
+        period, the rest position otherwise. The ``valve`` signal is 1 while chamber 1 is on the
+        supply, as for the paper's valve.
+        """
+        n = len(self.joints)
+        for j, column in self._circuit_columns:
+            circuit = self.plant.circuit(j)
+            u1, u2 = self.applied_command[j], self.applied_command[n + self._chamber2_joints.index(j)]
+            if "duty2" in column:
+                extra[column["duty2"]] = u2
+            if circuit == "proportional_53":  # no PWM: the spool's position opens the paths
+                x = extra[column["valve_servo"]]
+                row[_VALVE, j] = 1.0 if x > self.pneumatic.parameters[self.joints[j]].circuit.overlap else 0.0
+                continue
+            rest = -1.0 if circuit == "two_3way" else 0.0
+            period = self._periods[j]
+            port1 = math.copysign(1.0, u1) if valve_is_open(time, abs(u1), period) else rest
+            port2 = math.copysign(1.0, u2) if valve_is_open(time, abs(u2), period) else rest
+            row[_VALVE, j] = 1.0 if port1 > 0.0 else 0.0
+            if circuit == "two_3way":
+                extra[column["valve_chamber1"]] = 1.0 if port1 > 0.0 else 0.0
+                extra[column["valve_chamber2"]] = 1.0 if port2 > 0.0 else 0.0
+            elif circuit == "closed_center_53":
+                extra[column["valve_spool"]] = port1
+            else:  # four_22
+                for chamber, port in (("chamber1", port1), ("chamber2", port2)):
+                    extra[column[f"valve_{chamber}_fill"]] = 1.0 if port > 0.0 else 0.0
+                    extra[column[f"valve_{chamber}_vent"]] = 1.0 if port < 0.0 else 0.0
 
     def _check_commands(self) -> None:
         """Refuse a valve command outside its circuit's range; fill the chamber commands from the valid ones."""
@@ -656,11 +714,12 @@ class Simulator:
             "Simulator.run", "record_period", record_period, "control_period", self.control_period)
         samples = -(-ticks // every) if record else 0
         writer = None
+        circuits = dict(zip(self.joints, self.plant.circuits))
         if record and record_to is not None:
-            writer = TimeseriesWriter(record_to, self.joints, self.model.nq, model=self.pneumatic.name,
-                                      control_period_s=self.control_period,
+            writer = TimeseriesWriter(record_to, self.joints, self.model.nq, circuits=circuits,
+                                      model=self.pneumatic.name, control_period_s=self.control_period,
                                       record_period_s=every * self.control_period)
-        rec = Recording(self.joints, samples, self.model.nq, writer=writer)
+        rec = Recording(self.joints, samples, self.model.nq, writer=writer, circuits=circuits)
         rec.record_period = every * self.control_period
         rec.start_switches = self._switches.copy()
         log = rec.switch_log = SwitchLog(self.control_period, ticks, rec.start_switches)
@@ -710,12 +769,16 @@ class Simulator:
                                       self._supply_fixed)
                         for j in self._chamber2_joints:  # the joint's air: both chambers'
                             row[_AIR, j] += d.act[self._mass2_address[j]]
+                        if self._chamber2_joints:
+                            self._record_circuit_state(rec._extra[i])
                     self.step(ref)
                     rec.end_time = d.time
                     log.period_done(k, self._switches)
                     if sample:
                         row[_DUTY] = self.applied_duty
                         valve_states(rec._time[i], self.applied_duty, self._periods, row[_VALVE])
+                        if self._chamber2_joints:
+                            self._record_valves(rec._time[i], row, rec._extra[i])
                         rec.commit()
                     if observer is not None and k % observe_every == 0:
                         observer(self)

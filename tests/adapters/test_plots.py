@@ -152,3 +152,59 @@ def test_closed_figures_are_freed_as_the_plots_go(tmp_path, monkeypatch):
         gc.enable()
     assert len(seen) == 4 and all(count <= before + 1 for count in seen), seen
     assert after <= before + 1
+
+
+def circuit_recording(duration: float = 1.0) -> Recording:
+    """A synthetic run: ``lift`` on the paper's circuit, ``base_yaw`` on a closed-centre 5/3 valve."""
+    rec = synthetic_recording(duration)
+    circuits = {"base_yaw": "closed_center_53"}
+    out = Recording(rec.joints, rec.size, nq=2, circuits=circuits)
+    out._time, out._data, out._qpos, out.size = rec._time, rec._data, rec._qpos, rec.size
+    out.switches = rec.switches
+    t = rec.times
+    out._extra[:, out.extra_names.index("base_yaw.pressure2")] = 3.5e5 - 5e4 * np.sin(2 * np.pi * t)
+    out._extra[:, out.extra_names.index("base_yaw.valve_spool")] = np.sign(np.sin(40 * np.pi * t)).round()
+    return out
+
+
+def drawn_figures(monkeypatch):
+    """Keep every figure plot_run saves, by file name."""
+    import pneumarm.adapters.plots as plots
+
+    figures = {}
+    save = plots._savefig
+
+    def keep(fig, path):
+        figures[path.name] = fig
+        return save(fig, path)
+
+    monkeypatch.setattr(plots, "_savefig", keep)
+    return figures
+
+
+def test_plots_show_chamber_2_and_every_valve_of_a_circuit(tmp_path, monkeypatch):
+    """pressures.png draws p2 of a joint with chamber-2 dynamics (not of a paper joint); duties.png each valve."""
+    from matplotlib.patches import StepPatch
+
+    from pneumarm.adapters.plots import _CHAMBER2_COLOR
+
+    figures = drawn_figures(monkeypatch)
+    rec = circuit_recording()
+    plot_run(rec, ("slide", "hinge"), tmp_path, parameters=parameters(rec.joints))
+
+    def cyan_steps(ax):
+        import matplotlib.colors as mc
+
+        return [a for a in ax.patches if isinstance(a, StepPatch) and not a.get_fill()
+                and mc.same_color(a.get_edgecolor(), _CHAMBER2_COLOR)]
+
+    paper_ax, circuit_ax = figures["pressures.png"].axes[:2]
+    assert cyan_steps(paper_ax) == []
+    (p2,) = cyan_steps(circuit_ax)
+    _, mean, _, _ = period_average(rec.times, rec.signal("pressure2", "base_yaw") / 1e3, PERIOD)
+    np.testing.assert_allclose(p2.get_data().values, mean)
+    assert "$p_2$" in circuit_ax.get_ylabel()
+    labels = [text.get_text() for legend in figures["duties.png"].legends for text in legend.get_texts()]
+    assert "valve spool" in labels and "command $u_1$ (signed)" in labels
+    assert "commanded duty $u$, mean per PWM period" in labels  # the paper joint's entries stay
+    assert "closed_center_53" in figures["duties.png"].axes[1].get_ylabel()
