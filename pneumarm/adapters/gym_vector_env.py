@@ -39,6 +39,7 @@ from gymnasium.vector.utils import batch_space, concatenate, create_empty_array
 
 from pneumarm.adapters.gym_env import PneumaticArmEnv
 from pneumarm.errors import ParameterError, SimulationError
+from pneumarm.model.loader import PneumaticModel
 from pneumarm.simulation import health, native_loop
 
 __all__ = ["PneumaticArmVectorEnv", "default_threads"]
@@ -72,7 +73,7 @@ class PneumaticArmVectorEnv(VectorEnv[dict[str, Any], np.ndarray, np.ndarray]):
 
     Args:
         num_envs: Number of arms, >= 1.
-        model, action_period, control_period, episode_duration, render_mode: As for
+        model, action_period, control_period, episode_duration, render_mode, assignments: As for
             :class:`~pneumarm.adapters.gym_env.PneumaticArmEnv`, the same for every arm.
         threads: Threads that step the arms (default: the cores this process may use, at most
             ``num_envs``); 1 steps them in the calling thread.
@@ -81,10 +82,10 @@ class PneumaticArmVectorEnv(VectorEnv[dict[str, Any], np.ndarray, np.ndarray]):
         copy: Return a copy of the batched observation (as ``SyncVectorEnv``'s ``copy``).
     """
 
-    def __init__(self, num_envs: int, model: str = "mm2_arm", *, action_period: float = 0.02,
+    def __init__(self, num_envs: int, model: str | PneumaticModel = "mm2_arm", *, action_period: float = 0.02,
                  control_period: float = 1e-3, episode_duration: float = 5.0, render_mode: str | None = None,
                  threads: int | None = None, autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
-                 copy: bool = True) -> None:
+                 copy: bool = True, assignments: Sequence[str] = ()) -> None:
         _count("num_envs", num_envs)
         if threads is not None:
             _count("threads", threads)
@@ -101,7 +102,8 @@ class PneumaticArmVectorEnv(VectorEnv[dict[str, Any], np.ndarray, np.ndarray]):
         try:
             for _ in range(self.num_envs):
                 self.envs.append(PneumaticArmEnv(model, action_period=action_period, control_period=control_period,
-                                                 episode_duration=episode_duration, render_mode=render_mode))
+                                                 episode_duration=episode_duration, render_mode=render_mode,
+                                                 assignments=assignments))
         except BaseException:
             self.close_extras()
             raise
@@ -188,8 +190,9 @@ class PneumaticArmVectorEnv(VectorEnv[dict[str, Any], np.ndarray, np.ndarray]):
         """
         duties = np.asarray(actions, dtype=np.float64)
         if duties.shape != self.action_space.shape:
+            per_arm = ("every valve command (n, 2)" if self.envs[0].valve_commands else "one duty per joint")
             raise ParameterError(f"actions: shape {duties.shape} must be {self.action_space.shape} "
-                                 f"(num_envs = {self.num_envs} rows of one duty per joint of {list(self.joints)})")
+                                 f"(num_envs = {self.num_envs} arms of {per_arm} of {list(self.joints)})")
         checked = [env._checked_action(duties[i], f"actions[{i}]") for i, env in enumerate(self.envs)]
         if self.autoreset_mode == AutoresetMode.DISABLED and self._autoreset_envs.any():
             raise ParameterError(f"PneumaticArmVectorEnv.step: arms {np.flatnonzero(self._autoreset_envs).tolist()} "
