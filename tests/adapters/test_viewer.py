@@ -810,3 +810,72 @@ def test_live_view_ghost_shows_the_target_of_the_move_in_progress(scene_model):
     for commanded, goal in middle:  # the ghost is at the move's end, the readout's x_d on the way there
         assert goal["lift"] == pytest.approx(target)
         assert abs(commanded["lift"] - target) > 0.05 * step > 0
+
+
+def test_a_circuit_joint_has_a_lamp_per_valve(session, arm, ranges):
+    """closed_center_53 on extend: one spool lamp; four_22 on lift: a fill and a vent lamp per chamber."""
+    from pneumarm.adapters.viewer.scene import VALVE_EXHAUST_COLOR, valve_color
+
+    four = ("chamber1_fill", "chamber1_vent", "chamber2_fill", "chamber2_vent")
+    scene = ArmScene(session.visualizer, arm.urdf, mjcf=arm.mjcf, pressure_ranges=ranges,
+                     valves={"extend": ("spool",), "lift": four})
+    objects = {c["path"] for c in session.scene_commands() if c["type"] == "set_object"}
+    lamps = {path for path in objects if "/valve_" in path}
+    extend_link, lift_link = scene.actuator_visuals["extend"][0][0], scene.actuator_visuals["lift"][0][0]
+    assert f"/meshcat/pneumarm/{extend_link}/valve_extend_spool" in lamps
+    assert {f"/meshcat/pneumarm/{lift_link}/valve_lift_{v}" for v in four} <= lamps
+    assert f"/meshcat/pneumarm/{extend_link}/valve_extend" not in lamps  # no paper lamp for a circuit joint
+    others = [j for j in ranges if j not in ("extend", "lift")]
+    assert len(lamps) == 1 + 4 + len(others)
+    transforms = sent_transforms(session.scene_commands())
+    rows = {tuple(np.round(transforms[f"/meshcat/pneumarm/{lift_link}/valve_lift_{v}"][:3, 3], 9)) for v in four}
+    assert len(rows) == 4  # side by side, not on top of each other
+    colors = scene.pneumatic_colors({}, {"extend": True}, {"extend": {"spool": -1.0},
+                                                           "lift": {"chamber1_vent": 1.0, "chamber2_fill": 1.0}})
+    np.testing.assert_allclose(colors[f"pneumarm/{extend_link}/valve_extend_spool"], VALVE_EXHAUST_COLOR)
+    np.testing.assert_allclose(colors[f"pneumarm/{lift_link}/valve_lift_chamber1_vent"], VALVE_EXHAUST_COLOR)
+    np.testing.assert_allclose(colors[f"pneumarm/{lift_link}/valve_lift_chamber2_fill"], VALVE_OPEN_COLOR)
+    assert f"pneumarm/{extend_link}/valve_extend" not in colors
+    np.testing.assert_allclose(valve_color("spool", 0.0), VALVE_CLOSED_COLOR)
+    np.testing.assert_allclose(valve_color("chamber1", 0.0), VALVE_CLOSED_COLOR)  # a 3-way valve at exhaust
+    np.testing.assert_allclose(valve_color("servo", 0.5), (np.add(VALVE_CLOSED_COLOR, VALVE_OPEN_COLOR)) / 2)
+    with pytest.raises(ParameterError, match="valve 'spool' must be one of"):
+        scene.pneumatic_colors({}, {}, {"lift": {"spool": 1.0}})
+    with pytest.raises(ParameterError, match="valves"):
+        ArmScene(session.visualizer, arm.urdf, pressure_ranges=ranges, valves={"elbow": ("spool",)})
+
+
+def test_a_replay_animates_every_valve_and_reads_chamber_2(tmp_path, session):
+    """A run with four 2/2 valves on lift: each valve's lamp is keyed from its column; p2 goes to the readout."""
+    import dataclasses
+
+    from pneumarm.adapters.viewer.replay import _send_overlay
+    from pneumarm.adapters.viewer.scene import valve_color
+
+    run = load_run(write_synthetic_run(tmp_path / "run", duration=1.0))
+    t = run.time
+    four = {"chamber1_fill": (np.sin(9 * t) > 0.3) * 1.0, "chamber1_vent": (np.sin(9 * t) < -0.3) * 1.0,
+            "chamber2_fill": (np.cos(7 * t) > 0.3) * 1.0, "chamber2_vent": (np.cos(7 * t) < -0.3) * 1.0}
+    circuit = dataclasses.replace(run, valves={"lift": four}, pressure2={"lift": 3e5 + 1e5 * np.sin(t)})
+    loaded = replay(circuit, session=session, fps=30)
+    animation = next(c for c in session.scene_commands() if c["type"] == "set_animation")
+    clips = {a["path"]: a["clip"] for a in animation["animations"]}
+    link = loaded.scene.actuator_visuals["lift"][0][0]
+    indices = animation_frame_indices(t, 30)
+    for valve, states in four.items():
+        keys = clips[f"/meshcat/pneumarm/{link}/valve_lift_{valve}/<object>"]["tracks"][0]["keys"]
+        for frame in (0, 11, len(indices) - 1):
+            np.testing.assert_allclose(keys[frame]["value"], valve_color(valve, states[indices[frame]]))
+    assert f"/meshcat/pneumarm/{link}/valve_lift/<object>" not in clips
+    sent: list = []
+    from pneumarm.adapters.viewer import hud
+
+    original = hud.send_timeline
+    try:
+        hud.send_timeline = lambda visualizer, fps, times, series: sent.append(series)  # type: ignore[assignment]
+        _send_overlay(session, loaded.scene, circuit, indices, 30.0, MODEL)
+    finally:
+        hud.send_timeline = original  # type: ignore[assignment]
+    (series,) = sent
+    np.testing.assert_allclose(series["lift"]["pressure2_kpa"], np.round(circuit.pressure2["lift"][indices] / 1e3, 2))
+    assert "pressure2_kpa" not in series["extend"]

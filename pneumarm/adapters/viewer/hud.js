@@ -7,6 +7,7 @@
 //                     stops: [[fraction, r, g, b]], help}
 //   kind "state":    {time, rows: {joint: {position, error, pressure_kpa, valve}}}  (live view)
 //   kind "timeline": {fps, time: [...], rows: {joint: {position, error, pressure_kpa, valve}}}
+//   (rows of a joint whose chamber 2 has its own pressure also carry pressure2_kpa)
 //                    (replays: per animation frame; the readout follows the animation's time)
 (function () {
   "use strict";
@@ -109,7 +110,10 @@
       const digits = joint.unit === "deg" ? 2 : 2;
       tr.querySelector(".position").innerHTML = `${format(row.position, digits)} ${joint.unit}`;
       tr.querySelector(".error").innerHTML = `${format(row.error, digits)} ${joint.unit}`;
-      tr.querySelector(".pressure .value").innerHTML = format(row.pressure_kpa, 0);
+      // A joint whose chamber 2 has its own pressure shows it after chamber 1's.
+      const p2 = row.pressure2_kpa;
+      tr.querySelector(".pressure .value").innerHTML = format(row.pressure_kpa, 0) +
+        (p2 === undefined || p2 === null ? "" : ` / p<sub>2</sub> ${format(p2, 0)}`);
       const range = ranges[joint.name];
       if (range && isFinite(row.pressure_kpa)) {
         tr.querySelector(".swatch").style.background =
@@ -125,6 +129,7 @@
     for (const [joint, series] of Object.entries(timeline.rows)) {
       rows[joint] = { position: series.position[frame], error: series.error[frame],
                       pressure_kpa: series.pressure_kpa[frame], valve: series.valve[frame] };
+      if (series.pressure2_kpa) rows[joint].pressure2_kpa = series.pressure2_kpa[frame];
     }
     return rows;
   }

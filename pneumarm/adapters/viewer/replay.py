@@ -52,6 +52,9 @@ class RecordedRun:
         motion: Name of the motion (from ``summary.json``; "" if not known).
         goal: Per joint, shape (N,): the target of the move in progress [m|rad] (from the summary's
             moves; the command between moves), where the ghost is drawn. Empty: the command.
+        valves: Per joint with a valve circuit beyond the paper's, each valve's recorded state
+            (``<joint>.valve_<valve>``, docs/run-format.md) by valve name, shape (N,): one lamp each.
+        pressure2: Chamber-2 pressure [Pa] per joint whose circuit gives it a state, shape (N,).
     """
 
     folder: Path | None
@@ -64,6 +67,8 @@ class RecordedRun:
     valve: dict[str, np.ndarray]
     motion: str = ""
     goal: dict[str, np.ndarray] = field(default_factory=dict)
+    valves: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    pressure2: dict[str, np.ndarray] = field(default_factory=dict)
 
     @classmethod
     def from_recording(cls, recording: Recording, summary: Mapping[str, Any], folder: str | Path | None = None
@@ -95,7 +100,13 @@ class RecordedRun:
         joints = tuple(recording.joints)
         time = column(recording.times)
         command = {j: column(recording.signal("command", j)) for j in joints}
-        return cls(folder=folder, model=str(summary["model"]), motion=str(summary.get("motion") or ""),
+        circuit = {j: recording.circuit_signals(j) for j in joints}
+        valves = {j: {name.removeprefix("valve_"): column(recording.signal(name, j)) for name in names
+                      if name.startswith("valve_")} for j, names in circuit.items() if names}
+        pressure2 = {j: column(recording.signal("pressure2", j)) for j, names in circuit.items()
+                     if "pressure2" in names}
+        return cls(valves=valves, pressure2=pressure2, folder=folder, model=str(summary["model"]),
+                   motion=str(summary.get("motion") or ""),
                    time=time, qpos=column(recording.qpos), joints=joints, command=command,
                    pressure={j: column(recording.signal("pressure", j)) for j in joints},
                    valve={j: column(recording.signal("valve", j)) for j in joints},
@@ -217,6 +228,11 @@ def _frame_state(run: RecordedRun, i: int) -> tuple[dict[str, float], dict[str, 
     return pressures, valves, targets
 
 
+def _frame_valves(run: RecordedRun, i: int) -> dict[str, dict[str, float]]:
+    """Each valve's state at sample ``i`` of the joints with several valves."""
+    return {j: {valve: float(states[i]) for valve, states in named.items()} for j, named in run.valves.items()}
+
+
 def _build_animation(scene: ArmScene, run: RecordedRun, indices: np.ndarray, fps: float) -> Any:
     animation = meshcat_animation.Animation(default_framerate=fps)
     prefix = scene.prefix
@@ -229,7 +245,7 @@ def _build_animation(scene: ArmScene, run: RecordedRun, indices: np.ndarray, fps
                 keyframe[f"{prefix}_world/{body}"].set_transform(pose)
             for link, pose in scene.target_poses(targets).items():
                 keyframe[f"{prefix}_target/{link}"].set_transform(pose)
-            for path, rgb in scene.pneumatic_colors(pressures, valves).items():
+            for path, rgb in scene.pneumatic_colors(pressures, valves, _frame_valves(run, int(i))).items():
                 # Colour tracks animate the mesh itself, the '<object>' child of a visual's node.
                 keyframe[f"{path}/<object>"].set_property("material.color", "color", [float(c) for c in rgb])
     return animation
@@ -246,14 +262,15 @@ def _load_replay(session: MeshcatSession, run: RecordedRun, model: str | Path | 
         raise ParameterError(f"run joints {missing}: not in {files.name}'s pneumatics.toml "
                              f"(has {list(ranges)})")
     scene = ArmScene(session.visualizer, files.urdf, mjcf=files.mjcf,
-                     pressure_ranges={j: ranges[j] for j in run.joints})
+                     pressure_ranges={j: ranges[j] for j in run.joints},
+                     valves={j: tuple(named) for j, named in run.valves.items()})
     if scene.model is not None and run.qpos.shape[1] != scene.model.nq:
         raise ParameterError(f"run qpos has {run.qpos.shape[1]} columns, "
                              f"{files.mjcf.name} has nq = {scene.model.nq}")
     indices = animation_frame_indices(run.time, fps)
     # Frame the whole run: the arm at every tenth frame (and the scene's other bodies).
     scene.frame_camera(configurations=[run.qpos[i] for i in indices[::10]] + [run.qpos[indices[-1]]])
-    scene.show(run.qpos[indices[0]], *_frame_state(run, int(indices[0])))
+    scene.show(run.qpos[indices[0]], *_frame_state(run, int(indices[0])), _frame_valves(run, int(indices[0])))
     animation = _build_animation(scene, run, indices, fps)
     session.visualizer.set_animation(animation, play=play, repetitions=1)
     _send_overlay(session, scene, run, indices, fps, files.name)
@@ -282,6 +299,8 @@ def _send_overlay(session: MeshcatSession, scene: ArmScene, run: RecordedRun, in
             else np.full(len(indices), np.nan),
             "valve": run.valve[joint][indices] > 0.5 if joint in run.valve else np.zeros(len(indices), bool),
         }
+        if joint in run.pressure2:  # chamber 2 with its own pressure: its readout beside chamber 1's
+            series[joint]["pressure2_kpa"] = np.round(run.pressure2[joint][indices] / 1e3, 2)
     hud.send_timeline(session.visualizer, fps, run.time[indices], series)
 
 

@@ -9,6 +9,11 @@ Scene tree (under the visualizer's root, ``/meshcat``; ``prefix`` defaults to ``
   world; the link's visuals are its children (``/<prefix>/<link>/<visual>``).
 * ``/<prefix>/<link>/valve_<joint>``: a small lamp on the link driven by a pneumatic joint, lit
   while that joint's valve connects chamber 1 to the supply.
+* ``/<prefix>/<link>/valve_<joint>_<valve>``: instead, for a joint whose valve circuit has
+  several valves or a spool (``valves``; docs/physics.md, "Valve circuits"), one lamp per valve in
+  a row: green while it connects its chamber to the supply, amber while to the exhaust, dark
+  while closed (a 3-way valve at exhaust: dark, as the paper's lamp); a servo spool blends by its
+  opening.
 * ``/<prefix>_target/<link>``: a translucent copy of the tool links at the commanded target.
 * ``/<prefix>_world/<body>``: the MJCF's bodies that are not links of the arm (table, object).
 
@@ -35,7 +40,8 @@ from pneumarm.model.joint_kind import JointKind
 from pneumarm.model.mjcf import compile_mjcf
 
 __all__ = ["ATMOSPHERE_COLOR", "GHOST_COLOR", "PRESSURE_STOPS", "SUPPLY_COLOR", "VALVE_CLOSED_COLOR",
-           "VALVE_OPEN_COLOR", "ArmScene", "JointValues", "pressure_color", "qpos_by_joint"]
+           "VALVE_EXHAUST_COLOR", "VALVE_OPEN_COLOR", "ArmScene", "JointValues", "pressure_color", "qpos_by_joint",
+           "valve_color"]
 
 ATMOSPHERE_COLOR = (0.15, 0.35, 1.0)
 """Tint of an actuator link whose chamber is at atmospheric pressure (RGB, 0..1)."""
@@ -49,6 +55,8 @@ VALVE_OPEN_COLOR = (0.1, 1.0, 0.2)
 """Valve lamp while chamber 1 is connected to the supply."""
 VALVE_CLOSED_COLOR = (0.12, 0.12, 0.12)
 """Valve lamp while chamber 1 is connected to the exhaust."""
+VALVE_EXHAUST_COLOR = (1.0, 0.6, 0.05)
+"""Lamp of a valve of a circuit beyond the paper's while it connects its chamber to the exhaust (amber)."""
 GHOST_COLOR = (1.0, 0.35, 1.0)  # magenta: in neither the pressure colour map nor the valve lamps
 GHOST_OPACITY = 0.5
 VALVE_LAMP_RADIUS = 0.02  # [m]: about 20 px across in the default view
@@ -105,6 +113,20 @@ def pressure_color(pressure: float, atmospheric_pressure: float, supply_pressure
             weight = (fraction - f0) / (f1 - f0)
             return tuple(a + weight * (b - a) for a, b in zip(c0, c1, strict=True))
     return tuple(PRESSURE_STOPS[-1][1:])
+
+
+def valve_color(valve: str, state: float) -> tuple[float, ...]:
+    """Lamp colour of valve ``valve`` of a circuit in recorded state ``state`` (docs/run-format.md).
+
+    The state's sign says where the valve connects its chamber: + supply (:data:`VALVE_OPEN_COLOR`),
+    - exhaust (:data:`VALVE_EXHAUST_COLOR`), 0 closed (:data:`VALVE_CLOSED_COLOR`); an open vent
+    valve (``*_vent``, state 1) connects to the exhaust. A 3-way valve's 0 (exhaust) stays dark, as
+    the paper valve's lamp; a servo spool's position x blends from dark by |x|.
+    """
+    value = -float(state) if valve.endswith("_vent") else float(state)
+    weight = min(1.0, abs(value))
+    target = VALVE_OPEN_COLOR if value >= 0.0 else VALVE_EXHAUST_COLOR
+    return tuple(c + weight * (t - c) for c, t in zip(VALVE_CLOSED_COLOR, target, strict=True))
 
 
 def _color_int(rgb: Sequence[float]) -> int:
@@ -315,12 +337,16 @@ class ArmScene:
             arm's serial chain ends (the first link with several or no children) and its
             descendants.
         prefix: Name of the scene subtree.
+        valves: The valves of each joint whose circuit is not the paper's (e.g. ``{"extend":
+            ["spool"]}``, the names of ``summary.json``'s ``valves``): one lamp per valve
+            instead of the joint's one lamp.
     """
 
     def __init__(self, visualizer: Any, urdf: str | Path, *, mjcf: str | Path | None = None,
                  pressure_ranges: Mapping[str, tuple[float, float]] | None = None,
                  actuator_visuals: Mapping[str, Sequence[str]] | None = None,
-                 tool_links: Sequence[str] | None = None, prefix: str = "pneumarm") -> None:
+                 tool_links: Sequence[str] | None = None, prefix: str = "pneumarm",
+                 valves: Mapping[str, Sequence[str]] | None = None) -> None:
         self.visualizer = visualizer
         self.prefix = prefix
         self.urdf_path = Path(urdf)
@@ -342,6 +368,12 @@ class ArmScene:
                 raise ParameterError(f"pressure_ranges[{joint!r}] = ({atmospheric!r}, {supply!r}) Pa: "
                                      "must satisfy supply > atmospheric > 0")
         self.pneumatic_joints: tuple[str, ...] = tuple(self.pressure_ranges)
+        self.valves: dict[str, tuple[str, ...]] = {joint: tuple(names) for joint, names in (valves or {}).items()}
+        """The valves (lamps) of each joint with a circuit beyond the paper's."""
+        for joint, names in self.valves.items():
+            if joint not in self.pressure_ranges or not names:
+                raise ParameterError(f"valves[{joint!r}] = {list(names)!r}: must name the valves of a pneumatic "
+                                     f"joint (one of {list(self.pneumatic_joints)})")
         self.tool_links: tuple[str, ...] = (
             tuple(tool_links) if tool_links is not None else self._default_tool_links())
         for link in self.tool_links:
@@ -454,9 +486,13 @@ class ArmScene:
                 node.set_transform(visual.transform)
         for joint in self.pneumatic_joints:
             link, transform = self._lamp_placement(joint)
-            node = self._node(self.prefix, link, f"valve_{joint}")
-            node.set_object(g.Sphere(VALVE_LAMP_RADIUS), _material((*VALVE_CLOSED_COLOR, 1.0)))
-            node.set_transform(transform)
+            for k, lamp in enumerate(self.lamp_names(joint)):
+                node = self._node(self.prefix, link, lamp)
+                node.set_object(g.Sphere(VALVE_LAMP_RADIUS), _material((*VALVE_CLOSED_COLOR, 1.0)))
+                if k:  # the valves of a circuit in a row along the link's x
+                    node.set_transform(transform @ _translation_matrix([2.5 * VALVE_LAMP_RADIUS * k, 0.0, 0.0]))
+                else:
+                    node.set_transform(transform)
         for link in self.tool_links:
             for visual in self.visuals[link]:
                 node = self._node(f"{self.prefix}_target", link, visual.name)
@@ -475,6 +511,12 @@ class ArmScene:
         if self.data is not None:
             self._send_world_bodies()
         self.draw_floor_grid()
+
+    def lamp_names(self, joint: str) -> tuple[str, ...]:
+        """Node names of ``joint``'s lamps on its link: ``valve_<joint>``, or ``valve_<joint>_<valve>`` per valve."""
+        if joint in self.valves:
+            return tuple(f"valve_{joint}_{valve}" for valve in self.valves[joint])
+        return (f"valve_{joint}",)
 
     def _lamp_placement(self, joint: str) -> tuple[str, np.ndarray]:
         """Link and pose of a valve lamp: against the -y face of the joint's actuator visuals."""
@@ -687,9 +729,14 @@ class ArmScene:
         for link, pose in self.target_poses(targets).items():
             self._node(f"{self.prefix}_target", link).set_transform(pose)
 
-    def pneumatic_colors(self, pressures: Mapping[str, float],
-                         valve_open: Mapping[str, bool]) -> dict[str, tuple[float, ...]]:
-        """Colour by meshcat path (relative to the root) of each tinted visual and valve lamp."""
+    def pneumatic_colors(self, pressures: Mapping[str, float], valve_open: Mapping[str, bool],
+                         valve_states: Mapping[str, Mapping[str, float]] | None = None
+                         ) -> dict[str, tuple[float, ...]]:
+        """Colour by meshcat path (relative to the root) of each tinted visual and valve lamp.
+
+        ``valve_states``: per joint with several valves (``valves``), each valve's recorded state
+        (:func:`valve_color`); such a joint's ``valve_open`` entry is not drawn (it has no one lamp).
+        """
         colors: dict[str, tuple[float, ...]] = {}
         for joint, pressure in pressures.items():
             if joint not in self.pressure_ranges:
@@ -702,14 +749,27 @@ class ArmScene:
             if joint not in self.pressure_ranges:
                 raise ParameterError(f"valve_open: joint {joint!r} "
                                      f"must be one of {list(self.pneumatic_joints)}")
+            if joint in self.valves:
+                continue
             link = self.actuator_visuals[joint][0][0]
             lamp = VALVE_OPEN_COLOR if is_open else VALVE_CLOSED_COLOR
             colors[f"{self.prefix}/{link}/valve_{joint}"] = lamp
+        for joint, states in (valve_states or {}).items():
+            if joint not in self.valves:
+                raise ParameterError(f"valve_states: joint {joint!r} must be one of {list(self.valves)} (the "
+                                     "joints with several valves)")
+            link = self.actuator_visuals[joint][0][0]
+            for valve, state in states.items():
+                if valve not in self.valves[joint]:
+                    raise ParameterError(f"valve_states[{joint!r}]: valve {valve!r} must be one of "
+                                         f"{list(self.valves[joint])}")
+                colors[f"{self.prefix}/{link}/valve_{joint}_{valve}"] = valve_color(valve, state)
         return colors
 
-    def set_pneumatic_state(self, pressures: Mapping[str, float], valve_open: Mapping[str, bool]) -> None:
+    def set_pneumatic_state(self, pressures: Mapping[str, float], valve_open: Mapping[str, bool],
+                            valve_states: Mapping[str, Mapping[str, float]] | None = None) -> None:
         """Tint the actuator links by chamber pressure [Pa] and light the lamps of open valves."""
-        for path, rgb in self.pneumatic_colors(pressures, valve_open).items():
+        for path, rgb in self.pneumatic_colors(pressures, valve_open, valve_states).items():
             # 1/256 steps are all a screen shows: skip messages that change nothing visible.
             key = tuple(round(255.0 * c) for c in rgb)
             if self._last_colors.get(path) == key:
@@ -719,10 +779,11 @@ class ArmScene:
 
     def show(self, qpos: JointValues, pressures: Mapping[str, float] | None = None,
              valve_open: Mapping[str, bool] | None = None,
-             targets: Mapping[str, float] | None = None) -> dict[str, np.ndarray]:
-        """One frame: pose, pneumatic state and targets; returns the link poses sent."""
+             targets: Mapping[str, float] | None = None,
+             valve_states: Mapping[str, Mapping[str, float]] | None = None) -> dict[str, np.ndarray]:
+        """One frame: pose, pneumatic state (``valve_states``: see :meth:`pneumatic_colors`) and targets."""
         poses = self.set_configuration(qpos)
-        self.set_pneumatic_state(pressures or {}, valve_open or {})
+        self.set_pneumatic_state(pressures or {}, valve_open or {}, valve_states)
         if targets is not None:
             self.set_targets(targets)
         return poses
