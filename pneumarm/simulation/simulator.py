@@ -620,8 +620,10 @@ class Simulator:
             if "valve_servo" in column:
                 extra[column["valve_servo"]] = min(max(float(act[self._spool_address[j]]), -1.0), 1.0)
 
-    def _record_valves(self, time: float, row: np.ndarray, extra: np.ndarray) -> None:
+    def _record_valves(self, time: float, row: np.ndarray, extra: np.ndarray, commands: np.ndarray) -> None:
         """The commands and valve states of a sample's circuit columns at ``time`` [s] (the period's start).
+
+        ``commands``: the command each chamber's valve sees (``applied_command``'s layout).
 
         Each chamber's port at ``time`` (+1 supply, 0 closed, -1 exhaust) follows the kernel's rule
         (``bridge._valve_positions``): the PWM holds the commanded side for |u| of the carrier
@@ -631,7 +633,7 @@ class Simulator:
         n = len(self.joints)
         for j, column in self._circuit_columns:
             circuit = self.plant.circuit(j)
-            u1, u2 = self.applied_command[j], self.applied_command[n + self._chamber2_joints.index(j)]
+            u1, u2 = commands[j], commands[n + self._chamber2_joints.index(j)]
             if "duty2" in column:
                 extra[column["duty2"]] = u2
             if circuit == "proportional_53":  # no PWM: the spool's position opens the paths
@@ -652,6 +654,20 @@ class Simulator:
                 for chamber, port in (("chamber1", port1), ("chamber2", port2)):
                     extra[column[f"valve_{chamber}_fill"]] = 1.0 if port > 0.0 else 0.0
                     extra[column[f"valve_{chamber}_vent"]] = 1.0 if port < 0.0 else 0.0
+
+    def valve_states(self) -> dict[str, dict[str, float]]:
+        """Each valve's state now, by joint and valve, of the joints with a circuit beyond the paper's.
+
+        The values of the recording's ``valve_<valve>`` columns (docs/run-format.md) for the commands
+        the valves see now; empty when every joint has the paper's circuit.
+        """
+        if not self._chamber2_joints:
+            return {}
+        extra = np.zeros(sum(len(column) for _, column in self._circuit_columns))
+        self._record_circuit_state(extra)
+        self._record_valves(self.data.time, np.zeros((len(SIGNALS), len(self.joints))), extra, self.valve_duty)
+        return {self.joints[j]: {name.removeprefix("valve_"): float(extra[k]) for name, k in column.items()
+                                 if name.startswith("valve_")} for j, column in self._circuit_columns}
 
     def _check_commands(self) -> None:
         """Refuse a valve command outside its circuit's range; fill the chamber commands from the valid ones."""
@@ -778,7 +794,7 @@ class Simulator:
                         row[_DUTY] = self.applied_duty
                         valve_states(rec._time[i], self.applied_duty, self._periods, row[_VALVE])
                         if self._chamber2_joints:
-                            self._record_valves(rec._time[i], row, rec._extra[i])
+                            self._record_valves(rec._time[i], row, rec._extra[i], self.applied_command)
                         rec.commit()
                     if observer is not None and k % observe_every == 0:
                         observer(self)

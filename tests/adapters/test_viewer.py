@@ -872,10 +872,68 @@ def test_a_replay_animates_every_valve_and_reads_chamber_2(tmp_path, session):
 
     original = hud.send_timeline
     try:
-        hud.send_timeline = lambda visualizer, fps, times, series: sent.append(series)  # type: ignore[assignment]
+        hud.send_timeline = lambda visualizer, fps, times, series: sent.append(series)
         _send_overlay(session, loaded.scene, circuit, indices, 30.0, MODEL)
     finally:
-        hud.send_timeline = original  # type: ignore[assignment]
+        hud.send_timeline = original
     (series,) = sent
     np.testing.assert_allclose(series["lift"]["pressure2_kpa"], np.round(circuit.pressure2["lift"][indices] / 1e3, 2))
     assert "pressure2_kpa" not in series["extend"]
+
+
+class _LiftValves:
+    """Open loop on mm2_arm with four 2/2 valves on lift: lift's chambers switch between fill and vent."""
+
+    name = "lift_valves"
+    valve_commands = True
+
+    def reset(self, plant, measurement, reference, hold_preset) -> None:
+        self.lift = plant.joints.index("lift")
+
+    def compute(self, time, reference, measurement, command) -> None:
+        command[:] = 0.5
+        sign = 1.0 if np.sin(2 * np.pi * 7.0 * time) > 0 else -1.0
+        command[self.lift] = (0.8 * sign, -0.6 * sign)
+
+
+def test_live_viewer_lights_each_valve_of_a_circuit_the_run_chose(monkeypatch):
+    """The model files say paper; the run sets four_22 on lift: the viewer swaps in a lamp per valve."""
+    import dataclasses
+
+    from pneumarm.actuator.parameters import Circuit
+    from pneumarm.adapters.viewer import hud
+    from pneumarm.adapters.viewer.scene import valve_color
+    from pneumarm.model.loader import load_model
+    from pneumarm.simulation.simulator import Simulator
+
+    model = load_model(MODEL)
+    model = model.with_parameters(lift=dataclasses.replace(model.parameters["lift"], circuit=Circuit(kind="four_22")))
+    sent_rows: list = []
+    with LiveViewer(MODEL, speed=float("inf")) as viewer, Simulator(model, _LiftValves()) as simulator:
+        link = viewer.scene.actuator_visuals["lift"][0][0]
+        before = {c["path"] for c in viewer.session.scene_commands() if c["type"] == "set_object"}
+        assert f"/meshcat/pneumarm/{link}/valve_lift" in before
+        observed = []
+
+        def observer(sim) -> None:
+            observed.append((sim.valve_states(), float(sim.chamber2_pressures()[sim.joints.index("lift")])))
+            viewer.observe(sim)
+
+        monkeypatch.setattr(hud, "send_state", lambda visualizer, t, rows: sent_rows.append(rows))
+        simulator.run(0.2, observer=observer, observer_period=0.01)
+        commands = viewer.session.scene_commands()
+    objects = {c["path"] for c in commands if c["type"] == "set_object"}
+    four = ("chamber1_fill", "chamber1_vent", "chamber2_fill", "chamber2_vent")
+    assert {f"/meshcat/pneumarm/{link}/valve_lift_{v}" for v in four} <= objects
+    assert f"/meshcat/pneumarm/{link}/valve_lift" not in objects
+    assert viewer.scene.valves == {"lift": four}
+    states, p2 = observed[-1]
+    assert set(states) == {"lift"} and set(states["lift"]) == set(four)
+    colors = sent_colors(commands)
+    for valve, state in states["lift"].items():
+        np.testing.assert_allclose(colors[f"/meshcat/pneumarm/{link}/valve_lift_{valve}"][:3],
+                                   valve_color(valve, state), atol=1 / 255)
+    seen = {tuple(sorted(s["lift"].items())) for s, _ in observed}
+    assert len(seen) > 1  # the lamps changed during the run
+    assert sent_rows[-1]["lift"]["pressure2_kpa"] == pytest.approx(p2 / 1e3)
+    assert "pressure2_kpa" not in sent_rows[-1]["extend"]

@@ -206,3 +206,24 @@ def test_circuit_columns_round_trip_through_the_file(kind: str, tmp_path: Path) 
     np.testing.assert_array_equal(again.columns()["extend.pressure2"], memory.signal("pressure2", "extend"))
     blocks = dict(opened.blocks(["extend.pressure2"]))
     np.testing.assert_array_equal(blocks[0]["extend.pressure2"], memory.signal("pressure2", "extend"))
+
+
+def test_valve_states_now_are_those_a_sample_records() -> None:
+    """Simulator.valve_states (the live viewer's lamps) gives what the next sample's valve columns hold.
+
+    Unless a carrier start latches a new command in between: then the sample shows the new one.
+    """
+    with Simulator(load_model("single_axis"), HalfDuty()) as sim:
+        assert sim.valve_states() == {}
+    with Simulator(single_axis("four_22"), HeldCommands(seed=3)) as sim:
+        sim.run(0.001)
+        compared, seen = 0, set()
+        for _ in range(60):
+            now, seeing = sim.valve_states()["extend"], sim.valve_duty.copy()
+            sample = sim.run(0.001)
+            seen.add(tuple(sorted(now.items())))
+            if sample.signal("duty", "extend")[0] == seeing[0] and sample.signal("duty2", "extend")[0] == seeing[1]:
+                compared += 1
+                assert now == {valve: sample.signal(f"valve_{valve}", "extend")[0] for valve in now}
+    assert set(now) == {"chamber1_fill", "chamber1_vent", "chamber2_fill", "chamber2_vent"}
+    assert compared >= 30 and len(seen) > 1

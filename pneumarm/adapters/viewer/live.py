@@ -150,7 +150,9 @@ class LiveViewer:
 
     def update(self, time: float, qpos_by_joint: JointValues, pressures: Mapping[str, float] | None = None,
                valve_open: Mapping[str, bool] | None = None,
-               targets: Mapping[str, float] | None = None, goals: Mapping[str, float] | None = None) -> bool:
+               targets: Mapping[str, float] | None = None, goals: Mapping[str, float] | None = None, *,
+               valve_states: Mapping[str, Mapping[str, float]] | None = None,
+               pressures2: Mapping[str, float] | None = None) -> bool:
         """Show one frame when it is due (blocks until then); returns False if it was dropped.
 
         Args:
@@ -163,16 +165,23 @@ class LiveViewer:
                 x_d - x.
             goals: Where the ghost is drawn, per joint in [m] or [rad] (e.g. the target of the
                 move in progress); default: ``targets``.
+            valve_states: Per joint with several valves (the scene's ``valves``), each valve's
+                state (:func:`~pneumarm.adapters.viewer.scene.valve_color`).
+            pressures2: Chamber-2 pressure in [Pa] per joint whose chamber 2 has its own state
+                (the readout shows it after chamber 1's).
         """
         if not self.pacer.wait(time):
             return False
         ghost = targets if goals is None else {**(targets or {}), **goals}
-        self.scene.show(qpos_by_joint, pressures, valve_open, ghost)
+        self.scene.show(qpos_by_joint, pressures, valve_open, ghost, valve_states)
         positions = {j: self.scene.configuration[j] for j in self.scene.readout_joints
                      if j in self.scene.configuration}
         kinds = {j: self.scene.joint_kind(j) for j in self.scene.readout_joints}
-        hud.send_state(self.session.visualizer, time,
-                       hud.joint_rows(kinds, positions, targets or {}, pressures or {}, valve_open or {}))
+        rows = hud.joint_rows(kinds, positions, targets or {}, pressures or {}, valve_open or {})
+        for joint, pressure in (pressures2 or {}).items():
+            if joint in rows:
+                rows[joint]["pressure2_kpa"] = float(pressure) / 1e3
+        hud.send_state(self.session.visualizer, time, rows)
         return True
 
     def observe(self, simulator: Simulator) -> bool:
@@ -195,6 +204,11 @@ class LiveViewer:
         pressure, duty = simulator.chamber_pressures(), simulator.valve_duty
         periods = {j: simulator.pneumatic.parameters[j].pwm_period for j in shown}
         valves = {j: valve_is_open(time, float(duty[index[j]]), periods[j]) for j in shown}
+        # A circuit beyond the paper's: a lamp per valve (the run's circuits may differ from the model files').
+        states = {j: named for j, named in simulator.valve_states().items() if j in self.scene.pressure_ranges}
+        self.scene.set_valves({j: tuple(states.get(j, ())) for j in shown})
+        second = simulator.chamber2_pressures()
+        pressures2 = {j: float(second[index[j]]) for j in states}
         # A joint under force control (a gripper gripping) has no position target: no ghost, no error.
         reference = simulator.reference
         targets = {j: float(reference.position[index[j]]) for j in simulator.joints
@@ -203,8 +217,13 @@ class LiveViewer:
         if self._trajectory is not None:
             segment_targets = self._trajectory.segment_at(time).targets
             goals = {j: float(segment_targets[j]) for j in targets if j in segment_targets}
-        return self.update(time, joint_positions(simulator.model, simulator.data.qpos),
-                           {j: float(pressure[index[j]]) for j in shown}, valves, targets, goals)
+        # Only a circuit's joints pass the keywords: an update() of an earlier signature keeps working.
+        positions, pressures = joint_positions(simulator.model, simulator.data.qpos), {
+            j: float(pressure[index[j]]) for j in shown}
+        if states:
+            return self.update(time, positions, pressures, valves, targets, goals, valve_states=states,
+                               pressures2=pressures2)
+        return self.update(time, positions, pressures, valves, targets, goals)
 
     def open_browser(self) -> None:
         """Open the viewer page in the user's web browser."""

@@ -485,14 +485,7 @@ class ArmScene:
                 node.set_object(visual.geometry, _material(visual.rgba))
                 node.set_transform(visual.transform)
         for joint in self.pneumatic_joints:
-            link, transform = self._lamp_placement(joint)
-            for k, lamp in enumerate(self.lamp_names(joint)):
-                node = self._node(self.prefix, link, lamp)
-                node.set_object(g.Sphere(VALVE_LAMP_RADIUS), _material((*VALVE_CLOSED_COLOR, 1.0)))
-                if k:  # the valves of a circuit in a row along the link's x
-                    node.set_transform(transform @ _translation_matrix([2.5 * VALVE_LAMP_RADIUS * k, 0.0, 0.0]))
-                else:
-                    node.set_transform(transform)
+            self._draw_lamps(joint)
         for link in self.tool_links:
             for visual in self.visuals[link]:
                 node = self._node(f"{self.prefix}_target", link, visual.name)
@@ -511,6 +504,38 @@ class ArmScene:
         if self.data is not None:
             self._send_world_bodies()
         self.draw_floor_grid()
+
+    def _draw_lamps(self, joint: str) -> None:
+        link, transform = self._lamp_placement(joint)
+        for k, lamp in enumerate(self.lamp_names(joint)):
+            node = self._node(self.prefix, link, lamp)
+            node.set_object(g.Sphere(VALVE_LAMP_RADIUS), _material((*VALVE_CLOSED_COLOR, 1.0)))
+            if k:  # the valves of a circuit in a row along the link's x
+                node.set_transform(transform @ _translation_matrix([2.5 * VALVE_LAMP_RADIUS * k, 0.0, 0.0]))
+            else:
+                node.set_transform(transform)
+
+    def set_valves(self, valves: Mapping[str, Sequence[str]]) -> None:
+        """Give each joint of ``valves`` one lamp per valve (as the ``valves`` argument), replacing its lamps.
+
+        For a run whose circuits differ from those the scene was drawn for (``--set
+        <joint>.circuit.kind=...``); a joint given no valves gets the paper's one lamp back.
+        """
+        for joint, names in valves.items():
+            if joint not in self.pressure_ranges:
+                raise ParameterError(f"valves[{joint!r}]: must be a pneumatic joint (one of "
+                                     f"{list(self.pneumatic_joints)})")
+            if tuple(names) == self.valves.get(joint, ()):
+                continue
+            link = self.actuator_visuals[joint][0][0]
+            for lamp in self.lamp_names(joint):
+                self._node(self.prefix, link, lamp).delete()
+                self._last_colors.pop(f"{self.prefix}/{link}/{lamp}", None)
+            if names:
+                self.valves[joint] = tuple(names)
+            else:
+                self.valves.pop(joint, None)
+            self._draw_lamps(joint)
 
     def lamp_names(self, joint: str) -> tuple[str, ...]:
         """Node names of ``joint``'s lamps on its link: ``valve_<joint>``, or ``valve_<joint>_<valve>`` per valve."""
