@@ -60,7 +60,11 @@ _SUPPLY_COLOR = "tab:red"
 _EXHAUST_COLOR = "tab:blue"
 _REGULATED_COLOR = "tab:purple"
 _CHAMBER2_COLOR = "tab:cyan"
-_VALVE_COLORS = ("tab:green", "tab:olive", "tab:brown", "tab:pink")
+_LEGEND_COLUMNS = 6
+_VALVE_COLORS = {"valve_chamber1": "tab:green", "valve_chamber2": "tab:brown", "valve_spool": "tab:purple",
+                 "valve_chamber1_fill": "tab:green", "valve_chamber1_vent": "tab:olive",
+                 "valve_chamber2_fill": "tab:brown", "valve_chamber2_vent": "tab:pink", "valve_servo": "tab:blue"}
+"""Line colour of each valve of a circuit (the same valve has the same colour on every joint)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -264,10 +268,13 @@ def _finish(fig: Figure, title: str, marks: Sequence[MoveMark], path: Path, hand
     import matplotlib.pyplot as plt
 
     _move_key(fig, marks)
+    # One row of entries; the many valves of a circuit take more rows of at most six.
+    rows = 1 if len(handles) <= _LEGEND_COLUMNS else math.ceil(len(handles) / _LEGEND_COLUMNS)
     if handles:
-        fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
+        fig.legend(handles=handles, loc="lower center", ncol=math.ceil(len(handles) / rows), fontsize=8,
+                   frameon=False)
     fig.suptitle(title)
-    fig.tight_layout(rect=(0, 0.04 if handles else 0.0, 1, _top(fig, marks)))
+    fig.tight_layout(rect=(0, 0.04 * rows if handles else 0.0, 1, _top(fig, marks)))
     _savefig(fig, path)
     plt.close(fig)
     return path
@@ -525,8 +532,8 @@ def _circuit_duties(ax: Axes, rec: Recording, joint: str, period: float | None, 
     if rec.has_signal("duty2", joint):
         trace(rec.signal("duty2", joint), color="0.45", lw=0.9, ls="--")
         handles.setdefault("duty2", Line2D([], [], color="0.45", lw=0.9, ls="--", label="command $u_2$"))
-    for k, name in enumerate(_valve_signals(rec, joint)):
-        color = _VALVE_COLORS[k % len(_VALVE_COLORS)]
+    for name in _valve_signals(rec, joint):
+        color = _VALVE_COLORS.get(name, "tab:gray")
         trace(rec.signal(name, joint), color=color, lw=1.0, alpha=0.85)
         label = name.removeprefix("valve_")
         handles.setdefault(name, Line2D([], [], color=color, lw=1.0, label=f"valve {label}"))
