@@ -878,7 +878,23 @@ def test_a_replay_animates_every_valve_and_reads_chamber_2(tmp_path, session):
         hud.send_timeline = original
     (series,) = sent
     np.testing.assert_allclose(series["lift"]["pressure2_kpa"], np.round(circuit.pressure2["lift"][indices] / 1e3, 2))
-    assert "pressure2_kpa" not in series["extend"]
+    assert "pressure2_kpa" not in series["extend"] and "valve_text" not in series["extend"]
+    expected = [hud.valve_text({valve: float(states[i]) for valve, states in four.items()}) for i in indices]
+    assert list(series["lift"]["valve_text"]) == expected and len(set(expected)) > 2
+
+
+def test_the_valve_readout_says_where_each_chamber_is_connected():
+    from pneumarm.adapters.viewer.hud import valve_text
+
+    assert valve_text({"spool": 1.0}) == "supply / exhaust"
+    assert valve_text({"spool": -1.0}) == "exhaust / supply"
+    assert valve_text({"spool": 0.0}) == "closed"
+    assert valve_text({"chamber1": 1.0, "chamber2": 0.0}) == "supply / exhaust"
+    assert valve_text({"chamber1_fill": 0.0, "chamber1_vent": 1.0, "chamber2_fill": 0.0,
+                       "chamber2_vent": 0.0}) == "exhaust / closed"
+    assert valve_text(dict.fromkeys(("chamber1_fill", "chamber1_vent", "chamber2_fill", "chamber2_vent"), 0.0)) == \
+        "closed"
+    assert valve_text({"servo": -0.25}) == "spool -0.25"
 
 
 class _LiftValves:
@@ -937,3 +953,4 @@ def test_live_viewer_lights_each_valve_of_a_circuit_the_run_chose(monkeypatch):
     assert len(seen) > 1  # the lamps changed during the run
     assert sent_rows[-1]["lift"]["pressure2_kpa"] == pytest.approx(p2 / 1e3)
     assert "pressure2_kpa" not in sent_rows[-1]["extend"]
+    assert sent_rows[-1]["lift"]["valve_text"] == hud.valve_text(states["lift"])

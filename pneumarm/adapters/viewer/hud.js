@@ -7,7 +7,7 @@
 //                     stops: [[fraction, r, g, b]], help}
 //   kind "state":    {time, rows: {joint: {position, error, pressure_kpa, valve}}}  (live view)
 //   kind "timeline": {fps, time: [...], rows: {joint: {position, error, pressure_kpa, valve}}}
-//   (rows of a joint whose chamber 2 has its own pressure also carry pressure2_kpa)
+//   (rows of a joint whose chamber 2 has its own pressure also carry pressure2_kpa, and valve_text)
 //                    (replays: per animation frame; the readout follows the animation's time)
 (function () {
   "use strict";
@@ -94,7 +94,7 @@
     }).join("");
     document.getElementById("pneumarm-colorbar").innerHTML =
       `<div><b>chamber pressure p<sub>1</sub></b> [kPa abs]</div>${bars}` +
-      `<div class="label">exhaust (blue) &rarr; supply (red); lamp: valve to supply (green) / exhaust (dark)</div>` +
+      `<div class="label">exhaust (blue) &rarr; supply (red); lamp: valve to supply (green) / exhaust (dark); lamps of a circuit's valves: exhaust (amber), closed (dark)</div>` +
       (layout.help ? `<div class="label">${layout.help}</div>` : "");
   }
 
@@ -119,7 +119,9 @@
         tr.querySelector(".swatch").style.background =
           colorAt((row.pressure_kpa - range.low_kpa) / (range.high_kpa - range.low_kpa));
       }
-      tr.querySelector(".valve .value").textContent = row.valve === null ? "–" : (row.valve ? "supply" : "exhaust");
+      // A joint with several valves: where each chamber is connected (chamber 1 / chamber 2).
+      tr.querySelector(".valve .value").textContent = row.valve_text !== undefined ? row.valve_text :
+        (row.valve === null ? "–" : (row.valve ? "supply" : "exhaust"));
       tr.querySelector(".lamp").style.background = row.valve ? "rgb(26,255,51)" : "rgb(40,40,40)";
     }
   }
@@ -130,6 +132,7 @@
       rows[joint] = { position: series.position[frame], error: series.error[frame],
                       pressure_kpa: series.pressure_kpa[frame], valve: series.valve[frame] };
       if (series.pressure2_kpa) rows[joint].pressure2_kpa = series.pressure2_kpa[frame];
+      if (series.valve_text) rows[joint].valve_text = series.valve_text[frame];
     }
     return rows;
   }

@@ -22,7 +22,7 @@ import numpy as np
 from pneumarm.adapters.viewer.scene import PRESSURE_STOPS
 from pneumarm.model.joint_kind import JointKind, display_unit
 
-__all__ = ["HUD_COMMAND", "HudCommand", "joint_rows", "send_layout", "send_state", "send_timeline"]
+__all__ = ["HUD_COMMAND", "HudCommand", "joint_rows", "send_layout", "send_state", "send_timeline", "valve_text"]
 
 HUD_COMMAND = "pneumarm_hud"
 HELP = "drag: orbit · right-drag: pan · wheel: zoom · controls (top right): play, pause, scrub, show/hide"
@@ -104,6 +104,26 @@ def joint_rows(kinds: Mapping[str, JointKind], positions: Mapping[str, float], t
             "valve": None if joint not in valve_open else bool(valve_open[joint]),
         }
     return rows
+
+
+def valve_text(states: Mapping[str, float]) -> str:
+    """The readout's valve cell for a joint with several valves: where each chamber is connected.
+
+    ``states``: each valve's recorded state by valve name (docs/run-format.md). Chamber 1 then
+    chamber 2, e.g. ``"supply / exhaust"``, ``"closed"`` (both closed), ``"spool +0.42"`` (a servo).
+    """
+    if "servo" in states:
+        return f"spool {states['servo']:+.2f}"
+    if "spool" in states:
+        return {1.0: "supply / exhaust", -1.0: "exhaust / supply"}.get(float(states["spool"]), "closed")
+    ports = []
+    for chamber in ("chamber1", "chamber2"):
+        if chamber in states:  # a 3-way valve
+            ports.append("supply" if states[chamber] > 0.5 else "exhaust")
+        else:  # a fill and a vent 2/2 valve
+            fill, vent = states.get(f"{chamber}_fill", 0.0) > 0.5, states.get(f"{chamber}_vent", 0.0) > 0.5
+            ports.append("supply" if fill else "exhaust" if vent else "closed")
+    return "closed" if ports == ["closed", "closed"] else " / ".join(ports)
 
 
 def send_state(visualizer: Any, time: float, rows: Mapping[str, Mapping[str, Any]]) -> None:

@@ -181,6 +181,9 @@ class LiveViewer:
         for joint, pressure in (pressures2 or {}).items():
             if joint in rows:
                 rows[joint]["pressure2_kpa"] = float(pressure) / 1e3
+        for joint, states in (valve_states or {}).items():
+            if joint in rows:
+                rows[joint]["valve_text"] = hud.valve_text(states)
         hud.send_state(self.session.visualizer, time, rows)
         return True
 

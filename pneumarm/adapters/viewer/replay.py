@@ -301,6 +301,10 @@ def _send_overlay(session: MeshcatSession, scene: ArmScene, run: RecordedRun, in
         }
         if joint in run.pressure2:  # chamber 2 with its own pressure: its readout beside chamber 1's
             series[joint]["pressure2_kpa"] = np.round(run.pressure2[joint][indices] / 1e3, 2)
+        if joint in run.valves:  # several valves: where each chamber is connected
+            named = run.valves[joint]
+            series[joint]["valve_text"] = np.array(
+                [hud.valve_text({valve: float(states[i]) for valve, states in named.items()}) for i in indices])
     hud.send_timeline(session.visualizer, fps, run.time[indices], series)
 
 
