@@ -255,3 +255,34 @@ def test_notebook_iframe_shows_the_replay(page, tmp_path):
     assert frame.locator("#pneumarm-title").inner_text().startswith("pneumarm · mm2_arm: synthetic (replay)")
     assert frame.locator("#pneumarm-readout tbody tr").count() == len(run.joints)
     assert [url for url in page.requests if not url.startswith(("file:", "data:", "blob:", "about:"))] == []
+
+
+def test_exported_html_shows_each_valve_and_chamber_2_of_a_circuit(page, tmp_path, scene_model):
+    """A replay with a closed-centre spool on extend: the readout shows p2 and where each chamber is connected."""
+    import dataclasses
+
+    from pneumarm.adapters.viewer.hud import valve_text
+
+    run = load_run(write_synthetic_run(tmp_path / "run", duration=1.5))
+    spool = np.round(np.sin(2 * np.pi * 3.0 * run.time))  # -1, 0 or +1
+    circuit = dataclasses.replace(run, valves={"extend": {"spool": spool}},
+                                  pressure2={"extend": 3e5 + 5e4 * np.cos(run.time)})
+    html_path = tmp_path / "export" / "replay.html"
+    export_html(circuit, html_path, fps=30)
+    open_viewer(page, html_path.as_uri())
+    indices = animation_frame_indices(run.time, 30)
+    texts = set()
+    for frame in (5, 12, 20, 31):
+        page.evaluate(f"() => {{ viewer.animator.pause(); viewer.animator.seek({frame / 30}); }}")
+        page.wait_for_function(f"() => document.querySelector('#pneumarm-time').innerText === "
+                               f"'t = {run.time[indices[frame]]:.3f} s'", timeout=LOAD_TIMEOUT_MS)
+        rows = overlay(page)["rows"]
+        i = indices[frame]
+        p1, p2 = rows["extend"][3].split(" / p2 ")
+        # The timeline carries 0.01 kPa and the page shows that to whole kPa: at most 0.505 kPa off.
+        assert float(p1) == pytest.approx(run.pressure["extend"][i] / 1e3, abs=READOUT_KPA + 0.005)
+        assert float(p2) == pytest.approx(circuit.pressure2["extend"][i] / 1e3, abs=READOUT_KPA + 0.005)
+        assert rows["extend"][4] == valve_text({"spool": float(spool[i])})
+        texts.add(rows["extend"][4])
+        assert "/" not in rows["lift"][3]  # a paper joint shows chamber 1 only
+    assert len(texts) >= 2
