@@ -110,8 +110,11 @@ def timeseries_metadata(joints: Sequence[str], nq: int, circuits: Mapping[str, s
     is not the paper's, and only if there are any (a paper-circuit file is unchanged).
     """
     beyond = {joint: kind for joint, kind in (circuits or {}).items() if kind != "paper"}
+    signals = dict.fromkeys(name for kind in beyond.values() for name in circuit_signals(kind))
+    units = {name: CIRCUIT_UNITS["valve_" if name.startswith("valve_") else name] for name in signals}
+    circuit = {"circuits": beyond, "circuit_units": units}
     return {"format": FORMAT, "version": VERSION, "joints": list(joints), "signals": list(SIGNALS),
-            "units": UNITS, "nq": nq, **({"circuits": beyond} if beyond else {}), **extra}
+            "units": UNITS, "nq": nq, **(circuit if beyond else {}), **extra}
 
 
 class TimeseriesWriter:

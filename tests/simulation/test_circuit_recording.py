@@ -195,6 +195,7 @@ def test_circuit_columns_round_trip_through_the_file(kind: str, tmp_path: Path) 
     opened = Recording.open(tmp_path / "run.parquet")
     meta = json.loads(pq.ParquetFile(tmp_path / "run.parquet").schema_arrow.metadata[METADATA_KEY])
     assert meta["circuits"] == {"extend": kind}
+    assert meta["circuit_units"] == {name: "Pa" if name == "pressure2" else "1" for name in circuit_signals(kind)}
     assert opened.circuits == {"extend": kind} and opened.extra_names == memory.extra_names
     for name in memory.circuit_signals("extend"):
         np.testing.assert_array_equal(opened.signal(name, "extend"), memory.signal(name, "extend"))
