@@ -7,6 +7,7 @@
 //                     stops: [[fraction, r, g, b]], help}
 //   kind "state":    {time, rows: {joint: {position, error, pressure_kpa, valve}}}  (live view)
 //   kind "timeline": {fps, time: [...], rows: {joint: {position, error, pressure_kpa, valve}}}
+//   (rows of a joint whose chamber 2 has its own pressure also carry pressure2_kpa, and valve_text)
 //                    (replays: per animation frame; the readout follows the animation's time)
 (function () {
   "use strict";
@@ -93,7 +94,7 @@
     }).join("");
     document.getElementById("pneumarm-colorbar").innerHTML =
       `<div><b>chamber pressure p<sub>1</sub></b> [kPa abs]</div>${bars}` +
-      `<div class="label">exhaust (blue) &rarr; supply (red); lamp: valve to supply (green) / exhaust (dark)</div>` +
+      `<div class="label">exhaust (blue) &rarr; supply (red); lamp: valve to supply (green) / exhaust (dark); lamps of a circuit's valves: exhaust (amber), closed (dark)</div>` +
       (layout.help ? `<div class="label">${layout.help}</div>` : "");
   }
 
@@ -109,13 +110,18 @@
       const digits = joint.unit === "deg" ? 2 : 2;
       tr.querySelector(".position").innerHTML = `${format(row.position, digits)} ${joint.unit}`;
       tr.querySelector(".error").innerHTML = `${format(row.error, digits)} ${joint.unit}`;
-      tr.querySelector(".pressure .value").innerHTML = format(row.pressure_kpa, 0);
+      // A joint whose chamber 2 has its own pressure shows it after chamber 1's.
+      const p2 = row.pressure2_kpa;
+      tr.querySelector(".pressure .value").innerHTML = format(row.pressure_kpa, 0) +
+        (p2 === undefined || p2 === null ? "" : ` / p<sub>2</sub> ${format(p2, 0)}`);
       const range = ranges[joint.name];
       if (range && isFinite(row.pressure_kpa)) {
         tr.querySelector(".swatch").style.background =
           colorAt((row.pressure_kpa - range.low_kpa) / (range.high_kpa - range.low_kpa));
       }
-      tr.querySelector(".valve .value").textContent = row.valve === null ? "–" : (row.valve ? "supply" : "exhaust");
+      // A joint with several valves: where each chamber is connected (chamber 1 / chamber 2).
+      tr.querySelector(".valve .value").textContent = row.valve_text !== undefined ? row.valve_text :
+        (row.valve === null ? "–" : (row.valve ? "supply" : "exhaust"));
       tr.querySelector(".lamp").style.background = row.valve ? "rgb(26,255,51)" : "rgb(40,40,40)";
     }
   }
@@ -125,6 +131,8 @@
     for (const [joint, series] of Object.entries(timeline.rows)) {
       rows[joint] = { position: series.position[frame], error: series.error[frame],
                       pressure_kpa: series.pressure_kpa[frame], valve: series.valve[frame] };
+      if (series.pressure2_kpa) rows[joint].pressure2_kpa = series.pressure2_kpa[frame];
+      if (series.valve_text) rows[joint].valve_text = series.valve_text[frame];
     }
     return rows;
   }
