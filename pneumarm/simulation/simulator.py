@@ -168,6 +168,7 @@ class Simulator:
         self._valve_exact = self._exact_edges[self._valve_source]
         self._valve_level = np.zeros(len(self._valve_source))
         self._valve_state = np.zeros(len(self._valve_source), dtype=bool)
+        self._spool_side = np.zeros(len(self._valve_source))  # a 5/3 spool's last open side (+1, -1)
         self._switches = np.zeros(len(self._valve_source), dtype=np.int64)
         self._madr = _diagonal_addresses(self.model, p.dof_addresses)
         # Each valve's fixed supply ps1 as the faults set it (recorded for joints without a reservoir).
@@ -359,6 +360,7 @@ class Simulator:
         self._physics_step = round(d.time / self.timestep)
         self._switches[:] = 0
         self._valve_state[:] = False
+        self._spool_side[:] = 0.0
         self._sense(initial=True)
         start = {j: float(d.qpos[a]) for j, a in zip(p.joints, p.qpos_addresses)}
         start.update(reference or {})
@@ -595,6 +597,9 @@ class Simulator:
                                      self._valve_state, self._switches, self._exact_edges)
             else:
                 _valve_levels(self.valve_duty, self._valve_source, self._valve_how, self._valve_level)
+                _count_spool_reversals(d.time, self.valve_duty, self._valve_source, self._valve_how,
+                                       self._valve_level, self._valve_periods, self._valve_state, self._spool_side,
+                                       self._switches)
                 count_valve_switches(d.time, self.timestep, chunk, self._valve_level, self._valve_periods,
                                      self._valve_state, self._switches, self._valve_exact)
             mujoco.mj_step(self.model, d, nstep=chunk)
@@ -832,12 +837,14 @@ class Simulator:
 
 
 # The valves of each circuit: (name, chamber 0 or 1, what it switches on: _LEVEL |u|, _FILL max(u, 0),
-# _VENT max(-u, 0), _SERVO never: a proportional spool moves continuously).
-_LEVEL, _FILL, _VENT, _SERVO = 0, 1, 2, 3
+# _VENT max(-u, 0), _SERVO never: a proportional spool moves continuously; _SPOOL |u| like _LEVEL,
+# and a reversal from one side straight to the other counts as the two switchings it is, through
+# the centre: one solenoid off, the other on).
+_LEVEL, _FILL, _VENT, _SERVO, _SPOOL = 0, 1, 2, 3, 4
 _VALVES = {
     "paper": (("valve", 0, _LEVEL),),
     "two_3way": (("chamber1", 0, _LEVEL), ("chamber2", 1, _LEVEL)),
-    "closed_center_53": (("spool", 0, _LEVEL),),
+    "closed_center_53": (("spool", 0, _SPOOL),),
     "four_22": (("chamber1_fill", 0, _FILL), ("chamber1_vent", 0, _VENT), ("chamber2_fill", 1, _FILL),
                 ("chamber2_vent", 1, _VENT)),
     "proportional_53": (("servo", 0, _SERVO),),
@@ -849,7 +856,7 @@ def _valve_levels(chamber_duty: np.ndarray, source: np.ndarray, how: np.ndarray,
     """The PWM level each valve switches on, from the signed commands its chambers see."""
     for i in range(source.shape[0]):
         u = chamber_duty[source[i]]
-        if how[i] == _LEVEL:
+        if how[i] == _LEVEL or how[i] == _SPOOL:
             level[i] = abs(u)
         elif how[i] == _FILL:
             level[i] = max(u, 0.0)
@@ -857,6 +864,26 @@ def _valve_levels(chamber_duty: np.ndarray, source: np.ndarray, how: np.ndarray,
             level[i] = max(-u, 0.0)
         else:
             level[i] = 0.0
+
+
+@njit(cache=True)
+def _count_spool_reversals(time: float, chamber_duty: np.ndarray, source: np.ndarray, how: np.ndarray,
+                           level: np.ndarray, period: np.ndarray, state: np.ndarray, side: np.ndarray,
+                           switches: np.ndarray) -> None:
+    """Add the two switchings of each 5/3 spool that goes from one side straight to the other at ``time`` [s].
+
+    The PWM on |u| sees such a spool open before and after; ``side`` holds each spool's last
+    open side (+1, -1; 0 before it first opened) and is updated.
+    """
+    for i in range(source.shape[0]):
+        if how[i] != _SPOOL:
+            continue
+        u = chamber_duty[source[i]]
+        now = 1.0 if u > 0.0 else -1.0 if u < 0.0 else 0.0
+        if now != 0.0 and valve_is_open(time, level[i], period[i]):
+            if state[i] and side[i] == -now:
+                switches[i] += 2
+            side[i] = now
 
 
 MAX_CONTROL_PERIODS = 10**9

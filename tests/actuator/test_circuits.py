@@ -231,6 +231,35 @@ def test_every_valve_of_a_circuit_counts_its_own_switches(single_axis: Pneumatic
     assert set(counts["two_3way", 0.5]) == {"extend.chamber1", "extend.chamber2"}
 
 
+class Reversing:
+    """Open loop: a 5/3 spool held fully to one side, reversed every ``every`` seconds (+1, -1, +1, ...)."""
+
+    name = "reversing"
+    valve_commands = True
+
+    def __init__(self, every: float, rest: float = 0.0) -> None:
+        self.every, self.rest = every, rest
+
+    def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
+        pass
+
+    def compute(self, time: float, reference: Reference, measurement: Measurement, command: np.ndarray) -> None:
+        phase = int(round(time / self.every, 9))
+        command[:] = 1.0 if phase % 2 == 0 else -1.0
+        if self.rest and round(time / self.every, 9) % 1.0 < self.rest:  # a centred pause before each side
+            command[:] = 0.0
+
+
+@pytest.mark.parametrize("rest", [0.0, 0.5])
+def test_a_spool_reversed_from_side_to_side_counts_both_switchings(single_axis: PneumaticModel, rest: float) -> None:
+    """+1 straight to -1 is two switchings of a 5/3 valve (through the centre), as it is with a pause there."""
+    with Simulator(with_circuit(single_axis, "closed_center_53"), Reversing(0.1, rest)) as sim:
+        sim.reset({"extend": 0.1})
+        rec = sim.run(0.5, record=False)  # sides +, -, +, -, +: opened once, then four reversals
+    assert rec.status == "ok"
+    assert rec.valve_switches["extend.spool"][0] == 1 + 4 * 2 == rec.switches[0]
+
+
 def test_the_paper_circuit_given_explicitly_is_the_default_bit_for_bit(single_axis: PneumaticModel) -> None:
     """`kind = "paper"` writes no circuit slot and adds no actuator: the same model and the same run."""
     from test_bridge import ConstantDuty
