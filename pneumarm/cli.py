@@ -97,7 +97,7 @@ def _shortest_life(summary: dict[str, Any]) -> str:
 
 
 def _run(args: argparse.Namespace, motion: str) -> int:
-    from pneumarm.control.registry import make_configured_controller
+    from pneumarm.control.registry import default_controller, make_configured_controller
     from pneumarm.experiment.motion_model import read_motion_model
     from pneumarm.experiment.run import (
         RunSettings,
@@ -114,14 +114,15 @@ def _run(args: argparse.Namespace, motion: str) -> int:
     RunFolder.check(out, overwrite=args.overwrite)  # at once: loading the model takes a while
     chosen = getattr(args, "model", None)  # --model: the motion on another model with its joints
     model = load_model(chosen if chosen is not None else read_motion_model(path))
-    model, run_changes, cascades, options = parse_assignments(_assignments(args, model, args.controller), model,
-                                                              args.controller)
+    name = args.controller or default_controller(model)  # no --controller: the model's own
+    model, run_changes, cascades, options = parse_assignments(_assignments(args, model, name), model, name)
     options.update(parse_options(getattr(args, "controller_option", None) or []))
-    if args.controller == "pwm_cascade":
+    if name == "pwm_cascade":
         from pneumarm.experiment.run import cascade_options
 
         options = {**cascade_options(model), **options}
-    controller = make_configured_controller(args.controller, options, cascades, model.cascades)
+    controller = make_configured_controller(name, options, cascades, model.cascades)
+    _check_circuits(controller, model)  # before the run folder is made
     if args.record_period is not None:
         run_changes["record_period"] = args.record_period
     settings = RunSettings(**run_changes)
@@ -190,6 +191,22 @@ def _run(args: argparse.Namespace, motion: str) -> int:
             print(f"  {item}")
         return 0 if check["passed"] else 1
     return 0
+
+
+def _check_circuits(controller: Any, model: PneumaticModel) -> None:
+    """Refuse a controller that writes one duty per joint on a model whose circuits have more valves."""
+    from pneumarm.control.protocol import commands_valves
+
+    if commands_valves(controller):
+        return
+    other = {j: c for j, c in zip(model.joints, model.circuits) if c != "paper"}
+    if other:
+        name = getattr(controller, "name", type(controller).__name__)
+        listed = ", ".join(f"{j} {c!r}" for j, c in other.items())
+        default = f"; the model's own is {model.controller!r} (drop --controller)" if model.controller else ""
+        raise ParameterError(f"controller {name!r} writes one duty per joint (the paper's circuit), but model "
+                             f"{model.name!r} has other valve circuits ({listed}): use a controller that commands "
+                             f"every valve (valve_commands = True, docs/controllers.md){default}")
 
 
 def _pictures(args: argparse.Namespace, model: PneumaticModel, rec: Recording, folder: RunFolder) -> None:
@@ -261,11 +278,12 @@ def _list_parameters(args: argparse.Namespace) -> int:
     """``pneumarm list --parameters MODEL``: every --set key with unit, value, default and range."""
     import json
 
+    from pneumarm.control.registry import default_controller
     from pneumarm.experiment.parameters import parameter_table, parameters
     from pneumarm.model.loader import load_model
 
-    controller = args.controller or "pwm_cascade"
     model = load_model(args.parameters)
+    controller = args.controller or default_controller(model)
     model, run, cascades, options = parse_assignments(_assignments(args, model, controller), model, controller)
     found = parameters(model, controller, run=run, cascades=cascades, options=options)
     if args.json:
@@ -334,8 +352,8 @@ def _sweep(args: argparse.Namespace) -> int:
                 raise ParameterError(f"--random {item!r}: must be KEY=LOW:HIGH (numbers)") from None
             if not sep or not colon:
                 raise ParameterError(f"--random {item!r}: must be KEY=LOW:HIGH")
-        study = Study(targets=args.targets, controllers=(args.controller or "pwm_cascade").split(","), grid=grid,
-                      random=random, samples=args.samples or 0, seed=args.seed or 0, repeat=args.repeat or 1,
+        study = Study(targets=args.targets, controllers=args.controller.split(",") if args.controller else (),
+                      grid=grid, random=random, samples=args.samples or 0, seed=args.seed or 0, repeat=args.repeat or 1,
                       set=args.set or [], params=_cli_params(args.params or []),
                       controller_options=parse_options(args.controller_option or []), model=_cli_model(args.model))
     try:
@@ -423,24 +441,25 @@ def _log_model(args: argparse.Namespace) -> str:
 
 
 def _compare(args: argparse.Namespace) -> int:
+    from pneumarm.control.registry import default_controller
     from pneumarm.experiment.comparison import compare_log
     from pneumarm.experiment.measured_log import parse_columns, read_log
     from pneumarm.model.loader import load_model
 
     name = _log_model(args)
     model = load_model(name)
-    model, run_changes, cascades, options = parse_assignments(_assignments(args, model, args.controller), model,
-                                                              args.controller)
+    chosen = args.controller or default_controller(model)
+    model, run_changes, cascades, options = parse_assignments(_assignments(args, model, chosen), model, chosen)
     controller = None
     if args.mode == "closed":
         from pneumarm.control.registry import make_configured_controller
 
         options.update(parse_options(args.controller_option or []))
-        if args.controller == "pwm_cascade":
+        if chosen == "pwm_cascade":
             from pneumarm.experiment.run import cascade_options
 
             options = {**cascade_options(model), **options}
-        controller = make_configured_controller(args.controller, options, cascades, model.cascades)
+        controller = make_configured_controller(chosen, options, cascades, model.cascades)
     log = read_log(args.log, model, parse_columns(args.columns or []), max_gap=args.max_gap)
     replay_options = {k: run_changes[k] for k in ("control_period", "timestep", "integrator", "sensors")
                       if k in run_changes}
@@ -468,14 +487,17 @@ def _identify(args: argparse.Namespace) -> int:
     if (folder / IDENTIFICATION_FILE).exists() and not args.overwrite:
         raise ParameterError(f"output folder {str(folder)!r}: holds an earlier {IDENTIFICATION_FILE}; pass "
                              "--overwrite to replace it, or choose another folder")
+    from pneumarm.control.registry import default_controller
+
     base = load_model(name)
-    fixed = _assignments(args, base, args.controller)
-    model = parse_assignments(fixed, base, args.controller)[0]
-    fit = parse_fit(args.fit, model, args.controller)
+    controller = args.controller or default_controller(base)
+    fixed = _assignments(args, base, controller)
+    model = parse_assignments(fixed, base, controller)[0]
+    fit = parse_fit(args.fit, model, controller)
     log = read_log(args.log, model, parse_columns(args.columns or []), max_gap=args.max_gap)
     noise = {k: x for k, x in (("position", args.position_noise), ("pressure", args.pressure_noise)) if x is not None}
     stream = io.StringIO() if args.verbosity < 0 else None
-    result = identify(log, name, fit, assignments=fixed, mode=args.mode, controller=args.controller,
+    result = identify(log, name, fit, assignments=fixed, mode=args.mode, controller=controller,
                       controller_options=parse_options(args.controller_option or []), noise=noise,
                       starts=args.starts, seed=args.seed, workers=args.workers, stream=stream)
     files: list[str] = []
@@ -513,8 +535,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     def run_options(p: argparse.ArgumentParser, out: str) -> None:
         p.add_argument("--out", default=out, help="output folder (default: %(default)s)")
-        p.add_argument("--controller", default="pwm_cascade",
-                       help="controller: a name (pneumarm list) or an import path package.module:Class")
+        p.add_argument("--controller",
+                       help="controller: a name (pneumarm list) or an import path package.module:Class (default: "
+                            "the model's own, controller = ... in its pneumatics.toml, else pwm_cascade)")
         p.add_argument("--controller-option", action="append", metavar="NAME=VALUE",
                        help="keyword option of the controller's constructor, e.g. dead_band=1e-3")
         p.add_argument("--set", action="append", metavar="PARAM=VALUE",
@@ -574,7 +597,7 @@ def build_parser() -> argparse.ArgumentParser:
     listing.add_argument("--params", action="append", metavar="FILE.toml",
                          help="with --parameters: show the values after these parameter files (before --set)")
     listing.add_argument("--controller", help="with --parameters: the controller whose settings are listed "
-                                              "(default pwm_cascade)")
+                                              "(default: the model's own, else pwm_cascade)")
     listing.set_defaults(func=_list)
     rep = sub.add_parser("reproduce", help="reproduce the paper's Figs 4, 6, 7, 8 (single axis)")
     rep.add_argument("--out", default="runs/paper", help="output folder (default: %(default)s)")
@@ -586,7 +609,8 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--random", action="append", metavar="KEY=LO:HI", help="uniform draws (Latin hypercube)")
     sweep.add_argument("--samples", type=int, help="number of random draws")
     sweep.add_argument("--seed", type=int, help="seed of the draws and the sensor noise (default 0)")
-    sweep.add_argument("--controller", metavar="NAME[,NAME...]", help="controllers (default pwm_cascade)")
+    sweep.add_argument("--controller", metavar="NAME[,NAME...]",
+                       help="controllers (default: each target's model's own, else pwm_cascade)")
     sweep.add_argument("--controller-option", action="append", metavar="NAME=VALUE",
                        help="keyword option of the controllers' constructor")
     sweep.add_argument("--repeat", type=int, help="runs per case with different sensor-noise seeds")
@@ -619,7 +643,8 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("--set", action="append", metavar="PARAM=VALUE", help="override a parameter (as for run)")
     compare.add_argument("--params", action="append", metavar="FILE.toml",
                          help="pneumatics.toml fragment applied before --set (as for run)")
-    compare.add_argument("--controller", default="pwm_cascade", help="controller of a closed-loop replay")
+    compare.add_argument("--controller", help="controller of a closed-loop replay (default: the model's own, "
+                                              "else pwm_cascade)")
     compare.add_argument("--controller-option", action="append", metavar="NAME=VALUE",
                          help="keyword option of the controller's constructor")
     compare.add_argument("--mode", default="open", choices=("open", "pressure", "closed"),
@@ -649,7 +674,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="replay mode of the fit, or stages run in turn, each from the last one's result: "
                             "pressure (measured position imposed; residuals of p1), open, closed (residuals of "
                             "position and p1) (default: %(default)s)")
-    ident.add_argument("--controller", default="pwm_cascade", help="controller of a closed-loop replay")
+    ident.add_argument("--controller", help="controller of a closed-loop replay (default: the model's own, "
+                                            "else pwm_cascade)")
     ident.add_argument("--controller-option", action="append", metavar="NAME=VALUE",
                        help="keyword option of the controller's constructor")
     ident.add_argument("--columns", action="append", metavar="NAME=COLUMN[:UNIT]",

@@ -722,15 +722,21 @@ def _valve(table: dict[str, Any], where: str) -> Valve:
     return _build(cls, table, where)  # type: ignore[no-any-return]
 
 
-def load_parameter_file(path: str | Path) -> ParameterFile:
+def load_parameter_file(path: str | Path, document: dict[str, Any] | None = None) -> ParameterFile:
     """Read a model's ``pneumatics.toml`` (schema 1) into validated dataclasses.
+
+    Args:
+        path: The file (named in every error).
+        document: Its contents already read (a variant's merged over its base's,
+            :func:`pneumarm.model.folder.model_document`); None: read ``path``.
 
     Raises:
         ParameterError: naming the file, the table and the field of any invalid entry.
     """
     path = Path(path)
-    with path.open("rb") as stream:
-        document = tomllib.load(stream)
+    if document is None:
+        with path.open("rb") as stream:
+            document = tomllib.load(stream)
     if document.get("schema") != 1:
         raise ParameterError(f"{path}: schema = {document.get('schema')!r}: must be 1")
     actuators: dict[str, ActuatorParameters] = {}

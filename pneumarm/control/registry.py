@@ -27,6 +27,7 @@ import inspect
 import sys
 from collections.abc import Callable
 from importlib import metadata
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
 from pneumarm.control.protocol import Controller
@@ -36,15 +37,15 @@ if TYPE_CHECKING:
     from pneumarm.model.loader import PneumaticModel
 
 __all__ = ["DEFAULT_CONTROLLER", "ENTRY_POINT_GROUP", "SETTINGS_TABLE", "available_controllers", "check_options",
-           "controller_options", "controller_settings", "make_controller", "register_controller", "resolve_controller",
-           "settings_class"]
+           "controller_options", "controller_settings", "default_controller", "make_controller", "register_controller",
+           "resolve_controller", "settings_class"]
 
 SETTINGS_TABLE = "controller_settings"
 """Top-level table of a model's ``pneumatics.toml`` holding per-joint settings of any controller:
 ``[controller_settings.<controller name>.<joint>]``. (The PWM cascade's are ``[controllers.<joint>]``.)"""
 
 DEFAULT_CONTROLLER = "pwm_cascade"
-"""The controller a run uses when none is named: the paper's PWM cascade."""
+"""The controller a run uses when none is named and its model declares none: the paper's PWM cascade."""
 
 ENTRY_POINT_GROUP = "pneumarm.controllers"
 """Entry-point group through which installed packages register controllers."""
@@ -155,6 +156,35 @@ def resolve_controller(spec: str) -> type[Controller]:
         raise ParameterError(f"controller = {spec!r}: {cls!r} must be a class with reset() and compute() "
                              "(pneumarm.control.protocol.Controller)")
     return cast("type[Controller]", cls)  # checked above: a class with the protocol's methods
+
+
+def default_controller(model: PneumaticModel | str | Path) -> str:
+    """The controller a run on ``model`` uses when none is named.
+
+    The model's own (``controller = "..."`` at the top of its ``pneumatics.toml``, a variant's
+    from its base unless it gives one), else :data:`DEFAULT_CONTROLLER`, the paper's cascade.
+
+    Args:
+        model: A loaded model, or a model's name or folder (its file is read, not compiled).
+
+    Raises:
+        ParameterError: naming the model's ``pneumatics.toml`` if the controller it declares is
+            no registered name or importable class.
+    """
+    from pneumarm.model.loader import declared_controller, model_folder
+
+    if isinstance(model, (str, Path)):
+        declared, folder = declared_controller(model), model_folder(model)
+    else:
+        declared, folder = model.controller, model.folder
+    if declared is None:
+        return DEFAULT_CONTROLLER
+    try:
+        resolve_controller(declared)
+    except ParameterError as error:
+        reason = str(error).removeprefix(f"controller = {declared!r}: ")
+        raise ParameterError(f"{folder / 'pneumatics.toml'}: controller = {declared!r}: {reason}") from None
+    return declared
 
 
 def controller_options(cls: type[Controller]) -> tuple[str, ...]:

@@ -40,6 +40,7 @@ def number_or_text(text: str) -> Any:
 def _unknown(key: str, known: dict[str, Any], model: PneumaticModel, controller: str, settable: tuple[str, ...]
              ) -> ParameterError:
     """The error for a key no parameter has: the nearest keys and where to find them all."""
+    from pneumarm.control.registry import default_controller as model_default
     from pneumarm.experiment.parameters import suggest
 
     parts = key.split(".")
@@ -62,11 +63,11 @@ def _unknown(key: str, known: dict[str, Any], model: PneumaticModel, controller:
     near = suggest(key, list(known))
     hint = f"did you mean {' or '.join([', '.join(near[:-1]), near[-1]] if len(near) > 1 else near)}? " if near else ""
     listing = f"pneumarm list --parameters {model.name}" + (
-        "" if controller == "pwm_cascade" else f" --controller {controller}")
+        "" if controller == model_default(model) else f" --controller {controller}")
     return ParameterError(f"--set {key!r}: no such key; {hint}(every key: {listing})")
 
 
-def parse_assignments(assignments: list[str], model: PneumaticModel, controller: str = "pwm_cascade", *,
+def parse_assignments(assignments: list[str], model: PneumaticModel, controller: str | None = None, *,
                       recompile: bool = True
                       ) -> tuple[PneumaticModel, dict[str, Any], dict[str, Any], dict[str, Any]]:
     """Apply ``--set`` assignments; return (model, run settings, cascade settings, controller options).
@@ -90,6 +91,9 @@ def parse_assignments(assignments: list[str], model: PneumaticModel, controller:
     applied together with :func:`dataclasses.replace` at every nesting level, so their
     validation sees them all at once.
 
+    ``controller`` names the controller whose settings and options the keys reach (None: the
+    model's default, :func:`pneumarm.control.registry.default_controller`).
+
     ``recompile=False`` sets actuator parameters and body masses on a copy of ``model``'s
     compiled model instead of compiling the MJCF again, where the change allows it
     (:meth:`~pneumarm.model.loader.PneumaticModel.repacked`); the same model, bit for
@@ -101,11 +105,12 @@ def parse_assignments(assignments: list[str], model: PneumaticModel, controller:
     """
     from pneumarm.actuator.parameter_paths import parse_text, replace_paths
     from pneumarm.actuator.parameters import CascadeSettings
-    from pneumarm.control.registry import controller_settings, resolve_controller, settings_class
+    from pneumarm.control.registry import controller_settings, default_controller, resolve_controller, settings_class
     from pneumarm.experiment.parameters import parameters
     from pneumarm.experiment.run import RunSettings
     from pneumarm.simulation.sensors import SensorSettings
 
+    controller = controller or default_controller(model)
     controller_class = resolve_controller(controller)
     declared = settings_class(controller_class) or CascadeSettings
     cascades = dict(model.cascades) if declared is CascadeSettings else controller_settings(controller_class, model)

@@ -133,7 +133,7 @@ def _type_error(entry: FragmentEntry, kind: str, length: int) -> str | None:
     return f"must be {wanted[1]}"
 
 
-def _checked(entries: list[FragmentEntry], model: PneumaticModel, controller: str) -> list[str]:
+def _checked(entries: list[FragmentEntry], model: PneumaticModel, controller: str | None) -> list[str]:
     """The entries' assignments, each key and type checked against the model's keys."""
     from pneumarm.experiment.assignments import parse_assignments
     from pneumarm.experiment.parameters import parameters
@@ -164,7 +164,7 @@ def _checked(entries: list[FragmentEntry], model: PneumaticModel, controller: st
 
 
 def fragment_assignments(paths: list[str | Path] | tuple[str | Path, ...], model: PneumaticModel,
-                         controller: str = "pwm_cascade") -> list[str]:
+                         controller: str | None = None) -> list[str]:
     """The ``--set`` assignments of the fragments ``paths``, in order, checked against ``model``.
 
     Later files override earlier ones (their assignments come later); ``--set`` items appended
@@ -175,7 +175,8 @@ def fragment_assignments(paths: list[str | Path] | tuple[str | Path, ...], model
     Args:
         paths: The fragments (``--params``), in the order they apply.
         model: The model they apply to (their keys, types and valve models are its).
-        controller: The controller whose per-joint settings ``[controllers.<joint>]`` sets.
+        controller: The controller whose per-joint settings ``[controllers.<joint>]`` sets
+            (None: the model's default).
 
     Raises:
         ParameterError: naming the file (and the table and key) for an unreadable or non-TOML

@@ -133,23 +133,25 @@ def _entry(key: str, found: FieldPath, section: str, joint: str | None, kind: Jo
                      field=found.path, label=_label(found, joint, unit), low=low, high=high)
 
 
-def parameters(model: PneumaticModel, controller: str = "pwm_cascade", run: dict[str, Any] | None = None,
+def parameters(model: PneumaticModel, controller: str | None = None, run: dict[str, Any] | None = None,
                cascades: dict[str, Any] | None = None, options: dict[str, Any] | None = None
                ) -> dict[str, Parameter]:
     """Every ``--set`` key of ``model`` with ``controller``, by key, in a stable order.
 
     Args:
         model: The model (its parameters are the current values).
-        controller: The controller whose settings and options are listed.
+        controller: The controller whose settings and options are listed (None: the model's
+            default, :func:`pneumarm.control.registry.default_controller`).
         run: Run settings in effect (default: RunSettings' defaults).
         cascades: Per-joint controller settings in effect (default: the model's).
         options: Controller options in effect (default: the model's shipped cascade options,
             then the constructor's defaults).
     """
     from pneumarm.actuator.parameters import CascadeSettings
-    from pneumarm.control.registry import controller_settings, resolve_controller, settings_class
+    from pneumarm.control.registry import controller_settings, default_controller, resolve_controller, settings_class
     from pneumarm.experiment.run import RunSettings, cascade_options
 
+    controller = controller or default_controller(model)
     found: dict[str, Parameter] = {}
     kinds = dict(zip(model.joints, model.joint_kinds))
     for joint, params in model.parameters.items():

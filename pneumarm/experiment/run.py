@@ -33,8 +33,17 @@ from pathlib import Path
 from typing import Any
 
 from pneumarm import _validate as v
+from pneumarm.actuator.parameters import CascadeSettings
 from pneumarm.control.protocol import Controller
-from pneumarm.control.registry import DEFAULT_CONTROLLER, make_controller
+from pneumarm.control.registry import (
+    DEFAULT_CONTROLLER,
+    controller_settings,
+    default_controller,
+    make_configured_controller,
+    make_controller,
+    resolve_controller,
+    settings_class,
+)
 from pneumarm.errors import ParameterError, SimulationError
 from pneumarm.experiment.judging import check_run
 from pneumarm.experiment.motion_model import check_motion_model, read_motion_model
@@ -53,7 +62,7 @@ from pneumarm.simulation.sensors import SensorSettings
 from pneumarm.simulation.simulator import INTEGRATORS, Observer, Simulator, control_periods
 
 __all__ = ["MotionReference", "RunResult", "RunSettings", "available_motions", "cascade_options",
-           "expected_output_bytes", "find_motion", "run_motion", "write_results"]
+           "expected_output_bytes", "find_motion", "model_controller", "run_motion", "write_results"]
 
 
 def available_motions() -> dict[str, Path]:
@@ -143,6 +152,24 @@ def cascade_options(model: PneumaticModel) -> dict[str, Any]:
         raise ParameterError(f"{model.folder / 'pneumatics.toml'}: cascade_options = {options!r}: must be a "
                              "table of options of PwmCascadeController (true/false or lists of joint names)")
     return dict(options)
+
+
+def model_controller(model: PneumaticModel, name: str | None = None) -> Controller:
+    """The controller ``name`` (None: the model's default) as a run on ``model`` builds it.
+
+    With the model's per-joint settings of that controller and, for the PWM cascade, the
+    options the model ships beyond the paper (``[cascade_options]``, :func:`cascade_options`).
+
+    Raises:
+        ParameterError: for an unknown controller or a bad settings table.
+    """
+    name = name or default_controller(model)
+    if name == DEFAULT_CONTROLLER:
+        return make_controller(name, **cascade_options(model))
+    cls = resolve_controller(name)  # its settings as parse_assignments finds them with no --set
+    declared = settings_class(cls) or CascadeSettings
+    settings = dict(model.cascades) if declared is CascadeSettings else controller_settings(cls, model)
+    return make_configured_controller(name, {}, settings, model.cascades)
 
 
 def _capable(model: PneumaticModel, motion: Motion, start: dict[str, float], scale: bool
@@ -239,8 +266,7 @@ def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None =
             parsed = prepare_motion(path, model, settings, check_model=check_model)
             if reuse is not None:
                 reuse.update(motion_key=loaded, motion=parsed)
-    # A model may ship options of the cascade beyond the paper ([cascade_options] in pneumatics.toml).
-    controller = controller or make_controller(DEFAULT_CONTROLLER, **cascade_options(model))
+    controller = controller or model_controller(model)
     folder = out if isinstance(out, RunFolder) else None
     if out is not None and folder is None:
         folder = RunFolder.open(Path(out), overwrite=overwrite)  # type: ignore[arg-type]
@@ -304,6 +330,9 @@ def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None =
             result.summary["grips"] = grip_report(recording.windowed(), trajectory, model)  # type: ignore[arg-type]
             result.summary["contacts"] = contacts.events
             result.summary["check"] = check_run(result.summary)
+            # The controller that ran: a model's own when none was named (default_controller).
+            result.summary["controller"] = getattr(controller, "name", None) or (
+                f"{type(controller).__module__}:{type(controller).__qualname__}")
 
         if folder is not None:
             with held():  # a second Ctrl-C (SIGTERM) must not leave half-written files

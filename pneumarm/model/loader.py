@@ -3,9 +3,10 @@
 A model is a folder ``models/<name>/`` (or any folder of one's own) with the MJCF (named by
 ``mjcf`` in ``pneumatics.toml``, else ``scene.xml``, else the folder's one ``*.xml``:
 :func:`~pneumarm.model.mjcf.mjcf_path`), a ``pneumatics.toml`` with one actuator table per
-pneumatic joint, and optionally ``motions/``. :func:`load_model` compiles the MJCF, checks that every pneumatic
-actuator is declared as a user actuator with the right activation size, and writes the
-parameters into the compiled model.
+pneumatic joint, and optionally ``motions/``. A variant folder names the model it changes
+(``base = "mm2_arm"``) and holds only the tables it changes (:mod:`pneumarm.model.folder`).
+:func:`load_model` compiles the MJCF, checks that every pneumatic actuator is declared as a
+user actuator with the right activation size, and writes the parameters into the compiled model.
 """
 
 from __future__ import annotations
@@ -14,7 +15,6 @@ import copy
 import dataclasses
 import logging
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,23 +34,16 @@ from pneumarm.actuator.parameters import (
 )
 from pneumarm.actuator.supply import Supply
 from pneumarm.errors import ParameterError
+from pneumarm.model.folder import CONTROLLER_KEY, PARAMETER_FILE, model_document, models_root
 from pneumarm.model.joint_kind import JointKind, JointSpec
 from pneumarm.model.mjcf import describe_mujoco_error, mjcf_path
 from pneumarm.model.preflight import check_stroke_volumes
 
 _LOG = logging.getLogger(__name__)  # a child of the CLI's "pneumarm" logger: -v shows it
 
-__all__ = ["PneumaticModel", "available_models", "chamber2_reference", "compiled_layout", "load_model", "mjcf_path",
+__all__ = ["PneumaticModel", "available_models", "chamber2_reference", "compiled_layout", "declared_controller",
+           "load_model", "mjcf_path",
            "model_folder", "models_root", "replace_parameter", "reservoir_name", "with_body_masses"]
-
-
-def models_root() -> Path:
-    """The folder holding the shipped models (inside the wheel, or the source checkout)."""
-    package = Path(__file__).resolve().parents[1]  # the pneumarm package folder
-    for candidate in (package / "models", package.parent / "models"):
-        if candidate.is_dir():
-            return candidate
-    raise FileNotFoundError("no models folder found next to the pneumarm package")
 
 
 def available_models() -> list[str]:
@@ -147,6 +140,12 @@ class PneumaticModel:
         jid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, joint)
         low, high = self.model.jnt_range[jid]
         return float(low), float(high)
+
+    @property
+    def controller(self) -> str | None:
+        """The controller runs use when none is named (``controller = "..."`` in pneumatics.toml), or None."""
+        controller = self.extra.get(CONTROLLER_KEY)
+        return controller if isinstance(controller, str) else None
 
     @property
     def gripper(self) -> str | None:
@@ -517,10 +516,11 @@ def load_model(name: str | Path, **overrides: ActuatorParameters) -> PneumaticMo
         **overrides: Replacement :class:`ActuatorParameters` by joint name.
     """
     folder = model_folder(name)
-    try:
-        file: ParameterFile = load_parameter_file(folder / "pneumatics.toml")
-    except tomllib.TOMLDecodeError as error:
-        raise ParameterError(f"{folder / 'pneumatics.toml'}: not valid TOML: {error}") from None
+    toml = folder / PARAMETER_FILE
+    # A variant's document is its base's with its own tables merged on top (pneumarm.model.folder).
+    document = model_document(folder)
+    _check_controller(toml, document)
+    file: ParameterFile = load_parameter_file(toml, document)
     parameters = dict(file.actuators)
     for joint, params in overrides.items():
         if joint not in parameters:
@@ -531,6 +531,27 @@ def load_model(name: str | Path, **overrides: ActuatorParameters) -> PneumaticMo
         raise ParameterError(f"{folder / 'pneumatics.toml'}: gripper = {gripper!r}: must be one of "
                              f"{sorted(parameters)}")
     return _configure(folder.name, folder, parameters, dict(file.cascades), dict(file.extra), dict(file.supplies))
+
+
+def _check_controller(toml: Path, document: dict[str, Any]) -> str | None:
+    """The ``controller`` a model's document declares (None: none), checked to be a name."""
+    controller = document.get(CONTROLLER_KEY)
+    if controller is not None and (not isinstance(controller, str) or not controller.strip()):
+        raise ParameterError(f"{toml}: {CONTROLLER_KEY} = {controller!r}: must be the name of the controller runs use "
+                             "when none is given: a registered name (pneumarm list) or 'package.module:Class'")
+    return controller
+
+
+def declared_controller(name: str | Path) -> str | None:
+    """The controller model ``name`` declares for runs that name none (``controller = "..."``), or None.
+
+    Reads the model's ``pneumatics.toml`` (a variant's merged over its base's) without compiling it.
+
+    Raises:
+        ParameterError: for an unknown model, a bad ``base`` or a ``controller`` that is no name.
+    """
+    folder = model_folder(name)
+    return _check_controller(folder / PARAMETER_FILE, model_document(folder))
 
 
 def replace_parameter(model: PneumaticModel, joint: str, **changes: Any) -> PneumaticModel:

@@ -2,8 +2,9 @@
 
 The MJCF of a model folder is, in this order: the file named by ``mjcf = "file.xml"`` at the
 top level of its ``pneumatics.toml`` (relative to the folder, inside it), else ``scene.xml``,
-else the one ``*.xml`` in the folder. The folder's name plays no part, so a copy of a model
-under another name finds the same MJCF.
+else the one ``*.xml`` in the folder; a variant folder that holds none (``base = ...``,
+:mod:`pneumarm.model.folder`) takes its base's. The folder's name plays no part, so a copy of a
+model under another name finds the same MJCF.
 
 MuJoCo reports a bad MJCF as a ``ValueError`` whose text gives, depending on the stage that
 failed, the element's tag (XML schema), its name and id (compiler) and a line number (0 when
@@ -14,15 +15,14 @@ and keeps MuJoCo's own message.
 
 from __future__ import annotations
 
-import functools
 import os
 import re
-import tomllib
 from pathlib import Path
 
 import mujoco
 
 from pneumarm.errors import ParameterError
+from pneumarm.model.folder import PARAMETER_FILE, own_document, variant_chain
 
 __all__ = ["MJCF_KEY", "SCENE", "compile_mjcf", "describe_mujoco_error", "mjcf_path"]
 
@@ -39,45 +39,23 @@ _PARSE_ERROR = re.compile(r"Line number=(?P<line>\d+)(?::\s*XMLElement name=(?P<
 
 
 def _declared(folder: Path) -> str | None:
-    """The ``mjcf`` value of the folder's ``pneumatics.toml`` (None if there is no file or no key)."""
-    toml = folder / "pneumatics.toml"
-    try:
-        stat = toml.stat()
-    except OSError:
+    """The ``mjcf`` value of the folder's own ``pneumatics.toml`` (None if there is no file or no key)."""
+    if not (folder / PARAMETER_FILE).is_file():
         return None
-    # Every recompile (a study case's changed parameters) asks again: parse a file once per version.
-    return _read_declared(toml, (stat.st_ino, stat.st_mtime_ns, stat.st_size))
-
-
-@functools.lru_cache(maxsize=64)
-def _read_declared(toml: Path, _version: tuple[int, int, int]) -> str | None:
-    try:
-        with toml.open("rb") as stream:
-            value = tomllib.load(stream).get(MJCF_KEY)
-    except tomllib.TOMLDecodeError as error:
-        raise ParameterError(f"{toml}: not valid TOML: {error}") from None
-    except UnicodeDecodeError as error:
-        raise ParameterError(f"{toml}: not a UTF-8 text file (byte {error.start}: {error.reason})") from None
+    value = own_document(folder).get(MJCF_KEY)
     if value is None:
         return None
     if not isinstance(value, str) or not value.strip():
-        raise ParameterError(f"{toml}: {MJCF_KEY} = {value!r}: must be the MJCF's file name, relative to "
-                             f"the model folder (e.g. {MJCF_KEY} = \"my_arm.xml\")")
+        raise ParameterError(f"{folder / PARAMETER_FILE}: {MJCF_KEY} = {value!r}: must be the MJCF's file name, "
+                             f"relative to the model folder (e.g. {MJCF_KEY} = \"my_arm.xml\")")
     return value
 
 
-def mjcf_path(folder: str | Path) -> Path:
-    """The MJCF of a model folder: ``mjcf`` of ``pneumatics.toml``, else ``scene.xml``, else the one ``*.xml``.
-
-    Raises:
-        ParameterError: if the ``mjcf`` key is not a relative path to a file inside the folder,
-            or, without the key and without ``scene.xml``, the folder holds no ``*.xml`` or several
-            (the message lists them and shows the key that picks one).
-    """
-    folder = Path(folder)
+def _own_mjcf(folder: Path) -> Path | None:
+    """The MJCF the folder itself holds (``mjcf``, ``scene.xml``, its one ``*.xml``), None if it holds none."""
     declared = _declared(folder)
     if declared is not None:
-        where = f"{folder / 'pneumatics.toml'}: {MJCF_KEY} = {declared!r}"
+        where = f"{folder / PARAMETER_FILE}: {MJCF_KEY} = {declared!r}"
         relative = Path(declared)
         # Judged on the path as written (no symlinks followed): a folder copied elsewhere must still hold it.
         if relative.is_absolute() or os.path.normpath(relative).split(os.sep)[0] == os.pardir:
@@ -95,10 +73,34 @@ def mjcf_path(folder: str | Path) -> Path:
     if len(candidates) == 1:
         return candidates[0]
     if not candidates:
-        raise ParameterError(f"model folder {folder}: holds no MJCF (*.xml); put the model's MJCF there")
+        return None
     names = [p.name for p in candidates]
     raise ParameterError(f"model folder {folder}: holds several MJCF files {names} and no {SCENE}: name the "
                          f"model's at the top of pneumatics.toml, e.g. {MJCF_KEY} = \"{names[0]}\"")
+
+
+def mjcf_path(folder: str | Path) -> Path:
+    """The MJCF of a model folder: ``mjcf`` of ``pneumatics.toml``, else ``scene.xml``, else the one ``*.xml``.
+
+    A variant folder (``base`` in its ``pneumatics.toml``, :mod:`pneumarm.model.folder`) that
+    holds no MJCF takes its base's, found the same way.
+
+    Raises:
+        ParameterError: if the ``mjcf`` key is not a relative path to a file inside the folder,
+            or, without the key and without ``scene.xml``, the folder holds no ``*.xml`` (and
+            has no base that does) or several (the message lists them and shows the key that
+            picks one); for a bad ``base``.
+    """
+    folder = Path(folder)
+    chain = variant_chain(folder) if (folder / PARAMETER_FILE).is_file() else (folder,)
+    for member in chain:
+        found = _own_mjcf(member)
+        if found is not None:
+            return found
+    if len(chain) > 1:
+        raise ParameterError(f"model folder {folder}: neither it nor its bases {[str(p) for p in chain[1:]]} "
+                             "hold an MJCF (*.xml)")
+    raise ParameterError(f"model folder {folder}: holds no MJCF (*.xml); put the model's MJCF there")
 
 
 def _compiled_element(path: Path, line: int, name: str, number: str) -> str:

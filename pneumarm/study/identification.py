@@ -99,7 +99,7 @@ class FitKey:
         return abs(self.initial) if self.initial != 0.0 else self.high - self.low
 
 
-def parse_fit(items: Sequence[str], model: PneumaticModel, controller: str = "pwm_cascade") -> list[FitKey]:
+def parse_fit(items: Sequence[str], model: PneumaticModel, controller: str | None = None) -> list[FitKey]:
     """``--fit`` items: ``KEY[+KEY...][=LO:HI]``, several per item separated by commas.
 
     A key is a number-valued ``--set`` key of an actuator, valve, controller setting or body
@@ -430,7 +430,7 @@ def _figures(job: _Job, replay: Replay, model: Any) -> dict[str, float | None]:
 
 
 def identify(log: MeasuredLog, model: str, fit: Sequence[FitKey], *, assignments: Sequence[str] = (),
-             mode: str | Sequence[str] = "pressure,open", controller: str = "pwm_cascade",
+             mode: str | Sequence[str] = "pressure,open", controller: str | None = None,
              controller_options: Mapping[str, Any] | None = None,
              noise: Mapping[str, float] | None = None, starts: int = 6, refine: int = 1, seed: int = 0,
              max_evaluations: int = 60, initial_state: bool = True, workers: int | None = None,
@@ -448,7 +448,8 @@ def identify(log: MeasuredLog, model: str, fit: Sequence[FitKey], *, assignments
             text or a sequence, each started from the last one's result (the first from the
             spread of start points). Default ``pressure,open``: the valve and volume
             parameters without the open loop's drift, then everything against position too.
-        controller: Controller of a closed-loop replay (name or import path).
+        controller: Controller of a closed-loop replay (name or import path; None: the model's
+            default, :func:`pneumarm.control.registry.default_controller`).
         controller_options: Its keyword options.
         noise: Noise levels ``{"position": [m or rad], "pressure": [Pa]}`` weighting the
             residuals (a missing one is estimated per joint from the log, :func:`noise_level`).
@@ -469,6 +470,7 @@ def identify(log: MeasuredLog, model: str, fit: Sequence[FitKey], *, assignments
     from scipy.stats import qmc
     from scipy.stats import t as student
 
+    from pneumarm.control.registry import default_controller
     from pneumarm.study.backends import LocalBackend
     from pneumarm.study.progress import Progress
 
@@ -502,6 +504,7 @@ def identify(log: MeasuredLog, model: str, fit: Sequence[FitKey], *, assignments
                     spread = 10.0 * levels[signal][joint]
                     fit += (FitKey(keys=(f"{INITIAL}{joint}.{signal}",), low=-spread, high=spread, initial=0.0,
                                    unit="Pa" if signal == "p1" else "m or rad"),)
+    controller = controller or default_controller(model)
     jobs = [_Job(log=log, model=model, assignments=tuple(assignments), fit=fit, mode=m, controller=controller,
                  controller_options=tuple(sorted((controller_options or {}).items())), noise=levels) for m in modes]
     for job in jobs:

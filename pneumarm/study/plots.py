@@ -58,7 +58,8 @@ def axis_labels(table: Any, study: Any) -> dict[str, str]:
         for joint in table["joint"].dropna().unique():
             labels[f"worst_error_{joint}"] = f"worst |error| of {joint} [{dict(units).get(joint, 'm or rad')}]"
     for name in table["model"].dropna().unique() if "model" in table else ():
-        for controller in study.controllers:
+        controllers = study.controllers or (table["controller"].dropna().unique() if "controller" in table else ())
+        for controller in controllers:
             try:
                 known = parameters(base_model(str(name)), controller)
             except PneumarmError:  # an unloadable model or controller: its keys keep their names

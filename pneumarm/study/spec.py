@@ -71,7 +71,9 @@ class Study:
 
     Attributes:
         targets: Step protocols ``step:START:SIZE_M``, motion names or files, or Motion objects.
-        controllers: Controller names or import paths ``package.module:Class``.
+        controllers: Controller names or import paths ``package.module:Class``; none (the
+            default): each target's model's own (:func:`pneumarm.control.registry.default_controller`:
+            its ``controller`` key, else the PWM cascade).
         grid: Swept key -> its values (a Cartesian product over keys).
         random: Key -> (low, high) bounds of uniform draws.
         samples: Number of random draws (required with ``random``).
@@ -94,7 +96,7 @@ class Study:
     """
 
     targets: Sequence[Any]
-    controllers: Sequence[str] = ("pwm_cascade",)
+    controllers: Sequence[str] = ()
     grid: Mapping[str, Sequence[Any]] = field(default_factory=dict)
     random: Mapping[str, tuple[float, float]] = field(default_factory=dict)
     samples: int = 0
@@ -112,7 +114,7 @@ class Study:
         if not targets:
             raise ParameterError("Study.targets = (): must name at least one target")
         controllers = (self.controllers,) if isinstance(self.controllers, str) else tuple(self.controllers)
-        if not controllers or not all(isinstance(c, str) and c for c in controllers):
+        if not all(isinstance(c, str) and c for c in controllers):
             raise ParameterError(f"Study.controllers = {self.controllers!r}: must be one or more controller names "
                                  "or import paths")
         if len(set(controllers)) != len(controllers):
@@ -169,7 +171,7 @@ class Study:
         options = {}
         for name, value in dict(self.controller_options).items():
             if isinstance(value, Mapping):
-                if name not in controllers:
+                if controllers and name not in controllers:  # none named: the models' own, not known here
                     raise ParameterError(f"Study.controller_options[{name!r}]: a table of options must be named "
                                          f"after one of the study's controllers {list(controllers)}")
                 value = dict(value)
@@ -288,8 +290,17 @@ def _on_study_model(targets: list[Target], model: str | Path, base: Path | None)
     return moved
 
 
+def _own_controller(model: str) -> str:
+    """The controller a target on ``model`` runs with when the study names none: the model's own."""
+    from pneumarm.control.registry import default_controller
+
+    return default_controller(model)
+
+
 def expand(study: Study) -> list[Case]:
     """The study's cases: targets x controllers x grid x random draws x repeats, in that order.
+
+    A study that names no controllers runs each target with its model's own.
 
     Raises:
         ParameterError: for an unknown target or a parameter file that is not a fragment of a
@@ -305,7 +316,9 @@ def expand(study: Study) -> list[Case]:
     seeded = any(i.startswith(_SEED_KEY + "=") for i in study.set) or any(
         _SEED_KEY in _keys(k, "swept") for k in study.dimensions)
     cases: list[Case] = []
-    for target, controller in itertools.product(targets, study.controllers):
+    pairs = (itertools.product(targets, study.controllers) if study.controllers
+             else ((target, _own_controller(target.model)) for target in targets))
+    for target, controller in pairs:
         own = study.controller_options.get(controller)
         options = tuple(sorted({**shared, **(own if isinstance(own, Mapping) else {})}.items()))
         for grid_point in itertools.product(*grid_axes):

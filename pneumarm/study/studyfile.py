@@ -108,10 +108,11 @@ def load_study(path: str | Path) -> Study:
     if not isinstance(targets, list) or not targets or not all(isinstance(t, str) and t for t in targets):
         raise StudyFileError(f"{where}: targets = {targets!r}: must be one or more step:START:SIZE_M, motion "
                              "names or motion files")
-    controllers = doc.get("controllers", ["pwm_cascade"])
+    controllers = doc.get("controllers", [])  # none: each target's model's own
     if isinstance(controllers, str):
         controllers = [controllers]
-    if not isinstance(controllers, list) or not controllers or not all(isinstance(c, str) for c in controllers):
+    if not isinstance(controllers, list) or ("controllers" in doc and not controllers) or not all(
+            isinstance(c, str) for c in controllers):
         raise StudyFileError(f"{where}: controllers = {controllers!r}: must be a list of controller names or "
                              "import paths 'package.module:Class'")
     grid = {}

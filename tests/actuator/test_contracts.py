@@ -81,11 +81,28 @@ class NoisyValves:
         duty[:] = self.rng.uniform(0.0, 1.0, duty.shape)
 
 
+class NoisyValveCommands(NoisyValves):
+    """Seeded random commands of every valve of a joint, each over its circuit's range."""
+
+    name = "noisy_valve_commands"
+    valve_commands = True
+
+    def reset(self, plant: Plant, measurement: Measurement, reference: Reference, hold_preset: bool) -> None:
+        from pneumarm.control.protocol import COMMAND_RANGES
+
+        self.ranges = np.array([COMMAND_RANGES[c] for c in plant.circuits])
+
+    def compute(self, time: float, reference: Reference, measurement: Measurement, duty: np.ndarray) -> None:
+        low, high = self.ranges[:, :1], self.ranges[:, 1:]
+        duty[:] = low + (high - low) * self.rng.uniform(0.0, 1.0, duty.shape)
+
+
 @pytest.mark.parametrize("name", available_models())
 def test_every_model_is_stable_under_noisy_valve_commands(name: str) -> None:
     """One simulated second of random duties: no MuJoCo warning, no NaN, pressures in range."""
     model = load_model(name)
-    with Simulator(model, NoisyValves(seed=20261215), control_period=1e-3) as sim:
+    noisy = NoisyValveCommands if model.two_pressures else NoisyValves  # a closed-centre arm: every valve
+    with Simulator(model, noisy(seed=20261215), control_period=1e-3) as sim:
         sim.reset()
         recording = sim.run(1.0)
         assert sim.warnings == []

@@ -29,9 +29,13 @@ def _registry(model: PneumaticModel, result: tuple[Any, ...]) -> dict[str, Param
     return parameters(changed, run=run, cascades=cascades, options=options)
 
 
-def _candidates(p: Parameter) -> list[str]:
+def _candidates(p: Parameter, model: PneumaticModel) -> list[str]:
     """Valid values different from the current one, as --set texts, most likely first."""
     value = p.value
+    if p.field == "circuit.reference_position" and value is None and p.joint in model.chamber2_parameters:
+        return [repr(model.chamber2_parameters[str(p.joint)].reference_position)]  # the far end, given
+    if value is None and (p.unit == "Pa" or p.field.endswith("pressure")):  # chamber 2 at reset, a mean
+        return ["3e5"]
     if p.kind == "bool" or (p.section == "option" and value is None):
         return ["false" if value else "true"]
     if p.kind == "str":
@@ -78,16 +82,19 @@ ALL_KEYS = _keys(sorted(MODELS))
 
 
 def test_every_file_key_is_listed() -> None:
-    """Each key of pneumatics.toml (valve tables included) is a key, by its path in the file."""
-    import tomllib
+    """Each key of pneumatics.toml (valve and other sub-tables included) is a key, by its path in the file.
+
+    A variant's file is read merged over its base's, as the model loads it.
+    """
+    from pneumarm.model.folder import model_document
+
+    def paths(prefix: str, table: dict[str, object]) -> set[str]:
+        return {p for k, x in table.items() if k != "model"
+                for p in (paths(f"{prefix}.{k}", x) if isinstance(x, dict) else {f"{prefix}.{k}"})}
 
     for name, model in MODELS.items():
-        with (model.folder / "pneumatics.toml").open("rb") as stream:
-            document = tomllib.load(stream)
-        expected = {f"{joint}.valve.{k}" if table is valve else f"{joint}.{k}"
-                    for joint, actuator in document["actuators"].items()
-                    for valve in [actuator["valve"]] for table in (actuator, valve) for k in table
-                    if k not in ("valve", "model")}
+        document = model_document(model.folder)
+        expected = {p for joint, actuator in document["actuators"].items() for p in paths(joint, actuator)}
         expected |= {f"controller.{joint}.{k}" for joint, table in document.get("controllers", {}).items()
                      for k in table}
         keys = set(parameters(model))
@@ -102,6 +109,10 @@ COMPANIONS = {field: "friction.law=stribeck" for field in
               ("friction.viscous", "friction.pressure_coefficient", "friction.regulated_pressure_coefficient")}
 # The proportional spool's overlap and leakage act with circuit.kind = "proportional_53".
 COMPANIONS.update({field: "circuit.kind=proportional_53" for field in ("circuit.overlap", "circuit.leakage")})
+# On a circuit with a chamber-2 state (mm2_arm_hold's closed centres) these are refused: the seal
+# leak and the friction's regulated-pressure term read a regulated chamber 2, valve dynamics and
+# shared supplies are modelled on the paper's 3-way valve (ActuatorParameters' checks).
+PAPER_ONLY = ("leakage.seal", "friction.regulated_pressure_coefficient", "supply", "valve_dynamics.")
 
 
 @pytest.mark.parametrize(("name", "key"), ALL_KEYS, ids=[f"{n}:{k}" for n, k in ALL_KEYS])
@@ -116,7 +127,10 @@ def test_every_key_is_settable_and_reads_back(name: str, key: str) -> None:
         return
     errors = []
     companion = [f"{p.joint}.{COMPANIONS[p.field]}"] if p.field in COMPANIONS else []
-    for text in _candidates(p):
+    if p.section == "actuator" and model.parameters[str(p.joint)].circuit.two_pressures and (
+            p.field in PAPER_ONLY or p.field.startswith(PAPER_ONLY[-1])):
+        companion.append(f"{p.joint}.circuit.kind=paper")
+    for text in _candidates(p, model):
         try:
             result = parse_assignments([*companion, f"{key}={text}"], model)
         except ParameterError as error:
@@ -126,8 +140,10 @@ def test_every_key_is_settable_and_reads_back(name: str, key: str) -> None:
         assert not _same(after.value, p.value), (key, text)
         if p.kind == "str":
             assert after.value == text
-        elif p.kind == "bool" or p.section == "option":
+        elif p.kind == "bool" or (p.section == "option" and text in ("true", "false")):
             assert after.value is (text == "true")
+        elif p.section == "option":  # a number (the hold controller's bands)
+            assert _same(after.value, float(text))
         elif p.kind.startswith("tuple"):
             assert _same(after.value, tuple(float(x) for x in text.split(",")))
         else:
