@@ -13,12 +13,16 @@ import pytest
 from pneumarm.model.loader import load_model, models_root
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "own-model.md"
-_BLOCK = re.compile(r"(?:<!-- edit: (?P<edit>\S+) -->\n)?```(?P<lang>\w+)\n(?P<body>.*?)```", re.S)
+_BLOCK = re.compile(r"(?:<!-- (?P<how>edit|file): (?P<edit>\S+) -->\n)?```(?P<lang>\w+)\n(?P<body>.*?)```", re.S)
 
 
 def walk_through() -> list[tuple[str, str, str]]:
-    """The doc's code blocks in order: (language, file an edit applies to or "", text)."""
-    return [(m["lang"], m["edit"] or "", m["body"]) for m in _BLOCK.finditer(DOC.read_text())]
+    """The doc's code blocks in order: (language, file an edit applies to or "", text).
+
+    A block marked ``<!-- file: PATH -->`` is a new file: its path is given as ``+PATH``.
+    """
+    return [(m["lang"], ("+" if m["how"] == "file" else "") + (m["edit"] or ""), m["body"])
+            for m in _BLOCK.finditer(DOC.read_text())]
 
 
 def _apply_edit(path: Path, lines: str) -> None:
@@ -49,15 +53,24 @@ def test_the_walk_through_runs_as_written(tmp_path: Path) -> None:
                     done = _run(command, tmp_path)
                     assert done.returncode == 0, (command, done.stderr[-2000:])
                     commands += 1
+        elif edit.startswith("+"):
+            (tmp_path / edit[1:]).parent.mkdir(parents=True)
+            (tmp_path / edit[1:]).write_text(body)
         elif edit:
             _apply_edit(tmp_path / edit, body)
-    assert commands == 4
+    assert commands == 5
     copy = (tmp_path / "my_axis").resolve()
     params = load_model(copy).parameters["extend"]
     assert (params.supply_pressure, params.valve.fill_area) == (450.0e3, 3.0e-6)  # type: ignore[attr-defined]
     for run in ("my_axis", "my_axis_extend"):
         summary = json.loads((tmp_path / "runs" / run / "summary.json").read_text())
         assert (summary["model"], summary["status"]) == (str(copy), "ok"), run
+    variant = (tmp_path / "my_strong_axis").resolve()
+    summary = json.loads((tmp_path / "runs" / "my_strong_axis" / "summary.json").read_text())
+    assert (summary["model"], summary["status"]) == (str(variant), "ok")
+    strong, shipped = load_model(variant).parameters["extend"], load_model("single_axis").parameters["extend"]
+    assert strong.supply_pressure == 500.0e3
+    assert strong.valve == shipped.valve and strong.dead_volume == shipped.dead_volume  # the base's
     import pandas as pd
 
     table = pd.read_parquet(tmp_path / "runs" / "my_axis_sweep" / "results.parquet")
