@@ -60,7 +60,8 @@ def test_study_model_must_name_a_model(model: object) -> None:
 
 
 def test_an_unknown_study_model_is_refused_naming_the_models() -> None:
-    with pytest.raises(ParameterError, match=r"model = 'nothere': must be one of \['mm2_arm', 'single_axis'\]"):
+    with pytest.raises(ParameterError,
+                       match=r"model = 'nothere': must be one of \['mm2_arm', 'mm2_arm_hold', 'single_axis'\]"):
         expand(Study(targets=["step:mid:0.025"], model="nothere"))
 
 
