@@ -12,6 +12,7 @@ from pneumarm.experiment.assignments import parse_assignments
 from pneumarm.experiment.parameters import parameters
 from pneumarm.experiment.run import model_controller, run_motion
 from pneumarm.model.loader import load_model
+from pneumarm.simulation.progress import configure_logging
 
 HOLD = load_model("mm2_arm_hold")
 ARM = load_model("mm2_arm")
@@ -27,6 +28,13 @@ targets = {{ extend_mm = 30.0 }}
 kind = "hold"
 duration_s = 0.7
 """
+
+
+@pytest.fixture(autouse=True)
+def _fresh_logging():  # type: ignore[no-untyped-def]
+    configure_logging(0)  # a handler on this test's stderr, not on one an earlier test closed
+    yield
+    configure_logging(0)
 
 
 def variant(folder: Path, text: str) -> Path:

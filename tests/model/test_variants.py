@@ -150,3 +150,18 @@ def test_list_parameters_of_the_variant_shows_the_merged_keys(capsys: pytest.Cap
     assert rows["lift.pwm_period"]["value"] == 0.02
     assert rows["lift.supply_pressure"]["value"] == ARM.parameters["lift"].supply_pressure  # the base's
     assert "controller.hold_band" in rows  # the options of the model's own controller
+
+
+def test_an_edit_of_the_base_reaches_its_variant(tmp_path: Path) -> None:
+    """The parsed files are cached per file version: a variant reads its base's file as it is now."""
+    import shutil
+
+    base = tmp_path / "my_axis"
+    shutil.copytree(models_root() / "single_axis", base)
+    folder = variant(tmp_path / "my_variant", 'base = "../my_axis"\n')
+    before = load_model(folder).parameters["extend"].supply_pressure
+    toml = base / "pneumatics.toml"
+    text = toml.read_text()
+    assert before == 372.0e3 and text.count("supply_pressure = 372.0e3") == 1
+    toml.write_text(text.replace("supply_pressure = 372.0e3", "supply_pressure = 4.4e5"))
+    assert load_model(folder).parameters["extend"].supply_pressure == 4.4e5 != before
