@@ -68,3 +68,17 @@ def test_the_holding_arm_switches_its_valves_ten_times_less_on_pick_and_place(tm
     assert switches["hold"] <= 3000, switches
     assert switches["arm"] >= 10 * switches["hold"], switches
     assert hold["air_consumed_total_kg"] < arm["air_consumed_total_kg"]  # the closed centres trap the air
+
+
+def test_compare_finds_a_variants_run_folder_again(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A run names its variant (its folder); compare of the run folder loads that variant again."""
+    folder = tmp_path / "strong_axis"
+    folder.mkdir()
+    (folder / "pneumatics.toml").write_text('base = "single_axis"\n[actuators.extend]\nsupply_pressure = 4.5e5\n')
+    run = tmp_path / "run"
+    assert main(["-q", "run", "step_25mm", "--model", str(folder), "--out", str(run)]) == 0
+    assert _summary(run)["model"] == str(folder.resolve())
+    assert main(["-q", "compare", str(run), "--out", str(tmp_path / "cmp"), "--no-plots"]) == 0
+    comparison = json.loads((tmp_path / "cmp" / "comparison.json").read_text())
+    assert comparison["model"] == "strong_axis"
+    assert "position RMS 0.000 mm" in capsys.readouterr().out  # the same model: the same run
