@@ -476,6 +476,7 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _identify(args: argparse.Namespace) -> int:
+    from pneumarm.control.registry import default_controller
     from pneumarm.experiment.measured_log import parse_columns, read_log
     from pneumarm.model.loader import load_model
     from pneumarm.study.identification import IDENTIFICATION_FILE, identify, parse_fit, write_identification
@@ -487,8 +488,6 @@ def _identify(args: argparse.Namespace) -> int:
     if (folder / IDENTIFICATION_FILE).exists() and not args.overwrite:
         raise ParameterError(f"output folder {str(folder)!r}: holds an earlier {IDENTIFICATION_FILE}; pass "
                              "--overwrite to replace it, or choose another folder")
-    from pneumarm.control.registry import default_controller
-
     base = load_model(name)
     controller = args.controller or default_controller(base)
     fixed = _assignments(args, base, controller)

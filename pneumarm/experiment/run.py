@@ -211,7 +211,8 @@ def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None =
             Python (validated against the model like a file).
         out: Output folder (created; or a :class:`RunFolder` the caller has opened), or None
             to keep results in memory only.
-        controller: Controller instance (default: the PWM cascade with the model's settings).
+        controller: Controller instance (default: the model's own, :func:`model_controller`; the
+            PWM cascade with the model's settings unless its pneumatics.toml names another).
         model: A loaded model (default: the one the motion names).
         settings: Simulation settings.
         progress: Called with (simulated, total) [s] about once a second; None for silence
