@@ -61,3 +61,33 @@ def test_a_broken_mjcf_in_the_viewer_is_a_clean_error(tmp_path: Path) -> None:
     files = model_files(copy)
     with pytest.raises(ParameterError, match=r"single_axis.xml: line \d+: <geom name='\w+'>: MuJoCo: size 0"):
         ArmScene(_NoVisualizer(), files.urdf, mjcf=files.mjcf)
+
+
+def test_a_variant_draws_with_its_bases_files_and_its_merged_parameters(tmp_path: Path) -> None:
+    from pneumarm.adapters.viewer._models import pressure_ranges
+
+    files, base = model_files("mm2_arm_hold"), model_files("mm2_arm")
+    assert files.name == "mm2_arm_hold" and files.pneumatics == models_root() / "mm2_arm_hold" / "pneumatics.toml"
+    assert (files.urdf, files.mjcf) == (base.urdf, base.mjcf)
+    assert files.pneumatics is not None and base.pneumatics is not None
+    assert pressure_ranges(files.pneumatics) == pressure_ranges(base.pneumatics)  # the variant sets no pressure
+    variant = tmp_path / "my_hold"
+    variant.mkdir()
+    (variant / "pneumatics.toml").write_text('schema = 1\nbase = "mm2_arm"\n\n[actuators.lift]\n'
+                                             "supply_pressure = 450.0e3\n")
+    assert model_files(variant).urdf == base.urdf
+    assert pressure_ranges(variant / "pneumatics.toml")["lift"] == (101.3e3, 450.0e3)
+
+
+def test_a_run_of_the_shipped_variant_replays_with_a_lamp_per_spool(tmp_path: Path) -> None:
+    from pneumarm.adapters.viewer import decode_static_html, export_html
+    from pneumarm.experiment.run import run_motion
+    from pneumarm.motion.script import Motion, hold
+
+    motion = Motion(model="mm2_arm_hold", steps=(hold(0.3),))
+    run_motion(motion, tmp_path / "run", progress=None, plots=False)
+    export_html(tmp_path / "run", tmp_path / "replay.html", fps=10)
+    commands = decode_static_html((tmp_path / "replay.html").read_text(encoding="utf-8"))
+    paths = {c["path"] for c in commands if c["type"] == "set_object"}
+    for joint in ("base_yaw", "lift", "extend", "wrist_roll", "gripper"):
+        assert any(path.endswith(f"/valve_{joint}_spool") for path in paths), joint

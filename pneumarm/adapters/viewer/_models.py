@@ -7,6 +7,7 @@ from pathlib import Path
 
 from pneumarm.actuator.parameters import load_parameter_file
 from pneumarm.errors import ParameterError
+from pneumarm.model.folder import PARAMETER_FILE, model_document, variant_chain
 from pneumarm.model.loader import mjcf_path, models_root
 
 __all__ = ["ModelFiles", "model_files", "pressure_ranges"]
@@ -32,7 +33,27 @@ class ModelFiles:
 
 def _available() -> list[str]:
     root = models_root()
-    return sorted(p.parent.name for p in root.glob("*/*.urdf")) if root.is_dir() else []
+    if not root.is_dir():
+        return []
+    return sorted(folder.name for folder in root.iterdir() if folder.is_dir() and _own_urdf(folder) is not None)
+
+
+def _own_urdf(folder: Path) -> Path | None:
+    """The URDF of a model folder: ``<folder name>.urdf``, else its one ``*.urdf`` (None: none, or several).
+
+    A variant (``base`` in its ``pneumatics.toml``) without one of its own has its base's.
+    """
+    chain = variant_chain(folder) if (folder / PARAMETER_FILE).is_file() else (folder,)
+    for member in chain:
+        named = member / f"{member.name}.urdf"
+        if named.is_file():
+            return named
+        found = sorted(member.glob("*.urdf")) if member.is_dir() else []
+        if len(found) == 1:
+            return found[0]
+        if found:
+            return None
+    return None
 
 
 def model_files(model: str | Path) -> ModelFiles:
@@ -48,13 +69,11 @@ def model_files(model: str | Path) -> ModelFiles:
         folder, urdf = path.parent, path
     else:
         folder = path if path.is_dir() else models_root() / str(model)
-        urdf = folder / f"{folder.name}.urdf"
-        if not urdf.is_file():
-            found = sorted(folder.glob("*.urdf")) if folder.is_dir() else []
-            if len(found) != 1:
-                raise ParameterError(f"model = {str(model)!r}: must be one of {_available()}, a model "
-                                     "folder holding one URDF, or a URDF path")
-            urdf = found[0]
+        own = _own_urdf(folder) if folder.is_dir() else None
+        if own is None:
+            raise ParameterError(f"model = {str(model)!r}: must be one of {_available()}, a model "
+                                 "folder holding one URDF (or a variant of one), or a URDF path")
+        urdf = own
     try:
         mjcf: Path | None = mjcf_path(folder)
     except ParameterError:
@@ -70,5 +89,6 @@ def model_files(model: str | Path) -> ModelFiles:
 
 def pressure_ranges(pneumatics_toml: Path) -> dict[str, tuple[float, float]]:
     """(atmospheric, supply) pressure in [Pa] per pneumatic joint, from a ``pneumatics.toml``."""
-    actuators = load_parameter_file(pneumatics_toml).actuators
+    # A variant's parameters are its base's with its own tables merged on top.
+    actuators = load_parameter_file(pneumatics_toml, model_document(pneumatics_toml.parent)).actuators
     return {joint: (p.atmospheric_pressure, p.supply_pressure) for joint, p in actuators.items()}
