@@ -111,8 +111,8 @@ COMPANIONS = {field: "friction.law=stribeck" for field in
 COMPANIONS.update({field: "circuit.kind=proportional_53" for field in ("circuit.overlap", "circuit.leakage")})
 # On a circuit with a chamber-2 state (mm2_arm_hold's closed centres) these are refused: the seal
 # leak and the friction's regulated-pressure term read a regulated chamber 2, valve dynamics and
-# shared supplies are modelled on the paper's 3-way valve (ActuatorParameters' checks).
-PAPER_ONLY = ("leakage.seal", "friction.regulated_pressure_coefficient", "supply", "valve_dynamics.")
+# shared supplies and tubes are modelled on the paper's 3-way valve (ActuatorParameters' checks).
+PAPER_ONLY = ("leakage.seal", "friction.regulated_pressure_coefficient", "supply", "tube.length", "valve_dynamics.")
 
 
 @pytest.mark.parametrize(("name", "key"), ALL_KEYS, ids=[f"{n}:{k}" for n, k in ALL_KEYS])
