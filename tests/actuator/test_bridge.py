@@ -36,6 +36,21 @@ class ConstantDuty:
         duty[:] = self.rng.uniform(0.0, 1.0, len(duty)) if self.rng is not None else self.value
 
 
+def assert_identical_open_loop_runs(first: PneumaticModel, second: PneumaticModel, duration: float = 0.5) -> None:
+    """Both models under the same seeded random duties end in the same state, bit for bit.
+
+    For a feature at its neutral value: positions, velocities, chamber pressures and air use.
+    """
+    runs = []
+    for model in (first, second):
+        with Simulator(model, ConstantDuty(random_seed=11)) as sim:
+            sim.reset()
+            sim.run(duration, record=False)
+            runs.append((sim.data.qpos.copy(), sim.data.qvel.copy(), sim.chamber_pressures(), sim.air_consumed()))
+    for a, b in zip(*runs, strict=True):
+        assert np.array_equal(a, b)
+
+
 def chamber_mass(model: PneumaticModel, data: mujoco.MjData) -> float:
     """m1 = p1 V1 / (R T1) of the single-axis chamber from the simulator state (eq 1-2)."""
     params = model.parameters["extend"]

@@ -10,7 +10,7 @@ import pytest
 from conftest import blocked
 from pneumarm_controllers import PwmCascadeController
 from pneumarm_controllers.pwm_cascade import dead_time_table
-from test_bridge import ConstantDuty
+from test_bridge import ConstantDuty, assert_identical_open_loop_runs
 
 from pneumarm.actuator import activation
 from pneumarm.actuator.bridge import actuator_derivatives, pack_parameters, pack_user, series_kernel
@@ -76,14 +76,7 @@ def test_length_zero_on_every_arm_joint_is_bit_identical() -> None:
     arm = load_model("mm2_arm")
     zero = arm.with_parameters(**{j: dataclasses.replace(arm.parameters[j], tube=Tube(inner_diameter=1e-3))
                                   for j in arm.joints})
-    runs = []
-    for model in (arm, zero):
-        with Simulator(model, ConstantDuty(random_seed=11)) as sim:
-            sim.reset()
-            sim.run(0.5, record=False)
-            runs.append((sim.data.qpos.copy(), sim.data.qvel.copy(), sim.chamber_pressures(), sim.air_consumed()))
-    for a, b in zip(*runs, strict=True):
-        assert np.array_equal(a, b)
+    assert_identical_open_loop_runs(arm, zero)
 
 
 def series(params: ActuatorParameters, tube: Tube, is_open: bool, p1: float,

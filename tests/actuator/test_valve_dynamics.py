@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from pneumarm_controllers import PwmCascadeController
 from scipy.integrate import solve_ivp
-from test_bridge import ConstantDuty, chamber_mass
+from test_bridge import ConstantDuty, assert_identical_open_loop_runs, chamber_mass
 
 from pneumarm.actuator import activation
 from pneumarm.actuator.bridge import CallbackDispatcher, actuator_derivatives, pack_parameters, pack_user
@@ -85,14 +85,7 @@ def test_an_instant_spool_on_every_arm_joint_is_bit_identical() -> None:
     instant = ValveDynamics(opening_time=1e-300, closing_time=1e-300)
     on = arm.with_parameters(**{j: dataclasses.replace(arm.parameters[j], valve_dynamics=instant)
                                 for j in arm.joints})
-    runs = []
-    for model in (arm, on):
-        with Simulator(model, ConstantDuty(random_seed=11)) as sim:
-            sim.reset()
-            sim.run(0.5, record=False)
-            runs.append((sim.data.qpos.copy(), sim.data.qvel.copy(), sim.chamber_pressures(), sim.air_consumed()))
-    for a, b in zip(*runs, strict=True):
-        assert np.array_equal(a, b)
+    assert_identical_open_loop_runs(arm, on)
 
 
 def held(model: PneumaticModel, dynamics: ValveDynamics, **changes: object) -> PneumaticModel:
