@@ -83,7 +83,7 @@ __all__ = ["PwmCascadeController"]
 
 # Rows of the per-joint constant table handed to the kernel (one array: fewer call arguments).
 (K_X, K_V, K_I, BAND, ALPHA_FC, DELTA, GEAR, F0, D1, P_LOW, P_HIGH, SATURATION, LOAD_RATE, LOAD_LIMIT,
- SUPPLY_AWARE) = range(15)
+ SUPPLY_AWARE, FRICTION_RATE, FRICTION_STEP, FRICTION_HIGH, STICK_SPEED, STICK_TIME) = range(20)
 # Rows of the dead-time compensation's table: on, carrier period [s], open time of the shortest and
 # of the longest pulse one period holds [s] (longest < shortest: no pulse fits, whole periods
 # only), the lead a pulse needs [s], the shortest run of open periods, its open time [s], and the
@@ -216,11 +216,48 @@ def _compensate_dead_time(time: float, duty: np.ndarray, table: np.ndarray, carr
 
 
 @njit(cache=True)
+def _adapt_friction(j: int, e: float, v: float, v_d: float, d: float, limited: bool, applied: float,
+                    c: np.ndarray, period: float, friction_estimate: np.ndarray, tracking: np.ndarray) -> None:
+    """Adapt joint ``j``'s break-away estimate (beyond the paper, module doc).
+
+    Ramp it while the joint sticks outside the dead band with its reference at rest; when it
+    breaks away, take the estimate from the force that broke it (``applied``: the joint force
+    the measured pressure exerts beyond the modelled loads, [N] or [N m]); step it down when the
+    joint crosses the dead band to the other side. ``tracking``: the side of the band seen last
+    (row 0) and how long the joint has stuck [s] (row 1). A stop shorter than ``STICK_TIME`` is a
+    reversal (the force then also accelerates the mass), not a stick: it neither ramps nor learns.
+    """
+    if v_d != 0.0:
+        tracking[0, j] = 0.0  # a move: no stick and no crossing to judge
+        tracking[1, j] = 0.0
+        return
+    if abs(e) <= c[DELTA, j]:
+        tracking[1, j] = 0.0
+        return  # inside the dead band: eq 18 is off, the side seen last is kept
+    sign = 1.0 if e > 0.0 else -1.0
+    if tracking[0, j] != 0.0 and sign != tracking[0, j]:
+        friction_estimate[j] = max(friction_estimate[j] - c[FRICTION_STEP, j], 0.0)
+    tracking[0, j] = sign
+    if abs(v) < c[STICK_SPEED, j]:
+        tracking[1, j] += period
+        pushing = (c[GEAR, j] * e > 0.0 and d >= 1.0) or (c[GEAR, j] * e < 0.0 and d <= 0.0)
+        if tracking[1, j] >= c[STICK_TIME, j] and not limited and not pushing:
+            friction_estimate[j] = min(friction_estimate[j] + c[FRICTION_RATE, j] * period, c[FRICTION_HIGH, j])
+        return
+    if tracking[1, j] >= c[STICK_TIME, j] and v * sign > 0.0:
+        # Broke away towards the reference: the force the pressure exerted was the break-away
+        # level; the ramp ran ahead of the pressure (the loop's lag), so it only lowers the estimate.
+        friction_estimate[j] = min(max(sign * applied, 0.0), friction_estimate[j])
+    tracking[1, j] = 0.0
+
+
+@njit(cache=True)
 def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray, force: np.ndarray,
              x: np.ndarray, v: np.ndarray, p: np.ndarray, inertia: np.ndarray, bias: np.ndarray,
              c: np.ndarray, period: float, integral: np.ndarray, duty: np.ndarray, load: np.ndarray,
-             supply: np.ndarray) -> None:
+             supply: np.ndarray, friction_estimate: np.ndarray, tracking: np.ndarray) -> None:
     for j in range(x.shape[0]):
+        adapting = c[FRICTION_RATE, j] > 0.0
         # A supply-aware inner loop (beyond the paper, module doc): the measured feed pressure
         # stretches the fill side of the PWM band.
         p_high = c[P_HIGH, j]
@@ -238,7 +275,9 @@ def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray
             e = x_d[j] - x[j]
             friction = 0.0
             if abs(e) > c[DELTA, j]:
-                friction = c[ALPHA_FC, j] * (1.0 if e > 0.0 else -1.0)
+                # eq 18, with the adapted break-away estimate in place of alpha Fc (module doc).
+                level = friction_estimate[j] if adapting else c[ALPHA_FC, j]
+                friction = level * (1.0 if e > 0.0 else -1.0)
             if c[SATURATION, j] > 0.0:
                 # Approach no faster than the joint can stop (beyond the paper, see module doc).
                 force_low = c[D1, j] * c[P_LOW, j] - c[F0, j]
@@ -277,7 +316,22 @@ def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray
             if not pushing:
                 step = inertia[j] * c[K_X, j] * c[LOAD_RATE, j] * e * period
                 load[j] = min(max(load[j] + step, -c[LOAD_LIMIT, j]), c[LOAD_LIMIT, j])
+        if adapting and mode[j] != MODE_FORCE:
+            # The joint force the measured pressure exerts, less the loads the cascade models.
+            applied = (c[D1, j] * p[j] - c[F0, j]) / c[GEAR, j] - bias[j]
+            if c[LOAD_RATE, j] > 0.0:
+                applied -= load[j]
+            _adapt_friction(j, e, v[j], v_d[j], d, limited, applied, c, period, friction_estimate, tracking)
         duty[j] = min(max(d, 0.0), 1.0)
+
+
+def _joint_choice(value: object, option: str) -> bool | tuple[str, ...]:
+    """An option given as true, false or joint names, checked (the names against the plant at reset)."""
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, (list, tuple)) and all(isinstance(j, str) for j in value):
+        return tuple(value)
+    raise ParameterError(f"PwmCascadeController.{option} = {value!r}: must be true, false or a list of joint names")
 
 
 class PwmCascadeController:
@@ -292,7 +346,7 @@ class PwmCascadeController:
                  inertia_feedforward: bool | None = None, bias_feedforward: bool | None = None,
                  inertia: dict[str, float] | None = None, saturation_handling: bool = False,
                  load_compensation: bool | Sequence[str] = False, dead_time_compensation: bool = False,
-                 supply_compensation: bool = False) -> None:
+                 supply_compensation: bool = False, friction_adaptation: bool | Sequence[str] = False) -> None:
         """Create the controller.
 
         Args:
@@ -316,6 +370,10 @@ class PwmCascadeController:
             supply_compensation: Read the pressure feeding each valve (``Measurement.supply``) and,
                 when it is below ps1, stretch the fill side of the PWM band by ps1 / supply
                 (beyond the paper; module doc).
+            friction_adaptation: Adapt the eq-18 feedforward to the joint's actual break-away
+                friction (ramped while the joint sticks outside the dead band at rest, stepped
+                down when it is pushed through the band; beyond the paper; module doc): True for
+                every joint, or the names of the joints that use it.
         """
         self.settings = settings
         self.friction_feedforward = friction_feedforward
@@ -326,12 +384,7 @@ class PwmCascadeController:
             raise ParameterError(f"PwmCascadeController.saturation_handling = {saturation_handling!r}: must be "
                                  "true or false")
         self.saturation_handling = saturation_handling
-        if not isinstance(load_compensation, bool) and (
-                isinstance(load_compensation, str) or not all(isinstance(j, str) for j in load_compensation)):
-            raise ParameterError(f"PwmCascadeController.load_compensation = {load_compensation!r}: must be "
-                                 "true, false or a list of joint names")
-        self.load_compensation: bool | tuple[str, ...] = (
-            load_compensation if isinstance(load_compensation, bool) else tuple(load_compensation))
+        self.load_compensation = _joint_choice(load_compensation, "load_compensation")
         if not isinstance(dead_time_compensation, bool):
             raise ParameterError(f"PwmCascadeController.dead_time_compensation = {dead_time_compensation!r}: must "
                                  "be true or false")
@@ -340,6 +393,7 @@ class PwmCascadeController:
             raise ParameterError(f"PwmCascadeController.supply_compensation = {supply_compensation!r}: must be "
                                  "true or false")
         self.supply_compensation = supply_compensation
+        self.friction_adaptation = _joint_choice(friction_adaptation, "friction_adaptation")
         self._supply = np.zeros(0)
 
     def filter_cutoffs(self, plant: Plant) -> dict[str, float]:
@@ -376,20 +430,26 @@ class PwmCascadeController:
         # Load estimate: integral rate omega_n / 2 (Routh: k_v k_x = 2 omega_n^3 > k_x omega_n / 2,
         # the loop stays stable and damped; omega_n / 5 was too slow to carry a 0.3 kg block
         # within a 0.6 s hold); bounded by a quarter of chamber 1's force range (p4 to ps1).
-        chosen = self.load_compensation
-        if not isinstance(chosen, bool):
-            unknown_load = sorted(set(chosen) - set(plant.joints))
-            if unknown_load:
-                raise ParameterError(f"PwmCascadeController.load_compensation: unknown joints {unknown_load}; "
-                                     f"allowed: {list(plant.joints)}")
-        uses = [chosen if isinstance(chosen, bool) else j in chosen for j in plant.joints]
+        uses = self._joints_using(self.load_compensation, plant, "load_compensation")
         load_rate = np.array([c.natural_frequency / 2.0 if use else 0.0 for c, use in zip(s, uses)])
         load_limit = np.array([0.25 * q.controlled_displacement * (q.supply_pressure - q.atmospheric_pressure)
                                for q in prm])
         aware = np.full(len(prm), 1.0 if self.supply_compensation else 0.0)
+        adapted = self._joints_using(self.friction_adaptation, plant, "friction_adaptation")
+        # Friction adaptation: ramp Fc omega_n / 8 (a 30 % error taken up in about 2.4 / omega_n:
+        # 0.16 s on a 15 rad/s joint, so the pressure loop's lag of a few tens of ms adds little),
+        # a step down of 0.1 Fc per crossing of the dead band, up to 2 Fc; the joint counts as
+        # stuck below delta omega_n (the speed that closes the dead band's width in 1 / omega_n)
+        # for at least 1 / omega_n.
+        fc = np.array([q.coulomb_friction for q in prm])
+        omega = np.array([c.natural_frequency for c in s])
+        on = np.array([1.0 if use else 0.0 for use in adapted])
         self.constants = np.array([self.k_x, self.k_v, self.k_i, self.band, self.alpha_fc, self.delta, self.gear,
                                    self.f0, self.d1, self.p_low, self.p_high, saturation, load_rate, load_limit,
-                                   aware])
+                                   aware, on * fc * omega / 8.0, on * 0.1 * fc, on * 2.0 * fc,
+                                   on * self.delta * omega, on / omega])
+        self.friction_estimate = np.where(on > 0.0, np.minimum(self.alpha_fc, 2.0 * fc), self.alpha_fc)
+        self.tracking = np.zeros((2, len(prm)))
         # The simulator updates this array in place at every sample (the native loop too).
         self._supply = measurement.supply if len(measurement.supply) == len(prm) else self.p_high.copy()
         self.load = np.zeros(len(plant.joints))
@@ -409,6 +469,16 @@ class PwmCascadeController:
                 p_c = (self.gear[j] * self._bias[j] + self.f0[j]) / self.d1[j]
                 u_hold = (hold_duty(q, p_c) - 0.5) * 2.0 * self.band[j]
                 self.integral[j] = u_hold / self.k_i[j] if self.k_i[j] > 0 else 0.0
+
+    @staticmethod
+    def _joints_using(chosen: bool | tuple[str, ...], plant: Plant, option: str) -> list[bool]:
+        """Per joint: whether the option (True, False or joint names) applies to it."""
+        if not isinstance(chosen, bool):
+            unknown = sorted(set(chosen) - set(plant.joints))
+            if unknown:
+                raise ParameterError(f"PwmCascadeController.{option}: unknown joints {unknown}; "
+                                     f"allowed: {list(plant.joints)}")
+        return [chosen if isinstance(chosen, bool) else j in chosen for j in plant.joints]
 
     def compute(self, time: float, reference: Reference, measurement: Measurement, duty: np.ndarray) -> None:
         if self.load_compensation:
@@ -431,7 +501,8 @@ class PwmCascadeController:
                 inertia = measurement.inertia
         _cascade(reference.position, reference.velocity, reference.acceleration, reference.mode,
                  reference.force, measurement.position, measurement.velocity, measurement.pressure,
-                 inertia, bias, self.constants, self.period, self.integral, duty, self.load, self._supply)
+                 inertia, bias, self.constants, self.period, self.integral, duty, self.load, self._supply,
+                 self.friction_estimate, self.tracking)
         if self.dead_time_compensation:
             _compensate_dead_time(time, duty, self.dead_times, self.carry, self.held, self.run_length)
 
@@ -450,15 +521,17 @@ class PwmCascadeController:
 
         state = (self.constants, self.period, self.integral, self.load, self._load_before_grip, self._inertia,
                  self._bias, self._override, flags, self.dead_times, self.carry, self.held, self.run_length,
-                 self._supply)
+                 self._supply, self.friction_estimate, self.tracking)
         return NativeKernel(_cascade_native, state, finish)
 
 
 CascadeState: TypeAlias = tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                               np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+                               np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                               np.ndarray, np.ndarray]
 """The native kernel's state: constants, control period [s], integral, load, load before the grip,
 inertia, bias force, inertia override, the flags, the dead-time compensation's table, carried
-open time, held duty and run length, and the measured supply (see
+open time, held duty and run length, the measured supply, and the friction adaptation's estimate
+[N] or [N m] and last side of the dead band (see
 :meth:`PwmCascadeController.native_kernel`)."""
 
 
@@ -469,7 +542,7 @@ def _cascade_native(time: float, x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarr
                     bias_measured: np.ndarray, duty: np.ndarray, state: CascadeState) -> None:
     """:meth:`PwmCascadeController.compute` over arrays (the native loop's kernel)."""
     (constants, period, integral, load, load_before, inertia, bias, override, flags, dead_times, carry, held,
-     run_length, supply) = state
+     run_length, supply, friction_estimate, tracking) = state
     if flags[0] > 0.0:
         gripping = 0.0
         for j in range(mode.shape[0]):
@@ -491,6 +564,6 @@ def _cascade_native(time: float, x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarr
         else:
             inertia_used = inertia_measured
     _cascade(x_d, v_d, a_d, mode, force, position, velocity, pressure, inertia_used, bias_used, constants, period,
-             integral, duty, load, supply)
+             integral, duty, load, supply, friction_estimate, tracking)
     if flags[5] > 0.0:
         _compensate_dead_time(time, duty, dead_times, carry, held, run_length)

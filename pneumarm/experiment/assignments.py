@@ -23,7 +23,8 @@ _LOG = logging.getLogger(__name__)  # under the CLI's "pneumarm" logger: -v show
 
 
 CONTROLLER_OPTIONS = ("friction_feedforward", "model_feedforward", "inertia_feedforward", "bias_feedforward",
-                      "velocity_lead", "dead_band", "saturation_handling", "load_compensation", "supply_compensation")
+                      "velocity_lead", "dead_band", "saturation_handling", "load_compensation", "supply_compensation",
+                      "friction_adaptation")
 """Keyword options of the shipped controllers settable with ``--set controller.<option>=VALUE``."""
 
 

@@ -1,0 +1,78 @@
+"""The cascade's friction adaptation: the eq-18 feedforward learns the joint's actual break-away friction."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from pneumarm_controllers import PwmCascadeController
+
+from pneumarm.errors import ParameterError
+from pneumarm.model.loader import PneumaticModel, load_model
+from pneumarm.simulation.simulator import Simulator
+
+TARGET = 4e-3
+"""A short step [m]: the position loop's own force (m' k_x e) is small against 30 % of Fc."""
+TOLERANCE = 0.5e-3
+"""The arm's linear tolerance [m] (pick_and_place's --check)."""
+
+
+def sticky(scale: float) -> PneumaticModel:
+    """The paper's single axis with every friction force of the piston scaled by ``scale``."""
+    model = load_model("single_axis")
+    params = model.parameters["extend"]
+    return model.with_parameters(extend=dataclasses.replace(
+        params, friction=dataclasses.replace(params.friction, scale=scale)))
+
+
+def step_run(model: PneumaticModel, controller: PwmCascadeController, compiled: bool = True,
+             duration: float = 1.2) -> dict[str, np.ndarray]:
+    with Simulator(model, controller) as sim:
+        sim.reset({"extend": 0.0}, reference={"extend": TARGET})
+        return sim.run(duration, compiled=compiled).columns()
+
+
+def final_error(run: dict[str, np.ndarray]) -> float:
+    """|x_d - x| at the run's end [m]."""
+    return abs(TARGET - float(run["extend.position"][-1]))
+
+
+def test_thirty_percent_more_friction_sticks_without_and_settles_with_it() -> None:
+    """Fs = 1.3 Fc: alpha Fc + m' k_x e stays below the break-away force until the adaptation ramps it."""
+    model = sticky(1.3)
+    plain = step_run(model, PwmCascadeController())
+    adapted = step_run(model, PwmCascadeController(friction_adaptation=True))
+    assert final_error(plain) > 2.0 * TOLERANCE
+    assert final_error(adapted) < TOLERANCE
+
+
+def test_it_keeps_the_nominal_friction_in_spec() -> None:
+    model = sticky(1.0)
+    assert final_error(step_run(model, PwmCascadeController(friction_adaptation=True))) < TOLERANCE
+
+
+def test_off_or_on_no_joint_is_bit_identical_to_the_paper_cascade() -> None:
+    model = sticky(1.3)
+    reference = step_run(model, PwmCascadeController())
+    for option in (False, ()):
+        run = step_run(model, PwmCascadeController(friction_adaptation=option))
+        for key in reference:
+            assert np.array_equal(reference[key], run[key], equal_nan=True), (option, key)
+
+
+def test_compiled_and_python_loops_are_identical() -> None:
+    model = sticky(1.3)
+    compiled, python = (step_run(model, PwmCascadeController(friction_adaptation=["extend"]), compiled=c,
+                                 duration=0.8) for c in (True, False))
+    for key in compiled:
+        assert np.array_equal(compiled[key], python[key], equal_nan=True), key
+
+
+def test_bad_values_are_refused() -> None:
+    with pytest.raises(ParameterError, match="friction_adaptation = 'extend'"):
+        PwmCascadeController(friction_adaptation="extend")
+    with pytest.raises(ParameterError, match="friction_adaptation = 1"):
+        PwmCascadeController(friction_adaptation=1)  # type: ignore[arg-type]
+    with pytest.raises(ParameterError, match=r"friction_adaptation: unknown joints \['elbow'\]"):
+        step_run(sticky(1.0), PwmCascadeController(friction_adaptation=["elbow"]), duration=0.01)
