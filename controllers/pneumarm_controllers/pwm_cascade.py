@@ -60,6 +60,25 @@ of the PWM band, ``duty = 1/2 + u / (2 h p_s / ps1)`` for u > 0: a choked fill f
 proportional to p_s, so the same pressure push needs ps1 / p_s the open time. At p_s = ps1 it is
 the law above, bit for bit. (Also bounding the pressure command by p_s, which freezes the inner
 integrator there, was measured worse on a starved line: docs/physics.md.)
+
+``friction_adaptation=True`` (beyond the paper; off by default; True or a list of joints) makes
+eq 18's alpha Fc an estimate F_hat that follows the joint's actual break-away friction (a joint
+whose friction is 30 % above the model's sticks wherever m' k_x |e| + alpha Fc < Fs). While the
+joint's reference is at rest and it stays outside the dead band slower than ``delta omega_n``
+for at least ``2 / omega_n`` (stuck, not a reversal), F_hat ramps at ``Fc omega_n / 8`` (not
+while the pressure command is limited or the valve saturated in the direction it would push),
+up to 2 Fc. When it then breaks away towards the reference, the force that broke it is measured
+from the filtered pressure, ``F_b = (D1 p - F0) / gear - F_bias`` (less the load estimate where
+``load_compensation`` is on), and F_hat = min(F_hat, F_b sgn(e)): the ramp runs ahead of the
+pressure by the loop's lag, the measurement takes that back. A crossing of the dead band to the
+other side at rest (the estimate pushed the joint through) steps F_hat down by 0.1 Fc. The
+estimate starts at alpha Fc and is kept between holds, so the next stuck joint breaks away at
+once. Inside the dead band the feedforward tapers, F_hat e / delta, instead of dropping to zero:
+with eq 18's step a joint that hopped into the band on the valves' pressure ripple saw its
+pressure command jump by F_hat / D1 and was kicked back out. The law is ours, a
+stick-triggered form of the adaptive Coulomb-friction compensation surveyed by
+Armstrong-Helouvry, Dupont & Canudas de Wit (Automatica 30(7), 1994); measured on the arm in
+docs/physics.md ("Valve dynamics", "Control that copes").
 """
 
 from __future__ import annotations
@@ -278,6 +297,10 @@ def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray
                 # eq 18, with the adapted break-away estimate in place of alpha Fc (module doc).
                 level = friction_estimate[j] if adapting else c[ALPHA_FC, j]
                 friction = level * (1.0 if e > 0.0 else -1.0)
+            elif adapting:
+                # Inside the band the adapted feedforward tapers to zero (module doc): no step of
+                # F_hat in the pressure command when the joint enters the band.
+                friction = friction_estimate[j] * e / c[DELTA, j]
             if c[SATURATION, j] > 0.0:
                 # Approach no faster than the joint can stop (beyond the paper, see module doc).
                 force_low = c[D1, j] * c[P_LOW, j] - c[F0, j]
@@ -440,14 +463,15 @@ class PwmCascadeController:
         # 0.16 s on a 15 rad/s joint, so the pressure loop's lag of a few tens of ms adds little),
         # a step down of 0.1 Fc per crossing of the dead band, up to 2 Fc; the joint counts as
         # stuck below delta omega_n (the speed that closes the dead band's width in 1 / omega_n)
-        # for at least 1 / omega_n.
+        # for at least 2 / omega_n (a shorter stop is a reversal; 1 / omega_n was measured to
+        # learn from them).
         fc = np.array([q.coulomb_friction for q in prm])
         omega = np.array([c.natural_frequency for c in s])
         on = np.array([1.0 if use else 0.0 for use in adapted])
         self.constants = np.array([self.k_x, self.k_v, self.k_i, self.band, self.alpha_fc, self.delta, self.gear,
                                    self.f0, self.d1, self.p_low, self.p_high, saturation, load_rate, load_limit,
                                    aware, on * fc * omega / 8.0, on * 0.1 * fc, on * 2.0 * fc,
-                                   on * self.delta * omega, on / omega])
+                                   on * self.delta * omega, on * 2.0 / omega])
         self.friction_estimate = np.where(on > 0.0, np.minimum(self.alpha_fc, 2.0 * fc), self.alpha_fc)
         self.tracking = np.zeros((2, len(prm)))
         # The simulator updates this array in place at every sample (the native loop too).
