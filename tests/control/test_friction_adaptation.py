@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -76,3 +78,24 @@ def test_bad_values_are_refused() -> None:
         PwmCascadeController(friction_adaptation=1)  # type: ignore[arg-type]
     with pytest.raises(ParameterError, match=r"friction_adaptation: unknown joints \['elbow'\]"):
         step_run(sticky(1.0), PwmCascadeController(friction_adaptation=["elbow"]), duration=0.01)
+
+
+@pytest.mark.slow
+def test_pick_and_place_with_every_imperfection_passes_with_friction_adaptation(tmp_path: Path) -> None:
+    """5 ms + 3 ms valves, seal leaks, one shared line (docs/physics.md, "Control that copes with friction
+    that varies"): 30 % more friction fails with the dead-time and supply compensations alone and
+    passes with the friction adaptation as well; nominal friction passes with it."""
+    from pneumarm.cli import main
+
+    folder = load_model("mm2_arm").folder / "params"
+    compensations = ["--controller-option", "dead_time_compensation=true",
+                     "--controller-option", "supply_compensation=true"]
+    adaptation = ["--controller-option", "friction_adaptation=true"]
+    results = {}
+    for scale, adapted in (("1_3", False), ("1_3", True), ("1_0", True)):
+        out = tmp_path / f"{scale}_{adapted}"
+        main(["run", "pick_and_place", "--out", str(out), "--check", "-q",
+              "--params", str(folder / f"imperfect_friction_{scale}.toml"), *compensations,
+              *(adaptation if adapted else [])])
+        results[scale, adapted] = json.loads((out / "summary.json").read_text())["check"]["passed"]
+    assert results == {("1_3", False): False, ("1_3", True): True, ("1_0", True): True}
