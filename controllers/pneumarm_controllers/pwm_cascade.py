@@ -252,7 +252,7 @@ def _adapt_friction(j: int, e: float, v: float, v_d: float, d: float, limited: b
         return
     if abs(e) <= c[DELTA, j]:
         tracking[1, j] = 0.0
-        return  # inside the dead band: eq 18 is off, the side seen last is kept
+        return  # inside the dead band: no stick to judge; the side seen last is kept
     sign = 1.0 if e > 0.0 else -1.0
     if tracking[0, j] != 0.0 and sign != tracking[0, j]:
         friction_estimate[j] = max(friction_estimate[j] - c[FRICTION_STEP, j], 0.0)
@@ -463,8 +463,8 @@ class PwmCascadeController:
         # 0.16 s on a 15 rad/s joint, so the pressure loop's lag of a few tens of ms adds little),
         # a step down of 0.1 Fc per crossing of the dead band, up to 2 Fc; the joint counts as
         # stuck below delta omega_n (the speed that closes the dead band's width in 1 / omega_n)
-        # for at least 2 / omega_n (a shorter stop is a reversal; 1 / omega_n was measured to
-        # learn from them).
+        # for at least 2 / omega_n (a shorter stop is a reversal: with 1 / omega_n the lift
+        # learned from the reversals of a stick-slip cycle, docs/physics.md).
         fc = np.array([q.coulomb_friction for q in prm])
         omega = np.array([c.natural_frequency for c in s])
         on = np.array([1.0 if use else 0.0 for use in adapted])
@@ -555,7 +555,7 @@ CascadeState: TypeAlias = tuple[np.ndarray, float, np.ndarray, np.ndarray, np.nd
 """The native kernel's state: constants, control period [s], integral, load, load before the grip,
 inertia, bias force, inertia override, the flags, the dead-time compensation's table, carried
 open time, held duty and run length, the measured supply, and the friction adaptation's estimate
-[N] or [N m] and last side of the dead band (see
+[N] or [N m] and its tracking (side of the dead band seen last, time stuck [s]) (see
 :meth:`PwmCascadeController.native_kernel`)."""
 
 
