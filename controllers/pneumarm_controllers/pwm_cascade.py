@@ -75,7 +75,9 @@ other side at rest (the estimate pushed the joint through) steps F_hat down by 0
 estimate starts at alpha Fc and is kept between holds, so the next stuck joint breaks away at
 once. Inside the dead band the feedforward tapers, F_hat e / delta, instead of dropping to zero:
 with eq 18's step a joint that hopped into the band on the valves' pressure ripple saw its
-pressure command jump by F_hat / D1 and was kicked back out. The law is ours, a
+pressure command jump by F_hat / D1 and was kicked back out (not on a joint with
+``load_compensation``: the taper's stiffness F_hat / delta next to the load integral made the
+lift hunt through the band). The law is ours, a
 stick-triggered form of the adaptive Coulomb-friction compensation surveyed by
 Armstrong-Helouvry, Dupont & Canudas de Wit (Automatica 30(7), 1994); measured on the arm in
 docs/physics.md ("Valve dynamics", "Control that copes").
@@ -297,9 +299,10 @@ def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray
                 # eq 18, with the adapted break-away estimate in place of alpha Fc (module doc).
                 level = friction_estimate[j] if adapting else c[ALPHA_FC, j]
                 friction = level * (1.0 if e > 0.0 else -1.0)
-            elif adapting:
+            elif adapting and c[LOAD_RATE, j] <= 0.0:
                 # Inside the band the adapted feedforward tapers to zero (module doc): no step of
-                # F_hat in the pressure command when the joint enters the band.
+                # F_hat in the pressure command when the joint enters the band. Not on a joint with
+                # the load integral, which it made hunt through the band (docs/physics.md).
                 friction = friction_estimate[j] * e / c[DELTA, j]
             if c[SATURATION, j] > 0.0:
                 # Approach no faster than the joint can stop (beyond the paper, see module doc).

@@ -84,7 +84,8 @@ def test_bad_values_are_refused() -> None:
 def test_pick_and_place_with_every_imperfection_passes_with_friction_adaptation(tmp_path: Path) -> None:
     """5 ms + 3 ms valves, seal leaks, one shared line (docs/physics.md, "Control that copes with friction
     that varies"): 30 % more friction fails with the dead-time and supply compensations alone and
-    passes with the friction adaptation as well; nominal friction passes with it."""
+    passes with the friction adaptation as well; nominal friction passes with it, and so does the
+    shipped arm (no imperfection) with the adaptation alone."""
     from pneumarm.cli import main
 
     folder = load_model("mm2_arm").folder / "params"
@@ -92,10 +93,11 @@ def test_pick_and_place_with_every_imperfection_passes_with_friction_adaptation(
                      "--controller-option", "supply_compensation=true"]
     adaptation = ["--controller-option", "friction_adaptation=true"]
     results = {}
-    for scale, adapted in (("1_3", False), ("1_3", True), ("1_0", True)):
+    for scale, adapted in (("1_3", False), ("1_3", True), ("1_0", True), ("shipped", True)):
         out = tmp_path / f"{scale}_{adapted}"
-        main(["run", "pick_and_place", "--out", str(out), "--check", "-q",
-              "--params", str(folder / f"imperfect_friction_{scale}.toml"), *compensations,
+        imperfect = (["--params", str(folder / f"imperfect_friction_{scale}.toml"), *compensations]
+                     if scale != "shipped" else [])
+        main(["run", "pick_and_place", "--out", str(out), "--check", "-q", *imperfect,
               *(adaptation if adapted else [])])
         results[scale, adapted] = json.loads((out / "summary.json").read_text())["check"]["passed"]
-    assert results == {("1_3", False): False, ("1_3", True): True, ("1_0", True): True}
+    assert results == {("1_3", False): False, ("1_3", True): True, ("1_0", True): True, ("shipped", True): True}
