@@ -130,3 +130,15 @@ def test_the_check_column_fails_a_10_ms_dead_time_without_compensation_and_passe
     cases = load(tmp_path / "study").drop_duplicates("case_id")
     passed = dict(zip(cases["extend.valve_dynamics.opening_dead_time"], cases["check_passed"]))
     assert passed == {0.0: True, 10e-3: False}
+
+
+def test_the_friction_adaptation_study_draws_the_same_cases_with_the_adaptation_on() -> None:
+    compensated = load_study(STUDY)
+    adapted = load_study(STUDY.with_name("robustness_friction_adaptation.toml"))
+    assert adapted.controllers == ("pwm_cascade",)
+    assert adapted.controller_options == {"pwm_cascade": {**compensated.controller_options["pwm_cascade"],
+                                                          "friction_adaptation": True}}
+    for field in ("random", "samples", "seed", "set", "targets", "grid"):
+        assert getattr(adapted, field) == getattr(compensated, field), field
+    same = [c for c in expand(compensated) if c.controller == "pwm_cascade"]
+    assert [c.parameters for c in expand(adapted)] == [c.parameters for c in same]
