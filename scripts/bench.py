@@ -45,7 +45,10 @@ Prints, for each model (single_axis, mm2_arm):
   1.8x at 8 cases, 1.9x at 200), the per-case CPU time, the speed-up of the critical path in
   CPU time (this process outside the cases plus the busiest worker: what idle cores would
   give; far less disturbed by other jobs than the wall times), and the serial CPU time with
-  the bound Amdahl's law puts on the speed-up;
+  the bound Amdahl's law puts on the speed-up; ``--exact-step DT`` runs the same at time step DT
+  with exact valve edges on every joint (key ``study_scaling_exact``; docs/physics.md "Exact
+  PWM edges" has the seeded convergence study that judges such a step); ``--convergence FILE``
+  prints the chosen steps of that study's ``--json`` report (key ``convergence``);
 - ``--vector-env`` (only this; key ``vector_env``): env-steps per second of one Gymnasium
   environment (``SingleAxis-v0``, 20 ms actions), of N separate ones (``SyncVectorEnv``), of the
   vector environment (``PneumaticArmVectorEnv``, threads) and of it on one thread, for N in 1, 2,
@@ -65,6 +68,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -483,7 +487,13 @@ sys.exit(code)
 """
 
 
-def _scaling_sweep(cases: int, workers: int, folder: str) -> dict[str, Any]:
+def exact_step_settings(timestep: float) -> list[str]:
+    """``--set`` items for the arm at ``timestep`` [s] with exact valve edges on every joint."""
+    items = [f"timestep={timestep:g}"] + [f"{joint}.pwm_edges=exact" for joint in load_model("mm2_arm").parameters]
+    return [a for item in items for a in ("--set", item)]
+
+
+def _scaling_sweep(cases: int, workers: int, folder: str, extra: Sequence[str] = ()) -> dict[str, Any]:
     """One traced ``pneumarm sweep pick_and_place --repeat CASES`` on ``workers``: its times, CPU and critical path.
 
     ``critical_path_cpu_s``: the time the command would take on ``workers`` otherwise idle
@@ -496,7 +506,7 @@ def _scaling_sweep(cases: int, workers: int, folder: str) -> dict[str, Any]:
     log = Path(folder) / f"trace{workers}.jsonl"
     log.unlink(missing_ok=True)
     started = time.perf_counter()
-    subprocess.run([sys.executable, "-c", SCALING_TRACER, *SCALING_COMMAND, "--repeat", str(cases), "--workers",
+    subprocess.run([sys.executable, "-c", SCALING_TRACER, *SCALING_COMMAND, *extra, "--repeat", str(cases), "--workers",
                     str(workers), "--out", f"{folder}/w{workers}"], check=True, capture_output=True,
                    env={**os.environ, "PNEUMARM_BENCH_TRACE": str(log)})
     wall = time.perf_counter() - started
@@ -522,7 +532,8 @@ def _scaling_sweep(cases: int, workers: int, folder: str) -> dict[str, Any]:
             "cases_per_hour": 3600.0 * cases / wall}
 
 
-def study_scaling(small: int, large: int, rounds: int, large_rounds: int) -> dict[str, Any]:
+def study_scaling(small: int, large: int, rounds: int, large_rounds: int, extra: Sequence[str] = ()
+                  ) -> dict[str, Any]:
     """``pneumarm sweep pick_and_place --repeat N --set sensors.position_noise=2e-5 --no-plots`` on 1 and 2 workers.
 
     After a warm-up command, ``rounds`` rounds of ``small`` cases and ``large_rounds`` of
@@ -533,10 +544,11 @@ def study_scaling(small: int, large: int, rounds: int, large_rounds: int) -> dic
     jobs on a shared machine disturb far less; the serial CPU time (outside the cases) and
     the speed-up Amdahl's law allows from it.
     """
-    report: dict[str, Any] = {"command": "pneumarm " + " ".join(SCALING_COMMAND) + " --repeat N --workers W",
+    report: dict[str, Any] = {"command": "pneumarm " + " ".join([*SCALING_COMMAND, *extra])
+                              + " --repeat N --workers W",
                               "load_average_before": list(os.getloadavg())}
     with tempfile.TemporaryDirectory() as folder:
-        _scaling_sweep(2, 2, folder)  # warm-up: numba's cache, the file cache
+        _scaling_sweep(2, 2, folder, extra)  # warm-up: numba's cache, the file cache
         for cases, count in ((small, rounds), (large, large_rounds)):
             if count <= 0:
                 continue
@@ -544,7 +556,7 @@ def study_scaling(small: int, large: int, rounds: int, large_rounds: int) -> dic
             loads = [os.getloadavg()[0]]
             for r in range(count):
                 for workers in ((1, 2) if r % 2 == 0 else (2, 1)):
-                    runs[workers].append(_scaling_sweep(cases, workers, folder))
+                    runs[workers].append(_scaling_sweep(cases, workers, folder, extra))
                 loads.append(os.getloadavg()[0])
             wall = [a["wall_s"] / b["wall_s"] for a, b in zip(runs[1], runs[2])]
             cpu = [a["critical_path_cpu_s"] / b["critical_path_cpu_s"] for a, b in zip(runs[1], runs[2])]
@@ -819,6 +831,10 @@ def main() -> int:
                         help="only pick_and_place studies on 1 and 2 workers (key study_scaling)")
     parser.add_argument("--cases", type=int, default=200,
                         help="cases of the large --study-scaling study (default 200; 0: only the 8-case one)")
+    parser.add_argument("--convergence", type=Path, metavar="FILE",
+                        help="with --study-scaling: also print the chosen steps of scripts/convergence.py --json FILE")
+    parser.add_argument("--exact-step", type=float, metavar="DT",
+                        help="--study-scaling at time step DT [s] with exact valve edges (key study_scaling_exact)")
     parser.add_argument("--memory-hour", action="store_true",
                         help="also the hour-long arm run's memory (key long_run_memory_1h; about 6 minutes)")
     args = parser.parse_args()
@@ -877,11 +893,30 @@ SCALING_TARGETS = {8: 1.8, 200: 1.9}
 """Speed-up on 2 workers over 1 wanted at 8 and 200 pick-and-place cases."""
 
 
+def print_convergence(path: Path) -> dict[str, Any]:
+    """The chosen time steps of a ``scripts/convergence.py --json`` report: {case: {mode: {placement: step [s]}}}."""
+    report = json.loads(path.read_text())
+    chosen: dict[str, Any] = {}
+    for case, entry in report.items():
+        seeded = "seeds" in entry
+        mode = f"{entry['seeds']} seeds" if seeded else "one run"
+        largest = entry.get("largest") or {}
+        chosen[case] = {"mode": mode, "largest": largest, "reference_timestep": entry["reference_timestep"]}
+        steps = ", ".join(f"{edges} {'none' if t is None else f'{t * 1e3:g} ms'}" for edges, t in largest.items())
+        rule = "no resolved difference" if seeded else "within the tolerance"
+        print(f"convergence ({path.name}, {case}, {mode}, reference {entry['reference_timestep'] * 1e3:g} ms): "
+              f"largest step {rule}, with every smaller one: {steps}")
+    return chosen
+
+
 def _study_scaling_only(args: argparse.Namespace) -> int:
     report: dict[str, Any] = {"mujoco_version": mujoco.__version__, "targets": SCALING_TARGETS}
-    scaling = study_scaling(8, args.cases, 2 if args.quick else 3, 1 if args.cases else 0)
+    if args.convergence:
+        report["convergence"] = print_convergence(args.convergence)
+    extra = exact_step_settings(args.exact_step) if args.exact_step else []
+    scaling = study_scaling(8, args.cases, 2 if args.quick else 3, 1 if args.cases else 0, extra)
     print_study_scaling(scaling, SCALING_TARGETS)
-    report["study_scaling"] = scaling
+    report["study_scaling_exact" if extra else "study_scaling"] = scaling
     if args.json:
         args.json.write_text(json.dumps(report, indent=2) + "\n")
         print(f"wrote {args.json}")

@@ -15,6 +15,19 @@ Prints one table per case and the largest passing step of each mode. Usage::
     python scripts/convergence.py                          # step:end:0.025 step:mid:0.025 pick_and_place
     python scripts/convergence.py --case step:end:0.025 --timesteps 1e-4,2e-4,5e-4
     python scripts/convergence.py --json convergence.json
+    python scripts/convergence.py --seeds 64               # the arm motion over 64 sensor-noise seeds
+
+``--seeds N`` judges an arm motion over a Monte Carlo of N sensor-noise seeds instead of one run
+(``pneumarm sweep MOTION --repeat N --set sensors.position_noise=...`` at each step, on the study
+workers): one run's final errors jump by several allowances between neighbouring time steps,
+the reference's own included, because a stick-slip joint under a sampled, switching controller
+stops wherever the path leaves it, so a per-run comparison has no limit to converge to. What a
+study reads is the distribution. Per metric (every move's error, overshoot and settling time),
+the mean over the seeds is compared with the reference's: the difference's 90 % confidence
+interval (+-1.645 standard errors, the seeds independent) is *within* the allowance
+(equivalent), *outside* it (differs), or straddles it (unresolved: more seeds needed). A step is
+equivalent when every metric is; it differs when any metric does. The share of runs passing
+``--check`` and the mean air are printed beside them.
 
 The time steps must divide the control period (1 ms) and every carrier period.
 """
@@ -25,8 +38,12 @@ import argparse
 import dataclasses
 import json
 import math
+import statistics
+import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
 from pneumarm_controllers.pwm_cascade import PwmCascadeController
@@ -108,6 +125,123 @@ def compare(run: dict[str, tuple[float, str, str]], reference: dict[str, tuple[f
     return all(r <= 1.0 for r in worst.values()), worst, name
 
 
+def seeded_metrics(case: str, edges: str, timestep: float, seeds: int, noise: float, workers: int | None
+                   ) -> tuple[dict[str, tuple[list[float], str, str]], float, float, float]:
+    """({metric: (values over the seeds, kind, unit)}, share passing --check, mean air [kg], wall [s])."""
+    import pandas as pd
+
+    assignments = [f"sensors.position_noise={noise:g}", f"timestep={timestep:g}"]
+    assignments += [f"{joint}.pwm_edges={edges}" for joint in load_model("mm2_arm").parameters]
+    with tempfile.TemporaryDirectory() as folder:
+        command = [sys.executable, "-m", "pneumarm", "-q", "sweep", case, "--repeat", str(seeds), "--no-plots",
+                   "--out", folder, *(a for item in assignments for a in ("--set", item))]
+        if workers is not None:
+            command += ["--workers", str(workers)]
+        began = time.perf_counter()
+        subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
+        wall = time.perf_counter() - began
+        table = pd.read_parquet(Path(folder) / "results.parquet")
+    if (table["status"] != "ok").any():
+        raise SimulationError(f"{(table['status'] != 'ok').sum()} rows not ok")
+    out: dict[str, tuple[list[float], str, str]] = {}
+    for (step, joint), rows in table.sort_values("seed").groupby(["step", "joint"]):
+        unit = str(rows["unit"].iloc[0])
+        key = f"{step}.{joint}"
+        out[f"{key}.error"] = (rows["error"].tolist(), "error", unit)
+        out[f"{key}.overshoot"] = (rows["overshoot"].tolist(), "overshoot", unit)
+        out[f"{key}.settle"] = (rows["settle_s"].astype(float).tolist(), "time", "s")
+    cases = table.groupby("seed").first()
+    return out, float(cases["check_passed"].mean()), float(cases["air_consumed_kg"].mean()), wall
+
+
+def _mean_and_variance(values: list[float]) -> tuple[float, float, int]:
+    finite = [v for v in values if not math.isnan(v)]
+    if len(finite) < 2:
+        return math.nan, math.nan, len(finite)
+    return statistics.fmean(finite), statistics.variance(finite), len(finite)
+
+
+Z90 = 1.645
+"""Half-width of a two-sided 90 % normal interval in standard errors (two one-sided 5 % tests)."""
+
+
+def compare_seeded(run: dict[str, tuple[list[float], str, str]],
+                   reference: dict[str, tuple[list[float], str, str]]) -> tuple[str, dict[str, Any]]:
+    """(verdict, {worst |difference| / allowance, worst (|difference| + Z90 SE) / allowance, metric names}).
+
+    verdict: "equivalent" (every interval within its allowance), "differs" (some interval
+    entirely outside it) or "unresolved".
+    """
+    verdicts, worst_shift, worst_bound, shift_name, bound_name = [], 0.0, 0.0, "", ""
+    differing: dict[str, dict[str, float]] = {}
+    for key, (ref_values, kind, unit) in reference.items():
+        ref_mean, ref_var, ref_n = _mean_and_variance(ref_values)
+        mean, var, n = _mean_and_variance(run[key][0])
+        if math.isnan(ref_mean) and math.isnan(mean):
+            continue  # e.g. a joint that never overshoots in either
+        if math.isnan(ref_mean) or math.isnan(mean):
+            verdicts.append("unresolved")
+            continue
+        allowance = allowed(kind, unit, ref_mean)
+        shift = abs(mean - ref_mean)
+        half = Z90 * math.sqrt(var / n + ref_var / ref_n)
+        verdicts.append("equivalent" if shift + half <= allowance else "differs" if shift - half > allowance
+                        else "unresolved")
+        if verdicts[-1] == "differs":
+            differing[key] = {"reference_mean": ref_mean, "mean": mean, "allowance": allowance, "half_width": half}
+        if shift / allowance > worst_shift:
+            worst_shift, shift_name = shift / allowance, key
+        if (shift + half) / allowance > worst_bound:
+            worst_bound, bound_name = (shift + half) / allowance, key
+    verdict = ("differs" if "differs" in verdicts else "equivalent" if all(v == "equivalent" for v in verdicts)
+               else "unresolved")
+    return verdict, {"worst_shift": worst_shift, "worst_shift_metric": shift_name, "worst_bound": worst_bound,
+                     "worst_bound_metric": bound_name, "differing": differing,
+                     "counts": {v: verdicts.count(v) for v in ("equivalent", "unresolved", "differs")}}
+
+
+def seeded_study(case: str, ladder: tuple[float, ...], seeds: int, noise: float, workers: int | None
+                 ) -> dict[str, Any]:
+    """The arm motion's Monte Carlo at every step of the ladder, both placements, against exact edges at ladder[0]/4."""
+    reference_step = ladder[0] / 4.0
+    reference, ref_pass, ref_air, ref_wall = seeded_metrics(case, "exact", reference_step, seeds, noise, workers)
+    print(f"\n## {case}, {seeds} seeds (position noise {noise:g}): reference pwm_edges = exact at "
+          f"{reference_step * 1e3:g} ms: {ref_pass:.0%} pass --check, air {ref_air * 1e3:.3f} g ({ref_wall:.0f} s)",
+          flush=True)
+    print("| time step | pwm_edges | verdict | worst mean shift / allowance | worst bound (+1.645 SE) | "
+          "metrics equivalent / unresolved / differ | pass --check | air | wall |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    rows = []
+    for edges in ("step", "exact"):
+        for timestep in ladder:
+            metrics, share, air, wall = seeded_metrics(case, edges, timestep, seeds, noise, workers)
+            verdict, worst = compare_seeded(metrics, reference)
+            counts = worst["counts"]
+            rows.append({"timestep": timestep, "edges": edges, "verdict": verdict, **worst, "check_passed": share,
+                         "air_kg": air, "wall_s": wall})
+            print(f"| {timestep * 1e3:g} ms | {edges} | {verdict} | {worst['worst_shift']:.2f} "
+                  f"({worst['worst_shift_metric']}) | {worst['worst_bound']:.2f} ({worst['worst_bound_metric']}) | "
+                  f"{counts['equivalent']} / {counts['unresolved']} / {counts['differs']} | {share:.0%} | "
+                  f"{air * 1e3:.3f} g ({(air / ref_air - 1) * 100:+.2f} %) | {wall:.0f} s |", flush=True)
+            for key, d in worst["differing"].items():
+                scale, unit = (1e3, "ms") if key.endswith(".settle") else (1e3, "mm or mrad")
+                print(f"|   | | differs: {key} | mean {d['mean'] * scale:.3f} against "
+                      f"{d['reference_mean'] * scale:.3f} {unit} (+-{d['half_width'] * scale:.3f}; "
+                      f"allowance {d['allowance'] * scale:.3f}) | | | | | |")
+    # The largest step at which it and every smaller step of the ladder show no resolved difference.
+    largest: dict[str, float | None] = {}
+    for edges in ("step", "exact"):
+        largest[edges] = None
+        for timestep in ladder:
+            if next(r["verdict"] for r in rows if r["edges"] == edges and r["timestep"] == timestep) == "differs":
+                break
+            largest[edges] = timestep
+    print("largest time step without a resolved difference, with every smaller one: " + ", ".join(
+        f"{edges} {'none' if t is None else f'{t * 1e3:g} ms'}" for edges, t in largest.items()))
+    return {"seeds": seeds, "position_noise": noise, "reference_timestep": reference_step, "reference": reference,
+            "reference_check_passed": ref_pass, "reference_air_kg": ref_air, "rows": rows, "largest": largest}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--case", action="append", help="step:<end|mid>:<size m> or a shipped arm motion")
@@ -116,11 +250,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--check-reference", action="store_true",
                         help="also compare exact edges at half the reference step and step edges at the reference "
                              "step with the reference (how far the reference itself is converged)")
+    parser.add_argument("--seeds", type=int, help="judge arm motions over this many sensor-noise seeds (see above)")
+    parser.add_argument("--noise", type=float, default=2e-5,
+                        help="position noise of the seeded runs [m or rad] (default: %(default)s)")
+    parser.add_argument("--workers", type=int, help="study workers for the seeded runs (default: every core)")
     args = parser.parse_args(argv)
     cases = args.case or ["step:end:0.025", "step:mid:0.025", "pick_and_place"]
     report: dict[str, Any] = {}
     for case in cases:
         single = case.startswith("step:")
+        if args.seeds and not single:
+            ladder = (tuple(float(x) for x in args.timesteps.split(",")) if args.timesteps else LADDERS["mm2_arm"])
+            report[case] = seeded_study(case, ladder, args.seeds, args.noise, args.workers)
+            continue
         measure = step_metrics if single else motion_metrics
         ladder = (tuple(float(x) for x in args.timesteps.split(",")) if args.timesteps
                   else LADDERS["single_axis" if single else "mm2_arm"])
