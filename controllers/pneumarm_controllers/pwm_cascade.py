@@ -81,6 +81,15 @@ lift hunt through the band). The law is ours, a
 stick-triggered form of the adaptive Coulomb-friction compensation surveyed by
 Armstrong-Helouvry, Dupont & Canudas de Wit (Automatica 30(7), 1994); measured on the arm in
 docs/physics.md ("Valve dynamics", "Control that copes").
+With the adaptation a hold on the end stop is left to the stop: while the reference is at rest
+within delta of the end of travel where chamber 1 holds only its dead volume (the actuator's
+``reference_position``), and once the joint has been inside that band, chamber 1 exhausts
+(duty 0, the integrators and the estimate held) as long as the exhausted chamber pushes the
+joint onto the stop harder than Fc beyond the modelled loads; the reference moving off the end
+releases it. There the smallest pressure step the valve can make is the largest (the dead
+volume alone takes the air): on the arm's extend with 5 ms + 3 ms valves one run of one or two
+open 10 ms periods raises p1 by 75-100 kPa, 60-80 N against 12.4 N of friction at 0.7 Fc, so
+no pressure the loop can regulate keeps the piston still, and no friction estimate either.
 """
 
 from __future__ import annotations
@@ -104,7 +113,7 @@ __all__ = ["PwmCascadeController"]
 
 # Rows of the per-joint constant table handed to the kernel (one array: fewer call arguments).
 (K_X, K_V, K_I, BAND, ALPHA_FC, DELTA, GEAR, F0, D1, P_LOW, P_HIGH, SATURATION, LOAD_RATE, LOAD_LIMIT,
- SUPPLY_AWARE, FRICTION_RATE, FRICTION_STEP, FRICTION_HIGH, STICK_SPEED, STICK_TIME) = range(20)
+ SUPPLY_AWARE, FRICTION_RATE, FRICTION_STEP, FRICTION_HIGH, STICK_SPEED, STICK_TIME, END_POSITION) = range(21)
 # Rows of the dead-time compensation's table: on, carrier period [s], open time of the shortest and
 # of the longest pulse one period holds [s] (longest < shortest: no pulse fits, whole periods
 # only), the lead a pulse needs [s], the shortest run of open periods, its open time [s], and the
@@ -273,6 +282,24 @@ def _adapt_friction(j: int, e: float, v: float, v_d: float, d: float, limited: b
 
 
 @njit(cache=True)
+def _held_at_end(j: int, e: float, x_d: float, v_d: float, bias: float, c: np.ndarray, tracking: np.ndarray) -> bool:
+    """Whether joint ``j`` rests on chamber 1's end stop, held there by an exhausted chamber 1 (module doc).
+
+    The reference at rest within the dead band of the end of travel where chamber 1 holds only its
+    dead volume (``END_POSITION``), the joint once inside that band (latched in ``tracking`` row 2
+    until the reference moves), and the exhausted chamber pushing it onto the stop harder than the
+    model's friction beyond the modelled loads.
+    """
+    if v_d != 0.0 or abs(x_d - c[END_POSITION, j]) > c[DELTA, j]:
+        tracking[2, j] = 0.0
+        return False
+    if abs(e) <= c[DELTA, j]:
+        tracking[2, j] = 1.0
+    exhausted = c[D1, j] * c[P_LOW, j] - c[F0, j] - c[GEAR, j] * bias  # towards the stop: negative
+    return bool(tracking[2, j] > 0.0 and exhausted < -0.5 * c[FRICTION_HIGH, j])
+
+
+@njit(cache=True)
 def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray, force: np.ndarray,
              x: np.ndarray, v: np.ndarray, p: np.ndarray, inertia: np.ndarray, bias: np.ndarray,
              c: np.ndarray, period: float, integral: np.ndarray, duty: np.ndarray, load: np.ndarray,
@@ -294,6 +321,9 @@ def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray
             joint_force = force[j]
         else:
             e = x_d[j] - x[j]
+            if adapting and _held_at_end(j, e, x_d[j], v_d[j], bias[j], c, tracking):
+                duty[j] = 0.0  # chamber 1 exhausted: the end stop holds the joint (module doc)
+                continue
             friction = 0.0
             if abs(e) > c[DELTA, j]:
                 # eq 18, with the adapted break-away estimate in place of alpha Fc (module doc).
@@ -398,8 +428,9 @@ class PwmCascadeController:
                 (beyond the paper; module doc).
             friction_adaptation: Adapt the eq-18 feedforward to the joint's actual break-away
                 friction (ramped while the joint sticks outside the dead band at rest, stepped
-                down when it is pushed through the band; beyond the paper; module doc): True for
-                every joint, or the names of the joints that use it.
+                down when it is pushed through the band), and leave a hold on chamber 1's end
+                stop to the stop (beyond the paper; module doc): True for every joint, or the
+                names of the joints that use it.
         """
         self.settings = settings
         self.friction_feedforward = friction_feedforward
@@ -474,9 +505,10 @@ class PwmCascadeController:
         self.constants = np.array([self.k_x, self.k_v, self.k_i, self.band, self.alpha_fc, self.delta, self.gear,
                                    self.f0, self.d1, self.p_low, self.p_high, saturation, load_rate, load_limit,
                                    aware, on * fc * omega / 8.0, on * 0.1 * fc, on * 2.0 * fc,
-                                   on * self.delta * omega, on * 2.0 / omega])
+                                   on * self.delta * omega, on * 2.0 / omega,
+                                   np.array([q.reference_position for q in prm])])
         self.friction_estimate = np.where(on > 0.0, np.minimum(self.alpha_fc, 2.0 * fc), self.alpha_fc)
-        self.tracking = np.zeros((2, len(prm)))
+        self.tracking = np.zeros((3, len(prm)))
         # The simulator updates this array in place at every sample (the native loop too).
         self._supply = measurement.supply if len(measurement.supply) == len(prm) else self.p_high.copy()
         self.load = np.zeros(len(plant.joints))
@@ -558,7 +590,7 @@ CascadeState: TypeAlias = tuple[np.ndarray, float, np.ndarray, np.ndarray, np.nd
 """The native kernel's state: constants, control period [s], integral, load, load before the grip,
 inertia, bias force, inertia override, the flags, the dead-time compensation's table, carried
 open time, held duty and run length, the measured supply, and the friction adaptation's estimate
-[N] or [N m] and its tracking (side of the dead band seen last, time stuck [s]) (see
+[N] or [N m] and its tracking (side of the dead band seen last, time stuck [s], held on the end stop) (see
 :meth:`PwmCascadeController.native_kernel`)."""
 
 

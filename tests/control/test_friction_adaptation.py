@@ -54,6 +54,27 @@ def test_it_keeps_the_nominal_friction_in_spec() -> None:
     assert final_error(step_run(model, PwmCascadeController(friction_adaptation=True))) < TOLERANCE
 
 
+def end_hold_run(model: PneumaticModel, controller: PwmCascadeController, compiled: bool = True
+                 ) -> dict[str, np.ndarray]:
+    """A hold at the retracted end of travel (chamber 1 at its dead volume), from rest on the stop."""
+    with Simulator(model, controller) as sim:
+        sim.reset({"extend": 0.0}, reference={"extend": 0.0})
+        return sim.run(0.5, compiled=compiled).columns()
+
+
+def test_a_hold_on_the_end_stop_is_left_to_the_stop() -> None:
+    """At the retracted end the smallest pressure step the valve makes outweighs 0.7 Fs: the pressure loop
+    kicks the piston off its stop; with the adaptation chamber 1 exhausts and the stop holds it."""
+    model = sticky(0.7)
+    plain = end_hold_run(model, PwmCascadeController())
+    adapted = end_hold_run(model, PwmCascadeController(friction_adaptation=True))
+    assert float(np.max(plain["extend.position"])) > TOLERANCE
+    assert float(np.max(np.abs(adapted["extend.position"]))) < 0.1 * TOLERANCE
+    assert not np.any(adapted["extend.valve"] > 0.0)
+    atmospheric = model.parameters["extend"].atmospheric_pressure
+    assert abs(float(adapted["extend.pressure"][-1]) - atmospheric) < 1e3
+
+
 def test_off_or_on_no_joint_is_bit_identical_to_the_paper_cascade() -> None:
     model = sticky(1.3)
     reference = step_run(model, PwmCascadeController())
@@ -67,6 +88,10 @@ def test_compiled_and_python_loops_are_identical() -> None:
     model = sticky(1.3)
     compiled, python = (step_run(model, PwmCascadeController(friction_adaptation=["extend"]), compiled=c,
                                  duration=0.8) for c in (True, False))
+    for key in compiled:
+        assert np.array_equal(compiled[key], python[key], equal_nan=True), key
+    compiled, python = (end_hold_run(sticky(0.7), PwmCascadeController(friction_adaptation=True), compiled=c)
+                        for c in (True, False))
     for key in compiled:
         assert np.array_equal(compiled[key], python[key], equal_nan=True), key
 
@@ -84,8 +109,8 @@ def test_bad_values_are_refused() -> None:
 def test_pick_and_place_with_every_imperfection_passes_with_friction_adaptation(tmp_path: Path) -> None:
     """5 ms + 3 ms valves, seal leaks, one shared line (docs/physics.md, "Control that copes with friction
     that varies"): 30 % more friction fails with the dead-time and supply compensations alone and
-    passes with the friction adaptation as well; nominal friction passes with it, and so does the
-    shipped arm (no imperfection) with the adaptation alone."""
+    passes with the friction adaptation as well; nominal and 30 % less friction pass with it, and so
+    does the shipped arm (no imperfection) with the adaptation alone."""
     from pneumarm.cli import main
 
     folder = load_model("mm2_arm").folder / "params"
@@ -93,11 +118,12 @@ def test_pick_and_place_with_every_imperfection_passes_with_friction_adaptation(
                      "--controller-option", "supply_compensation=true"]
     adaptation = ["--controller-option", "friction_adaptation=true"]
     results = {}
-    for scale, adapted in (("1_3", False), ("1_3", True), ("1_0", True), ("shipped", True)):
+    for scale, adapted in (("1_3", False), ("1_3", True), ("1_0", True), ("0_7", True), ("shipped", True)):
         out = tmp_path / f"{scale}_{adapted}"
         imperfect = (["--params", str(folder / f"imperfect_friction_{scale}.toml"), *compensations]
                      if scale != "shipped" else [])
         main(["run", "pick_and_place", "--out", str(out), "--check", "-q", *imperfect,
               *(adaptation if adapted else [])])
         results[scale, adapted] = json.loads((out / "summary.json").read_text())["check"]["passed"]
-    assert results == {("1_3", False): False, ("1_3", True): True, ("1_0", True): True, ("shipped", True): True}
+    assert results == {("1_3", False): False, ("1_3", True): True, ("1_0", True): True, ("0_7", True): True,
+                       ("shipped", True): True}
