@@ -499,6 +499,9 @@ class PwmCascadeController:
         # stuck below delta omega_n (the speed that closes the dead band's width in 1 / omega_n)
         # for at least 2 / omega_n (a shorter stop is a reversal: with 1 / omega_n the lift
         # learned from the reversals of a stick-slip cycle, docs/physics.md).
+        # With it a hold on the end of travel where chamber 1 holds only its dead volume is left to
+        # the stop (END_POSITION): there one open period of a slow valve moves p1 by more than the
+        # friction can hold, so the pressure loop kicks the piston off the stop (docs/physics.md).
         fc = np.array([q.coulomb_friction for q in prm])
         omega = np.array([c.natural_frequency for c in s])
         on = np.array([1.0 if use else 0.0 for use in adapted])
