@@ -439,7 +439,7 @@ def _valve_router(models: tuple[type[ValveModel], ...]) -> Any:
     return router
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _chamber_rates(fill: float, exhaust: float, seal: float, vent: float, leaking: bool, p1: float, t1: float,
                    volume: float, volume_rate: float, velocity: float, energy: bool, dyn: np.ndarray,
                    gain: np.ndarray, bias: np.ndarray) -> tuple[float, float, float, float]:
@@ -475,7 +475,7 @@ def _chamber_rates(fill: float, exhaust: float, seal: float, vent: float, leakin
     return mdot, supply, 0.0, p_dot
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _leak_flows(user: np.ndarray, p1: float, t1: float, p2: float, t2: float, p4: float, t4: float,
                 gas_constant: float, gas: tuple[float, float, float, float]) -> tuple[float, float]:
     """(seal, vent) leak mass flows out of chamber 1 in [kg/s] (negative: inflow), by the user row's law."""
@@ -494,7 +494,7 @@ PORT_FILL, PORT_VENT, PORT_CLOSED, PORT_BOTH = 0, 1, 2, 3
 spool's opening (both paths at once, each scaled)."""
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _port_weights(opened: float, leak: float) -> tuple[float, float, float]:
     """Weights of the valve's pure states (fill port open, exhaust port open, both shut) in the rates [-].
 
@@ -510,7 +510,7 @@ def _port_weights(opened: float, leak: float) -> tuple[float, float, float]:
     return fill, exhaust, 1.0 - fill - exhaust
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _state_weights(opened: float, on: int, rest: int, fill_scale: float, vent_scale: float,
                    leak: float) -> tuple[float, float, float]:
     """Weights [-] of the pure states (fill port open, exhaust port open, all shut) for a step.
@@ -531,7 +531,7 @@ def _state_weights(opened: float, on: int, rest: int, fill_scale: float, vent_sc
     return fill, exhaust, shut if rest == PORT_CLOSED else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _spool_opening(user: np.ndarray, act: np.ndarray, act_dot: np.ndarray, time: float, timestep: float,
                    duty: float, period: float, exact: bool) -> float:
     """The spool's mean opening over the step [-]; writes the rates of the valve-dynamics block.
@@ -561,9 +561,12 @@ def _spool_opening(user: np.ndarray, act: np.ndarray, act_dot: np.ndarray, time:
     else:
         act_dot[block + SPOOL_OPENING] = act_dot[block + SPOOL_COMMAND] = act_dot[block + SPOOL_PENDING] = 0.0
     return mean
-@njit(cache=True)
+
+
+@njit(cache=True, inline="always")
 def _valve_positions(command: float, time: float, timestep: float, period: float, exact: bool,
-                     user: np.ndarray, act: np.ndarray, act_dot: np.ndarray) -> tuple[float, int, int, float, float]:
+                     user: np.ndarray, act: np.ndarray, act_dot: np.ndarray,
+                     sampled: bool = True) -> tuple[float, int, int, float, float]:
     """Where one chamber's valve is during the step [time, time + timestep] ([s]) for its command.
 
     Returns ``(opened, on, rest, fill_scale, vent_scale)``: the valve spends the fraction
@@ -577,7 +580,8 @@ def _valve_positions(command: float, time: float, timestep: float, period: float
     while the PWM is off; a proportional spool integrates its position x towards u
     (dx/dt = 2 pi f_b (u - x), written to ``act_dot``) and opens by it (docs/physics.md,
     "Valve circuits"). ``exact``: the open fraction of the step (``pwm_edges = "exact"``), else
-    the state at ``time``.
+    the state at ``time``. ``sampled`` False: ``opened`` is not needed (valve dynamics replace it by
+    the spool's opening) and is returned as 0.
     """
     on, rest, level = PORT_FILL, PORT_VENT, command
     if user.shape[0] >= USER_SIZE and user[USER_TAG] == USER_LAYOUT and user[USER_CIRCUIT] != CIRCUIT_PAPER:
@@ -595,7 +599,9 @@ def _valve_positions(command: float, time: float, timestep: float, period: float
         on = PORT_FILL if command > 0.0 else PORT_VENT
         rest = PORT_CLOSED if user[USER_CIRCUIT_REST] == REST_CLOSED else PORT_VENT
         level = abs(command)
-    if exact:
+    if not sampled:
+        opened = 0.0
+    elif exact:
         opened = open_fraction(time, timestep, level, period)
     else:
         opened = 1.0 if valve_is_open(time, level, period) else 0.0
@@ -635,17 +641,20 @@ def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.nd
     v0 = dyn[DYN_V0]
     volume = max(phys.chamber_volume(length, dyn[DYN_LREF], d1, v0), 1e-3 * v0)
     volume_rate = d1 * velocity
-    # The valve's positions over the step: `opened` of it in position `on`, the rest in `rest`.
+    extended = user.shape[0] >= USER_SIZE and user[USER_TAG] == USER_LAYOUT
+    dynamics = extended and user[USER_VALVE_DYN] != VALVE_DYNAMICS_OFF
+    # The valve's positions over the step: `opened` of it in position `on`, the rest in `rest` (with
+    # valve dynamics the spool's mean opening is `opened`, below).
     opened, on, rest, fill_scale, vent_scale = _valve_positions(duty, time, timestep, gain[GAIN_PERIOD],
                                                                 bias[BIAS_PWM_EDGES] == EDGES_EXACT, user, act,
-                                                                act_dot)
+                                                                act_dot, not dynamics)
     gas = (gamma, bias[BIAS_RC], bias[BIAS_KN], bias[BIAS_K])
     # A tuple of the VALVE_SLOTS (6) slots, not a slice: no reference counting per call.
     first = GAIN_VALVE_FIRST
     valve = (gain[first], gain[first + 1], gain[first + 2], gain[first + 3], gain[first + 4], gain[first + 5])
     # Leakage (user row): chamber 1 -> chamber 2's accumulator (seal) and -> atmosphere (vent); the
     # same in either valve position (it depends on the chamber state only).
-    leaking = user.shape[0] >= USER_SIZE and user[USER_TAG] == USER_LAYOUT and user[USER_LEAK] != LEAKAGE_OFF
+    leaking = extended and user[USER_LEAK] != LEAKAGE_OFF
     seal = vent = 0.0
     if leaking:
         seal, vent = _leak_flows(user, p1, t1, bias[BIAS_PS2], ts, bias[BIAS_P4], ts, dyn[DYN_R], gas)
@@ -653,7 +662,7 @@ def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.nd
         act_dot[block + SEAL_MASS] = seal
         act_dot[block + VENT_MASS] = vent
     leak_port = 0.0
-    if user.shape[0] >= USER_SIZE and user[USER_TAG] == USER_LAYOUT and user[USER_VALVE_DYN] != VALVE_DYNAMICS_OFF:
+    if dynamics:
         # Valve dynamics: the spool's mean opening over the step replaces the valve's command.
         opened = _spool_opening(user, act, act_dot, time, timestep, duty, gain[GAIN_PERIOD],
                                 bias[BIAS_PWM_EDGES] == EDGES_EXACT)
@@ -663,7 +672,7 @@ def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.nd
     weights = _state_weights(opened, on, rest, fill_scale, vent_scale, leak_port)
     command = 1.0 if on == PORT_BOTH else abs(duty)
     # A tube between the valve and chamber 1 (user row): its resistance in series with the open port.
-    tube = user.shape[0] >= USER_SIZE and user[USER_TAG] == USER_LAYOUT and user[USER_TUBE] != TUBE_OFF
+    tube = extended and user[USER_TUBE] != TUBE_OFF
     net = supply = t_dot = p_dot = 0.0
     for position in range(3):  # the valve's pure states: fill port open, exhaust port open, all shut
         weight = weights[position]
@@ -707,7 +716,7 @@ def derivatives_kernel(models: tuple[type[ValveModel], ...] | None = None) -> An
             :meth:`pneumarm.actuator.valves.ValveModel.registered`).
     """
     models = ValveModel.registered() if models is None else models
-    return _specialise(_derivatives, _models_key(models), _VALVE_FLOWS=_valve_router(models),
+    return _specialise(_derivatives, _models_key(models), True, _VALVE_FLOWS=_valve_router(models),
                        _SERIES_FLOWS=series_kernel(models))
 
 
@@ -758,7 +767,7 @@ sliding-mode controller): the valve models registered when this module is first 
 the shipped ones and any defined before; NaN for others."""
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def actuator_bias(dyn: np.ndarray, bias: np.ndarray, velocity: float) -> float:
     """Force offset -D1 p4 - D2 (ps2 - p4) + (Fs - Fc) tanh(v/v_s) [N] or [N m]."""
     # Eq 5 at p1 = 0: MuJoCo adds gain * p1 = D1 p1 (pneumatics.piston_force, defined once).
@@ -769,7 +778,7 @@ def actuator_bias(dyn: np.ndarray, bias: np.ndarray, velocity: float) -> float:
     return offset
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def friction_bias(bias: np.ndarray, user: np.ndarray, pressure: float, velocity: float) -> float:
     """The varying friction's share of the actuator force [N] or [N m] (0 unless the user row turns it on).
 
@@ -787,12 +796,12 @@ def friction_bias(bias: np.ndarray, user: np.ndarray, pressure: float, velocity:
     if user.shape[0] < USER_SIZE or user[USER_TAG] != USER_LAYOUT or user[USER_FRICTION] == FRICTION_OFF:
         return 0.0
     p4 = bias[BIAS_P4]
-    v_s = user[USER_FRICTION_VELOCITY]
-    speed = abs(velocity)
+    # One division: with v_s > 0 (validated), |v|/v_s is |v/v_s| exactly.
+    ratio = velocity / user[USER_FRICTION_VELOCITY]
     # The Stribeck drop's complement: 0 at rest (frictionloss holds), 1 when sliding fast.
-    drop = user[USER_FRICTION_EXCESS] * -math.expm1(-((speed / v_s) ** user[USER_FRICTION_DELTA]))
+    drop = user[USER_FRICTION_EXCESS] * -math.expm1(-(abs(ratio) ** user[USER_FRICTION_DELTA]))
     growth = user[USER_FRICTION_P1] * (pressure - p4) + user[USER_FRICTION_P2] * (bias[BIAS_PS2] - p4)
-    force: float = (math.copysign(drop, velocity) - growth * math.tanh(velocity / v_s)
+    force: float = (math.copysign(drop, velocity) - growth * math.tanh(ratio)
                     - user[USER_FRICTION_VISCOUS] * velocity)
     return force
 
@@ -913,7 +922,7 @@ def _user_row(m: int, m_user: int, m_nuser: int, i: int) -> Any:
     return carray(_f64_pointer(_load_i64(m + m_user) + 8 * width * i), (width,))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _reservoir_dyn(m: int, d: int, i: int, dyn: np.ndarray, m_dyn: int, m_gain: int, m_bias: int, m_actadr: int,
                    m_actnum: int, m_user: int, m_nuser: int, d_act: int, d_act_dot: int, d_velocity: int) -> None:
     """The reservoir actuator ``i``'s act_dot, from its members' act_dot evaluated before it in this pass."""

@@ -43,7 +43,7 @@ __all__ = [
 ]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _on_off_orifice_flows(command: float, is_open: bool, valve: tuple[float, ...], supply_pressure: float,
                           supply_temperature: float, chamber_pressure: float, chamber_temperature: float,
                           exhaust_pressure: float, exhaust_temperature: float,
@@ -126,7 +126,7 @@ class OrificeValve(ValveModel):
         return float(phys.critical_pressure_ratio(gamma))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _on_off_iso6358_flows(command: float, is_open: bool, valve: tuple[float, ...], supply_pressure: float,
                           supply_temperature: float, chamber_pressure: float, chamber_temperature: float,
                           exhaust_pressure: float, exhaust_temperature: float,

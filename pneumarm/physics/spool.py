@@ -30,7 +30,7 @@ LAW_LINEAR, LAW_LAG = 1.0, 2.0
 """Codes of the travel laws ``linear`` and ``lag``."""
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def stroke(opening: float, target: float, travel: float, law: float, duration: float) -> tuple[float, float]:
     """Move the opening towards ``target`` for ``duration`` [s]; return (opening, integral of it over the time [s]).
 
@@ -53,7 +53,7 @@ def stroke(opening: float, target: float, travel: float, law: float, duration: f
     return target, 0.5 * (opening + target) * reach + target * (duration - reach)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _segment(opening: float, command: float, pending: float, valve: float, duration: float, law: float,
              open_dead: float, close_dead: float, open_travel: float,
              close_travel: float) -> tuple[float, float, float, float]:
@@ -74,7 +74,7 @@ def _segment(opening: float, command: float, pending: float, valve: float, durat
     return opening, valve, 0.0, first + second
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def advance(opening: float, command: float, pending: float, time: float, timestep: float, duty: float,
             period: float, exact: bool, law: float, open_dead: float, close_dead: float, open_travel: float,
             close_travel: float) -> tuple[float, float, float, float]:
