@@ -439,6 +439,9 @@ def _valve_router(models: tuple[type[ValveModel], ...]) -> Any:
     return router
 
 
+# The kernel's helpers are inlined into the callbacks (inline="always": numba IR, as LLVM does not
+# inline across cached libraries): called, with their exploded array arguments, they took about a
+# third of the featured arm's kernel time outside libm (measured side by side; same results bit for bit).
 @njit(cache=True, inline="always")
 def _chamber_rates(fill: float, exhaust: float, seal: float, vent: float, leaking: bool, p1: float, t1: float,
                    volume: float, volume_rate: float, velocity: float, energy: bool, dyn: np.ndarray,
