@@ -903,7 +903,7 @@ def print_convergence(path: Path) -> dict[str, Any]:
         largest = entry.get("largest") or {}
         chosen[case] = {"mode": mode, "largest": largest, "reference_timestep": entry["reference_timestep"]}
         steps = ", ".join(f"{edges} {'none' if t is None else f'{t * 1e3:g} ms'}" for edges, t in largest.items())
-        rule = "no resolved difference" if seeded else "within the tolerance"
+        rule = "without a resolved difference" if seeded else "within the tolerance"
         print(f"convergence ({path.name}, {case}, {mode}, reference {entry['reference_timestep'] * 1e3:g} ms): "
               f"largest step {rule}, with every smaller one: {steps}")
     return chosen
