@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+import signal
 import sys
 import tomllib
 from importlib import metadata
@@ -22,6 +23,13 @@ pytest_plugins = ["pneumarm.testing"]
 # The open-loop test controllers (ConstantDuty, ...) live in tests/actuator/test_bridge.py and
 # other stages import them: make that folder importable whichever tests are selected.
 sys.path.insert(0, str(Path(__file__).resolve().parent / "actuator"))
+
+
+# A shell without job control starts background commands (`cmd &`, `nohup ... &`) with SIGINT
+# ignored, and exec'd children inherit that: the tests that interrupt a child process with SIGINT
+# (Ctrl-C) would then wait for it forever. A handler here is reset to the default in every child.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def pytest_report_header() -> str:

@@ -685,8 +685,9 @@ def test_replay_with_wait_serves_until_interrupted(tmp_path):
         banner = process.stdout.readline()
         assert "(16 frames at 30 fps): http://127.0.0.1:" in banner
         process.send_signal(signal.SIGINT)
-        closed, state, pid = process.stdout.readline().split()
-        assert process.wait(timeout=10) == 0
+        output, _ = process.communicate(timeout=30)  # a child that ignores the signal fails, not hangs
+        closed, state, pid = output.split()
+        assert process.returncode == 0
         assert state == "True" and not Path(f"/proc/{pid}").exists()
     finally:
         process.kill()
