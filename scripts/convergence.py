@@ -255,6 +255,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="position noise of the seeded runs [m or rad] (default: %(default)s)")
     parser.add_argument("--workers", type=int, help="study workers for the seeded runs (default: every core)")
     args = parser.parse_args(argv)
+    if args.seeds is not None and args.seeds < 2:
+        # One seed has no spread: every interval would be undefined and the verdict vacuous.
+        parser.error(f"--seeds {args.seeds}: need at least 2 (a mean's standard error needs two runs)")
     cases = args.case or ["step:end:0.025", "step:mid:0.025", "pick_and_place"]
     report: dict[str, Any] = {}
     for case in cases:
