@@ -8,7 +8,7 @@
 -->
 <mujoco model="mm2_arm">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="2e-4" integrator="Euler"/>
+  <option timestep="2.5e-4" integrator="Euler"/>
 
   <default>
     <default class="pneumatic">
@@ -16,12 +16,13 @@
       <general dyntype="user" gaintype="user" biastype="user" actdim="3" ctrlrange="0 1"/>
     </default>
     <default class="piston_slide">
-      <!-- Near-rigid friction constraint so a load below stiction creeps < 0.01 mm in 10 s. -->
-      <joint type="slide" solreffriction="0.0004 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"
+      <!-- Near-rigid friction constraint so a load below stiction creeps < 0.01 mm in 10 s; its time
+           constant is 2 dt, the smallest MuJoCo keeps (a smaller one is raised to 2 dt). -->
+      <joint type="slide" solreffriction="0.0005 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"
              solreflimit="0.002 1" solimplimit="0.99 0.999 0.001 0.5 2"/>
     </default>
     <default class="vane_hinge">
-      <joint type="hinge" solreffriction="0.0004 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"
+      <joint type="hinge" solreffriction="0.0005 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"
              solreflimit="0.002 1" solimplimit="0.99 0.999 0.001 0.5 2"/>
     </default>
     <default class="visual">

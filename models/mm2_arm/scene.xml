@@ -7,7 +7,7 @@
 <mujoco model="mm2_arm_scene">
   <include file="mm2_arm.xml"/>
 
-  <option timestep="2e-4" integrator="Euler"/>
+  <option timestep="2.5e-4" integrator="Euler"/>
 
   <statistic center="0.35 0.2 0.55" extent="1.1"/>
 

@@ -79,13 +79,38 @@ def test_neutral_and_an_instant_spool_are_bit_identical_to_the_instant_valve(sin
             assert np.array_equal(a, b)
 
 
-@pytest.mark.slow
-def test_an_instant_spool_on_every_arm_joint_is_bit_identical() -> None:
+def _arm_with_edges(edges: str) -> PneumaticModel:
     arm = load_model("mm2_arm")
+    return arm.with_parameters(**{j: dataclasses.replace(arm.parameters[j], pwm_edges=edges) for j in arm.joints})
+
+
+def _with_instant_spools(arm: PneumaticModel) -> PneumaticModel:
     instant = ValveDynamics(opening_time=1e-300, closing_time=1e-300)
-    on = arm.with_parameters(**{j: dataclasses.replace(arm.parameters[j], valve_dynamics=instant)
-                                for j in arm.joints})
-    assert_identical_open_loop_runs(arm, on)
+    return arm.with_parameters(**{j: dataclasses.replace(arm.parameters[j], valve_dynamics=instant)
+                                  for j in arm.joints})
+
+
+@pytest.mark.slow
+def test_an_instant_spool_on_every_arm_joint_is_bit_identical_with_step_edges() -> None:
+    arm = _arm_with_edges("step")
+    assert_identical_open_loop_runs(arm, _with_instant_spools(arm))
+
+
+@pytest.mark.slow
+def test_an_instant_spool_on_every_arm_joint_agrees_to_rounding_with_exact_edges() -> None:
+    # With exact edges the spool integrates its opening segment by segment in seconds, and
+    # open_fraction sums the open windows in carrier phase: the same fraction, rounded differently
+    # (measured 5e-13 relative after 0.5 s of random duties), so not bit for bit.
+    arm = load_model("mm2_arm")
+    assert all(p.pwm_edges == "exact" for p in arm.parameters.values())
+    runs = []
+    for model in (arm, _with_instant_spools(arm)):
+        with Simulator(model, ConstantDuty(random_seed=11)) as sim:
+            sim.reset()
+            sim.run(0.5, record=False)
+            runs.append((sim.data.qpos.copy(), sim.chamber_pressures(), sim.air_consumed()))
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-15)
 
 
 def held(model: PneumaticModel, dynamics: ValveDynamics, **changes: object) -> PneumaticModel:

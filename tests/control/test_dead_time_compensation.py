@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -122,18 +122,41 @@ def test_joints_without_valve_dynamics_are_untouched(single_axis: PneumaticModel
         PwmCascadeController(dead_time_compensation="yes")  # type: ignore[arg-type]
 
 
-@pytest.mark.slow
-def test_pick_and_place_passes_its_check_with_slow_valves_only_when_compensated(tmp_path: Path) -> None:
-    """5 ms dead time and 3 ms travel on every valve of the arm (docs/physics.md, "Valve dynamics")."""
+@pytest.fixture(scope="module")
+def slow_valve_checks(tmp_path_factory: pytest.TempPathFactory) -> dict[bool, dict[str, Any]]:
+    """pick_and_place with 5 ms dead time and 3 ms travel on every valve of the arm, without and
+    with the compensation: {compensated: the summary's check} (docs/physics.md, "Valve dynamics")."""
     from pneumarm.cli import main
 
     sets = [f"--set={j}.valve_dynamics.{field}={value}" for j in load_model("mm2_arm").joints
             for field, value in (("opening_dead_time", 5e-3), ("closing_dead_time", 5e-3), ("opening_time", 3e-3),
                                  ("closing_time", 3e-3))]
-    results = {}
+    checks = {}
     for compensated in (False, True):
-        out = tmp_path / str(compensated)
+        out = tmp_path_factory.mktemp(f"compensated_{compensated}")
         options = ["--controller-option", "dead_time_compensation=true"] if compensated else []
-        main(["run", "pick_and_place", "--out", str(out), "--check", "-q", *sets, *options])
-        results[compensated] = json.loads((out / "summary.json").read_text())["check"]["passed"]
-    assert results == {False: False, True: True}
+        main(["run", "pick_and_place", "--out", str(out), "--overwrite", "--check", "-q", *sets, *options])
+        checks[compensated] = json.loads((out / "summary.json").read_text())["check"]
+    return checks
+
+
+HINGES = ("base_yaw", "wrist_roll")
+
+
+@pytest.mark.slow
+def test_the_compensation_brings_the_hinges_into_spec_with_slow_valves(slow_valve_checks) -> None:
+    without, compensated = slow_valve_checks[False], slow_valve_checks[True]
+    assert not without["passed"]
+    assert any(h in failure for failure in without["failures"] for h in HINGES)  # tens of degrees off
+    assert not [failure for failure in compensated["failures"] for h in HINGES if h in failure]
+    assert len(compensated["failures"]) < len(without["failures"])
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="with exact valve edges (the arm's default) the compensated run still "
+                   "misses on the slide joints: the extend's hold during the first lift ends 0.76 mm off and "
+                   "the last lift 1.25 mm; the converged reference (0.05 ms) misses too (extend 1.07 mm), and "
+                   "the former pass at 0.2 ms with 'step' edges came from their rounded-up duty "
+                   "(docs/physics.md, \"Valve dynamics\")")
+def test_pick_and_place_passes_its_check_with_slow_valves_when_compensated(slow_valve_checks) -> None:
+    assert slow_valve_checks[True]["passed"], slow_valve_checks[True]["failures"]

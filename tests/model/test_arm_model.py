@@ -110,10 +110,20 @@ def test_scene_steps_without_warning(scene):
 
 
 def test_options(scene):
-    # 0.2 ms (the single axis uses 0.1 ms): the arm's contacts cost ~20 us a step, and 0.2 ms keeps
-    # the closed loop above 10x real time with the same accuracy (scripts/bench.py).
-    assert scene.opt.timestep == 2e-4
+    # 0.25 ms with exact valve edges (the single axis uses 0.1 ms): the largest step of the arm
+    # ladder whose move metrics match the converged reference over 64 seeds (scripts/convergence.py).
+    assert scene.opt.timestep == 2.5e-4
     assert scene.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+
+
+def test_constraint_time_constants_hold_at_the_step(scene):
+    # MuJoCo raises a solref time constant below 2 dt to 2 dt without a word: every constraint of
+    # the arm (stick-slip, limits, contacts, the finger mirror) keeps the one its model states.
+    floor = 2.0 * scene.opt.timestep
+    for name, solref in (("dof_solref (friction)", scene.dof_solref), ("jnt_solref (limits)", scene.jnt_solref),
+                         ("geom_solref (contacts)", scene.geom_solref), ("eq_solref", scene.eq_solref)):
+        time_constants = solref[:, 0][solref[:, 0] > 0.0]  # a negative first entry is a stiffness
+        assert time_constants.size and time_constants.min() >= floor * (1.0 - 1e-12), (name, time_constants.min())
 
 
 @pytest.mark.parametrize("kind, count", [
@@ -160,7 +170,8 @@ def test_joints_are_limited_near_rigid_and_frictionless_in_the_file(robot):
         joint = robot.joint(j)
         assert joint.limited[0], joint.name
         assert joint.frictionloss[0] == 0.0, f"{joint.name}: frictionloss comes from pneumatics.toml"
-        np.testing.assert_array_equal(robot.dof_solref[joint.dofadr[0]], [0.0004, 1.0])  # 2 dt: MuJoCo's floor
+        # 2 dt: the stiffest MuJoCo keeps
+        np.testing.assert_array_equal(robot.dof_solref[joint.dofadr[0]], [2.0 * robot.opt.timestep, 1.0])
 
 
 def test_only_fingers_and_scene_collide(scene):
@@ -333,10 +344,12 @@ def test_the_loader_accepts_the_model():
 
 def test_extend_is_the_papers_actuator(pneumatics):
     paper = load_parameter_file(ROOT / "models" / "single_axis" / "pneumatics.toml")
-    # The same hardware; only the carrier differs: the arm's comes from its own design rule
-    # (pneumarm.control.gains.suggested_carrier_period), the paper's claims are measured at 20 ms.
+    # The same hardware; only the carrier and the edge placement differ: the arm's carrier comes
+    # from its own design rule (pneumarm.control.gains.suggested_carrier_period) and its step from
+    # the convergence study (exact edges), the paper's claims are measured at 20 ms, "step" edges.
     arm = pneumatics.actuators["extend"]
-    assert arm == dataclasses.replace(paper.actuators["extend"], pwm_period=arm.pwm_period)
+    assert (arm.pwm_edges, paper.actuators["extend"].pwm_edges) == ("exact", "step")
+    assert arm == dataclasses.replace(paper.actuators["extend"], pwm_period=arm.pwm_period, pwm_edges="exact")
     assert pneumatics.cascades["extend"] == paper.cascades["extend"]
 
 
