@@ -60,7 +60,8 @@ RELATIVE = 0.10
 TIME_FLOOR = 1e-3
 """Smallest allowed change of a time metric: one recorded sample [s]."""
 LADDERS = {"single_axis": (1e-4, 2e-4, 2.5e-4, 5e-4, 1e-3), "mm2_arm": (2e-4, 2.5e-4, 5e-4, 1e-3)}
-"""Time steps [s] per model: the shipped one and the divisors of the 1 ms control period above it."""
+"""Time steps [s] per model: the divisors of the 1 ms control period from the shipped one up (the
+arm's from its former 0.2 ms, below the shipped 0.25 ms; the reference is a quarter of the first)."""
 
 
 def with_edges(model: PneumaticModel, edges: str) -> PneumaticModel:

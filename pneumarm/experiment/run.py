@@ -275,6 +275,8 @@ def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None =
         with Simulator(model, controller, control_period=settings.control_period, timestep=settings.timestep,
                        integrator=settings.integrator, sensors=settings.sensors, native=settings.native,
                        pressure_tolerance=settings.pressure_tolerance) as sim:
+            for note in sim.warnings:  # the constraints a large step softens (before any step)
+                _LOG.warning("warning: %s", note)
             # One control period first, so that compiling (or loading) the loop's kernels is not
             # counted in the timed run; the reset below starts the real run from the keyframe.
             sim.run(settings.control_period)

@@ -5,6 +5,9 @@ checks every field); these checks look at how they combine with the model and th
 
 - :func:`check_stroke_volumes`: chamber 1 keeps a positive volume V0 + D1 gear (q - q_ref) over
   the whole joint range, so the gas law stays defined wherever the joint can go.
+- :func:`raised_time_constants`: the MuJoCo constraints (stick-slip friction, joint limits,
+  contacts, equalities) whose solref time constant is below 2 dt, which MuJoCo silently raises to
+  2 dt: a larger step makes them softer than the model states (a note, not a refusal).
 - :func:`check_timestep`: the fastest chamber time constant (smallest volume, largest port, plus
   the leaks' decay rate, :func:`leak_rate`, and a closed port's leakage with valve dynamics)
   against the time step and the stability and accuracy limit of the integrator; and the same for
@@ -47,7 +50,8 @@ from pneumarm.model.joint_kind import JointKind
 from pneumarm.physics import pneumatics as phys
 
 __all__ = ["CHATTER_FACTOR", "LINEAR_LIMIT", "PneumaticJoints", "StiffnessLimit", "check_stroke_volumes",
-           "check_timestep", "leak_rate", "reservoir_rate", "stiffness_limit", "stroke_volume_range"]
+           "check_timestep", "leak_rate", "raised_time_constants", "reservoir_rate", "stiffness_limit",
+           "stroke_volume_range"]
 
 LINEAR_LIMIT = {"euler": 1.0, "implicit": 1.0, "implicitfast": 1.0, "rk4": 2.785}
 """Largest h*lambda on dp/dt = -lambda p: positivity of explicit Euler (MuJoCo's euler, implicit
@@ -294,3 +298,36 @@ def check_timestep(pneumatic: PneumaticJoints, model: mujoco.MjModel, timestep: 
                 f"{supply.band:g} Pa and the fill ports of its {len(members)} members give a time constant of "
                 f"{1.0 / rate:.3g} s; the largest stable timestep is {largest:.3g} s; or raise volume or band "
                 f"(docs/physics.md, 'A shared supply')")
+
+
+def raised_time_constants(model: mujoco.MjModel) -> list[str]:
+    """One message per kind of constraint whose solref time constant MuJoCo raises at this step.
+
+    MuJoCo keeps a positive solref time constant no smaller than 2 ``opt.timestep`` (unless the
+    refsafe flag is disabled) and says nothing, so at a larger step the stick-slip, the limits, the
+    contacts or an equality are softer than the model states. Checked: the friction loss of every
+    dof that has one, every limited joint, every colliding geom and every equality. Empty when
+    nothing is raised.
+    """
+    if model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_REFSAFE:
+        return []
+    floor = 2.0 * float(model.opt.timestep)
+    obj = mujoco.mjtObj
+    kinds = (  # (kind, solref rows, which rows are in use, the named object of each row, its type)
+        ("friction loss", model.dof_solref, model.dof_frictionloss > 0.0, model.dof_jntid, obj.mjOBJ_JOINT),
+        ("joint limit", model.jnt_solref, model.jnt_limited.astype(bool), np.arange(model.njnt), obj.mjOBJ_JOINT),
+        ("contact", model.geom_solref, (model.geom_contype | model.geom_conaffinity) != 0, np.arange(model.ngeom),
+         obj.mjOBJ_GEOM),
+        ("equality", model.eq_solref, np.ones(model.neq, dtype=bool), np.arange(model.neq), obj.mjOBJ_EQUALITY),
+    )
+    messages = []
+    for kind, solref, used, owners, objtype in kinds:
+        raised = [i for i in range(len(solref)) if used[i] and 0.0 < solref[i, 0] < floor * (1.0 - 1e-12)]
+        if raised:
+            names = ", ".join(sorted({mujoco.mj_id2name(model, objtype, int(owners[i])) or f"#{int(owners[i])}"
+                                      for i in raised}))
+            smallest = min(float(solref[i, 0]) for i in raised)
+            messages.append(f"timestep {model.opt.timestep:g} s: MuJoCo raises the solref time constant of the "
+                            f"{kind} constraints of {names} (from {smallest * 1e3:g} ms) to 2 dt = {floor * 1e3:g} ms, "
+                            f"so they are softer than the model states (a smaller step keeps them)")
+    return messages

@@ -36,7 +36,7 @@ from pneumarm.control.protocol import (
 )
 from pneumarm.errors import ControllerError, ParameterError, SimulationError
 from pneumarm.model.loader import PneumaticModel, load_model
-from pneumarm.model.preflight import check_timestep
+from pneumarm.model.preflight import check_timestep, raised_time_constants
 from pneumarm.motion.script import FaultStep
 from pneumarm.physics.pwm import count_valve_switches, latch_duties, valve_is_open, valve_states
 from pneumarm.simulation import health, native_loop
@@ -181,8 +181,9 @@ class Simulator:
         self._state = (self.data.qpos, self.data.qvel, self.data.act, self.data.qacc_smooth)
         self._warnings_before = np.zeros_like(self._warning_counts)
         self._min_advance = health.TIME_ADVANCE * self.substeps * self.timestep
-        self.warnings: list[str] = []
-        """MuJoCo's warning messages raised while stepping this simulator, in order."""
+        self.warnings: list[str] = raised_time_constants(self.model)
+        """MuJoCo's warning messages raised while stepping this simulator, in order, after the
+        constraints whose time constants MuJoCo raises at this step (``raised_time_constants``)."""
         self.native_periods = 0
         """Control periods of the last :meth:`run` that ran as compiled code."""
         self.fault_events: list[dict[str, object]] = []

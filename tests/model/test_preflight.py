@@ -7,6 +7,7 @@ import math
 import re
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -16,7 +17,7 @@ from pneumarm_controllers import PwmCascadeController
 from pneumarm.cli import main
 from pneumarm.errors import ParameterError, SimulationError
 from pneumarm.model.loader import PneumaticModel, available_models, load_model, replace_parameter
-from pneumarm.model.preflight import stiffness_limit, stroke_volume_range
+from pneumarm.model.preflight import raised_time_constants, stiffness_limit, stroke_volume_range
 from pneumarm.simulation.simulator import INTEGRATORS, Simulator
 
 # The bad inputs of this part of the "honest runs" list, each with the message it must give.
@@ -242,3 +243,29 @@ def test_iso6358_valve_is_checked_by_its_conductance(single_axis: PneumaticModel
     with pytest.raises(ParameterError, match=r"valve (fill|exhaust)_conductance = 5e-09 m\^3/\(s Pa\)"):
         Simulator(single_axis.with_parameters(extend=dataclasses.replace(params, dead_volume=1e-8)),
                   PwmCascadeController())
+
+
+def test_no_constraint_is_softened_at_the_shipped_steps() -> None:
+    for name in available_models():
+        assert raised_time_constants(load_model(name).model) == [], name
+
+
+def test_a_larger_step_names_the_constraints_mujoco_softens() -> None:
+    arm = load_model("mm2_arm").model
+    arm.opt.timestep = 1e-3  # 2 dt = 2 ms: above the friction (0.5 ms) and the finger mirror (1 ms)
+    notes = raised_time_constants(arm)
+    assert len(notes) == 2
+    friction, equality = notes
+    assert "friction loss" in friction and "(from 0.5 ms) to 2 dt = 2 ms" in friction
+    assert all(joint in friction for joint in ("base_yaw", "lift", "extend", "wrist_roll", "gripper"))
+    assert "equality" in equality and "gripper_mirror" in equality and "(from 1 ms)" in equality
+    arm.opt.timestep = 5e-4  # 1 ms: only the friction loss (0.5 ms) is raised; 1 ms is kept
+    notes = raised_time_constants(arm)
+    assert len(notes) == 1 and "friction loss" in notes[0]
+    arm.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_REFSAFE  # MuJoCo then keeps them as stated
+    assert raised_time_constants(arm) == []
+
+
+def test_the_simulator_reports_the_softened_constraints() -> None:
+    with Simulator(load_model("mm2_arm"), PwmCascadeController(), timestep=1e-3) as sim:
+        assert len(sim.warnings) == 2 and "friction loss" in sim.warnings[0]
