@@ -20,6 +20,7 @@ import yourdfpy
 from pneumarm.actuator.parameters import load_parameter_file
 from pneumarm.control.gains import pressure_loop_gain, suggested_carrier_period, suggested_integral_gain
 from pneumarm.model.loader import load_model
+from pneumarm.model.preflight import raised_time_constants
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL_DIR = ROOT / "models" / "mm2_arm"
@@ -119,11 +120,7 @@ def test_options(scene):
 def test_constraint_time_constants_hold_at_the_step(scene):
     # MuJoCo raises a solref time constant below 2 dt to 2 dt without a word: every constraint of
     # the arm (stick-slip, limits, contacts, the finger mirror) keeps the one its model states.
-    floor = 2.0 * scene.opt.timestep
-    for name, solref in (("dof_solref (friction)", scene.dof_solref), ("jnt_solref (limits)", scene.jnt_solref),
-                         ("geom_solref (contacts)", scene.geom_solref), ("eq_solref", scene.eq_solref)):
-        time_constants = solref[:, 0][solref[:, 0] > 0.0]  # a negative first entry is a stiffness
-        assert time_constants.size and time_constants.min() >= floor * (1.0 - 1e-12), (name, time_constants.min())
+    assert raised_time_constants(scene) == []
 
 
 @pytest.mark.parametrize("kind, count", [
