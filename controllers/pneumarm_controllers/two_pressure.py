@@ -30,6 +30,16 @@ M. Q. Le, M. Tavakoli and M. T. Pham, "Improved tracking and switching performan
 electro-pneumatic positioning system", Mechatronics 22(1), 2012, reduced to a dead-band rule
 (the modes in between are the cascade's PWM). The hold needs a circuit that can close a chamber
 (``closed_center_53``, ``four_22``, ``proportional_53``); on a 3-way valve it keeps the cascade.
+
+``dead_time_compensation=True`` (both controllers; off by default) delivers each valve command's
+open time through valves with known dead times and travel, as the paper cascade's option does
+(:mod:`pneumarm_controllers.pwm_cascade`, docs/physics.md "Valve dynamics"): at each carrier
+start the command's open time |u| T_c becomes the pulse that delivers it, with the remainder
+carried to the next period. A closed-centre spool's command is signed: the compensation acts on
+|u| and keeps the side sgn(u) for the period; a command on the other side drops the time carried
+for the old one (it was owed to the other port). A holding joint's valves close at once and
+carry nothing. Circuits with valve dynamics: ``paper``, ``two_3way`` (each chamber's 3-way
+valve compensated on its own) and ``closed_center_53``.
 """
 
 from __future__ import annotations
@@ -41,10 +51,15 @@ from pneumarm.actuator.parameters import CascadeSettings
 from pneumarm.control.gains import outer_loop_gains
 from pneumarm.control.protocol import MODE_FORCE, MODE_VENT, Measurement, Plant, Reference
 from pneumarm.errors import ParameterError
+from pneumarm_controllers.pwm_cascade import COMP_ON, COMP_PERIOD, _compensate_dead_time, dead_time_table
 
 __all__ = ["HoldController", "TwoPressureCascadeController"]
 
 _CLOSING = ("closed_center_53", "four_22", "proportional_53")
+_SIGNED = ("closed_center_53",)
+"""Circuits whose compensated command is signed (one spool, a side per period)."""
+_CARRIER_GUARD = 1e-6
+"""Fraction of a carrier period within which a control instant counts as its start (the cascade's)."""
 
 
 class TwoPressureCascadeController:
@@ -56,7 +71,8 @@ class TwoPressureCascadeController:
     """Per-joint settings: the model's ``[controllers.<joint>]`` tables (the paper cascade's)."""
 
     def __init__(self, settings: dict[str, CascadeSettings] | None = None, *,
-                 friction_feedforward: bool = True, mean_pressure: float | None = None) -> None:
+                 friction_feedforward: bool = True, mean_pressure: float | None = None,
+                 dead_time_compensation: bool = False) -> None:
         """Create the controller.
 
         Args:
@@ -64,7 +80,13 @@ class TwoPressureCascadeController:
             friction_feedforward: Use eq 18 (False: alpha = 0).
             mean_pressure: Target of the mean chamber pressure p_m in [Pa] (two_3way and four_22;
                 None: (ps1 + p4) / 2 of each joint).
+            dead_time_compensation: Deliver each command's open time through valves with known
+                dead times and travel (module doc; joints without valve dynamics are untouched).
         """
+        if not isinstance(dead_time_compensation, bool):
+            raise ParameterError(f"{type(self).__name__}.dead_time_compensation = {dead_time_compensation!r}: "
+                                 "must be true or false")
+        self.dead_time_compensation = dead_time_compensation
         self.settings = settings
         self.friction_feedforward = friction_feedforward
         self.mean_pressure = None if mean_pressure is None else v.positive(
@@ -97,6 +119,19 @@ class TwoPressureCascadeController:
         self.integral = np.zeros(len(plant.joints))
         self.error = np.zeros(len(plant.joints))  # the last pressure-difference error e_p [Pa]
         self.bias = measurement.bias_force.copy()
+        n = len(plant.joints)
+        # One table per command column: chamber 1's valve (or the spool), chamber 2's 3-way valve.
+        self.dead_times = np.zeros((2, 9, n))
+        if self.dead_time_compensation:
+            self.dead_times[0] = dead_time_table(prm)
+            if "two_3way" in self.circuits:
+                self.dead_times[1] = dead_time_table(prm)
+                for j, circuit in enumerate(self.circuits):
+                    if circuit != "two_3way":
+                        self.dead_times[1, COMP_ON, j] = 0.0
+        self.carry, self.held, self.run_length = np.zeros((2, n)), np.zeros((2, n)), np.zeros((2, n))
+        self.side = np.ones(n)  # the closed-centre spool's side of this period
+        self._column = np.zeros(n)
 
     def _signed(self, j: int, reference: Reference, m: Measurement, bias: float) -> tuple[float, float]:
         """(s, s_m) of joint ``j``: the pressure-difference and the mean-pressure commands [-]."""
@@ -125,6 +160,33 @@ class TwoPressureCascadeController:
                 continue
             s, s_m = self._signed(j, reference, measurement, measurement.bias_force[j])
             _write(command, j, circuit, s, s_m)
+        if self.dead_time_compensation:
+            self._compensate(time, command)
+
+    def _compensate(self, time: float, command: np.ndarray) -> None:
+        """Turn each compensated valve command into the pulse that delivers its open time (module doc)."""
+        for column in (0, 1):
+            table = self.dead_times[column]
+            if not table[COMP_ON].any():
+                continue
+            signed = np.array([column == 0 and c in _SIGNED for c in self.circuits])
+            values = command[:, column]
+            for j in np.flatnonzero(signed & (table[COMP_ON] > 0.0)):
+                phase = time / table[COMP_PERIOD, j]
+                if abs(phase - np.floor(phase + 0.5)) <= _CARRIER_GUARD and values[j] != 0.0:
+                    side = 1.0 if values[j] > 0.0 else -1.0
+                    if side != self.side[j]:  # owed to the other port
+                        self.carry[column, j] = 0.0
+                        self.side[j] = side
+            self._column[:] = np.where(signed, np.abs(values), values)
+            _compensate_dead_time(time, self._column, table, self.carry[column], self.held[column],
+                                  self.run_length[column])
+            on = table[COMP_ON] > 0.0
+            command[on, column] = np.where(signed, self.side * self._column, self._column)[on]
+
+    def _release(self, j: int) -> None:
+        """Close joint ``j``'s compensated valves now, owing nothing."""
+        self.carry[:, j] = self.held[:, j] = 0.0
 
 
 def _write(command: np.ndarray, j: int, circuit: str, s: float, s_m: float) -> None:
@@ -148,11 +210,13 @@ class HoldController(TwoPressureCascadeController):
 
     def __init__(self, settings: dict[str, CascadeSettings] | None = None, *, friction_feedforward: bool = True,
                  mean_pressure: float | None = None, hold_band: float = 2e-4, release_band: float = 4e-4,
-                 hold_speed: float = 5e-3, force_hold_band: float = 2e3, force_release_band: float = 6e3) -> None:
+                 hold_speed: float = 5e-3, force_hold_band: float = 2e3, force_release_band: float = 6e3,
+                 dead_time_compensation: bool = False) -> None:
         """Create the controller.
 
         Args:
-            settings, friction_feedforward, mean_pressure: As :class:`TwoPressureCascadeController`.
+            settings, friction_feedforward, mean_pressure, dead_time_compensation: As
+                :class:`TwoPressureCascadeController`.
             hold_band: |e| below which a joint at rest closes its valves, in [m] or [rad] (default
                 0.2 mm: within the arm's 0.5 mm and 0.2 deg = 3.5 mrad tolerances).
             release_band: |e| above which a holding joint re-engages, in [m] or [rad] (>= hold_band).
@@ -161,7 +225,8 @@ class HoldController(TwoPressureCascadeController):
                 its valves, in [Pa].
             force_release_band: |e_p| above which it re-engages, in [Pa] (>= force_hold_band).
         """
-        super().__init__(settings, friction_feedforward=friction_feedforward, mean_pressure=mean_pressure)
+        super().__init__(settings, friction_feedforward=friction_feedforward, mean_pressure=mean_pressure,
+                         dead_time_compensation=dead_time_compensation)
         self.hold_band = v.positive("HoldController", "hold_band", hold_band)
         self.release_band = v.positive("HoldController", "release_band", release_band)
         if release_band < hold_band:
@@ -199,3 +264,4 @@ class HoldController(TwoPressureCascadeController):
             if self.holding[j]:
                 command[j, 0] = command[j, 1] = 0.0
                 self.integral[j] = before[j]  # frozen while holding
+                self._release(j)

@@ -536,34 +536,51 @@ def _state_weights(opened: float, on: int, rest: int, fill_scale: float, vent_sc
 
 @njit(cache=True, inline="always")
 def _spool_opening(user: np.ndarray, act: np.ndarray, act_dot: np.ndarray, time: float, timestep: float,
-                   duty: float, period: float, exact: bool) -> float:
-    """The spool's mean opening over the step [-]; writes the rates of the valve-dynamics block.
+                   duty: float, period: float, exact: bool, centred: bool) -> tuple[float, float]:
+    """The spool's mean fill and exhaust openings over the step [-]; writes the rates of the valve-dynamics block.
 
+    ``centred``: a spring-centred 3-position spool (closed-centre 5/3; ``duty`` is then the signed
+    command u and the state's opening is the signed position s, :func:`spool.advance_centred`);
+    else the 2-position spool of a 3-way valve, whose exhaust opening is 1 - the fill opening.
     The block moves by a discrete update, (new - old)/timestep: MuJoCo's Euler-family
     integrators hold act_dot over the step, so the step ends at the new state (RK4 is refused).
     """
     block = int(user[USER_VALVE_DYN_ACT])
     raw_opening, raw_command, raw_pending = (act[block + SPOOL_OPENING], act[block + SPOOL_COMMAND],
                                              act[block + SPOOL_PENDING])
+    law, open_dead, close_dead = user[USER_VALVE_DYN], user[USER_VALVE_DYN_OPEN_DEAD], user[USER_VALVE_DYN_CLOSE_DEAD]
+    open_travel, close_travel = user[USER_VALVE_DYN_OPEN_TRAVEL], user[USER_VALVE_DYN_CLOSE_TRAVEL]
     # The integrated state carries rounding of a few ulp: read it back to its exact values.
-    opening = min(max(raw_opening, 0.0), 1.0)
-    if opening < 1e-12:
-        opening = 0.0
-    elif opening > 1.0 - 1e-12:
-        opening = 1.0
-    command = 1.0 if raw_command > 0.5 else 0.0
-    pending = max(raw_pending, 0.0)
-    opening, command, pending, mean = spool.advance(
-        opening, command, pending, time, timestep, duty, period, exact, user[USER_VALVE_DYN],
-        user[USER_VALVE_DYN_OPEN_DEAD], user[USER_VALVE_DYN_CLOSE_DEAD], user[USER_VALVE_DYN_OPEN_TRAVEL],
-        user[USER_VALVE_DYN_CLOSE_TRAVEL])
+    if centred:
+        opening = min(max(raw_opening, -1.0), 1.0)
+        if abs(opening) < 1e-12:
+            opening = 0.0
+        elif opening > 1.0 - 1e-12:
+            opening = 1.0
+        elif opening < -1.0 + 1e-12:
+            opening = -1.0
+        command = 1.0 if raw_command > 0.5 else (-1.0 if raw_command < -0.5 else 0.0)
+        opening, command, pending, fill, vent = spool.advance_centred(
+            opening, command, raw_pending, time, timestep, duty, period, exact, law, open_dead, close_dead,
+            open_travel, close_travel)
+    else:
+        opening = min(max(raw_opening, 0.0), 1.0)
+        if opening < 1e-12:
+            opening = 0.0
+        elif opening > 1.0 - 1e-12:
+            opening = 1.0
+        command = 1.0 if raw_command > 0.5 else 0.0
+        opening, command, pending, fill = spool.advance(
+            opening, command, max(raw_pending, 0.0), time, timestep, duty, period, exact, law, open_dead,
+            close_dead, open_travel, close_travel)
+        vent = 1.0 - fill
     if timestep > 0.0:
         act_dot[block + SPOOL_OPENING] = (opening - raw_opening) / timestep
         act_dot[block + SPOOL_COMMAND] = (command - raw_command) / timestep
         act_dot[block + SPOOL_PENDING] = (pending - raw_pending) / timestep
     else:
         act_dot[block + SPOOL_OPENING] = act_dot[block + SPOOL_COMMAND] = act_dot[block + SPOOL_PENDING] = 0.0
-    return mean
+    return fill, vent
 
 
 @njit(cache=True, inline="always")
@@ -664,15 +681,24 @@ def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.nd
         block = int(user[USER_LEAK_ACT])
         act_dot[block + SEAL_MASS] = seal
         act_dot[block + VENT_MASS] = vent
-    leak_port = 0.0
-    if dynamics:
-        # Valve dynamics: the spool's mean opening over the step replaces the valve's command.
-        opened = _spool_opening(user, act, act_dot, time, timestep, duty, gain[GAIN_PERIOD],
-                                bias[BIAS_PWM_EDGES] == EDGES_EXACT)
-        leak_port = user[USER_VALVE_DYN_LEAK]
     # Euler holds act_dot over the step, so a step in which the valve is open for a fraction of
     # the time, or partly open, takes the blend of the rates of its pure port states.
-    weights = _state_weights(opened, on, rest, fill_scale, vent_scale, leak_port)
+    if dynamics:
+        # Valve dynamics: the spool's mean openings over the step replace the valve's command.
+        # A closed-centre spool is signed (u > 0 fills, u < 0 exhausts); a 3-way valve's (the
+        # paper's, two_3way's: duty in [0, 1]) fills while energised and exhausts at rest.
+        leak_port = user[USER_VALVE_DYN_LEAK]
+        centred = rest == PORT_CLOSED
+        fill_opening, vent_opening = _spool_opening(user, act, act_dot, time, timestep, duty, gain[GAIN_PERIOD],
+                                                    bias[BIAS_PWM_EDGES] == EDGES_EXACT, centred)
+        if centred:
+            fill_share = leak_port + (1.0 - leak_port) * fill_opening
+            vent_share = leak_port + (1.0 - leak_port) * vent_opening
+            weights = (fill_share, vent_share, 1.0 - fill_share - vent_share)
+        else:
+            weights = _port_weights(fill_opening, leak_port)
+    else:
+        weights = _state_weights(opened, on, rest, fill_scale, vent_scale, 0.0)
     command = 1.0 if on == PORT_BOTH else abs(duty)
     # A tube between the valve and chamber 1 (user row): its resistance in series with the open port.
     tube = extended and user[USER_TUBE] != TUBE_OFF

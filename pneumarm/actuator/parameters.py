@@ -406,6 +406,11 @@ RESTS_CLOSED = ("closed_center_53", "four_22", "proportional_53")
 """Circuits whose valves close every port of a chamber while their PWM is off (a closed centre)."""
 TIED_CIRCUITS = ("closed_center_53", "proportional_53")
 """Circuits with one spool on both chambers: chamber 2's command is the negative of chamber 1's."""
+SPOOL_DYNAMICS_CIRCUITS = ("paper", "two_3way", "closed_center_53")
+"""Circuits whose valves' dead times and travel are modelled: 3-way valves (a 2-position spool
+that exhausts at rest) and the closed-centre 5/3 (a spring-centred 3-position spool per chamber
+port). ``four_22`` (a fill and a vent valve per chamber, each with its own dynamics) and
+``proportional_53`` (its own spool lag) are not."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -623,9 +628,10 @@ class ActuatorParameters:
             if self.supply:
                 raise ParameterError(f"{owner}.supply = {self.supply!r}: must be '' (a fixed supply) with circuit "
                                      f"{self.circuit.kind!r}; shared supplies feed the paper's circuit only")
-            if self.valve_dynamics.active:
+            if self.valve_dynamics.active and self.circuit.kind not in SPOOL_DYNAMICS_CIRCUITS:
                 raise ParameterError(f"{owner}.valve_dynamics: must be the instant valve (all zero) with circuit "
-                                     f"{self.circuit.kind!r}; valve dynamics are modelled on the paper's 3-way valve")
+                                     f"{self.circuit.kind!r}; valve dynamics are modelled on 3-way valves "
+                                     f"and the closed-centre 5/3 spool ({', '.join(SPOOL_DYNAMICS_CIRCUITS)})")
             # Both act on chamber 2 as an accumulator at ps2; with chamber 2 a state they would
             # need a coupling between the two chambers' actuators that is not modelled.
             if self.leakage.seal > 0.0:

@@ -94,3 +94,92 @@ def test_an_instant_valve_follows_its_command_exactly() -> None:
     _, means = trace(0.5, 1e-4, 0.04, exact=False, dead=(0.0, 0.0), travel=(0.0, 0.0))
     states = (np.arange(400) * 1e-4 / PERIOD + 1e-9) % 1.0 < 0.5
     assert means.tolist() == states.astype(float).tolist()
+
+
+# --- the spring-centred spool of a closed-centre 5/3 valve ------------------------------------------
+
+def centred_trace(signal: float | np.ndarray, timestep: float, duration: float, exact: bool = True,
+                  law: float = spool.LAW_LINEAR, dead: tuple[float, float] = (DEAD, DEAD),
+                  travel: tuple[float, float] = (TRAVEL, TRAVEL)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(position at each step's end, mean fill and mean exhaust opening of each step) from the centre.
+
+    ``signal``: the signed command u, constant or one value per step.
+    """
+    steps = round(duration / timestep)
+    signals = np.broadcast_to(np.asarray(signal, dtype=float), (steps,))
+    state = (0.0, 0.0, 0.0)
+    ends, fills, vents = np.zeros(steps), np.zeros(steps), np.zeros(steps)
+    for k in range(steps):
+        *state, fills[k], vents[k] = spool.advance_centred(*state, k * timestep, timestep, float(signals[k]), PERIOD,
+                                                           exact, law, *dead, *travel)
+        ends[k] = state[0]
+    return ends, fills, vents
+
+
+@pytest.mark.parametrize("law", [spool.LAW_LINEAR, spool.LAW_LAG])
+@pytest.mark.parametrize("duty", [0.2, 0.3, 0.55, 0.8, 1.0])
+def test_towards_one_side_the_centred_spool_moves_as_the_3way_spool(duty: float, law: float) -> None:
+    """From the centre to one side and back is the 2-position spool's stroke from exhaust to fill, bit for bit."""
+    ends, means = trace(duty, 1e-4, 0.1, exact=True, law=law)
+    centred, fills, vents = centred_trace(duty, 1e-4, 0.1, law=law)
+    assert np.array_equal(centred, ends) and np.array_equal(fills, means)
+    assert not vents.any()
+    # The other side is its mirror image.
+    mirrored, fills2, vents2 = centred_trace(-duty, 1e-4, 0.1, law=law)
+    assert np.array_equal(mirrored, -ends) and np.array_equal(vents2, means) and not fills2.any()
+
+
+def test_a_pulse_shorter_than_the_dead_time_leaves_the_centred_spool_closed() -> None:
+    for signal in (0.2, -0.2):  # 4 ms per 20 ms period against a 5 ms dead time
+        ends, fills, vents = centred_trace(signal, 1e-4, 0.2)
+        assert not ends.any() and not fills.any() and not vents.any()
+
+
+@pytest.mark.parametrize("law", [spool.LAW_LINEAR, spool.LAW_LAG])
+def test_a_reversal_through_the_centre_splits_fill_and_exhaust_exactly(law: float) -> None:
+    """Held at +1, then at -1: after the dead time the spool crosses the centre; the shares follow the law."""
+    timestep, flip = 1e-4, 0.03
+    steps = round(0.06 / timestep)
+    signal = np.where(np.arange(steps) * timestep < flip - 1e-12, 1.0, -1.0)
+    ends, fills, vents = centred_trace(signal, timestep, 0.06, law=law)
+    turn = flip + DEAD  # the spool leaves +1 (linear) or its approach to +1 (lag) here
+    if law == spool.LAW_LINEAR:
+        # Fill: open over [5, 8] ms (ramp), full to `turn`, then a ramp to the centre over 3 ms.
+        fill = 0.5 * TRAVEL + (turn - DEAD - TRAVEL) + 0.5 * TRAVEL
+        vent = 0.5 * TRAVEL + (0.06 - turn - 2 * TRAVEL)
+    else:
+        s_turn = 1.0 - math.exp(-(turn - DEAD) / TRAVEL)
+        crossing = TRAVEL * math.log1p(s_turn)
+        rise = (turn - DEAD) - TRAVEL * (1.0 - math.exp(-(turn - DEAD) / TRAVEL))
+        # s(t) = -1 + (s_turn + 1) e^{-t/T}: its integral to the crossing, and below zero after it.
+        fall = -crossing + (s_turn + 1.0) * TRAVEL * (1.0 - math.exp(-crossing / TRAVEL))
+        rest = 0.06 - turn - crossing
+        vent = rest - TRAVEL * (1.0 - math.exp(-rest / TRAVEL))
+        fill = rise + fall
+        assert ends[-1] == pytest.approx(-1.0 + (s_turn + 1.0) * math.exp(-(0.06 - turn) / TRAVEL), rel=1e-9)
+    if law == spool.LAW_LINEAR:
+        assert ends[-1] == -1.0
+    assert fills.sum() * timestep == pytest.approx(fill, rel=1e-9)
+    assert vents.sum() * timestep == pytest.approx(vent, rel=1e-9)
+    # No step is open both ways but the one where it crosses the centre.
+    assert np.count_nonzero((fills > 0) & (vents > 0)) == 1
+
+
+def test_a_command_on_the_other_side_restarts_the_dead_time() -> None:
+    """The valve at +1 for 4 ms, then -1: the wait for -1 starts at the reversal, not at the first edge."""
+    timestep = 1e-4
+    steps = round(0.02 / timestep)
+    times = np.arange(steps) * timestep
+    signal = np.where(times < 4e-3 - 1e-12, 1.0, -1.0)
+    ends, _, _ = centred_trace(signal, timestep, 0.02, exact=False)
+    first_move = times[np.flatnonzero(ends != 0.0)[0]] + timestep
+    assert first_move == pytest.approx(4e-3 + DEAD + timestep, abs=1e-9)
+    assert ends.min() < 0.0 and ends.max() == 0.0
+
+
+def test_the_centred_spool_does_not_depend_on_the_step_with_exact_edges() -> None:
+    coarse, fill_coarse, vent_coarse = centred_trace(-0.63, 2e-4, 0.1)
+    fine, fill_fine, vent_fine = centred_trace(-0.63, 1e-4, 0.1)
+    np.testing.assert_allclose(coarse, fine[1::2], atol=1e-12)
+    np.testing.assert_allclose(vent_coarse, 0.5 * (vent_fine[0::2] + vent_fine[1::2]), atol=1e-12)
+    assert not fill_coarse.any() and not fill_fine.any()
