@@ -53,6 +53,16 @@ so the kernel tests one slot per feature and a feature at its neutral setting ru
     32-35   tube                law (0 off, 1 on), laminar and turbulent coefficients of the line's
                                 resistance, its crossover p_in^2 - p_out^2 (the tube's volume is
                                 lumped into the dead volume, its delay into the valve-dynamics block)
+    36-37   seal coupling       where the seal leak goes (0 chamber 2's accumulator at ps2, Ts; 1 this
+                                chamber 1's seal leaks into its peer's state; 2 this chamber 2
+                                receives its peer's seal leak), the peer chamber's actuator index
+
+A seal leak of a joint whose chamber 2 has its own pressure couples the two chamber actuators:
+each reads the other's state (p, and T: the energy model's slot, or the polytropic law from the
+peer's own dynprm row) through the peer's actuator index (``USER_SEAL_PEER``), and both evaluate
+the one seal flow from (p1, T1) to (p2, T2) with the same arguments, chamber 2 negated, so the
+mass chamber 1 loses is exactly the mass chamber 2 gains. Chamber 2's actuator then has a leakage
+block too: its m_seal is the mass passed from it into chamber 1 (the negative of chamber 1's).
 
 A joint whose circuit gives chamber 2 its own pressure (every circuit but the paper's) gets a
 second pneumatic actuator on the same joint with the opposite gear, ``<joint>.chamber2``
@@ -81,22 +91,22 @@ __all__ = ["BIAS_D2", "BIAS_HA", "BIAS_K", "BIAS_KN", "BIAS_P4", "BIAS_PS2", "BI
            "DYN_D1", "DYN_GAMMA", "DYN_LREF", "DYN_N", "DYN_P_REF", "DYN_R", "DYN_TAG", "DYN_THERMAL", "DYN_T_REF",
            "DYN_V0", "EDGES_EXACT", "EDGES_STEP", "FRICTION_OFF", "FRICTION_VARYING", "GAIN_PERIOD", "GAIN_PS1",
            "GAIN_TS", "GAIN_VALVE", "GAIN_VALVE_FIRST", "LEAKAGE_LAMINAR", "LEAKAGE_OFF", "LEAKAGE_ORIFICE",
-           "LEAKAGE_SLOTS", "NET_MASS", "PNEUMATIC_TAG", "RESERVOIR_DELIVERED", "RESERVOIR_DRAWN",
-           "RESERVOIR_PRESSURE", "RESERVOIR_SIZE", "REST_CLOSED", "REST_EXHAUST", "SEAL_MASS", "SPOOL_COMMAND",
-           "SPOOL_OPENING", "SPOOL_PENDING", "SPOOL_SLOTS", "SUPPLY_BAND", "SUPPLY_FLOW_LIMIT",
-           "SUPPLY_GAS_CONSTANT", "SUPPLY_MASS", "SUPPLY_MEMBER", "SUPPLY_OWN", "SUPPLY_SET_PRESSURE", "SUPPLY_TAG",
-           "SUPPLY_TEMPERATURE", "SUPPLY_VOLUME", "TEMPERATURE", "THERMAL_ENERGY", "THERMAL_POLYTROPIC", "TUBE_OFF",
-           "TUBE_ON", "USER_CIRCUIT", "USER_CIRCUIT_ACT", "USER_CIRCUIT_BANDWIDTH", "USER_CIRCUIT_LEAKAGE",
-           "USER_CIRCUIT_OVERLAP", "USER_CIRCUIT_REST", "USER_FRICTION", "USER_FRICTION_BREAKAWAY",
-           "USER_FRICTION_DELTA", "USER_FRICTION_EXCESS", "USER_FRICTION_P1", "USER_FRICTION_P2",
-           "USER_FRICTION_SLIDING", "USER_FRICTION_VELOCITY", "USER_FRICTION_VISCOUS", "USER_LAYOUT", "USER_LEAK",
-           "USER_LEAK_ACT", "USER_LEAK_SEAL", "USER_LEAK_VENT", "USER_SIZE", "USER_SUPPLY", "USER_SUPPLY_ACT",
-           "USER_SUPPLY_ACTUATOR", "USER_TAG", "USER_TUBE", "USER_TUBE_CROSSOVER", "USER_TUBE_LAMINAR",
-           "USER_TUBE_TURBULENT", "USER_VALVE_DYN", "USER_VALVE_DYN_ACT", "USER_VALVE_DYN_CLOSE_DEAD",
-           "USER_VALVE_DYN_CLOSE_TRAVEL", "USER_VALVE_DYN_LEAK", "USER_VALVE_DYN_OPEN_DEAD",
-           "USER_VALVE_DYN_OPEN_TRAVEL", "VALVE_DYNAMICS_LAG", "VALVE_DYNAMICS_LINEAR", "VALVE_DYNAMICS_OFF",
-           "VALVE_DYNAMICS_SLOTS", "VALVE_SLOTS", "VENT_MASS", "activation_size", "leakage_slot", "pressure_slot",
-           "spool_slot", "valve_dynamics_slot"]
+           "LEAKAGE_SLOTS", "NET_MASS", "PNEUMATIC_TAG", "RESERVOIR_DELIVERED", "RESERVOIR_DRAWN", "RESERVOIR_PRESSURE",
+           "RESERVOIR_SIZE", "REST_CLOSED", "REST_EXHAUST", "SEAL_ACCUMULATOR", "SEAL_FROM_PEER", "SEAL_MASS",
+           "SEAL_TO_PEER", "SPOOL_COMMAND", "SPOOL_OPENING", "SPOOL_PENDING", "SPOOL_SLOTS", "SUPPLY_BAND",
+           "SUPPLY_FLOW_LIMIT", "SUPPLY_GAS_CONSTANT", "SUPPLY_MASS", "SUPPLY_MEMBER", "SUPPLY_OWN",
+           "SUPPLY_SET_PRESSURE", "SUPPLY_TAG", "SUPPLY_TEMPERATURE", "SUPPLY_VOLUME", "TEMPERATURE", "THERMAL_ENERGY",
+           "THERMAL_POLYTROPIC", "TUBE_OFF", "TUBE_ON", "USER_CIRCUIT", "USER_CIRCUIT_ACT", "USER_CIRCUIT_BANDWIDTH",
+           "USER_CIRCUIT_LEAKAGE", "USER_CIRCUIT_OVERLAP", "USER_CIRCUIT_REST", "USER_FRICTION",
+           "USER_FRICTION_BREAKAWAY", "USER_FRICTION_DELTA", "USER_FRICTION_EXCESS", "USER_FRICTION_P1",
+           "USER_FRICTION_P2", "USER_FRICTION_SLIDING", "USER_FRICTION_VELOCITY", "USER_FRICTION_VISCOUS",
+           "USER_LAYOUT", "USER_LEAK", "USER_LEAK_ACT", "USER_LEAK_SEAL", "USER_LEAK_VENT", "USER_SEAL",
+           "USER_SEAL_PEER", "USER_SIZE", "USER_SUPPLY", "USER_SUPPLY_ACT", "USER_SUPPLY_ACTUATOR", "USER_TAG",
+           "USER_TUBE", "USER_TUBE_CROSSOVER", "USER_TUBE_LAMINAR", "USER_TUBE_TURBULENT", "USER_VALVE_DYN",
+           "USER_VALVE_DYN_ACT", "USER_VALVE_DYN_CLOSE_DEAD", "USER_VALVE_DYN_CLOSE_TRAVEL", "USER_VALVE_DYN_LEAK",
+           "USER_VALVE_DYN_OPEN_DEAD", "USER_VALVE_DYN_OPEN_TRAVEL", "VALVE_DYNAMICS_LAG", "VALVE_DYNAMICS_LINEAR",
+           "VALVE_DYNAMICS_OFF", "VALVE_DYNAMICS_SLOTS", "VALVE_SLOTS", "VENT_MASS", "activation_size", "leakage_slot",
+           "pressure_slot", "spool_slot", "valve_dynamics_slot"]
 
 NET_MASS = 0
 """Slot of the net mass into chamber 1 [kg]."""
@@ -185,7 +195,7 @@ EDGES_STEP, EDGES_EXACT = 0.0, 1.0
 """Codes of ``ActuatorParameters.pwm_edges`` in ``biasprm[BIAS_PWM_EDGES]`` ("step", "exact")."""
 
 # user (actuator_user): the extensions; see the module docstring for the blocks.
-USER_SIZE = 36
+USER_SIZE = 38
 """``nuser_actuator`` of a model pneumarm loads."""
 USER_LAYOUT = 1.0
 """Marker in ``actuator_user[:, USER_TAG]``: the row follows this layout."""
@@ -228,6 +238,14 @@ CHAMBER2_SUFFIX = ".chamber2"
 # (p_in^2 - p_out^2)/T [Pa^2/K] where the two meet (docs/physics.md, "Tubes").
 USER_TUBE, USER_TUBE_LAMINAR, USER_TUBE_TURBULENT, USER_TUBE_CROSSOVER = range(32, 36)
 TUBE_OFF, TUBE_ON = 0.0, 1.0
+
+# Seal coupling (slots 36-37): where the seal leak goes (SEAL_*) and the actuator index of the
+# joint's other chamber (two-pressure circuits with a seal leak; docs/physics.md, "Leakage").
+USER_SEAL, USER_SEAL_PEER = range(36, 38)
+SEAL_ACCUMULATOR, SEAL_TO_PEER, SEAL_FROM_PEER = 0.0, 1.0, 2.0
+"""Codes of ``actuator_user[:, USER_SEAL]``: the seal leak flows into chamber 2's accumulator (at ps2
+and Ts; the paper's circuit), from this chamber 1 into its peer's state, or from the peer's chamber 1
+into this chamber 2."""
 
 # Shared supply: membership (SUPPLY_OWN: the joint's own fixed supply at its supply_pressure;
 # SUPPLY_MEMBER: its valve is fed by a reservoir through the joint's own regulator), the absolute act

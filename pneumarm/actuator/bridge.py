@@ -88,6 +88,8 @@ from pneumarm.actuator.activation import (
     RESERVOIR_SIZE,
     REST_CLOSED,
     REST_EXHAUST,
+    SEAL_ACCUMULATOR,
+    SEAL_FROM_PEER,
     SEAL_MASS,
     SPOOL_COMMAND,
     SPOOL_OPENING,
@@ -126,6 +128,8 @@ from pneumarm.actuator.activation import (
     USER_LEAK_ACT,
     USER_LEAK_SEAL,
     USER_LEAK_VENT,
+    USER_SEAL,
+    USER_SEAL_PEER,
     USER_SIZE,
     USER_SUPPLY,
     USER_SUPPLY_ACT,
@@ -160,9 +164,9 @@ from pneumarm.physics.pwm import open_fraction, valve_is_open
 from pneumarm.physics.tube import tube_coefficients, tube_pressure_drop
 
 __all__ = ["GAIN_PS1", "PNEUMATIC_TAG", "VALVE_MASS_FLOWS_MODELS", "CallbackDispatcher", "actuator_bias",
-           "actuator_derivatives", "derivatives_kernel", "friction_bias", "member_draw", "member_supply_pressure",
-           "pack_parameters", "pack_supply", "pack_user", "reservoir_draw", "reservoir_rates", "series_kernel",
-           "valve_mass_flows"]
+           "actuator_derivatives", "chamber_state", "derivatives_kernel", "friction_bias", "member_draw",
+           "member_supply_pressure", "pack_parameters", "pack_supply", "pack_user", "reservoir_draw", "reservoir_rates",
+           "series_kernel", "valve_mass_flows"]
 
 # The slot names are defined once in pneumarm.actuator.activation; they stay importable from here
 # (GAIN_PS1: the simulator's supply-pressure faults).
@@ -443,26 +447,31 @@ def _valve_router(models: tuple[type[ValveModel], ...]) -> Any:
 # inline across cached libraries): called, with their exploded array arguments, they took about a
 # third of the featured arm's kernel time outside libm (measured side by side; same results bit for bit).
 @njit(cache=True, inline="always")
-def _chamber_rates(fill: float, exhaust: float, seal: float, vent: float, leaking: bool, p1: float, t1: float,
-                   volume: float, volume_rate: float, velocity: float, energy: bool, dyn: np.ndarray,
-                   gain: np.ndarray, bias: np.ndarray) -> tuple[float, float, float, float]:
+def _chamber_rates(fill: float, exhaust: float, seal: float, vent: float, leaking: bool, seal_temperature: float,
+                   accumulator: bool, p1: float, t1: float, volume: float, volume_rate: float, velocity: float,
+                   energy: bool, dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray
+                   ) -> tuple[float, float, float, float]:
     """(d m_net, d m_supply, dT1, dp1)/dt of one actuator for the valve flows ``fill``, ``exhaust`` [kg/s].
 
-    ``seal`` and ``vent`` are the leak flows out of chamber 1 [kg/s] (``leaking``: the leakage
-    extension is on; off, the arithmetic is the paper model's exactly).
+    ``seal`` and ``vent`` are the leak flows out of the chamber [kg/s] (``leaking``: the leakage
+    extension is on; off, the arithmetic is the paper model's exactly); gas entering across the
+    seal comes at ``seal_temperature`` [K] (Ts from the paper's accumulator, the peer chamber's
+    temperature with two pressures). ``accumulator``: the seal leak goes to chamber 2's
+    accumulator, which then draws that much less from the supply (the air meter nets it).
     """
     gas_constant = dyn[DYN_R]
     ts = gain[GAIN_TS]
     mdot = fill - exhaust
     enthalpy = 0.0
     if leaking:
-        # Gas leaving takes the chamber's enthalpy; gas entering from chamber 2 comes at Ts.
-        enthalpy = (ts if mdot > 0.0 else t1) * mdot - (t1 if seal > 0.0 else ts) * seal - t1 * vent
+        # Gas leaving takes the chamber's enthalpy; gas entering across the seal comes at the
+        # other side's temperature (the accumulator's Ts, or the peer chamber's).
+        enthalpy = (ts if mdot > 0.0 else t1) * mdot - (t1 if seal > 0.0 else seal_temperature) * seal - t1 * vent
         mdot -= seal + vent
     # Chamber 2 is held at ps2 by an accumulator at Ts: it takes ps2 dV2/(R Ts) as it grows,
     # less what leaks in across the seal.
     regulated_flow = -bias[BIAS_PS2] * bias[BIAS_D2] * velocity / (gas_constant * ts)
-    supply = fill + regulated_flow - seal if leaking else fill + regulated_flow
+    supply = fill + regulated_flow - seal if leaking and accumulator else fill + regulated_flow
     if energy:
         heat = bias[BIAS_HA] * (ts - t1)
         if leaking:
@@ -476,6 +485,22 @@ def _chamber_rates(fill: float, exhaust: float, seal: float, vent: float, leakin
         return mdot, supply, t_dot, p_dot
     p_dot = phys.chamber_pressure_rate_polytropic(p1, t1, volume, volume_rate, mdot, dyn[DYN_N], gas_constant)
     return mdot, supply, 0.0, p_dot
+
+
+@njit(cache=True, inline="always")
+def chamber_state(dyn: np.ndarray, act: np.ndarray) -> tuple[float, float]:
+    """(p [Pa], T [K]) of an actuator's chamber from its dynprm row and its act block.
+
+    The kernel's one definition, used for the chamber itself and for its peer across the seal
+    (so both chambers of a coupled seal see the same numbers, bit for bit).
+    """
+    # RK4 stages may probe beyond the physical range: keep the gas law defined.
+    pressure = max(act[act.shape[0] - 1], 1.0)
+    if dyn[DYN_THERMAL] == THERMAL_ENERGY:
+        temperature = max(act[TEMPERATURE], 1.0)
+    else:
+        temperature = phys.polytropic_temperature(pressure, dyn[DYN_P_REF], dyn[DYN_T_REF], dyn[DYN_N])
+    return pressure, temperature
 
 
 @njit(cache=True, inline="always")
@@ -613,7 +638,8 @@ def _valve_positions(command: float, time: float, timestep: float, period: float
 
 def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.ndarray,
                  length: float, velocity: float, duty: float, time: float, timestep: float,
-                 act_dot: np.ndarray, user: np.ndarray, supply_pressure: float) -> None:
+                 act_dot: np.ndarray, user: np.ndarray, supply_pressure: float, peer_pressure: float,
+                 peer_temperature: float) -> None:
     """Write d(act)/dt of one pneumatic actuator into ``act_dot``.
 
     Args:
@@ -629,17 +655,14 @@ def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.nd
         user: Its user row (:func:`pack_user`; shorter than USER_SIZE: no extensions).
         supply_pressure: The pressure upstream of the valve in [Pa] (:func:`member_supply_pressure`:
             ps1, or a shared reservoir's pressure through the joint's regulator).
+        peer_pressure, peer_temperature: The state (p [Pa], T [K], :func:`chamber_state`) of the
+            joint's other chamber across a coupled seal (``USER_SEAL`` not 0); unread otherwise.
     """
     energy = dyn[DYN_THERMAL] == THERMAL_ENERGY
     last = act.shape[0] - 1
-    # RK4 stages may probe beyond the physical range: keep the gas law defined.
-    p1 = max(act[last], 1.0)
+    p1, t1 = chamber_state(dyn, act)
     gamma = dyn[DYN_GAMMA]
     ts = gain[GAIN_TS]
-    if energy:
-        t1 = max(act[TEMPERATURE], 1.0)
-    else:
-        t1 = phys.polytropic_temperature(p1, dyn[DYN_P_REF], dyn[DYN_T_REF], dyn[DYN_N])
     d1 = dyn[DYN_D1]
     v0 = dyn[DYN_V0]
     volume = max(phys.chamber_volume(length, dyn[DYN_LREF], d1, v0), 1e-3 * v0)
@@ -656,11 +679,25 @@ def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.nd
     first = GAIN_VALVE_FIRST
     valve = (gain[first], gain[first + 1], gain[first + 2], gain[first + 3], gain[first + 4], gain[first + 5])
     # Leakage (user row): chamber 1 -> chamber 2's accumulator (seal) and -> atmosphere (vent); the
-    # same in either valve position (it depends on the chamber state only).
+    # same in either valve position (it depends on the chamber states only).
     leaking = extended and user[USER_LEAK] != LEAKAGE_OFF
     seal = vent = 0.0
+    seal_temperature = ts
+    coupling = user[USER_SEAL] if leaking else SEAL_ACCUMULATOR
     if leaking:
-        seal, vent = _leak_flows(user, p1, t1, bias[BIAS_PS2], ts, bias[BIAS_P4], ts, dyn[DYN_R], gas)
+        if coupling == SEAL_ACCUMULATOR:
+            seal, vent = _leak_flows(user, p1, t1, bias[BIAS_PS2], ts, bias[BIAS_P4], ts, dyn[DYN_R], gas)
+        elif coupling == SEAL_FROM_PEER:
+            # Chamber 2 gains what chamber 1's seal passes: the peer's call, argument for argument
+            # (chamber 2 packs chamber 1's seal law and size), negated; chamber 2 has no vent leak.
+            passed, _ = _leak_flows(user, peer_pressure, peer_temperature, p1, t1, bias[BIAS_P4], ts, dyn[DYN_R],
+                                    gas)
+            seal = -passed
+            seal_temperature = peer_temperature
+        else:  # chamber 1 of a two-pressure circuit: into chamber 2's state
+            seal, vent = _leak_flows(user, p1, t1, peer_pressure, peer_temperature, bias[BIAS_P4], ts, dyn[DYN_R],
+                                     gas)
+            seal_temperature = peer_temperature
         block = int(user[USER_LEAK_ACT])
         act_dot[block + SEAL_MASS] = seal
         act_dot[block + VENT_MASS] = vent
@@ -691,8 +728,8 @@ def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.nd
             # The exhaust takes the gas at the supply temperature (the ambient).
             fill, exhaust = _VALVE_FLOWS(gain[GAIN_VALVE], command, position == 0, valve,
                                          supply_pressure, ts, p1, t1, bias[BIAS_P4], ts, gas)
-        rates = _chamber_rates(fill, exhaust, seal, vent, leaking, p1, t1, volume, volume_rate, velocity, energy,
-                               dyn, gain, bias)
+        rates = _chamber_rates(fill, exhaust, seal, vent, leaking, seal_temperature, coupling == SEAL_ACCUMULATOR,
+                               p1, t1, volume, volume_rate, velocity, energy, dyn, gain, bias)
         net += weight * rates[0]
         supply += weight * rates[1]
         t_dot += weight * rates[2]
@@ -712,7 +749,8 @@ def _models_key(models: tuple[type[ValveModel], ...]) -> str:
 def derivatives_kernel(models: tuple[type[ValveModel], ...] | None = None) -> Any:
     """The compiled kernel ``derivatives(dyn, gain, bias, act, length, velocity, duty, time, timestep, ...)``.
 
-    Its last three arguments are ``act_dot``, ``user`` and ``supply_pressure`` (:func:`_derivatives`).
+    Its last five arguments are ``act_dot``, ``user``, ``supply_pressure``, ``peer_pressure`` and
+    ``peer_temperature`` (:func:`_derivatives`).
 
     Args:
         models: The valve models it serves (default: every registered one,
@@ -736,7 +774,7 @@ def series_kernel(models: tuple[type[ValveModel], ...] | None = None) -> Any:
 def actuator_derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.ndarray,
                          length: float, velocity: float, duty: float, time: float,
                          act_dot: np.ndarray, timestep: float = 0.0, user: np.ndarray | None = None,
-                         supply_pressure: float | None = None) -> None:
+                         supply_pressure: float | None = None, peer: tuple[float, float] | None = None) -> None:
     """Write d(act)/dt of one pneumatic actuator into ``act_dot`` (from Python; arguments as ``derivatives_kernel``'s).
 
     Args:
@@ -751,11 +789,14 @@ def actuator_derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, ac
             flows are weighted by the valve's open fraction of it; 0: the valve state at ``time``).
         user: Its user row (:func:`pack_user`); None: no extensions.
         supply_pressure: The pressure upstream of the valve in [Pa] (None: ps1, ``gain[GAIN_PS1]``).
+        peer: (p [Pa], T [K]) of the joint's other chamber across a coupled seal (:func:`chamber_state`;
+            None: none, read only by a user row whose ``USER_SEAL`` couples the seal).
     """
     row = _NO_USER if user is None else user
     ps = float(gain[GAIN_PS1]) if supply_pressure is None else supply_pressure
+    peer_pressure, peer_temperature = (math.nan, math.nan) if peer is None else peer
     derivatives_kernel(ValveModel.registered())(dyn, gain, bias, act, length, velocity, duty, time, timestep,
-                                                act_dot, row, ps)
+                                                act_dot, row, ps, peer_pressure, peer_temperature)
 
 
 _NO_USER = np.zeros(0)
@@ -827,7 +868,8 @@ def member_draw(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, user: np.nd
         act_dot: Its act_dot block, evaluated in this pass.
     """
     accumulator = -bias[BIAS_PS2] * bias[BIAS_D2] * velocity / (dyn[DYN_R] * gain[GAIN_TS])
-    if user[USER_LEAK] != LEAKAGE_OFF:
+    # A seal leak into (or from) the other chamber's state passes no accumulator (two pressures: D2 = 0).
+    if user[USER_LEAK] != LEAKAGE_OFF and user[USER_SEAL] == SEAL_ACCUMULATOR:
         accumulator -= act_dot[int(user[USER_LEAK_ACT]) + SEAL_MASS]
     drawn: float = act_dot[SUPPLY_MASS] - min(accumulator, 0.0)
     return drawn
@@ -983,11 +1025,20 @@ def _build_native(models: tuple[type[ValveModel], ...]) -> tuple[Any, Any, Any]:
         gain = _row(m, m_gain, i, 10)
         user = _user_row(m, m_user, m_nuser, i)
         supply_pressure = gain[GAIN_PS1]
-        if user.shape[0] >= USER_SIZE and user[USER_TAG] == USER_LAYOUT and user[USER_SUPPLY] == SUPPLY_MEMBER:
-            supply_pressure = min(supply_pressure, _scalar(d, d_act, int(user[USER_SUPPLY_ACT])))
+        peer_pressure = peer_temperature = math.nan
+        if user.shape[0] >= USER_SIZE and user[USER_TAG] == USER_LAYOUT:
+            if user[USER_SUPPLY] == SUPPLY_MEMBER:
+                supply_pressure = min(supply_pressure, _scalar(d, d_act, int(user[USER_SUPPLY_ACT])))
+            if user[USER_SEAL] != SEAL_ACCUMULATOR and user[USER_LEAK] != LEAKAGE_OFF:
+                peer = int(user[USER_SEAL_PEER])
+                start = _load_i32(_load_i64(m + m_actadr) + 4 * peer)
+                count = _load_i32(_load_i64(m + m_actnum) + 4 * peer)
+                peer_pressure, peer_temperature = chamber_state(
+                    _row(m, m_dyn, peer, 10), carray(_f64_pointer(_load_i64(d + d_act) + 8 * start), (count,)))
         _DERIVATIVES(dyn, gain, _row(m, m_bias, i, 10), act,
                      _scalar(d, d_length, i), _scalar(d, d_velocity, i),
-                     _scalar(d, d_ctrl, i), time, timestep, act_dot, user, supply_pressure)
+                     _scalar(d, d_ctrl, i), time, timestep, act_dot, user, supply_pressure, peer_pressure,
+                     peer_temperature)
         return 0.0
 
     @cfunc(signature, cache=True)
@@ -1037,10 +1088,16 @@ def _python_callbacks() -> tuple[Any, Any, Any]:
             return 0.0
         act_dot = np.zeros(num)
         user = m.actuator_user[i].copy()
+        peer = None
+        if (user.shape[0] >= USER_SIZE and user[USER_TAG] == USER_LAYOUT and user[USER_SEAL] != SEAL_ACCUMULATOR
+                and user[USER_LEAK] != LEAKAGE_OFF):
+            k = int(user[USER_SEAL_PEER])
+            start, count = m.actuator_actadr[k], m.actuator_actnum[k]
+            peer = chamber_state(m.actuator_dynprm[k], d.act[start:start + count].copy())
         actuator_derivatives(m.actuator_dynprm[i], m.actuator_gainprm[i], m.actuator_biasprm[i],
                              d.act[adr:adr + num].copy(), d.actuator_length[i],
                              d.actuator_velocity[i], d.ctrl[i], d.time, act_dot, m.opt.timestep, user,
-                             float(member_supply_pressure(m.actuator_gainprm[i], user, d.act)))
+                             float(member_supply_pressure(m.actuator_gainprm[i], user, d.act)), peer)
         d.act_dot[adr:adr + num] = act_dot
         return 0.0
 

@@ -620,17 +620,10 @@ class ActuatorParameters:
                 raise ParameterError(f"{owner}.tube.length = {self.tube.length!r} m: its transport delay "
                                      f"{self.tube_delay:.3g} s added to the valve's dead times: {error}") from None
         if self.circuit.two_pressures:
-            if self.supply:
-                raise ParameterError(f"{owner}.supply = {self.supply!r}: must be '' (a fixed supply) with circuit "
-                                     f"{self.circuit.kind!r}; shared supplies feed the paper's circuit only")
             if self.valve_dynamics.active:
                 raise ParameterError(f"{owner}.valve_dynamics: must be the instant valve (all zero) with circuit "
                                      f"{self.circuit.kind!r}; valve dynamics are modelled on the paper's 3-way valve")
-            # Both act on chamber 2 as an accumulator at ps2; with chamber 2 a state they would
-            # need a coupling between the two chambers' actuators that is not modelled.
-            if self.leakage.seal > 0.0:
-                raise ParameterError(f"{owner}.leakage.seal = {self.leakage.seal!r}: must be 0 with circuit "
-                                     f"{self.circuit.kind!r} (the seal leak into a chamber-2 state is not modelled)")
+            # It reads chamber 2 as an accumulator at ps2 (chamber 1's friction does not see p2).
             if self.friction.regulated_pressure_coefficient > 0.0:
                 raise ParameterError(f"{owner}.friction.regulated_pressure_coefficient = "
                                      f"{self.friction.regulated_pressure_coefficient!r}: must be 0 with circuit "
@@ -699,8 +692,10 @@ class ActuatorParameters:
             reference_position: Joint position where chamber 2 holds only its dead volume, in
                 [m] or [rad] (the circuit's, or the range end the loader resolves).
 
-        It has chamber 2's displacement, dead volume and valve, no regulated chamber, and no
-        friction or leakage (the joint's friction acts once, through chamber 1's actuator).
+        It has chamber 2's displacement, dead volume and valve, no regulated chamber, no friction
+        (the joint's friction acts once, through chamber 1's actuator) and no vent leak; a seal
+        leak (``leakage.seal`` > 0) gives it the same seal law and size, so it receives what
+        chamber 1's seal passes (the loader couples the two actuators, docs/physics.md, "Leakage").
         """
         circuit = self.circuit
         if self.regulated_displacement <= 0.0:
@@ -711,7 +706,8 @@ class ActuatorParameters:
             self, joint=self.joint + activation.CHAMBER2_SUFFIX, controlled_displacement=self.regulated_displacement,
             regulated_displacement=0.0, dead_volume=circuit.dead_volume or self.dead_volume,
             reference_position=reference_position, valve=self.chamber2_valve, coulomb_friction=0.0,
-            stiction_friction=0.0, leakage=Leakage(), friction=Friction())
+            stiction_friction=0.0, leakage=Leakage(law=self.leakage.law, seal=self.leakage.seal),
+            friction=Friction())
 
     def chamber_volume(self, position: Any, gear: float = 1.0) -> Any:
         """Chamber-1 volume V1 = V0 + D1 gear (q - q_ref) in [m^3] (the one definition of the gear convention).

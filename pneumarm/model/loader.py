@@ -454,6 +454,8 @@ def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters
                                               second.supply_temperature)
             model.actuator_dynprm[aid2], model.actuator_gainprm[aid2], model.actuator_biasprm[aid2] = dyn, gain, bias
             model.actuator_user[aid2, :activation.USER_SIZE] = pack_user(second)
+            if params.leakage.seal > 0.0:
+                _couple_seal(model, aid, aid2)
             second_ids[joint] = aid2
         rows.append((aid, jid, joint))
     rows.sort()
@@ -483,6 +485,18 @@ def _configure(name: str, folder: Path, parameters: dict[str, ActuatorParameters
         chamber2_mass_addresses=np.where(aids2 >= 0, start2 + activation.SUPPLY_MASS, -1).astype(np.int64))
 
 
+def _couple_seal(model: mujoco.MjModel, chamber1: int, chamber2: int) -> None:
+    """Point the seal leak of chamber-1 actuator ``chamber1`` at chamber-2 actuator ``chamber2``'s state, and back.
+
+    Each reads the other's state through the other's actuator index (docs/physics.md, "Leakage").
+    """
+    user = model.actuator_user
+    user[chamber1, activation.USER_SEAL] = activation.SEAL_TO_PEER
+    user[chamber1, activation.USER_SEAL_PEER] = chamber2
+    user[chamber2, activation.USER_SEAL] = activation.SEAL_FROM_PEER
+    user[chamber2, activation.USER_SEAL_PEER] = chamber1
+
+
 def _configure_reservoirs(model: mujoco.MjModel, parameters: dict[str, ActuatorParameters],
                           supplies: dict[str, Supply]) -> tuple[dict[str, int], dict[str, int]]:
     """Pack each reservoir's parameters and point its members' user rows at its pressure.
@@ -497,7 +511,10 @@ def _configure_reservoirs(model: mujoco.MjModel, parameters: dict[str, ActuatorP
         first = parameters[members[0]]
         model.actuator_dynprm[rid] = pack_supply(supplies[name], first.gas_constant, first.supply_temperature)
         adr = int(model.actuator_actadr[rid])
-        for joint in members:
+        # A two-pressure member's chamber-2 valve draws from the reservoir too.
+        chambers = [*members, *(j + activation.CHAMBER2_SUFFIX for j in members
+                                if parameters[j].circuit.two_pressures)]
+        for joint in chambers:
             aid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, joint)
             if aid > rid:  # the reservoir sums act_dot of the actuators evaluated before it
                 raise ParameterError(f"supplies.{name}: actuator {joint!r} comes after the reservoir")

@@ -204,12 +204,17 @@ def reservoir_rate(supply: Supply, members: list[ActuatorParameters]) -> float:
     falls with p_r at c / sqrt(T) (its largest slope; a subsonic fill's falls as the chamber
     pressure approaches, the slope then is the chamber's, bounded by the chamber check). So
     lambda = R T / V (q_max / band + sum c / sqrt(T)), bounded by LINEAR_LIMIT like a chamber.
+    A member whose circuit gives chamber 2 a pressure of its own fills both chambers from the
+    reservoir: its chamber-2 valve's fill port (``chamber2_valve``: the circuit's, else chamber 1's
+    model; ``four_22``'s fill 2/2 valve of chamber 2) counts too.
     """
     if not members:
         return 0.0
     first = members[0]
     gas_constant, temperature = first.gas_constant, first.supply_temperature
-    fills = sum(p.valve.choked_flow_constant("fill", p.heat_capacity_ratio, p.gas_constant) for p in members)
+    ports = [(valve, p) for p in members for valve in ((p.valve, p.chamber2_valve) if p.circuit.two_pressures
+                                                        else (p.valve,))]
+    fills = sum(valve.choked_flow_constant("fill", p.heat_capacity_ratio, p.gas_constant) for valve, p in ports)
     return (gas_constant * temperature / supply.volume
             * (supply.flow_limit / supply.band + fills / math.sqrt(temperature)))
 
@@ -295,7 +300,8 @@ def check_timestep(pneumatic: PneumaticJoints, model: mujoco.MjModel, timestep: 
             raise ParameterError(
                 f"timestep = {timestep:g} s: too large for the reservoir of supply {name!r} with integrator "
                 f"{integrator!r}: volume = {supply.volume:g} m^3, flow_limit = {supply.flow_limit:g} kg/s, band = "
-                f"{supply.band:g} Pa and the fill ports of its {len(members)} members give a time constant of "
+                f"{supply.band:g} Pa and the fill ports of its {len(members)} members (both chambers' valves of a "
+                f"two-pressure circuit) give a time constant of "
                 f"{1.0 / rate:.3g} s; the largest stable timestep is {largest:.3g} s; or raise volume or band "
                 f"(docs/physics.md, 'A shared supply')")
 

@@ -109,10 +109,10 @@ COMPANIONS = {field: "friction.law=stribeck" for field in
               ("friction.viscous", "friction.pressure_coefficient", "friction.regulated_pressure_coefficient")}
 # The proportional spool's overlap and leakage act with circuit.kind = "proportional_53".
 COMPANIONS.update({field: "circuit.kind=proportional_53" for field in ("circuit.overlap", "circuit.leakage")})
-# On a circuit with a chamber-2 state (mm2_arm_hold's closed centres) these are refused: the seal
-# leak and the friction's regulated-pressure term read a regulated chamber 2, valve dynamics and
-# shared supplies and tubes are modelled on the paper's 3-way valve (ActuatorParameters' checks).
-PAPER_ONLY = ("leakage.seal", "friction.regulated_pressure_coefficient", "supply", "tube.length", "valve_dynamics.")
+# On a circuit with a chamber-2 state (mm2_arm_hold's closed centres) these are refused: the
+# friction's regulated-pressure term reads a regulated chamber 2, valve dynamics and tubes are
+# modelled on the paper's 3-way valve (ActuatorParameters' checks).
+PAPER_ONLY = ("friction.regulated_pressure_coefficient", "tube.length", "valve_dynamics.")
 
 
 @pytest.mark.parametrize(("name", "key"), ALL_KEYS, ids=[f"{n}:{k}" for n, k in ALL_KEYS])
