@@ -860,7 +860,9 @@ def member_draw(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, user: np.nd
     The air meter (``act_dot[SUPPLY_MASS]``) nets chamber 2's accumulator exchange,
     -ps2 D2 v / (R Ts) less the seal leak it receives; when that is negative (chamber 2 is being
     compressed) the accumulator's relieving regulator vents the surplus to atmosphere instead of
-    pushing it back into the line, so the reservoir sees only the positive part.
+    pushing it back into the line, so the reservoir sees only the positive part. Either chamber
+    actuator of a two-pressure circuit packs D2 = 0 and its seal leak goes to the other chamber
+    (``USER_SEAL``), not to an accumulator: its draw is its meter, its valve's fill.
 
     Args:
         dyn, gain, bias, user: The member's parameter and user rows.

@@ -14,6 +14,8 @@ pressure regulator downstream of the reservoir (it passes the reservoir's pressu
 falls below ps1). A member draws its air meter (``SUPPLY_MASS``: the valve's fill flow plus
 chamber 2's accumulator exchange) less the part of the accumulator exchange that is negative,
 which a relieving regulator vents to atmosphere (:func:`pneumarm.actuator.bridge.member_draw`).
+A joint whose circuit gives chamber 2 a pressure of its own has no accumulator: both chamber
+actuators are members, each drawing its valve's fill.
 """
 
 from __future__ import annotations

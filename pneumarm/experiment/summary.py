@@ -90,8 +90,9 @@ def supply_report(rec: Recording, model: PneumaticModel, supply_air: dict[str, d
     reservoir pressure's ``min_pressure_Pa`` over the recorded samples and its time
     ``min_pressure_t_s``, ``sag_Pa`` = set point - minimum, the air ``delivered_kg`` by its
     regulator and ``drawn_kg`` by its members (``supply_air``), and ``members_air_kg``, the sum
-    of the members' air meters (``air``; less than drawn by what their chamber-2 accumulators
-    relieved to atmosphere).
+    of the members' air meters (``air``, both chambers' of a two-pressure joint; less than drawn
+    by what the paper circuit's chamber-2 accumulators relieved to atmosphere, equal for joints
+    whose chamber 2 has a pressure of its own: they have no accumulator).
     """
     out: dict[str, dict[str, Any]] = {}
     for name in model.reservoirs:
