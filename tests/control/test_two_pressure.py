@@ -111,3 +111,28 @@ def test_the_arm_on_closed_centres_holds_pick_and_place_with_far_fewer_switches(
     assert switches["held"] <= 3000 and switches["held"] * 10 < switches["paper"], switches
     assert held.summary["air_consumed_total_kg"] * 5 < paper.summary["air_consumed_total_kg"]
     assert held.summary["valves"]["wrist_roll"]["spool"]["switches"] == 0  # it only holds: never switches
+
+
+@pytest.mark.parametrize("kind", ["closed_center_53", "two_3way"])
+def test_the_two_pressure_controllers_run_on_a_sagging_shared_supply_with_a_seal_leak(
+        single_axis: PneumaticModel, kind: str) -> None:
+    """Both chambers' valves on a small reservoir and a seal leak between the chambers: the step still settles.
+
+    Measurement.supply is min(ps1, p_r), the pressure feeding both valves of the joint.
+    """
+    from pneumarm.actuator.parameters import Leakage
+    from pneumarm.actuator.supply import Supply
+
+    params = dataclasses.replace(single_axis.parameters["extend"], circuit=Circuit(kind=kind), supply="line",
+                                 leakage=Leakage(seal=1e-11, atmosphere=3e-13))
+    model = single_axis.with_changes(parameters={"extend": params},
+                                     supplies={"line": Supply(volume=3e-5, set_pressure=400e3, flow_limit=3e-4)})
+    controller = HoldController(hold_band=5e-4, release_band=1e-3) if kind == "closed_center_53" \
+        else TwoPressureCascadeController()
+    with Simulator(model, controller) as sim:  # type: ignore[arg-type]
+        rec = sim.run(2.0, step, compiled=False)
+        assert rec.status == "ok", rec.failure
+        reservoir = rec.signal("supply", "extend")  # the recorded p_r
+        assert np.min(reservoir) < params.supply_pressure  # the line sagged below ps1 and fed both valves
+        assert np.all(sim.measurement.supply <= params.supply_pressure)
+        assert abs(rec.signal("position", "extend")[-1] - 0.15) < 1e-3
