@@ -678,8 +678,9 @@ def _derivatives(dyn: np.ndarray, gain: np.ndarray, bias: np.ndarray, act: np.nd
     # A tuple of the VALVE_SLOTS (6) slots, not a slice: no reference counting per call.
     first = GAIN_VALVE_FIRST
     valve = (gain[first], gain[first + 1], gain[first + 2], gain[first + 3], gain[first + 4], gain[first + 5])
-    # Leakage (user row): chamber 1 -> chamber 2's accumulator (seal) and -> atmosphere (vent); the
-    # same in either valve position (it depends on the chamber states only).
+    # Leakage (user row): chamber 1 -> chamber 2 (seal: its accumulator, or its state when the user
+    # row couples the two chamber actuators) and -> atmosphere (vent); the same in either valve
+    # position (it depends on the chamber states only).
     leaking = extended and user[USER_LEAK] != LEAKAGE_OFF
     seal = vent = 0.0
     seal_temperature = ts
