@@ -144,7 +144,7 @@ def test_the_seal_carries_chamber_1s_enthalpy_into_chamber_2(tmp_path) -> None:
     assert v2 * d.act_dot[model.chamber2_pressure_addresses[0]] == pytest.approx(g * r * t1 * seal, rel=1e-12)
 
 
-@pytest.mark.parametrize("kind", ["closed_center_53", "two_3way"])
+@pytest.mark.parametrize("kind", ["closed_center_53", "two_3way", "four_22", "proportional_53"])
 def test_python_callbacks_couple_the_seal_as_the_native_ones(single_axis: PneumaticModel, kind: str) -> None:
     model = sealed(single_axis, kind, Leakage(seal=SEAL, atmosphere=SEAL))
     states = []
