@@ -7,10 +7,12 @@ import dataclasses
 import numpy as np
 import pytest
 from test_circuits import RandomCommands, chamber_masses
+from test_seal_between_chambers import SEAL
+from test_supply_circuits import PHASES, SMALL, on_line, step_open_loop
 from test_valve_dynamics import TYPICAL
 
 from pneumarm.actuator import activation
-from pneumarm.actuator.parameters import ActuatorParameters, Circuit, ValveDynamics
+from pneumarm.actuator.parameters import ActuatorParameters, Circuit, Leakage, ValveDynamics
 from pneumarm.errors import ParameterError
 from pneumarm.model.loader import PneumaticModel
 from pneumarm.simulation.simulator import Simulator
@@ -140,3 +142,32 @@ def test_each_chamber_balances_its_mass_with_valve_dynamics(single_axis: Pneumat
     for r_coarse, r_fine in zip(coarse, fine, strict=True):
         assert r_coarse <= 1e-2
         assert r_fine <= r_coarse / 2 * 1.05
+
+
+def test_slow_spools_a_seal_leak_and_a_shared_reservoir_together_balance_every_mass(
+        single_axis: PneumaticModel) -> None:
+    """closed_center_53 with every feature of its joint on: the reservoir's balance to 1e-6, its draw the
+    two meters, the seal's two integrals exact negatives and the spool one spool seen from both sides."""
+    model = on_line(single_axis, "closed_center_53", SMALL, valve_dynamics=TYPICAL,
+                    leakage=Leakage(law="laminar", seal=SEAL))
+    d, history = step_open_loop(model, PHASES["closed_center_53"])
+    params, supply = model.parameters["extend"], model.supplies["line"]
+    adr = model.reservoirs["line"]
+    meter1, meter2 = int(model.mass_addresses[0]), int(model.chamber2_mass_addresses[0])
+    drawn = float(d.act[adr + activation.RESERVOIR_DRAWN])
+    delivered = float(d.act[adr + activation.RESERVOIR_DELIVERED])
+    stored = supply.volume / (params.gas_constant * params.supply_temperature)
+    change = stored * (float(d.act[adr + activation.RESERVOIR_PRESSURE]) - supply.set_pressure)
+    assert d.act[meter1] > 1e-5 and d.act[meter2] > 1e-5 and delivered > 0.0
+    assert drawn == pytest.approx(float(d.act[meter1] + d.act[meter2]), rel=1e-9)
+    assert change == pytest.approx(delivered - drawn, rel=1e-6)
+    first, second = spool_blocks(model)
+    openings = np.array([(a[first], a[second]) for a in history])
+    assert np.array_equal(openings[:, 1], -openings[:, 0]) and openings[:, 0].max() == 1.0
+    assert openings[:, 0].min() == -1.0
+    seal1 = model.mass_addresses[0] - activation.SUPPLY_MASS + activation.leakage_slot(params.thermal_model)
+    chamber2 = model.chamber2_parameters["extend"]
+    seal2 = (int(model.chamber2_pressure_addresses[0]) - (chamber2.activation_size - 1)
+             + activation.leakage_slot(chamber2.thermal_model))
+    assert d.act[seal1 + activation.SEAL_MASS] != 0.0
+    assert d.act[seal2 + activation.SEAL_MASS] == -d.act[seal1 + activation.SEAL_MASS]
