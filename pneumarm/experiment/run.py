@@ -190,6 +190,8 @@ def _capable(model: PneumaticModel, motion: Motion, start: dict[str, float], sca
 
 
 _LOG = logging.getLogger("pneumarm.experiment.run")
+_WARNED: set[str] = set()
+"""The pre-flight warnings this process has logged (a study's worker logs each once)."""
 _progress = ProgressReport(_LOG)  # a bar on a terminal, else a log line every 10 %
 
 
@@ -276,7 +278,9 @@ def run_motion(motion: str | Path | Motion, out: str | Path | RunFolder | None =
                        integrator=settings.integrator, sensors=settings.sensors, native=settings.native,
                        pressure_tolerance=settings.pressure_tolerance) as sim:
             for note in sim.warnings:  # the constraints a large step softens (before any step)
-                _LOG.warning("warning: %s", note)
+                # Once per process: a study's cases share their model, and each summary keeps its own.
+                _LOG.log(logging.DEBUG if note in _WARNED else logging.WARNING, "warning: %s", note)
+                _WARNED.add(note)
             # One control period first, so that compiling (or loading) the loop's kernels is not
             # counted in the timed run; the reset below starts the real run from the keyframe.
             sim.run(settings.control_period)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import re
 from pathlib import Path
@@ -16,8 +17,10 @@ from pneumarm_controllers import PwmCascadeController
 
 from pneumarm.cli import main
 from pneumarm.errors import ParameterError, SimulationError
+from pneumarm.experiment import run as run_module
 from pneumarm.model.loader import PneumaticModel, available_models, load_model, replace_parameter
 from pneumarm.model.preflight import raised_time_constants, stiffness_limit, stroke_volume_range
+from pneumarm.motion.script import Motion, hold
 from pneumarm.simulation.simulator import INTEGRATORS, Simulator
 
 # The bad inputs of this part of the "honest runs" list, each with the message it must give.
@@ -269,3 +272,18 @@ def test_a_larger_step_names_the_constraints_mujoco_softens() -> None:
 def test_the_simulator_reports_the_softened_constraints() -> None:
     with Simulator(load_model("mm2_arm"), PwmCascadeController(), timestep=1e-3) as sim:
         assert len(sim.warnings) == 2 and "friction loss" in sim.warnings[0]
+
+
+def test_a_process_logs_each_softened_constraint_once(caplog: pytest.LogCaptureFixture,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    """A study's cases share their model: the warning line comes once per process, every summary keeps it."""
+    monkeypatch.setattr(run_module, "_WARNED", set())  # as a fresh process
+    motion = Motion(model="mm2_arm", steps=(hold(0.05),))
+    results = []
+    with caplog.at_level(logging.DEBUG, logger="pneumarm.experiment.run"):
+        for _ in range(2):
+            results.append(run_module.run_motion(motion, None, settings=run_module.RunSettings(timestep=1e-3),
+                                                 progress=None))
+    notes = [r for r in caplog.records if "MuJoCo raises the solref" in r.getMessage()]
+    assert [r.levelno for r in notes] == [logging.WARNING] * 2 + [logging.DEBUG] * 2  # two constraints
+    assert all(len(result.warnings) == 2 for result in results)
