@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import shutil
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -75,25 +76,51 @@ def test_a_two_pressure_circuit_adds_chamber_2_on_the_opposite_gear(single_axis:
     assert single_axis.model.nu == 1 and single_axis.circuits == ("paper",)
 
 
-@pytest.mark.parametrize("kind", TWO_PRESSURE)
-def test_each_circuit_balances_the_mass_of_each_chamber(single_axis: PneumaticModel, kind: str) -> None:
-    """Random commands on both chambers for 0.5 s: each chamber's mass change is its counted net flow."""
-    model = with_circuit(single_axis, kind, coulomb_friction=0.0, stiction_friction=0.0)
-    with Simulator(model, RandomCommands(seed=7), integrator="rk4", timestep=2.5e-5) as sim:
+@dataclasses.dataclass(frozen=True)
+class Exchange:
+    """0.5 s of seeded random commands from x = 0.1 m (:func:`random_exchange`)."""
+
+    start: tuple[float, float]
+    """Chamber 1's and chamber 2's mass p V/(R T) at the start [kg]."""
+    changes: tuple[float, float]
+    """Their mass changes [kg]."""
+    nets: tuple[float, float]
+    """Their integrated net flows [kg]."""
+    travel: float
+    """How far the piston ended from where it started [m]."""
+    air: float
+    """The joint's air consumed [kg]."""
+    meters: tuple[float, float]
+    """The two chambers' air meters [kg]."""
+
+
+def random_exchange(model: PneumaticModel, **simulator: Any) -> Exchange:
+    """Run 0.5 s of seeded random commands on the joint of ``model`` (``simulator``: Simulator options)."""
+    with Simulator(model, RandomCommands(seed=7), **simulator) as sim:
         sim.reset({"extend": 0.1})
         m1, m2 = chamber_masses(model, sim)
         sim.run(0.5, record=False)
         n1, n2 = chamber_masses(model, sim)
         act = sim.data.act
-        net1 = act[model.mass_addresses[0] - activation.SUPPLY_MASS + activation.NET_MASS]
-        net2 = act[model.chamber2_mass_addresses[0] - activation.SUPPLY_MASS + activation.NET_MASS]
-        assert abs(sim.data.qpos[0] - 0.1) > 1e-3  # the piston moved
-        for change, net in ((n1 - m1, net1), (n2 - m2, net2)):
-            assert abs(change) > 1e-2 * min(m1, m2)  # a real exchange of air
-            assert abs(net - change) <= 1e-6 * abs(change)
-        # The joint's air is what both chambers drew from the supply.
-        assert sim.air_consumed()[0] == act[model.mass_addresses[0]] + act[model.chamber2_mass_addresses[0]]
-        assert sim.air_consumed()[0] > 0.0
+        return Exchange(start=(m1, m2), changes=(n1 - m1, n2 - m2), travel=abs(float(sim.data.qpos[0]) - 0.1),
+                        nets=(float(act[model.mass_addresses[0] - activation.SUPPLY_MASS + activation.NET_MASS]),
+                              float(act[model.chamber2_mass_addresses[0] - activation.SUPPLY_MASS
+                                        + activation.NET_MASS])),
+                        air=float(sim.air_consumed()[0]),
+                        meters=(float(act[model.mass_addresses[0]]), float(act[model.chamber2_mass_addresses[0]])))
+
+
+@pytest.mark.parametrize("kind", TWO_PRESSURE)
+def test_each_circuit_balances_the_mass_of_each_chamber(single_axis: PneumaticModel, kind: str) -> None:
+    """Random commands on both chambers for 0.5 s: each chamber's mass change is its counted net flow."""
+    model = with_circuit(single_axis, kind, coulomb_friction=0.0, stiction_friction=0.0)
+    run = random_exchange(model, integrator="rk4", timestep=2.5e-5)
+    assert run.travel > 1e-3  # the piston moved
+    for change, net in zip(run.changes, run.nets, strict=True):
+        assert abs(change) > 1e-2 * min(run.start)  # a real exchange of air
+        assert abs(net - change) <= 1e-6 * abs(change)
+    # The joint's air is what both chambers drew from the supply.
+    assert run.air == run.meters[0] + run.meters[1] and run.air > 0.0
 
 
 @pytest.mark.parametrize("kind", ["closed_center_53", "four_22", "proportional_53"])

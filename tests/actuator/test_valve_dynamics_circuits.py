@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from test_circuits import RandomCommands, chamber_masses
+from test_circuits import RandomCommands, chamber_masses, random_exchange
 from test_seal_between_chambers import SEAL
 from test_supply_circuits import PHASES, SMALL, on_line, step_open_loop
 from test_valve_dynamics import TYPICAL
@@ -120,17 +120,10 @@ def test_an_instant_spool_is_the_instant_valve(single_axis: PneumaticModel, kind
         np.testing.assert_array_equal(a, b)
 
 
-def mass_residuals(model: PneumaticModel, timestep: float) -> tuple[float, float]:
+def mass_residuals(model: PneumaticModel, timestep: float) -> tuple[float, ...]:
     """Relative mismatch of each chamber's mass change p V/(R T) and its integrated net flow after 0.5 s."""
-    with Simulator(model, RandomCommands(seed=7), timestep=timestep) as sim:
-        sim.reset({"extend": 0.1})
-        m1, m2 = chamber_masses(model, sim)
-        sim.run(0.5, record=False)
-        n1, n2 = chamber_masses(model, sim)
-        act = sim.data.act
-        net1 = act[model.mass_addresses[0] - activation.SUPPLY_MASS + activation.NET_MASS]
-        net2 = act[model.chamber2_mass_addresses[0] - activation.SUPPLY_MASS + activation.NET_MASS]
-    return abs(net1 - (n1 - m1)) / abs(n1 - m1), abs(net2 - (n2 - m2)) / abs(n2 - m2)
+    run = random_exchange(model, timestep=timestep)
+    return tuple(abs(net - change) / abs(change) for net, change in zip(run.nets, run.changes, strict=True))
 
 
 @pytest.mark.parametrize("kind", ["two_3way", "closed_center_53"])
