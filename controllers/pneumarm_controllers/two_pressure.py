@@ -35,11 +35,12 @@ electro-pneumatic positioning system", Mechatronics 22(1), 2012, reduced to a de
 open time through valves with known dead times and travel, as the paper cascade's option does
 (:mod:`pneumarm_controllers.pwm_cascade`, docs/physics.md "Valve dynamics"): at each carrier
 start the command's open time |u| T_c becomes the pulse that delivers it, with the remainder
-carried to the next period. A closed-centre spool's command is signed: the compensation acts on
-|u| and keeps the side sgn(u) for the period; a command on the other side drops the time carried
-for the old one (it was owed to the other port). A holding joint's valves close at once and
-carry nothing. Circuits with valve dynamics: ``paper``, ``two_3way`` (each chamber's 3-way
-valve compensated on its own) and ``closed_center_53``.
+carried to the next period. A closed-centre spool's command, and each chamber's command of a
+``four_22`` valve pair, is signed: the compensation acts on |u| and keeps the side sgn(u) for the
+period; a command on the other side drops the time carried for the old one (it was owed to the
+other port). A holding joint's valves close at once and carry nothing. Circuits with valve
+dynamics: ``paper``, ``two_3way`` and ``four_22`` (each chamber's valves compensated on their
+own) and ``closed_center_53``.
 """
 
 from __future__ import annotations
@@ -56,8 +57,10 @@ from pneumarm_controllers.pwm_cascade import COMP_ON, COMP_PERIOD, _compensate_d
 __all__ = ["HoldController", "TwoPressureCascadeController"]
 
 _CLOSING = ("closed_center_53", "four_22", "proportional_53")
-_SIGNED = ("closed_center_53",)
-"""Circuits whose compensated command is signed (one spool, a side per period)."""
+_SIGNED = ("closed_center_53", "four_22")
+"""Circuits whose compensated commands are signed (a fill or a vent side per period)."""
+_PER_CHAMBER = ("two_3way", "four_22")
+"""Circuits whose chamber 2 has valves of its own (the second command column)."""
 _CARRIER_GUARD = 1e-6
 """Fraction of a carrier period within which a control instant counts as its start (the cascade's)."""
 
@@ -120,17 +123,17 @@ class TwoPressureCascadeController:
         self.error = np.zeros(len(plant.joints))  # the last pressure-difference error e_p [Pa]
         self.bias = measurement.bias_force.copy()
         n = len(plant.joints)
-        # One table per command column: chamber 1's valve (or the spool), chamber 2's 3-way valve.
+        # One table per command column: chamber 1's valves (or the spool), chamber 2's own valves.
         self.dead_times = np.zeros((2, 9, n))
         if self.dead_time_compensation:
             self.dead_times[0] = dead_time_table(prm)
-            if "two_3way" in self.circuits:
-                self.dead_times[1] = dead_time_table(prm)
+            if any(c in _PER_CHAMBER for c in self.circuits):
+                self.dead_times[1] = self.dead_times[0]
                 for j, circuit in enumerate(self.circuits):
-                    if circuit != "two_3way":
+                    if circuit not in _PER_CHAMBER:
                         self.dead_times[1, COMP_ON, j] = 0.0
         self.carry, self.held, self.run_length = np.zeros((2, n)), np.zeros((2, n)), np.zeros((2, n))
-        self.side = np.ones(n)  # the closed-centre spool's side of this period
+        self.side = np.ones((2, n))  # each signed command's side of this period, by column
         self._column = np.zeros(n)
 
     def _signed(self, j: int, reference: Reference, m: Measurement, bias: float) -> tuple[float, float]:
@@ -169,20 +172,20 @@ class TwoPressureCascadeController:
             table = self.dead_times[column]
             if not table[COMP_ON].any():
                 continue
-            signed = np.array([column == 0 and c in _SIGNED for c in self.circuits])
+            signed = np.array([c in _SIGNED for c in self.circuits])
             values = command[:, column]
             for j in np.flatnonzero(signed & (table[COMP_ON] > 0.0)):
                 phase = time / table[COMP_PERIOD, j]
                 if abs(phase - np.floor(phase + 0.5)) <= _CARRIER_GUARD and values[j] != 0.0:
                     side = 1.0 if values[j] > 0.0 else -1.0
-                    if side != self.side[j]:  # owed to the other port
+                    if side != self.side[column, j]:  # owed to the other port
                         self.carry[column, j] = 0.0
-                        self.side[j] = side
+                        self.side[column, j] = side
             self._column[:] = np.where(signed, np.abs(values), values)
             _compensate_dead_time(time, self._column, table, self.carry[column], self.held[column],
                                   self.run_length[column])
             on = table[COMP_ON] > 0.0
-            command[on, column] = np.where(signed, self.side * self._column, self._column)[on]
+            command[on, column] = np.where(signed, self.side[column] * self._column, self._column)[on]
 
     def _release(self, j: int) -> None:
         """Close joint ``j``'s compensated valves now, owing nothing."""

@@ -406,11 +406,12 @@ RESTS_CLOSED = ("closed_center_53", "four_22", "proportional_53")
 """Circuits whose valves close every port of a chamber while their PWM is off (a closed centre)."""
 TIED_CIRCUITS = ("closed_center_53", "proportional_53")
 """Circuits with one spool on both chambers: chamber 2's command is the negative of chamber 1's."""
-SPOOL_DYNAMICS_CIRCUITS = ("paper", "two_3way", "closed_center_53")
+SPOOL_DYNAMICS_CIRCUITS = ("paper", "two_3way", "closed_center_53", "four_22")
 """Circuits whose valves' dead times and travel are modelled: 3-way valves (a 2-position spool
-that exhausts at rest) and the closed-centre 5/3 (a spring-centred 3-position spool per chamber
-port). ``four_22`` (a fill and a vent valve per chamber, each with its own dynamics) and
-``proportional_53`` (its own spool lag) are not."""
+that exhausts at rest), the closed-centre 5/3 (a spring-centred 3-position spool per chamber
+port) and ``four_22`` (each chamber's fill and vent valve pair as one such 3-position element:
+the vent valve opens only once the fill valve has closed, docs/physics.md "Valve dynamics").
+``proportional_53`` (its own spool lag) is not."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -627,8 +628,9 @@ class ActuatorParameters:
         if self.circuit.two_pressures:
             if self.valve_dynamics.active and self.circuit.kind not in SPOOL_DYNAMICS_CIRCUITS:
                 raise ParameterError(f"{owner}.valve_dynamics: must be the instant valve (all zero) with circuit "
-                                     f"{self.circuit.kind!r}; valve dynamics are modelled on 3-way valves "
-                                     f"and the closed-centre 5/3 spool ({', '.join(SPOOL_DYNAMICS_CIRCUITS)})")
+                                     f"{self.circuit.kind!r}; valve dynamics are modelled on 3-way valves, "
+                                     "the closed-centre 5/3 spool and 2/2 valve pairs "
+                                     f"({', '.join(SPOOL_DYNAMICS_CIRCUITS)})")
             # It reads chamber 2 as an accumulator at ps2 (chamber 1's friction does not see p2).
             if self.friction.regulated_pressure_coefficient > 0.0:
                 raise ParameterError(f"{owner}.friction.regulated_pressure_coefficient = "

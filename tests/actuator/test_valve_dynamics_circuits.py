@@ -1,4 +1,5 @@
-"""Valve dynamics on the two-pressure circuits: the 3-way valve per chamber and the closed-centre 5/3 spool."""
+"""Valve dynamics on the two-pressure circuits: the 3-way valve per chamber, the closed-centre 5/3 spool and the
+2/2 valve pairs."""
 
 from __future__ import annotations
 
@@ -37,11 +38,9 @@ def spool_blocks(model: PneumaticModel) -> tuple[int, int]:
     return blocks[0], blocks[1]
 
 
-@pytest.mark.parametrize("kind", ["four_22", "proportional_53"])
-def test_circuits_without_a_spool_law_refuse_valve_dynamics(extend_parameters: ActuatorParameters,
-                                                            kind: str) -> None:
-    with pytest.raises(ParameterError, match=rf"valve_dynamics: must be the instant valve .*{kind}.*closed_center_53"):
-        dataclasses.replace(extend_parameters, circuit=Circuit(kind=kind), valve_dynamics=TYPICAL)
+def test_the_proportional_spool_refuses_valve_dynamics(extend_parameters: ActuatorParameters) -> None:
+    with pytest.raises(ParameterError, match=r"valve_dynamics: must be the instant valve .*proportional_53.*four_22"):
+        dataclasses.replace(extend_parameters, circuit=Circuit(kind="proportional_53"), valve_dynamics=TYPICAL)
 
 
 def test_the_closed_centre_spool_is_one_spool_seen_from_both_chambers(single_axis: PneumaticModel) -> None:
@@ -64,11 +63,30 @@ def test_the_closed_centre_spool_is_one_spool_seen_from_both_chambers(single_axi
     assert np.all(np.abs(positions) <= 1.0)
 
 
+def test_each_chamber_of_four_22_has_its_own_valve_pair(single_axis: PneumaticModel) -> None:
+    """Chamber 2's fill/vent pair follows chamber 2's command, not the mirror of chamber 1's."""
+    model = with_circuit(single_axis, "four_22", TYPICAL)
+    first, second = spool_blocks(model)
+    positions = []
+    with Simulator(model, RandomCommands(seed=3)) as sim:
+        sim.reset({"extend": 0.1})
+        for _ in range(100):
+            sim.run(0.005, record=False)
+            positions.append((sim.data.act[first + activation.SPOOL_OPENING],
+                              sim.data.act[second + activation.SPOOL_OPENING]))
+    positions = np.asarray(positions)
+    assert np.all(np.abs(positions) <= 1.0)
+    assert positions.max(axis=0).min() > 0.5 and positions.min(axis=0).max() < -0.5  # both pairs went both ways
+    assert np.count_nonzero(positions[:, 1] != -positions[:, 0]) > 50
+    assert abs(np.corrcoef(positions.T)[0, 1]) < 0.5  # independent random commands
+
+
+@pytest.mark.parametrize("kind", ["closed_center_53", "four_22"])
 @pytest.mark.parametrize("signal", [0.2, -0.2])
-def test_a_pulse_shorter_than_the_dead_time_keeps_the_centre_closed(single_axis: PneumaticModel,
+def test_a_pulse_shorter_than_the_dead_time_keeps_the_centre_closed(single_axis: PneumaticModel, kind: str,
                                                                     signal: float) -> None:
-    """4 ms pulses per 20 ms carrier against a 5 ms dead time: bit for bit the valve held at its centre."""
-    model = with_circuit(single_axis, "closed_center_53", TYPICAL, coulomb_friction=5000.0, stiction_friction=5000.0)
+    """4 ms pulses per 20 ms carrier against a 5 ms dead time: bit for bit the valves held closed."""
+    model = with_circuit(single_axis, kind, TYPICAL, coulomb_friction=5000.0, stiction_friction=5000.0)
     assert model.parameters["extend"].pwm_period == 0.02
     first, second = spool_blocks(model)
     results = {}
@@ -105,7 +123,7 @@ def test_a_3way_valve_per_chamber_keeps_exhausting_through_pulses_shorter_than_i
     assert results[0.3][1] > 0.0
 
 
-@pytest.mark.parametrize("kind", ["two_3way", "closed_center_53"])
+@pytest.mark.parametrize("kind", ["two_3way", "closed_center_53", "four_22"])
 def test_an_instant_spool_is_the_instant_valve(single_axis: PneumaticModel, kind: str) -> None:
     """No dead time and a 1e-300 s stroke: the spool's code path gives the instant valve's run."""
     runs = []
@@ -126,7 +144,7 @@ def mass_residuals(model: PneumaticModel, timestep: float) -> tuple[float, ...]:
     return tuple(abs(net - change) / abs(change) for net, change in zip(run.nets, run.changes, strict=True))
 
 
-@pytest.mark.parametrize("kind", ["two_3way", "closed_center_53"])
+@pytest.mark.parametrize("kind", ["two_3way", "closed_center_53", "four_22"])
 def test_each_chamber_balances_its_mass_with_valve_dynamics(single_axis: PneumaticModel, kind: str) -> None:
     """Euler, the only family valve dynamics run with: the residual is first order in the step."""
     model = with_circuit(single_axis, kind, dataclasses.replace(TYPICAL, closed_leakage=0.01),

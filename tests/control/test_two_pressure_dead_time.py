@@ -1,4 +1,5 @@
-"""Dead-time compensation of the two-pressure controllers: a signed closed-centre spool through slow valves."""
+"""Dead-time compensation of the two-pressure controllers: signed commands (the closed-centre spool, each chamber's
+2/2 valve pair) through slow valves."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pneumarm_controllers import HoldController
-from pneumarm_controllers.pwm_cascade import COMP_SHORTEST
+from pneumarm_controllers.pwm_cascade import COMP_ON, COMP_SHORTEST
 from test_valve_dynamics import TYPICAL
 
 from pneumarm.actuator.parameters import Circuit
@@ -23,9 +24,8 @@ from pneumarm.simulation.simulator import Simulator
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def closed_centre(model: PneumaticModel) -> PneumaticModel:
-    params = dataclasses.replace(model.parameters["extend"], circuit=Circuit(kind="closed_center_53"),
-                                 valve_dynamics=TYPICAL)
+def closed_centre(model: PneumaticModel, kind: str = "closed_center_53") -> PneumaticModel:
+    params = dataclasses.replace(model.parameters["extend"], circuit=Circuit(kind=kind), valve_dynamics=TYPICAL)
     return model.with_parameters(extend=params)
 
 
@@ -38,8 +38,9 @@ def compensated_controller(model: PneumaticModel) -> HoldController:
 
 
 def delivered(controller: HoldController, signals: np.ndarray, period: float,
-              control_period: float) -> tuple[float, float, np.ndarray]:
-    """Feed the signed commands (one per control period) through the compensation and the spool law.
+              control_period: float, column: int = 0) -> tuple[float, float, np.ndarray]:
+    """Feed the signed commands (one per control period, in command ``column``) through the compensation and
+    the spool law.
 
     Returns (fill open time [s], exhaust open time [s], the commands the valve got).
     """
@@ -47,9 +48,10 @@ def delivered(controller: HoldController, signals: np.ndarray, period: float,
     fill = vent = 0.0
     sent = np.zeros(len(signals))
     for k, u in enumerate(signals):
-        command = np.array([[u, 0.0]])
+        command = np.zeros((1, 2))
+        command[0, column] = u
         controller._compensate(k * control_period, command)
-        sent[k] = command[0, 0]
+        sent[k] = command[0, column]
         *state, f, v = spool.advance_centred(*state, k * control_period, control_period, sent[k], period, True,
                                              spool.LAW_LINEAR, TYPICAL.opening_dead_time, TYPICAL.closing_dead_time,
                                              TYPICAL.opening_time, TYPICAL.closing_time)
@@ -63,15 +65,18 @@ def test_bad_option_is_refused() -> None:
         HoldController(dead_time_compensation="yes")  # type: ignore[arg-type]
 
 
+@pytest.mark.parametrize(("kind", "column"), [("closed_center_53", 0), ("four_22", 0), ("four_22", 1)])
 @pytest.mark.parametrize("signal", [0.12, 0.2, -0.2, 0.5, -0.73])
-def test_the_mean_open_time_follows_the_command_on_its_side(single_axis: PneumaticModel, signal: float) -> None:
-    """Below the shortest pulse (0.2 of 20 ms = 4 ms against a 5 ms dead time) too: error diffusion delivers it."""
-    model = closed_centre(single_axis)
+def test_the_mean_open_time_follows_the_command_on_its_side(single_axis: PneumaticModel, signal: float, kind: str,
+                                                            column: int) -> None:
+    """Below the shortest pulse (0.2 of 20 ms = 4 ms against a 5 ms dead time) too: error diffusion delivers it.
+    four_22: each chamber's valve pair (command column) on its own."""
+    model = closed_centre(single_axis, kind)
     controller = compensated_controller(model)
     period, control_period = model.parameters["extend"].pwm_period, controller.period
     periods = 200
     steps = round(periods * period / control_period)
-    fill, vent, sent = delivered(controller, np.full(steps, signal), period, control_period)
+    fill, vent, sent = delivered(controller, np.full(steps, signal), period, control_period, column)
     wanted = abs(signal) * period * periods
     got, other = (fill, vent) if signal > 0.0 else (vent, fill)
     assert other == 0.0  # never the other port
@@ -94,6 +99,14 @@ def test_a_command_on_the_other_side_drops_what_was_owed_to_the_first(single_axi
     _, _, sent_fresh = delivered(fresh, np.concatenate([np.zeros(len(before)), after]), period, fresh.period)
     tail = slice(math.ceil(len(before) / per_period) * per_period, None)  # from the first carrier start on -u
     np.testing.assert_array_equal(sent[tail], sent_fresh[tail])
+
+
+def test_a_closed_centre_spool_has_no_second_column_to_compensate(single_axis: PneumaticModel) -> None:
+    """Chamber 2 of a closed-centre spool is the spool's mirror (no valve of its own); four_22's has its own."""
+    spool_only = compensated_controller(closed_centre(single_axis))
+    pairs = compensated_controller(closed_centre(single_axis, "four_22"))
+    assert spool_only.dead_times[0, COMP_ON, 0] == 1.0 and spool_only.dead_times[1, COMP_ON, 0] == 0.0
+    np.testing.assert_array_equal(pairs.dead_times[1], pairs.dead_times[0])
 
 
 def test_joints_without_valve_dynamics_are_untouched(single_axis: PneumaticModel) -> None:
