@@ -134,3 +134,21 @@ def test_the_arm_that_holds_passes_pick_and_place_with_slow_valves_only_when_com
                      str(fragment), *options])
         outcomes[on] = (code, json.loads((out / "summary.json").read_text())["check"]["passed"])
     assert outcomes == {False: (1, False), True: (0, True)}
+
+
+@pytest.mark.parametrize("kind", ["closed_center_53", "four_22"])
+def test_a_compensated_hold_settles_a_step_through_slow_valves(kind: str, tmp_path: Path) -> None:
+    """The single axis' 25 mm steps (step_25mm --check) through 5 ms + 3 ms valves, compensated, on either
+    closed circuit: in tolerance, and with fewer switches than uncompensated (the pulses the valve swallows)."""
+    dynamics = [f"--set=extend.valve_dynamics.{key}={value!r}" for key, value in dataclasses.asdict(TYPICAL).items()
+                if key != "law"]
+    switches = {}
+    for on in (False, True):
+        out = tmp_path / f"{kind}_{on}"
+        code = main(["run", "step_25mm", "--controller", "hold", f"--set=extend.circuit.kind={kind}", *dynamics,
+                     "--controller-option", f"dead_time_compensation={str(on).lower()}", "--check", "--out", str(out)])
+        summary = json.loads((out / "summary.json").read_text())
+        switches[on] = summary["valve_switches"]["extend"]
+        if on:
+            assert code == 0 and summary["check"]["passed"]
+    assert switches[True] < switches[False]
