@@ -52,7 +52,13 @@ from pneumarm.actuator.parameters import CascadeSettings
 from pneumarm.control.gains import outer_loop_gains
 from pneumarm.control.protocol import MODE_FORCE, MODE_VENT, Measurement, Plant, Reference
 from pneumarm.errors import ParameterError
-from pneumarm_controllers.pwm_cascade import COMP_ON, COMP_PERIOD, _compensate_dead_time, dead_time_table
+from pneumarm_controllers.pwm_cascade import (
+    _CARRIER_GUARD,
+    COMP_ON,
+    COMP_PERIOD,
+    _compensate_dead_time,
+    dead_time_table,
+)
 
 __all__ = ["HoldController", "TwoPressureCascadeController"]
 
@@ -61,8 +67,6 @@ _SIGNED = ("closed_center_53", "four_22")
 """Circuits whose compensated commands are signed (a fill or a vent side per period)."""
 _PER_CHAMBER = ("two_3way", "four_22")
 """Circuits whose chamber 2 has valves of its own (the second command column)."""
-_CARRIER_GUARD = 1e-6
-"""Fraction of a carrier period within which a control instant counts as its start (the cascade's)."""
 
 
 class TwoPressureCascadeController:
@@ -134,6 +138,7 @@ class TwoPressureCascadeController:
                         self.dead_times[1, COMP_ON, j] = 0.0
         self.carry, self.held, self.run_length = np.zeros((2, n)), np.zeros((2, n)), np.zeros((2, n))
         self.side = np.ones((2, n))  # each signed command's side of this period, by column
+        self._signed_joints = np.array([c in _SIGNED for c in self.circuits])
         self._column = np.zeros(n)
 
     def _signed(self, j: int, reference: Reference, m: Measurement, bias: float) -> tuple[float, float]:
@@ -172,7 +177,7 @@ class TwoPressureCascadeController:
             table = self.dead_times[column]
             if not table[COMP_ON].any():
                 continue
-            signed = np.array([c in _SIGNED for c in self.circuits])
+            signed = self._signed_joints
             values = command[:, column]
             for j in np.flatnonzero(signed & (table[COMP_ON] > 0.0)):
                 phase = time / table[COMP_PERIOD, j]

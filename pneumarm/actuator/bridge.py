@@ -575,25 +575,21 @@ def _spool_opening(user: np.ndarray, act: np.ndarray, act_dot: np.ndarray, time:
                                              act[block + SPOOL_PENDING])
     law, open_dead, close_dead = user[USER_VALVE_DYN], user[USER_VALVE_DYN_OPEN_DEAD], user[USER_VALVE_DYN_CLOSE_DEAD]
     open_travel, close_travel = user[USER_VALVE_DYN_OPEN_TRAVEL], user[USER_VALVE_DYN_CLOSE_TRAVEL]
-    # The integrated state carries rounding of a few ulp: read it back to its exact values.
+    # The integrated state carries rounding of a few ulp: read it back to its exact values (the
+    # stroke's ends and the centre), within [-1, 1] for a centred spool, [0, 1] for a 3-way one.
+    opening = min(max(raw_opening, -1.0 if centred else 0.0), 1.0)
+    if abs(opening) < 1e-12:
+        opening = 0.0
+    elif opening > 1.0 - 1e-12:
+        opening = 1.0
+    elif opening < -1.0 + 1e-12:
+        opening = -1.0
     if centred:
-        opening = min(max(raw_opening, -1.0), 1.0)
-        if abs(opening) < 1e-12:
-            opening = 0.0
-        elif opening > 1.0 - 1e-12:
-            opening = 1.0
-        elif opening < -1.0 + 1e-12:
-            opening = -1.0
         command = 1.0 if raw_command > 0.5 else (-1.0 if raw_command < -0.5 else 0.0)
         opening, command, pending, fill, vent = spool.advance_centred(
             opening, command, raw_pending, time, timestep, duty, period, exact, law, open_dead, close_dead,
             open_travel, close_travel)
     else:
-        opening = min(max(raw_opening, 0.0), 1.0)
-        if opening < 1e-12:
-            opening = 0.0
-        elif opening > 1.0 - 1e-12:
-            opening = 1.0
         command = 1.0 if raw_command > 0.5 else 0.0
         opening, command, pending, fill = spool.advance(
             opening, command, max(raw_pending, 0.0), time, timestep, duty, period, exact, law, open_dead,
