@@ -18,6 +18,7 @@ import pytest
 from pneumarm import load_run
 from pneumarm.cli import main
 from pneumarm.experiment.run import run_motion
+from pneumarm.simulation.interrupts import INTERRUPT_SIGNALS
 from pneumarm.simulation.recording import SIGNALS
 
 SUMMARY_KEYS = {"format", "version", "model", "motion", "joints", "units", "status", "failure", "interrupted",
@@ -110,9 +111,16 @@ def test_interrupted_run_leaves_a_valid_partial_result(tmp_path: Path) -> None:
     assert summary["samples"] == round(summary["simulated_time_s"] / 1e-3)
 
 
+def _default_signals() -> None:
+    """The child's interrupt signals at their defaults, as a terminal starts a command: a test suite run under
+    ``nohup`` would otherwise pass on its ignored SIGHUP, which the command rightly keeps ignoring."""
+    for number in INTERRUPT_SIGNALS:
+        signal.signal(number, signal.SIG_DFL)
+
+
 def _start(arguments: list[str]) -> subprocess.Popen[bytes]:
     return subprocess.Popen([sys.executable, "-m", "pneumarm.cli", *arguments], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT)
+                            stderr=subprocess.STDOUT, preexec_fn=_default_signals)
 
 
 def _wait_for(process: subprocess.Popen[bytes], text: bytes) -> bytes:
