@@ -381,13 +381,42 @@ def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray
         duty[j] = min(max(d, 0.0), 1.0)
 
 
-def _joint_choice(value: object, option: str) -> bool | tuple[str, ...]:
+def _joint_choice(value: object, option: str, owner: str = "PwmCascadeController") -> bool | tuple[str, ...]:
     """An option given as true, false or joint names, checked (the names against the plant at reset)."""
     if isinstance(value, bool):
         return value
     if isinstance(value, (list, tuple)) and all(isinstance(j, str) for j in value):
         return tuple(value)
-    raise ParameterError(f"PwmCascadeController.{option} = {value!r}: must be true, false or a list of joint names")
+    raise ParameterError(f"{owner}.{option} = {value!r}: must be true, false or a list of joint names")
+
+
+def joints_using(chosen: bool | tuple[str, ...], plant: Plant, option: str,
+                 owner: str = "PwmCascadeController") -> list[bool]:
+    """Per joint: whether the option (True, False or joint names) applies to it."""
+    if not isinstance(chosen, bool):
+        unknown = sorted(set(chosen) - set(plant.joints))
+        if unknown:
+            raise ParameterError(f"{owner}.{option}: unknown joints {unknown}; allowed: {list(plant.joints)}")
+    return [chosen if isinstance(chosen, bool) else j in chosen for j in plant.joints]
+
+
+def friction_adaptation_rows(prm: Sequence[ActuatorParameters], settings: Sequence[CascadeSettings],
+                             delta: np.ndarray, on: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The friction adaptation's rows FRICTION_RATE .. STICK_TIME of the constant table, per joint.
+
+    ``on``: 1.0 where a joint adapts, else 0.0 (its rows are then zero). ``delta``: eq 18's dead
+    band in [m] or [rad]. Returns the ramp rate [N/s], the step down [N], the ceiling [N], the
+    stick speed [m/s] and the stick time [s] (or N m, rad: the joint's units).
+    """
+    # Ramp Fc omega_n / 8 (a 30 % error taken up in about 2.4 / omega_n: 0.16 s on a 15 rad/s
+    # joint, so the pressure loop's lag of a few tens of ms adds little), a step down of 0.1 Fc per
+    # crossing of the dead band, up to 2 Fc; the joint counts as stuck below delta omega_n (the
+    # speed that closes the dead band's width in 1 / omega_n) for at least 2 / omega_n (a shorter
+    # stop is a reversal: with 1 / omega_n the lift learned from the reversals of a stick-slip
+    # cycle, docs/physics.md).
+    fc = np.array([q.coulomb_friction for q in prm])
+    omega = np.array([c.natural_frequency for c in settings])
+    return on * fc * omega / 8.0, on * 0.1 * fc, on * 2.0 * fc, on * delta * omega, on * 2.0 / omega
 
 
 class PwmCascadeController:
@@ -493,22 +522,15 @@ class PwmCascadeController:
                                for q in prm])
         aware = np.full(len(prm), 1.0 if self.supply_compensation else 0.0)
         adapted = self._joints_using(self.friction_adaptation, plant, "friction_adaptation")
-        # Friction adaptation: ramp Fc omega_n / 8 (a 30 % error taken up in about 2.4 / omega_n:
-        # 0.16 s on a 15 rad/s joint, so the pressure loop's lag of a few tens of ms adds little),
-        # a step down of 0.1 Fc per crossing of the dead band, up to 2 Fc; the joint counts as
-        # stuck below delta omega_n (the speed that closes the dead band's width in 1 / omega_n)
-        # for at least 2 / omega_n (a shorter stop is a reversal: with 1 / omega_n the lift
-        # learned from the reversals of a stick-slip cycle, docs/physics.md).
-        # With it a hold on the end of travel where chamber 1 holds only its dead volume is left to
-        # the stop (END_POSITION): there one open period of a slow valve moves p1 by more than the
-        # friction can hold, so the pressure loop kicks the piston off the stop (docs/physics.md).
+        # Friction adaptation: friction_adaptation_rows. With it a hold on the end of travel where
+        # chamber 1 holds only its dead volume is left to the stop (END_POSITION): there one open
+        # period of a slow valve moves p1 by more than the friction can hold, so the pressure loop
+        # kicks the piston off the stop (docs/physics.md).
         fc = np.array([q.coulomb_friction for q in prm])
-        omega = np.array([c.natural_frequency for c in s])
         on = np.array([1.0 if use else 0.0 for use in adapted])
         self.constants = np.array([self.k_x, self.k_v, self.k_i, self.band, self.alpha_fc, self.delta, self.gear,
                                    self.f0, self.d1, self.p_low, self.p_high, saturation, load_rate, load_limit,
-                                   aware, on * fc * omega / 8.0, on * 0.1 * fc, on * 2.0 * fc,
-                                   on * self.delta * omega, on * 2.0 / omega,
+                                   aware, *friction_adaptation_rows(prm, s, self.delta, on),
                                    np.array([q.reference_position for q in prm])])
         self.friction_estimate = np.where(on > 0.0, np.minimum(self.alpha_fc, 2.0 * fc), self.alpha_fc)
         self.tracking = np.zeros((3, len(prm)))
@@ -535,12 +557,7 @@ class PwmCascadeController:
     @staticmethod
     def _joints_using(chosen: bool | tuple[str, ...], plant: Plant, option: str) -> list[bool]:
         """Per joint: whether the option (True, False or joint names) applies to it."""
-        if not isinstance(chosen, bool):
-            unknown = sorted(set(chosen) - set(plant.joints))
-            if unknown:
-                raise ParameterError(f"PwmCascadeController.{option}: unknown joints {unknown}; "
-                                     f"allowed: {list(plant.joints)}")
-        return [chosen if isinstance(chosen, bool) else j in chosen for j in plant.joints]
+        return joints_using(chosen, plant, option)
 
     def compute(self, time: float, reference: Reference, measurement: Measurement, duty: np.ndarray) -> None:
         if self.load_compensation:

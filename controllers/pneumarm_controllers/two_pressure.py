@@ -41,9 +41,22 @@ period; a command on the other side drops the time carried for the old one (it w
 other port). A holding joint's valves close at once and carry nothing. Circuits with valve
 dynamics: ``paper``, ``two_3way`` and ``four_22`` (each chamber's valves compensated on their
 own) and ``closed_center_53``.
+
+``friction_adaptation=True`` (both controllers; off by default; True or a list of joints) makes
+eq 18's alpha Fc an estimate F_hat with the paper cascade's law
+(:mod:`pneumarm_controllers.pwm_cascade`): ramped while the joint sticks outside the dead band
+with its reference at rest, set from the force that broke it away (here the force both
+chambers make, ``gear (D1 (p1 - p4) - D2 (p2 - p4)) - F_bias``), stepped down by 0.1 Fc when it is
+pushed through the band to the other side. A friction below the model's makes the fixed eq-18
+step overshoot the band and hunt (the arm's extend with slow valves at 0.7 Fc, docs/physics.md);
+one above it leaves the joint stuck outside the band (no outer integral). A holding joint does not
+adapt: its valves are closed, so a still joint outside the band is not stuck on friction. The
+cascade's end-stop hold is not taken over: the closed centre holds.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -56,8 +69,17 @@ from pneumarm_controllers.pwm_cascade import (
     _CARRIER_GUARD,
     COMP_ON,
     COMP_PERIOD,
+    DELTA,
+    FRICTION_HIGH,
+    FRICTION_RATE,
+    GEAR,
+    STICK_TIME,
+    _adapt_friction,
     _compensate_dead_time,
+    _joint_choice,
     dead_time_table,
+    friction_adaptation_rows,
+    joints_using,
 )
 
 __all__ = ["HoldController", "TwoPressureCascadeController"]
@@ -79,7 +101,7 @@ class TwoPressureCascadeController:
 
     def __init__(self, settings: dict[str, CascadeSettings] | None = None, *,
                  friction_feedforward: bool = True, mean_pressure: float | None = None,
-                 dead_time_compensation: bool = False) -> None:
+                 dead_time_compensation: bool = False, friction_adaptation: bool | Sequence[str] = False) -> None:
         """Create the controller.
 
         Args:
@@ -89,11 +111,14 @@ class TwoPressureCascadeController:
                 None: (ps1 + p4) / 2 of each joint).
             dead_time_compensation: Deliver each command's open time through valves with known
                 dead times and travel (module doc; joints without valve dynamics are untouched).
+            friction_adaptation: Adapt eq 18's feedforward to the joint's actual friction (module
+                doc): True for every joint, or the names of the joints that use it.
         """
         if not isinstance(dead_time_compensation, bool):
             raise ParameterError(f"{type(self).__name__}.dead_time_compensation = {dead_time_compensation!r}: "
                                  "must be true or false")
         self.dead_time_compensation = dead_time_compensation
+        self.friction_adaptation = _joint_choice(friction_adaptation, "friction_adaptation", type(self).__name__)
         self.settings = settings
         self.friction_feedforward = friction_feedforward
         self.mean_pressure = None if mean_pressure is None else v.positive(
@@ -116,6 +141,16 @@ class TwoPressureCascadeController:
                                   * q.coulomb_friction for c, q in zip(s, prm)])
         self.delta = np.array([c.friction_feedforward_threshold for c in s])
         self.gear = np.asarray(plant.gears, dtype=float)
+        on = np.array(joints_using(self.friction_adaptation, plant, "friction_adaptation", type(self).__name__),
+                      dtype=float)
+        # The cascade kernel's constant table, with only the rows its adaptation reads.
+        self.adaptation = np.zeros((STICK_TIME + 1, len(prm)))
+        self.adaptation[DELTA], self.adaptation[GEAR] = self.delta, self.gear
+        self.adaptation[FRICTION_RATE:STICK_TIME + 1] = friction_adaptation_rows(prm, s, self.delta, on)
+        self.adapting = on > 0.0
+        self.friction_estimate = np.where(self.adapting, np.minimum(self.alpha_fc, self.adaptation[FRICTION_HIGH]),
+                                          self.alpha_fc)
+        self.tracking = np.zeros((3, len(prm)))
         self.d1 = np.array([q.controlled_displacement for q in prm])
         self.d2 = np.array([q.regulated_displacement for q in prm])
         self.p4 = np.array([q.atmospheric_pressure for q in prm])
@@ -147,7 +182,7 @@ class TwoPressureCascadeController:
             force = reference.force[j]
         else:
             e = reference.position[j] - m.position[j]
-            friction = self.alpha_fc[j] * np.sign(e) if abs(e) > self.delta[j] else 0.0
+            friction = self.friction_estimate[j] * np.sign(e) if abs(e) > self.delta[j] else 0.0
             force = m.inertia[j] * (reference.acceleration[j] + self.k_v[j] * (reference.velocity[j] - m.velocity[j])
                                     + self.k_x[j] * e) + friction + bias
         made = self.d1[j] * (m.pressure[j] - self.p4[j]) - self.d2[j] * (m.pressure2[j] - self.p4[j])
@@ -156,6 +191,13 @@ class TwoPressureCascadeController:
         s = (e_p + self.k_i[j] * self.integral[j]) / self.band[j]
         if not ((s >= 1.0 and e_p > 0.0) or (s <= -1.0 and e_p < 0.0)):
             self.integral[j] += e_p * self.period
+        if self.adapting[j] and reference.mode[j] != MODE_FORCE:
+            # The joint force both chambers make beyond the modelled loads; the signed command
+            # as the cascade's duty 1/2 + s/2 (saturated at s = +-1).
+            applied = self.gear[j] * made - bias
+            _adapt_friction(j, reference.position[j] - m.position[j], m.velocity[j], reference.velocity[j],
+                            0.5 + 0.5 * s, False, applied, self.adaptation, self.period,
+                            self.friction_estimate, self.tracking)
         s_m = (self.mean[j] - 0.5 * (m.pressure[j] + m.pressure2[j])) / self.band[j]
         return s, s_m
 
@@ -219,12 +261,12 @@ class HoldController(TwoPressureCascadeController):
     def __init__(self, settings: dict[str, CascadeSettings] | None = None, *, friction_feedforward: bool = True,
                  mean_pressure: float | None = None, hold_band: float = 2e-4, release_band: float = 4e-4,
                  hold_speed: float = 5e-3, force_hold_band: float = 2e3, force_release_band: float = 6e3,
-                 dead_time_compensation: bool = False) -> None:
+                 dead_time_compensation: bool = False, friction_adaptation: bool | Sequence[str] = False) -> None:
         """Create the controller.
 
         Args:
-            settings, friction_feedforward, mean_pressure, dead_time_compensation: As
-                :class:`TwoPressureCascadeController`.
+            settings, friction_feedforward, mean_pressure, dead_time_compensation, friction_adaptation:
+                As :class:`TwoPressureCascadeController`.
             hold_band: |e| below which a joint at rest closes its valves, in [m] or [rad] (default
                 0.2 mm: within the arm's 0.5 mm and 0.2 deg = 3.5 mrad tolerances).
             release_band: |e| above which a holding joint re-engages, in [m] or [rad] (>= hold_band).
@@ -234,7 +276,7 @@ class HoldController(TwoPressureCascadeController):
             force_release_band: |e_p| above which it re-engages, in [Pa] (>= force_hold_band).
         """
         super().__init__(settings, friction_feedforward=friction_feedforward, mean_pressure=mean_pressure,
-                         dead_time_compensation=dead_time_compensation)
+                         dead_time_compensation=dead_time_compensation, friction_adaptation=friction_adaptation)
         self.hold_band = v.positive("HoldController", "hold_band", hold_band)
         self.release_band = v.positive("HoldController", "release_band", release_band)
         if release_band < hold_band:
@@ -253,6 +295,7 @@ class HoldController(TwoPressureCascadeController):
 
     def compute(self, time: float, reference: Reference, measurement: Measurement, command: np.ndarray) -> None:
         before = self.integral.copy()
+        estimate = self.friction_estimate.copy()
         super().compute(time, reference, measurement, command)
         for j, circuit in enumerate(self.circuits):
             if circuit not in _CLOSING or reference.mode[j] == MODE_VENT:
@@ -272,4 +315,6 @@ class HoldController(TwoPressureCascadeController):
             if self.holding[j]:
                 command[j, 0] = command[j, 1] = 0.0
                 self.integral[j] = before[j]  # frozen while holding
+                self.friction_estimate[j] = estimate[j]  # closed valves: stillness is not a stick
+                self.tracking[1, j] = 0.0
                 self._release(j)
