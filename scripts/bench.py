@@ -45,7 +45,10 @@ Prints, for each model (single_axis, mm2_arm):
   1.8x at 8 cases, 1.9x at 200), the per-case CPU time, the speed-up of the critical path in
   CPU time (this process outside the cases plus the busiest worker: what idle cores would
   give; far less disturbed by other jobs than the wall times), and the serial CPU time with
-  the bound Amdahl's law puts on the speed-up; ``--exact-step DT`` runs the same at time step DT
+  the bound Amdahl's law puts on the speed-up; the engine's bound (key ``engine``: the arm's
+  motor twin, MuJoCo alone, timed in CPU time at the same step, the CPU seconds a case's steps
+  take there and the cases per hour that allows on every core) and a case's cost against it;
+  ``--exact-step DT`` runs the same at time step DT
   with exact valve edges on every joint (key ``study_scaling_exact``; docs/physics.md "Exact
   PWM edges" has the seeded convergence study that judges such a step); ``--convergence FILE``
   prints the chosen steps of that study's ``--json`` report (key ``convergence``);
@@ -549,6 +552,10 @@ def study_scaling(small: int, large: int, rounds: int, large_rounds: int, extra:
                               "load_average_before": list(os.getloadavg())}
     with tempfile.TemporaryDirectory() as folder:
         _scaling_sweep(2, 2, folder, extra)  # warm-up: numba's cache, the file cache
+        import pandas as pd  # the sweep's own table reader; only this bench needs it
+
+        simulated = float(pd.read_parquet(Path(folder) / "w2" / "results.parquet")["simulated_time_s"].iloc[0])
+        report["engine"] = engine_bound(simulated, _scaling_timestep(extra))
         for cases, count in ((small, rounds), (large, large_rounds)):
             if count <= 0:
                 continue
@@ -583,11 +590,41 @@ def study_scaling(small: int, large: int, rounds: int, large_rounds: int, extra:
     return report
 
 
+def _scaling_timestep(extra: Sequence[str]) -> float:
+    """The arm's time step [s] in the scaling commands: ``--set timestep=DT`` in ``extra``, else the shipped one."""
+    for item in extra:
+        if item.startswith("timestep="):
+            return float(item.split("=", 1)[1])
+    return float(load_model("mm2_arm").model.opt.timestep)
+
+
+def engine_bound(simulated: float, timestep: float, rounds: int = 5, steps: int = 40_000) -> dict[str, Any]:
+    """What MuJoCo alone allows: the arm's motor twin (no pneumatics, no controller) timed in CPU time.
+
+    ``simulated``: a case's simulated time [s]; ``timestep`` [s]. The twin rests at home under its
+    bias forces (no grip contacts: pick_and_place holds the box for part of the run, so the bound
+    is on the generous side). Returns its steps per CPU second (median of ``rounds``), the CPU
+    seconds a case's steps take and the cases per hour that gives on every core at efficiency 1.
+    """
+    twin = motor_twin("mm2_arm")
+    twin.opt.timestep = timestep
+    torques = holding_controls("mm2_arm", twin)[1]
+    rate = statistics.median(_physics_rates(twin, torques, steps)[1] for _ in range(rounds))
+    per_case = simulated / timestep / rate
+    cores = os.cpu_count() or 1
+    return {"timestep_s": timestep, "simulated_s": simulated, "steps_per_cpu_s": rate, "case_cpu_s": per_case,
+            "cores": cores, "cases_per_hour": 3600.0 * cores / per_case}
+
+
 def print_study_scaling(report: dict[str, Any], targets: dict[int, float]) -> None:
     print(f"command: {report['command']} (load average before {report['load_average_before'][0]:.1f}, after "
           f"{report['load_average_after'][0]:.1f} on {os.cpu_count()} cores)")
+    engine = report["engine"]
+    print(f"engine: the arm's motor twin (MuJoCo alone) {engine['steps_per_cpu_s']:,.0f} steps per CPU s at "
+          f"{engine['timestep_s'] * 1e3:g} ms -> {engine['case_cpu_s']:.2f} CPU s for a case's "
+          f"{engine['simulated_s']:g} s -> at most {engine['cases_per_hour']:,.0f} cases/h on {engine['cores']} cores")
     for entry in report.values():
-        if not isinstance(entry, dict):
+        if not isinstance(entry, dict) or "cases" not in entry:
             continue
         n = entry["cases"]
         target = targets.get(n)
@@ -604,6 +641,7 @@ def print_study_scaling(report: dict[str, Any], targets: dict[int, float]) -> No
               f"{entry['idle_cases_per_hour_1']:,.0f} cases/h on 1 worker, {entry['idle_cases_per_hour_2']:,.0f} on 2")
         print(f"  serial: {entry['serial_cpu_1_s']:.2f} CPU s outside the cases with 1 worker "
               f"({entry['serial_fraction_1']:.1%}): Amdahl on 2 cores at most {entry['amdahl_speedup']:.2f}x")
+        print(f"  a case costs {entry['case_cpu_median_s'] / engine['case_cpu_s']:.2f}x the motor twin's steps")
 
 
 LONG_MOTION = """format = "pneumarm-motion"
