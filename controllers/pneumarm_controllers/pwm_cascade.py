@@ -382,9 +382,14 @@ def _cascade(x_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, mode: np.ndarray
 
 
 def _joint_choice(value: object, option: str, owner: str = "PwmCascadeController") -> bool | tuple[str, ...]:
-    """An option given as true, false or joint names, checked (the names against the plant at reset)."""
+    """An option given as true, false or joint names, checked (the names against the plant at reset).
+
+    One name alone is one joint (``--controller-option load_compensation=lift`` gives a string).
+    """
     if isinstance(value, bool):
         return value
+    if isinstance(value, str) and value:
+        return (value,)
     if isinstance(value, (list, tuple)) and all(isinstance(j, str) for j in value):
         return tuple(value)
     raise ParameterError(f"{owner}.{option} = {value!r}: must be true, false or a list of joint names")

@@ -52,6 +52,13 @@ step overshoot the band and hunt (the arm's extend with slow valves at 0.7 Fc, d
 one above it leaves the joint stuck outside the band (no outer integral). A holding joint does not
 adapt: its valves are closed, so a still joint outside the band is not stuck on friction. The
 cascade's end-stop hold is not taken over: the closed centre holds.
+
+``load_compensation=True`` (both controllers; off by default; True, a joint name or a list) adds
+the paper cascade's load estimate to the joint force: the position error integrated outside the
+dead band while the reference is at rest, at ``m' k_x omega_n / 2``, bounded by a quarter of
+chamber 1's force range, frozen while the signed command is saturated the way it would push and
+while the joint holds; a release restores the estimate held before the grip. The breaking force
+the friction adaptation reads is then taken less the load estimate, as in the cascade.
 """
 
 from __future__ import annotations
@@ -101,7 +108,8 @@ class TwoPressureCascadeController:
 
     def __init__(self, settings: dict[str, CascadeSettings] | None = None, *,
                  friction_feedforward: bool = True, mean_pressure: float | None = None,
-                 dead_time_compensation: bool = False, friction_adaptation: bool | Sequence[str] = False) -> None:
+                 dead_time_compensation: bool = False, friction_adaptation: bool | Sequence[str] = False,
+                 load_compensation: bool | Sequence[str] = False) -> None:
         """Create the controller.
 
         Args:
@@ -113,12 +121,15 @@ class TwoPressureCascadeController:
                 dead times and travel (module doc; joints without valve dynamics are untouched).
             friction_adaptation: Adapt eq 18's feedforward to the joint's actual friction (module
                 doc): True for every joint, or the names of the joints that use it.
+            load_compensation: Estimate an unmodelled load (a payload) with the paper cascade's
+                law (module doc): True for every joint, or the names of the joints that use it.
         """
         if not isinstance(dead_time_compensation, bool):
             raise ParameterError(f"{type(self).__name__}.dead_time_compensation = {dead_time_compensation!r}: "
                                  "must be true or false")
         self.dead_time_compensation = dead_time_compensation
         self.friction_adaptation = _joint_choice(friction_adaptation, "friction_adaptation", type(self).__name__)
+        self.load_compensation = _joint_choice(load_compensation, "load_compensation", type(self).__name__)
         self.settings = settings
         self.friction_feedforward = friction_feedforward
         self.mean_pressure = None if mean_pressure is None else v.positive(
@@ -151,6 +162,14 @@ class TwoPressureCascadeController:
         self.friction_estimate = np.where(self.adapting, np.minimum(self.alpha_fc, self.adaptation[FRICTION_HIGH]),
                                           self.alpha_fc)
         self.tracking = np.zeros((3, len(prm)))
+        # Load estimate: the cascade's rate omega_n / 2 and bound, a quarter of chamber 1's force range.
+        loaded = joints_using(self.load_compensation, plant, "load_compensation", type(self).__name__)
+        self.load_rate = np.array([c.natural_frequency / 2.0 if use else 0.0 for c, use in zip(s, loaded)])
+        self.load_limit = np.array([0.25 * q.controlled_displacement * (q.supply_pressure - q.atmospheric_pressure)
+                                    for q in prm])
+        self.load = np.zeros(len(prm))
+        self._load_before_grip = self.load.copy()
+        self._gripping = bool(np.any(reference.mode == MODE_FORCE))
         self.d1 = np.array([q.controlled_displacement for q in prm])
         self.d2 = np.array([q.regulated_displacement for q in prm])
         self.p4 = np.array([q.atmospheric_pressure for q in prm])
@@ -184,24 +203,47 @@ class TwoPressureCascadeController:
             e = reference.position[j] - m.position[j]
             friction = self.friction_estimate[j] * np.sign(e) if abs(e) > self.delta[j] else 0.0
             force = m.inertia[j] * (reference.acceleration[j] + self.k_v[j] * (reference.velocity[j] - m.velocity[j])
-                                    + self.k_x[j] * e) + friction + bias
+                                    + self.k_x[j] * e) + friction + bias + self.load[j]
         made = self.d1[j] * (m.pressure[j] - self.p4[j]) - self.d2[j] * (m.pressure2[j] - self.p4[j])
         e_p = (self.gear[j] * force - made) / self.d1[j]
         self.error[j] = e_p
         s = (e_p + self.k_i[j] * self.integral[j]) / self.band[j]
         if not ((s >= 1.0 and e_p > 0.0) or (s <= -1.0 and e_p < 0.0)):
             self.integral[j] += e_p * self.period
+        if reference.mode[j] != MODE_FORCE and self.load_rate[j] > 0.0:
+            self._estimate_load(j, reference, m, s)
         if self.adapting[j] and reference.mode[j] != MODE_FORCE:
             # The joint force both chambers make beyond the modelled loads; the signed command
             # as the cascade's duty 1/2 + s/2 (saturated at s = +-1).
-            applied = self.gear[j] * made - bias
+            applied = self.gear[j] * made - bias - self.load[j]
             _adapt_friction(j, reference.position[j] - m.position[j], m.velocity[j], reference.velocity[j],
                             0.5 + 0.5 * s, False, applied, self.adaptation, self.period,
                             self.friction_estimate, self.tracking)
         s_m = (self.mean[j] - 0.5 * (m.pressure[j] + m.pressure2[j])) / self.band[j]
         return s, s_m
 
+    def _estimate_load(self, j: int, reference: Reference, m: Measurement, s: float) -> None:
+        """The cascade's load estimate: the position error integrated outside the dead band at rest (module doc)."""
+        e = reference.position[j] - m.position[j]
+        if reference.velocity[j] != 0.0 or abs(e) <= self.delta[j]:
+            return
+        pushing = (self.gear[j] * e > 0.0 and s >= 1.0) or (self.gear[j] * e < 0.0 and s <= -1.0)
+        if not pushing:
+            step = m.inertia[j] * self.k_x[j] * self.load_rate[j] * e * self.period
+            self.load[j] = min(max(self.load[j] + step, -self.load_limit[j]), self.load_limit[j])
+
+    def _track_grip(self, reference: Reference) -> None:
+        """A grip picks a payload up, a release puts it down: back to the load estimated before the grip."""
+        gripping = bool(np.any(reference.mode == MODE_FORCE))
+        if gripping != self._gripping:
+            if gripping:
+                self._load_before_grip = self.load.copy()
+            else:
+                self.load[:] = self._load_before_grip
+            self._gripping = gripping
+
     def compute(self, time: float, reference: Reference, measurement: Measurement, command: np.ndarray) -> None:
+        self._track_grip(reference)
         for j, circuit in enumerate(self.circuits):
             if reference.mode[j] == MODE_VENT:
                 self.integral[j] = 0.0
@@ -261,12 +303,13 @@ class HoldController(TwoPressureCascadeController):
     def __init__(self, settings: dict[str, CascadeSettings] | None = None, *, friction_feedforward: bool = True,
                  mean_pressure: float | None = None, hold_band: float = 2e-4, release_band: float = 4e-4,
                  hold_speed: float = 5e-3, force_hold_band: float = 2e3, force_release_band: float = 6e3,
-                 dead_time_compensation: bool = False, friction_adaptation: bool | Sequence[str] = False) -> None:
+                 dead_time_compensation: bool = False, friction_adaptation: bool | Sequence[str] = False,
+                 load_compensation: bool | Sequence[str] = False) -> None:
         """Create the controller.
 
         Args:
-            settings, friction_feedforward, mean_pressure, dead_time_compensation, friction_adaptation:
-                As :class:`TwoPressureCascadeController`.
+            settings, friction_feedforward, mean_pressure, dead_time_compensation, friction_adaptation,
+                load_compensation: As :class:`TwoPressureCascadeController`.
             hold_band: |e| below which a joint at rest closes its valves, in [m] or [rad] (default
                 0.2 mm: within the arm's 0.5 mm and 0.2 deg = 3.5 mrad tolerances).
             release_band: |e| above which a holding joint re-engages, in [m] or [rad] (>= hold_band).
@@ -276,7 +319,8 @@ class HoldController(TwoPressureCascadeController):
             force_release_band: |e_p| above which it re-engages, in [Pa] (>= force_hold_band).
         """
         super().__init__(settings, friction_feedforward=friction_feedforward, mean_pressure=mean_pressure,
-                         dead_time_compensation=dead_time_compensation, friction_adaptation=friction_adaptation)
+                         dead_time_compensation=dead_time_compensation, friction_adaptation=friction_adaptation,
+                         load_compensation=load_compensation)
         self.hold_band = v.positive("HoldController", "hold_band", hold_band)
         self.release_band = v.positive("HoldController", "release_band", release_band)
         if release_band < hold_band:
@@ -294,8 +338,9 @@ class HoldController(TwoPressureCascadeController):
         self.holding = np.zeros(len(plant.joints), dtype=bool)
 
     def compute(self, time: float, reference: Reference, measurement: Measurement, command: np.ndarray) -> None:
+        self._track_grip(reference)  # before the copies: a grip's change of the load is not undone below
         before = self.integral.copy()
-        estimate = self.friction_estimate.copy()
+        estimate, load = self.friction_estimate.copy(), self.load.copy()
         super().compute(time, reference, measurement, command)
         for j, circuit in enumerate(self.circuits):
             if circuit not in _CLOSING or reference.mode[j] == MODE_VENT:
@@ -316,5 +361,6 @@ class HoldController(TwoPressureCascadeController):
                 command[j, 0] = command[j, 1] = 0.0
                 self.integral[j] = before[j]  # frozen while holding
                 self.friction_estimate[j] = estimate[j]  # closed valves: stillness is not a stick
+                self.load[j] = load[j]  # nor an offset a load makes
                 self.tracking[1, j] = 0.0
                 self._release(j)

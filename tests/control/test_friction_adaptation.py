@@ -97,8 +97,9 @@ def test_compiled_and_python_loops_are_identical() -> None:
 
 
 def test_bad_values_are_refused() -> None:
-    with pytest.raises(ParameterError, match="friction_adaptation = 'extend'"):
-        PwmCascadeController(friction_adaptation="extend")
+    assert PwmCascadeController(friction_adaptation="extend").friction_adaptation == ("extend",)  # one joint
+    with pytest.raises(ParameterError, match="friction_adaptation = ''"):
+        PwmCascadeController(friction_adaptation="")
     with pytest.raises(ParameterError, match="friction_adaptation = 1"):
         PwmCascadeController(friction_adaptation=1)  # type: ignore[arg-type]
     with pytest.raises(ParameterError, match=r"friction_adaptation: unknown joints \['elbow'\]"):

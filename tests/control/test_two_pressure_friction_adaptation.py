@@ -1,4 +1,5 @@
-"""Friction adaptation of the two-pressure controllers: the paper cascade's law on the force both chambers make."""
+"""Friction adaptation and load estimate of the two-pressure controllers: the paper cascade's laws on the force
+both chambers make."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import pytest
 from pneumarm_controllers import HoldController, TwoPressureCascadeController
 
 from pneumarm.actuator.parameters import Circuit
+from pneumarm.control.protocol import MODE_FORCE, Reference
 from pneumarm.errors import ParameterError
 from pneumarm.model.loader import PneumaticModel, load_model
 from pneumarm.simulation.simulator import Simulator
@@ -41,22 +43,30 @@ def run(model: PneumaticModel, controller: HoldController | TwoPressureCascadeCo
 
 
 def test_bad_values_are_refused() -> None:
-    with pytest.raises(ParameterError, match="HoldController.friction_adaptation = 'extend'"):
-        HoldController(friction_adaptation="extend")  # type: ignore[arg-type]
+    with pytest.raises(ParameterError, match="HoldController.friction_adaptation = ''"):
+        HoldController(friction_adaptation="")
     with pytest.raises(ParameterError, match="TwoPressureCascadeController.friction_adaptation = 1"):
         TwoPressureCascadeController(friction_adaptation=1)  # type: ignore[arg-type]
     with pytest.raises(ParameterError, match=r"HoldController.friction_adaptation: unknown joints \['elbow'\]"):
         run(valve_pairs(), HoldController(friction_adaptation=["elbow"]), 0.0, 0.0, 0.01)
 
 
+@pytest.mark.parametrize("option", ["friction_adaptation", "load_compensation"])
 @pytest.mark.parametrize("controller", [HoldController, TwoPressureCascadeController])
-def test_off_or_on_no_joint_is_bit_identical_to_no_adaptation(controller: type[HoldController]) -> None:
+def test_off_or_on_no_joint_is_bit_identical_to_neither(controller: type[HoldController], option: str) -> None:
     model = valve_pairs(1.3)
     reference = run(model, controller(), 0.0, 4e-3, 0.6)
-    for option in (False, ()):
-        adapted = run(model, controller(friction_adaptation=option), 0.0, 4e-3, 0.6)
+    for value in (False, ()):
+        adapted = run(model, controller(**{option: value}), 0.0, 4e-3, 0.6)
         for key in reference:
-            assert np.array_equal(reference[key], adapted[key], equal_nan=True), (option, key)
+            assert np.array_equal(reference[key], adapted[key], equal_nan=True), (value, key)
+
+
+def test_one_joint_name_is_that_joint() -> None:
+    """``--controller-option load_compensation=lift`` hands the constructor a string, not a list."""
+    assert HoldController(load_compensation="extend").load_compensation == ("extend",)
+    with pytest.raises(ParameterError, match=r"HoldController.load_compensation: unknown joints \['lift'\]"):
+        run(valve_pairs(), HoldController(load_compensation="lift"), 0.0, 0.0, 0.01)
 
 
 def test_a_holding_joint_does_not_learn_from_standing_still() -> None:
@@ -72,6 +82,24 @@ def test_a_holding_joint_does_not_learn_from_standing_still() -> None:
     pushing = HoldController(friction_adaptation=True)
     run(model, pushing, 0.05 - offset, 0.05, 0.5)
     assert not np.array_equal(pushing.friction_estimate, pushing.alpha_fc)
+
+
+def test_a_holding_joint_does_not_estimate_a_load_and_a_release_restores_the_estimate_before_the_grip() -> None:
+    """Outside eq 18's band at rest the load estimate integrates the position error, not while the valves hold."""
+    model, offset = valve_pairs(), 3.5e-4
+    holding = HoldController(load_compensation=True, hold_band=4e-4, release_band=1e-3)
+    run(model, holding, 0.05 - offset, 0.05, 0.5)
+    assert holding.load[0] == 0.0
+    pushing = HoldController(load_compensation=True)
+    run(model, pushing, 0.05 - offset, 0.05, 0.5)
+    assert pushing.load[0] != 0.0  # not held: the error outside the band is integrated
+    before = pushing.load.copy()
+    grip = Reference.hold(np.array([0.05]))
+    grip.mode[0] = MODE_FORCE
+    pushing._track_grip(grip)
+    pushing.load[0] += 5.0  # what a payload would add while gripped
+    pushing._track_grip(Reference.hold(np.array([0.05])))
+    np.testing.assert_array_equal(pushing.load, before)
 
 
 @pytest.fixture(scope="module")
