@@ -395,6 +395,21 @@ def _joint_choice(value: object, option: str, owner: str = "PwmCascadeController
     raise ParameterError(f"{owner}.{option} = {value!r}: must be true, false or a list of joint names")
 
 
+def follow_grip(mode: np.ndarray, gripping: bool, load: np.ndarray, load_before_grip: np.ndarray) -> bool:
+    """Whether a joint grips now (``mode``: the reference's), keeping the load estimate across a grip.
+
+    A grip picks a payload up, a release puts it down: the load estimated before the grip (copied
+    into ``load_before_grip`` when it starts) is the one ``load`` goes back to after the release.
+    """
+    now = bool(np.any(mode == MODE_FORCE))
+    if now != gripping:
+        if now:
+            load_before_grip[:] = load
+        else:
+            load[:] = load_before_grip
+    return now
+
+
 def joints_using(chosen: bool | tuple[str, ...], plant: Plant, option: str,
                  owner: str = "PwmCascadeController") -> list[bool]:
     """Per joint: whether the option (True, False or joint names) applies to it."""
@@ -566,15 +581,7 @@ class PwmCascadeController:
 
     def compute(self, time: float, reference: Reference, measurement: Measurement, duty: np.ndarray) -> None:
         if self.load_compensation:
-            gripping = bool(np.any(reference.mode == MODE_FORCE))
-            if gripping != self._gripping:
-                # A grip picks a payload up, a release puts it down: the load estimated before
-                # the grip is the one to go back to after the release.
-                if gripping:
-                    self._load_before_grip = self.load.copy()
-                else:
-                    self.load[:] = self._load_before_grip
-                self._gripping = gripping
+            self._gripping = follow_grip(reference.mode, self._gripping, self.load, self._load_before_grip)
         inertia, bias = self._inertia, self._bias
         if self.bias_feedforward:
             bias = measurement.bias_force

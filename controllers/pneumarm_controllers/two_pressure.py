@@ -85,6 +85,7 @@ from pneumarm_controllers.pwm_cascade import (
     _compensate_dead_time,
     _joint_choice,
     dead_time_table,
+    follow_grip,
     friction_adaptation_rows,
     joints_using,
 )
@@ -234,13 +235,7 @@ class TwoPressureCascadeController:
 
     def _track_grip(self, reference: Reference) -> None:
         """A grip picks a payload up, a release puts it down: back to the load estimated before the grip."""
-        gripping = bool(np.any(reference.mode == MODE_FORCE))
-        if gripping != self._gripping:
-            if gripping:
-                self._load_before_grip = self.load.copy()
-            else:
-                self.load[:] = self._load_before_grip
-            self._gripping = gripping
+        self._gripping = follow_grip(reference.mode, self._gripping, self.load, self._load_before_grip)
 
     def compute(self, time: float, reference: Reference, measurement: Measurement, command: np.ndarray) -> None:
         self._track_grip(reference)
