@@ -392,7 +392,7 @@ def _joint_choice(value: object, option: str, owner: str = "PwmCascadeController
         return (value,)
     if isinstance(value, (list, tuple)) and all(isinstance(j, str) for j in value):
         return tuple(value)
-    raise ParameterError(f"{owner}.{option} = {value!r}: must be true, false or a list of joint names")
+    raise ParameterError(f"{owner}.{option} = {value!r}: must be true, false, a joint name or a list of joint names")
 
 
 def follow_grip(mode: np.ndarray, gripping: bool, load: np.ndarray, load_before_grip: np.ndarray) -> bool:
@@ -536,12 +536,12 @@ class PwmCascadeController:
         # Load estimate: integral rate omega_n / 2 (Routh: k_v k_x = 2 omega_n^3 > k_x omega_n / 2,
         # the loop stays stable and damped; omega_n / 5 was too slow to carry a 0.3 kg block
         # within a 0.6 s hold); bounded by a quarter of chamber 1's force range (p4 to ps1).
-        uses = self._joints_using(self.load_compensation, plant, "load_compensation")
+        uses = joints_using(self.load_compensation, plant, "load_compensation")
         load_rate = np.array([c.natural_frequency / 2.0 if use else 0.0 for c, use in zip(s, uses)])
         load_limit = np.array([0.25 * q.controlled_displacement * (q.supply_pressure - q.atmospheric_pressure)
                                for q in prm])
         aware = np.full(len(prm), 1.0 if self.supply_compensation else 0.0)
-        adapted = self._joints_using(self.friction_adaptation, plant, "friction_adaptation")
+        adapted = joints_using(self.friction_adaptation, plant, "friction_adaptation")
         # Friction adaptation: friction_adaptation_rows. With it a hold on the end of travel where
         # chamber 1 holds only its dead volume is left to the stop (END_POSITION): there one open
         # period of a slow valve moves p1 by more than the friction can hold, so the pressure loop
@@ -573,11 +573,6 @@ class PwmCascadeController:
                 p_c = (self.gear[j] * self._bias[j] + self.f0[j]) / self.d1[j]
                 u_hold = (hold_duty(q, p_c) - 0.5) * 2.0 * self.band[j]
                 self.integral[j] = u_hold / self.k_i[j] if self.k_i[j] > 0 else 0.0
-
-    @staticmethod
-    def _joints_using(chosen: bool | tuple[str, ...], plant: Plant, option: str) -> list[bool]:
-        """Per joint: whether the option (True, False or joint names) applies to it."""
-        return joints_using(chosen, plant, option)
 
     def compute(self, time: float, reference: Reference, measurement: Measurement, duty: np.ndarray) -> None:
         if self.load_compensation:

@@ -198,6 +198,7 @@ class TwoPressureCascadeController:
 
     def _signed(self, j: int, reference: Reference, m: Measurement, bias: float) -> tuple[float, float]:
         """(s, s_m) of joint ``j``: the pressure-difference and the mean-pressure commands [-]."""
+        e = 0.0
         if reference.mode[j] == MODE_FORCE:
             force = reference.force[j]
         else:
@@ -212,20 +213,19 @@ class TwoPressureCascadeController:
         if not ((s >= 1.0 and e_p > 0.0) or (s <= -1.0 and e_p < 0.0)):
             self.integral[j] += e_p * self.period
         if reference.mode[j] != MODE_FORCE and self.load_rate[j] > 0.0:
-            self._estimate_load(j, reference, m, s)
+            self._estimate_load(j, e, reference, m, s)
         if self.adapting[j] and reference.mode[j] != MODE_FORCE:
             # The joint force both chambers make beyond the modelled loads; the signed command
             # as the cascade's duty 1/2 + s/2 (saturated at s = +-1).
             applied = self.gear[j] * made - bias - self.load[j]
-            _adapt_friction(j, reference.position[j] - m.position[j], m.velocity[j], reference.velocity[j],
+            _adapt_friction(j, e, m.velocity[j], reference.velocity[j],
                             0.5 + 0.5 * s, False, applied, self.adaptation, self.period,
                             self.friction_estimate, self.tracking)
         s_m = (self.mean[j] - 0.5 * (m.pressure[j] + m.pressure2[j])) / self.band[j]
         return s, s_m
 
-    def _estimate_load(self, j: int, reference: Reference, m: Measurement, s: float) -> None:
-        """The cascade's load estimate: the position error integrated outside the dead band at rest (module doc)."""
-        e = reference.position[j] - m.position[j]
+    def _estimate_load(self, j: int, e: float, reference: Reference, m: Measurement, s: float) -> None:
+        """The cascade's load estimate: the position error ``e`` integrated outside the band at rest (module doc)."""
         if reference.velocity[j] != 0.0 or abs(e) <= self.delta[j]:
             return
         pushing = (self.gear[j] * e > 0.0 and s >= 1.0) or (self.gear[j] * e < 0.0 and s <= -1.0)
@@ -239,6 +239,10 @@ class TwoPressureCascadeController:
 
     def compute(self, time: float, reference: Reference, measurement: Measurement, command: np.ndarray) -> None:
         self._track_grip(reference)
+        self._command(time, reference, measurement, command)
+
+    def _command(self, time: float, reference: Reference, measurement: Measurement, command: np.ndarray) -> None:
+        """Every joint's valve commands, once the grip has been followed."""
         for j, circuit in enumerate(self.circuits):
             if reference.mode[j] == MODE_VENT:
                 self.integral[j] = 0.0
@@ -336,7 +340,7 @@ class HoldController(TwoPressureCascadeController):
         self._track_grip(reference)  # before the copies: a grip's change of the load is not undone below
         before = self.integral.copy()
         estimate, load = self.friction_estimate.copy(), self.load.copy()
-        super().compute(time, reference, measurement, command)
+        self._command(time, reference, measurement, command)
         for j, circuit in enumerate(self.circuits):
             if circuit not in _CLOSING or reference.mode[j] == MODE_VENT:
                 self.holding[j] = False
